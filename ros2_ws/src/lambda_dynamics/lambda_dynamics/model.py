@@ -1,0 +1,404 @@
+"""Flexible multibody model of the lambda robot with one kinematic loop.
+
+Generalized coordinates (n = 4 + n1 + n2)::
+
+    q = [s1, s2, beta1, beta2, eta1 (n1), eta2 (n2)]
+
+s_k: sled positions along the rail (m); beta_k: absolute chord angle of arm k at its base joint
+(rad, from +x); eta_k: elastic coordinates of arm k (m, see ``flexible_body``). Equations::
+
+    M(q) q'' + k(q, q') = g(q, q') + B(q) u + C(q)^T lambda,   c(q) = 0
+
+with u = [F1, F2] (N). The loop closes at the joint between arm 1 (at its chord end x = a1) and
+arm 2's far end: c(q) = r_sled1 + A(beta1) [a1, 0] - r_sled2 - A(beta2) [L2, 0] (2 equations).
+Because both body frames are chord frames, c depends on s and beta only.
+
+Coordinate partitioning: independent q_i = [s1, s2, eta1, eta2], dependent q_d = [beta1, beta2].
+From C_i q_i' + C_d q_d' = 0 and C q'' + c'' = 0 (c'' = the local accelerations C' q')::
+
+    q' = J_c q_i',  q'' = J_c q_i'' + b'',  J_c = [I; -C_d^-1 C_i],  b'' = [0; -C_d^-1 c'']
+
+and the loop-free form Mbar q_i'' = fbar + Bbar u with Mbar = J_c^T M J_c,
+fbar = J_c^T (g - k - M b''), Bbar = J_c^T B. (Rows of J_c, b'' in q order.)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fe_beam import BeamProperties
+from .flexible_body import FlexibleBody, reduce_arm
+from .parameters import ModelConfig, RobotParameters, default_parameters
+
+# |sin(beta1 - beta2)| below this: the arms are aligned and C_d is singular.
+SINGULAR_SIN = 1e-6
+NEWTON_TOLERANCE = 1e-13   # m, loop-closure residual accepted by the position solve
+
+
+class LoopClosureError(ValueError):
+    """The loop cannot close for the given sled positions."""
+
+
+class SingularConfigurationError(ValueError):
+    """C_d is singular (the two arms are aligned): dependent coordinates are not defined."""
+
+
+@dataclass(frozen=True)
+class LoopFreeDynamics:
+    """Result of :meth:`LambdaModel.loop_free`.
+
+    mass (n_i, n_i), force (n_i,), input_matrix (n_i, 2) are Mbar, fbar, Bbar; q, qd the full
+    coordinates and velocities (n,) consistent with the loop constraint.
+    """
+
+    mass: np.ndarray
+    force: np.ndarray
+    input_matrix: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+
+
+class LambdaModel:
+    """The lambda robot's equations of motion for one configuration (plant or reduced).
+
+    Parameters
+    ----------
+    params : RobotParameters (default: the package's robot.yaml)
+    config : ModelConfig or the name of one in ``params`` ("plant", "reduced")
+    """
+
+    def __init__(self, params: RobotParameters | None = None, config: ModelConfig | str = 'plant'):
+        self.params = params if params is not None else default_parameters()
+        self.config = config if isinstance(config, ModelConfig) else self.params.model_config(config)
+        p = self.params
+        damping = p.damping_ratio if self.config.damping else 0.0
+        self.arm1: FlexibleBody = reduce_arm(
+            'arm1', BeamProperties(p.arm1_length, p.axial_stiffness, p.bending_stiffness,
+                                   p.mass_per_length),
+            p.n_elements, p.joint_position, self.config.arm1_modes, damping, p.tip_mass)
+        self.arm2: FlexibleBody = reduce_arm(
+            'arm2', BeamProperties(p.arm2_length, p.axial_stiffness, p.bending_stiffness,
+                                   p.mass_per_length),
+            p.n_elements, p.arm2_length, self.config.arm2_modes, damping)
+        self.friction_on = bool(self.config.friction and p.friction['enabled'])
+        n1, n2 = self.arm1.n_modes, self.arm2.n_modes
+        self.n = 4 + n1 + n2
+        self.n_independent = 2 + n1 + n2
+        self.eta1 = slice(4, 4 + n1)
+        self.eta2 = slice(4 + n1, 4 + n1 + n2)
+        self.independent = np.r_[0, 1, 4:self.n]
+        self.dependent = np.array([2, 3])
+        self.a1 = p.joint_position
+        self.l2 = p.arm2_length
+        self.gravity = np.array(p.gravity)
+        self.B = np.zeros((self.n, 2))
+        self.B[0, 0] = self.B[1, 1] = 1.0
+        self.input_matrix_independent = self.B[self.independent]
+        self.tip_shape = self.arm1.shape_matrix(p.arm1_length)          # (2, n1)
+        arms = (self.arm1, self.arm2)
+        for arm in arms:
+            _check_basis(arm)
+        self._gravity_xy = (float(self.gravity[0]), float(self.gravity[1]))
+        self._arm_constants = [(arm.mass, float(arm.first_moment[0]), arm.inertia) for arm in arms]
+        self._mu = np.concatenate([np.diag(arm.modal_mass) for arm in arms])
+        self._kappa = np.concatenate([np.diag(arm.modal_stiffness) for arm in arms])
+        self._delta = np.concatenate([np.diag(arm.modal_damping) for arm in arms])
+        self._s_omega = np.concatenate([arm.s_omega for arm in arms])
+        sigma = np.concatenate([arm.s_bar[1] for arm in arms])
+        arm_of = [k for k, arm in enumerate(arms) for _ in range(arm.n_modes)]
+        # per elastic coordinate: (arm index, sigma, mu, kappa, delta, s_omega), Python floats
+        self._elements = list(zip(arm_of, sigma.tolist(), self._mu.tolist(),
+                                  self._kappa.tolist(), self._delta.tolist(),
+                                  self._s_omega.tolist()))
+        self._mu_list = self._mu.tolist()
+        self._sled_arm_mass = tuple(p.sled_mass + arm.mass for arm in arms)
+        from .codegen import compile_fast_path  # generated from the numbers above
+        self._blocks, self._accelerations = compile_fast_path(self)
+
+    # --- coordinates ----------------------------------------------------------------------
+
+    def elastic_arm(self) -> np.ndarray:
+        """Arm number (1 or 2) of each elastic coordinate, in q order."""
+        return np.array([1] * self.arm1.n_modes + [2] * self.arm2.n_modes, dtype=np.uint8)
+
+    def home(self) -> tuple[np.ndarray, np.ndarray]:
+        """Full coordinates q and velocities qd of the undeformed robot at rest at home."""
+        q_i = np.zeros(self.n_independent)
+        q_i[:2] = self.params.home
+        return self.complete(q_i, np.zeros(self.n_independent))
+
+    def branch_angles(self, s) -> np.ndarray:
+        """Loop angles [beta1, beta2] from the circle intersection, joint above the rail."""
+        s1, s2 = float(s[0]), float(s[1])
+        d = s2 - s1
+        a, b = self.a1, self.l2
+        if not abs(a - b) < abs(d) < a + b:
+            raise LoopClosureError(
+                f'loop cannot close: sled distance {abs(d):.6g} m outside '
+                f'({abs(a - b):.6g}, {a + b:.6g}) m')
+        along = (d * d + a * a - b * b) / (2.0 * d)
+        height = math.sqrt(max(a * a - along * along, 0.0))
+        return np.array([math.atan2(height, along), math.atan2(height, along - d)])
+
+    def solve_dependent(self, s, beta_guess=None) -> np.ndarray:
+        """Dependent coordinates [beta1, beta2] from c(q) = 0 by Newton's method.
+
+        beta_guess warm-starts Newton (and keeps the branch during a simulation); without it the
+        start is the closed-form branch above the rail. Raises SingularConfigurationError when
+        C_d is singular and LoopClosureError when Newton does not converge.
+        """
+        if beta_guess is None:
+            beta_guess = self.branch_angles(s)
+        return np.array(self._newton(float(s[0]), float(s[1]),
+                                     float(beta_guess[0]), float(beta_guess[1])))
+
+    def _newton(self, s1: float, s2: float, b1: float, b2: float) -> tuple[float, float]:
+        a, l2 = self.a1, self.l2
+        for _ in range(30):
+            c1, n1, c2, n2 = math.cos(b1), math.sin(b1), math.cos(b2), math.sin(b2)
+            r1 = s1 + a * c1 - s2 - l2 * c2
+            r2 = a * n1 - l2 * n2
+            if abs(r1) + abs(r2) < NEWTON_TOLERANCE:
+                return b1, b2
+            sin_rel = n1 * c2 - c1 * n2
+            if abs(sin_rel) < SINGULAR_SIN:
+                raise SingularConfigurationError(
+                    f'singular loop at s = [{s1:.6g}, {s2:.6g}] m: arms aligned '
+                    f'(beta1 = {b1:.6g}, beta2 = {b2:.6g} rad), C_d not invertible')
+            det = a * l2 * sin_rel
+            # C_d = [[-a n1, l2 n2], [a c1, -l2 c2]]; Newton step = C_d^-1 r
+            b1 -= (-l2 * c2 * r1 - l2 * n2 * r2) / det
+            b2 -= (-a * c1 * r1 - a * n1 * r2) / det
+        raise LoopClosureError(f'Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m')
+
+    def _dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
+        """[beta1', beta2'] = G s' with G = -C_d^-1 C_s (on floats)."""
+        det = self.a1 * self.l2 * math.sin(b1 - b2)
+        rel = (sd1 - sd2) / det
+        return self.l2 * math.cos(b2) * rel, self.a1 * math.cos(b1) * rel
+
+    def complete(self, q_i, qd_i, beta_guess=None) -> tuple[np.ndarray, np.ndarray]:
+        """Full q and qd (n,) from independent coordinates and velocities (n_i,)."""
+        q = np.empty(self.n)
+        q[self.independent] = q_i
+        q[2:4] = self.solve_dependent(q_i[:2], beta_guess)
+        qd = self.velocity_map(q) @ np.asarray(qd_i, dtype=float)
+        return q, qd
+
+    # --- constraints ----------------------------------------------------------------------
+
+    def constraint(self, q) -> np.ndarray:
+        """c(q) in m (2,): joint position on arm 1 minus that on arm 2."""
+        return np.array([q[0] + self.a1 * math.cos(q[2]) - q[1] - self.l2 * math.cos(q[3]),
+                         self.a1 * math.sin(q[2]) - self.l2 * math.sin(q[3])])
+
+    def constraint_jacobian(self, q) -> np.ndarray:
+        """C = dc/dq (2, n)."""
+        C = np.zeros((2, self.n))
+        C[0, 0], C[0, 1] = 1.0, -1.0
+        C[:, 2] = self.a1 * np.array([-math.sin(q[2]), math.cos(q[2])])
+        C[:, 3] = -self.l2 * np.array([-math.sin(q[3]), math.cos(q[3])])
+        return C
+
+    def constraint_local_acceleration(self, q, qd) -> np.ndarray:
+        """c'' = C'(q, q') q' (2,), so that c'' (total) = C q'' + this."""
+        w1, w2 = qd[2] ** 2, qd[3] ** 2
+        return np.array([-self.a1 * math.cos(q[2]) * w1 + self.l2 * math.cos(q[3]) * w2,
+                         -self.a1 * math.sin(q[2]) * w1 + self.l2 * math.sin(q[3]) * w2])
+
+    def velocity_map(self, q) -> np.ndarray:
+        """J_c (n, n_i): q' = J_c q_i'."""
+        C = self.constraint_jacobian(q)
+        C_d, C_i = C[:, self.dependent], C[:, self.independent]
+        J = np.zeros((self.n, self.n_independent))
+        J[self.independent] = np.eye(self.n_independent)
+        J[self.dependent] = -np.linalg.solve(C_d, C_i)
+        return J
+
+    def acceleration_offset(self, q, qd) -> np.ndarray:
+        """b'' (n,): q'' = J_c q_i'' + b''."""
+        C_d = self.constraint_jacobian(q)[:, self.dependent]
+        b = np.zeros(self.n)
+        b[self.dependent] = -np.linalg.solve(C_d, self.constraint_local_acceleration(q, qd))
+        return b
+
+    # --- equations of motion --------------------------------------------------------------
+    #
+    # The arms' shape functions are modal (M_ee, K_ee, D_ee diagonal) and purely transverse
+    # (S = [0; phi(x)]), so of the general floating-frame invariants only m, S0 = [S0x, 0], J0,
+    # sigma = int phi dm, s_omega = int x phi dm and the modal masses mu remain: s_x, S_tilde and
+    # the axial row of S_bar vanish (checked in __init__ via _check_basis). Per arm k, with
+    # c = cos(beta_k), s = sin(beta_k), w = beta_k', e = eta_k:
+    #   M[s,s] = m_sled + m, M[s,beta] = -s S0x - c sigma.e, M[s,eta] = -s sigma,
+    #   M[beta,beta] = J0 + sum mu e^2, M[beta,eta] = s_omega, M[eta,eta] = diag(mu)
+    #   k[s] = -w^2 (c S0x - s sigma.e) - 2 w c sigma.e',  k[beta] = 2 w sum mu e e',
+    #   k[eta] = -w^2 mu e
+    # _body_terms evaluates them on Python floats for the full-coordinate API (M, k, g); the
+    # loop-free form used in every time step is generated straight-line code (codegen.py) with
+    # the same formulas, checked against J_c^T M J_c etc. in the tests.
+
+    def _body_terms(self, q, qd):
+        """Per-arm and per-coordinate terms of M, k and g at (q, qd) (sequences of floats)."""
+        gx, gy = self._gravity_xy
+        elements = self._elements
+        cb = (math.cos(q[2]), math.cos(q[3]))
+        sb = (math.sin(q[2]), math.sin(q[3]))
+        w = (qd[2], qd[3])
+        eta, etad = q[4:], qd[4:]
+        sums = ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])  # sigma.e, sigma.e', mu e e, mu e e'
+        for (k, sig, mu, _, _, _), e, ed in zip(elements, eta, etad):
+            acc = sums[k]
+            acc[0] += sig * e
+            acc[1] += sig * ed
+            acc[2] += mu * e * e
+            acc[3] += mu * e * ed
+        m_se = [-sb[k] * sig for k, sig, *_ in elements]
+        k_e = [-w[k] * w[k] * mu * e for (k, _, mu, _, _, _), e in zip(elements, eta)]
+        g_e = [-kap * e - dlt * ed + sig * (cb[k] * gy - sb[k] * gx)
+               for (k, sig, _, kap, dlt, _), e, ed in zip(elements, eta, etad)]
+        m_sb, m_bb, k_s, k_b, g_s, g_b = [], [], [], [], [], []
+        for k, (mass, s0x, j0) in enumerate(self._arm_constants):
+            c, s, wk = cb[k], sb[k], w[k]
+            sig_e, sig_ed, mu_ee, mu_eed = sums[k]
+            m_sb.append(-s * s0x - c * sig_e)
+            m_bb.append(j0 + mu_ee)
+            k_s.append(-wk * wk * (c * s0x - s * sig_e) - 2.0 * wk * c * sig_ed)
+            k_b.append(2.0 * wk * mu_eed)
+            g_s.append(self._sled_arm_mass[k] * gx)
+            g_b.append((-s * s0x - c * sig_e) * gx + (c * s0x - s * sig_e) * gy)
+        if self.friction_on:
+            f = self.params.friction
+            for k in range(2):
+                v = qd[k]
+                g_s[k] -= f['viscous'] * v + f['coulomb'] * math.tanh(v / f['smoothing_velocity'])
+        return m_sb, m_bb, m_se, k_s, k_b, k_e, g_s, g_b, g_e
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) (n, n), symmetric positive definite."""
+        q = np.asarray(q, dtype=float)
+        m_sb, m_bb, m_se, *_ = self._body_terms(q.tolist(), [0.0] * self.n)
+        M = np.zeros((self.n, self.n))
+        M[4:, 4:] = np.diag(self._mu)
+        for k, sl in enumerate((self.eta1, self.eta2)):
+            M[k, k] = self._sled_arm_mass[k]
+            M[k, 2 + k] = M[2 + k, k] = m_sb[k]
+            M[2 + k, 2 + k] = m_bb[k]
+            M[k, sl] = M[sl, k] = m_se[sl.start - 4:sl.stop - 4]
+            M[2 + k, sl] = M[sl, 2 + k] = self._s_omega[sl.start - 4:sl.stop - 4]
+        return M
+
+    def quadratic_velocity(self, q, qd) -> np.ndarray:
+        """k(q, q') (n,): centrifugal, Coriolis and Euler terms (left-hand side)."""
+        _, _, _, k_s, k_b, k_e, *_ = self._body_terms(_floats(q), _floats(qd))
+        return np.array(k_s + k_b + k_e)
+
+    def applied_forces(self, q, qd) -> np.ndarray:
+        """g(q, q') (n,): gravity, elastic and damping forces, sled friction (plant only)."""
+        *_, g_s, g_b, g_e = self._body_terms(_floats(q), _floats(qd))
+        return np.array(g_s + g_b + g_e)
+
+    def input_matrix(self, q=None) -> np.ndarray:
+        """B (n, 2): the sled forces act on s1 and s2 (constant for this mechanism)."""
+        return self.B
+
+    def loop_free(self, q_i, qd_i, beta_guess=None) -> LoopFreeDynamics:
+        """Mbar, fbar, Bbar of the loop-free form at independent state (q_i, qd_i)."""
+        q_i, qd_i = _floats(q_i), _floats(qd_i)
+        b1, b2 = self.branch_angles(q_i) if beta_guess is None else beta_guess
+        a00, a01, a11, row0, row1, fs0, fs1, fe, b1, b2, w1, w2 = self._blocks(
+            q_i, qd_i, float(b1), float(b2))
+        rows = [[a00, a01] + row0, [a01, a11] + row1]
+        for j, m in enumerate(self._mu_list):
+            row = [row0[j], row1[j]] + [0.0] * len(fe)
+            row[2 + j] = m
+            rows.append(row)
+        return LoopFreeDynamics(mass=np.array(rows), force=np.array([fs0, fs1] + fe),
+                                input_matrix=self.input_matrix_independent,
+                                q=np.array(q_i[:2] + [b1, b2] + q_i[2:]),
+                                qd=np.array(qd_i[:2] + [w1, w2] + qd_i[2:]))
+
+    def accelerations(self, q_i, qd_i, u, beta_guess=None) -> tuple[np.ndarray, np.ndarray]:
+        """q_i'' (n_i,) for input u = [F1, F2] (N), and the dependent coordinates solved.
+
+        Solves Mbar q_i'' = fbar + Bbar u through the Schur complement of the diagonal elastic
+        block (Bbar = [I2; 0]). beta_guess warm-starts the position solve.
+        """
+        q_i, qd_i = _floats(q_i), _floats(qd_i)
+        b1, b2 = self.branch_angles(q_i) if beta_guess is None else beta_guess
+        qdd, b1, b2 = self._accelerations(q_i, qd_i, float(u[0]), float(u[1]),
+                                          float(b1), float(b2))
+        return np.array(qdd), np.array([b1, b2])
+
+    # --- output and energy ----------------------------------------------------------------
+
+    def tip_position(self, q) -> np.ndarray:
+        """Deformed end-effector position (2,) in m."""
+        c, s = math.cos(q[2]), math.sin(q[2])
+        local = np.array([self.params.arm1_length, 0.0]) + self.tip_shape @ q[self.eta1]
+        return np.array([q[0] + c * local[0] - s * local[1], s * local[0] + c * local[1]])
+
+    def rigid_tip_position(self, q) -> np.ndarray:
+        """Tip position (2,) of the undeformed arm 1 in the same pose (q's chord angle)."""
+        L = self.params.arm1_length
+        return np.array([q[0] + L * math.cos(q[2]), L * math.sin(q[2])])
+
+    def tip_jacobian_full(self, q) -> np.ndarray:
+        """d(tip)/dq (2, n)."""
+        c, s = math.cos(q[2]), math.sin(q[2])
+        A = np.array([[c, -s], [s, c]])
+        local = np.array([self.params.arm1_length, 0.0]) + self.tip_shape @ q[self.eta1]
+        J = np.zeros((2, self.n))
+        J[0, 0] = 1.0
+        J[:, 2] = np.array([-s * local[0] - c * local[1], c * local[0] - s * local[1]])
+        J[:, self.eta1] = A @ self.tip_shape
+        return J
+
+    def tip_jacobian(self, q) -> np.ndarray:
+        """d(tip)/dq_i (2, n_i) along the constraint manifold."""
+        return self.tip_jacobian_full(q) @ self.velocity_map(q)
+
+    def tip_velocity(self, q, qd) -> np.ndarray:
+        return self.tip_jacobian_full(q) @ qd
+
+    def energy(self, q, qd) -> float:
+        """Kinetic + elastic + gravitational potential energy (J)."""
+        e = 0.5 * qd @ self.mass_matrix(q) @ qd + 0.5 * self._kappa @ q[4:] ** 2
+        gx, gy = self._gravity_xy
+        if gx or gy:
+            for k, (mass, s0x, _) in enumerate(self._arm_constants):
+                sig_e = sum(sig * q[4 + j] for j, (arm, sig, *_) in enumerate(self._elements)
+                            if arm == k)
+                c, s = math.cos(q[2 + k]), math.sin(q[2 + k])
+                # -g . (first moment of sled + arm about the origin)
+                e -= gx * (self._sled_arm_mass[k] * q[k] + c * s0x - s * sig_e) \
+                    + gy * (s * s0x + c * sig_e)
+        return float(e)
+
+
+def _check_basis(arm: FlexibleBody, tol: float = 1e-9) -> None:
+    """The equations above assume a modal, purely transverse basis: verify it."""
+    if arm.n_modes == 0:
+        return
+    scale = max(float(np.max(np.abs(arm.modal_mass))), 1e-300)
+    offdiag = lambda a: a - np.diag(np.diag(a))  # noqa: E731
+    problems = {
+        'axial part of S_bar': np.max(np.abs(arm.s_bar[0])) / max(np.max(np.abs(arm.s_bar)), 1e-300),
+        's_x': np.max(np.abs(arm.s_x)) / max(arm.mass * arm.length, 1e-300),
+        'S_tilde': np.max(np.abs(arm.s_tilde)) / scale,
+        'off-diagonal modal mass': np.max(np.abs(offdiag(arm.modal_mass))) / scale,
+        'off-diagonal modal stiffness': np.max(np.abs(offdiag(arm.modal_stiffness)))
+        / max(float(np.max(np.abs(arm.modal_stiffness))), 1e-300),
+    }
+    bad = [name for name, value in problems.items() if value > tol]
+    if bad:
+        raise ValueError(f'{arm.name}: shape functions are not a modal transverse basis '
+                         f'({", ".join(bad)} not zero)')
+
+
+def _floats(values) -> list:
+    """A list of Python floats (arithmetic on them is several times faster than on numpy scalars)."""
+    if isinstance(values, np.ndarray):
+        return values.astype(float, copy=False).tolist()
+    return [float(v) for v in values]

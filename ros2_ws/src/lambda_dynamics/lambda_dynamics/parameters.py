@@ -1,0 +1,203 @@
+"""The robot's parameter set: loading, validation and hashing.
+
+Every physical number comes from one YAML file (default: the package's ``robot.yaml``). Loading
+checks every key against the default file's structure, so an unknown key, a wrong type or an
+out-of-range value is refused with a message that names the key.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import pathlib
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import yaml
+
+DEFAULT_PATH = pathlib.Path(__file__).with_name('robot.yaml')
+
+
+class ParameterError(ValueError):
+    """A parameter set that cannot describe a lambda robot; the message names the key."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Which shape functions and effects one configuration of the model includes."""
+
+    name: str
+    arm1_modes: int
+    arm2_modes: int
+    damping: bool
+    friction: bool
+
+
+class RobotParameters:
+    """Validated parameter set. ``data`` is the plain nested dict; attributes are shortcuts."""
+
+    def __init__(self, data: Mapping[str, Any]):
+        self.data = copy.deepcopy(dict(data))
+        _validate(self.data)
+        d = self.data
+        self.travel = tuple(float(v) for v in d['rail']['travel'])
+        self.sled_mass = float(d['sleds']['mass'])
+        self.force_limit = float(d['sleds']['force_limit'])
+        self.home = tuple(float(v) for v in d['sleds']['home'])
+        self.friction = dict(d['sleds']['friction'])
+        self.arm1_length = float(d['arm1']['length'])
+        self.joint_position = float(d['arm1']['joint_position'])
+        self.tip_mass = float(d['arm1']['tip_mass'])
+        self.arm2_length = float(d['arm2']['length'])
+        s = d['section']
+        area = s['width'] * s['thickness']
+        self.youngs_modulus = float(s['youngs_modulus'])
+        self.axial_stiffness = s['youngs_modulus'] * area
+        self.bending_stiffness = s['youngs_modulus'] * s['width'] * s['thickness'] ** 3 / 12.0
+        self.mass_per_length = s['density'] * area
+        self.damping_ratio = float(s['damping_ratio'])
+        self.n_elements = int(d['fe']['n_elements'])
+        self.gravity = tuple(float(v) for v in d['gravity'])
+        self.step = float(d['simulation']['step'])
+
+    def model_config(self, name: str) -> ModelConfig:
+        models = self.data['models']
+        if name not in models:
+            raise ParameterError(f"models: unknown configuration '{name}' "
+                                 f"(known: {', '.join(sorted(models))})")
+        return ModelConfig(name=name, **models[name])
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> 'RobotParameters':
+        """A new parameter set with dotted keys replaced, e.g. {'arm1.tip_mass': 0.12}."""
+        data = copy.deepcopy(self.data)
+        for dotted, value in overrides.items():
+            node = data
+            *path, leaf = dotted.split('.')
+            for key in path:
+                if not isinstance(node, dict) or key not in node:
+                    raise ParameterError(f'{dotted}: unknown parameter')
+                node = node[key]
+            if not isinstance(node, dict) or leaf not in node:
+                raise ParameterError(f'{dotted}: unknown parameter')
+            node[leaf] = value
+        return RobotParameters(data)
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 (first 16 hex digits) of the canonical JSON of the whole parameter set."""
+        text = json.dumps(self.data, sort_keys=True, separators=(',', ':'))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def load_parameters(path=None, overrides: Mapping[str, Any] | None = None) -> RobotParameters:
+    """Load and validate a parameter file (default: the package's robot.yaml)."""
+    path = pathlib.Path(path) if path is not None else DEFAULT_PATH
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ParameterError(f'{path}: cannot read parameter file: {error}') from None
+    if not isinstance(data, dict):
+        raise ParameterError(f'{path}: expected a mapping at the top level')
+    params = RobotParameters(data)
+    return params.with_overrides(overrides) if overrides else params
+
+
+def default_parameters() -> RobotParameters:
+    return load_parameters(DEFAULT_PATH)
+
+
+# --- validation -------------------------------------------------------------------------------
+
+def _schema() -> dict:
+    return yaml.safe_load(DEFAULT_PATH.read_text())
+
+
+def _check_structure(data, schema, prefix=''):
+    """Same keys and compatible types as the default file; `models` may name any configurations."""
+    if not isinstance(data, dict):
+        raise ParameterError(f'{prefix.rstrip(".") or "top level"}: expected a mapping')
+    for key in data:
+        if key not in schema:
+            raise ParameterError(f'{prefix}{key}: unknown parameter')
+    for key, ref in schema.items():
+        name = f'{prefix}{key}'
+        if key not in data:
+            raise ParameterError(f'{name}: missing')
+        if name == 'models':
+            if not isinstance(data[key], dict):
+                raise ParameterError('models: expected a mapping of configurations')
+            for config_name, config in data[key].items():
+                _check_structure(config, ref['plant'], f'models.{config_name}.')
+        else:
+            _check_value(name, data[key], ref)
+
+
+def _check_value(name, value, ref):
+    if isinstance(ref, dict):
+        _check_structure(value, ref, name + '.')
+    elif isinstance(ref, list):
+        if not isinstance(value, list) or len(value) != len(ref):
+            raise ParameterError(f'{name}: expected a list of {len(ref)} numbers, got {value!r}')
+        for v in value:
+            _number(name, v)
+    elif isinstance(ref, bool):
+        if not isinstance(value, bool):
+            raise ParameterError(f'{name}: expected true or false, got {value!r}')
+    elif isinstance(ref, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ParameterError(f'{name}: expected an integer, got {value!r}')
+    else:
+        _number(name, value)
+
+
+def _number(name, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f'{name}: expected a finite number, got {value!r}')
+
+
+def _validate(d):
+    _check_structure(d, _schema())
+
+    def positive(name, value):
+        if not value > 0:
+            raise ParameterError(f'{name}: must be positive, got {value!r}')
+
+    for name in ('sleds.mass', 'sleds.force_limit', 'arm1.length', 'arm1.joint_position',
+                 'arm2.length', 'section.youngs_modulus', 'section.density', 'section.width',
+                 'section.thickness', 'fe.n_elements', 'simulation.step'):
+        section, key = name.split('.')
+        positive(name, d[section][key])
+    for name in ('arm1.tip_mass', 'section.damping_ratio', 'sleds.friction.viscous',
+                 'sleds.friction.coulomb'):
+        *path, key = name.split('.')
+        node = d
+        for p in path:
+            node = node[p]
+        if node[key] < 0:
+            raise ParameterError(f'{name}: must not be negative, got {node[key]!r}')
+    positive('sleds.friction.smoothing_velocity', d['sleds']['friction']['smoothing_velocity'])
+    lo, hi = d['rail']['travel']
+    if not lo < hi:
+        raise ParameterError(f'rail.travel: lower end {lo} must be below upper end {hi}')
+    if d['arm1']['joint_position'] >= d['arm1']['length']:
+        raise ParameterError('arm1.joint_position: must lie inside arm 1 (below arm1.length)')
+    for i, s in enumerate(d['sleds']['home']):
+        if not lo <= s <= hi:
+            raise ParameterError(f'sleds.home: sled {i + 1} at {s} m is outside rail.travel')
+    gap = d['sleds']['home'][1] - d['sleds']['home'][0]
+    a, b = d['arm1']['joint_position'], d['arm2']['length']
+    if not abs(a - b) < abs(gap) < a + b:
+        raise ParameterError(
+            f'sleds.home: the loop cannot close at the home pose: sled distance {abs(gap)} m is '
+            f'not between |arm1.joint_position - arm2.length| = {abs(a - b)} m and their sum '
+            f'{a + b} m')
+    for name, cfg in d['models'].items():
+        for arm in ('arm1_modes', 'arm2_modes'):
+            if cfg[arm] < 0:
+                raise ParameterError(f'models.{name}.{arm}: must not be negative')
+        if cfg['arm1_modes'] + cfg['arm2_modes'] > 3 * d['fe']['n_elements']:
+            raise ParameterError(f'models.{name}: more shape functions than FE degrees of freedom')
+    for required in ('plant', 'reduced'):
+        if required not in d['models']:
+            raise ParameterError(f'models.{required}: missing')

@@ -1,0 +1,51 @@
+"""The parameter set: validation names the offending key; hashing."""
+import pytest
+import yaml
+
+from lambda_dynamics.parameters import DEFAULT_PATH, ParameterError, default_parameters, load_parameters
+
+
+@pytest.mark.parametrize('override, key', [
+    ({'arm1.length': -0.7}, 'arm1.length'),
+    ({'arm2.length': 0.0}, 'arm2.length'),
+    ({'sleds.mass': -2.0}, 'sleds.mass'),
+    ({'arm1.tip_mass': -0.1}, 'arm1.tip_mass'),
+    ({'fe.n_elements': 0}, 'fe.n_elements'),
+    ({'fe.n_elements': 2.5}, 'fe.n_elements'),
+    ({'section.density': 'heavy'}, 'section.density'),
+    ({'sleds.home': [0.0, 1.2]}, 'sleds.home'),
+    ({'sleds.home': [0.0, 0.75]}, 'sleds.home'),        # loop cannot close: 0.75 > 0.35 + 0.35
+    ({'arm1.joint_position': 0.8}, 'arm1.joint_position'),
+    ({'models.plant.arm1_modes': -1}, 'models.plant.arm1_modes'),
+    ({'section.youngs_modulus': float('nan')}, 'section.youngs_modulus'),
+])
+def test_bad_parameters_are_rejected_naming_the_key(override, key):
+    with pytest.raises(ParameterError, match=key.replace('.', r'\.')):
+        default_parameters().with_overrides(override)
+
+
+def test_unknown_and_missing_keys_are_named(tmp_path):
+    data = yaml.safe_load(DEFAULT_PATH.read_text())
+    data['arm1']['colour'] = 'red'
+    path = tmp_path / 'robot.yaml'
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ParameterError, match=r'arm1\.colour: unknown'):
+        load_parameters(path)
+    del data['arm1']['colour']
+    del data['sleds']['mass']
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ParameterError, match=r'sleds\.mass: missing'):
+        load_parameters(path)
+
+
+def test_malformed_file_is_reported(tmp_path):
+    path = tmp_path / 'broken.yaml'
+    path.write_text('arm1: [unclosed')
+    with pytest.raises(ParameterError, match='cannot read'):
+        load_parameters(path)
+
+
+def test_hash_changes_with_any_value():
+    p = default_parameters()
+    assert p.hash == default_parameters().hash
+    assert p.with_overrides({'arm1.tip_mass': 0.12}).hash != p.hash

@@ -1,0 +1,12 @@
+# Motor command for the two sleds, answering one state sample.
+#
+# header.stamp: the stamp of the RobotState sample this command answers.
+std_msgs/Header header
+
+# RobotState.counter of the sample this command answers. The simulator rejects a command whose
+# counter is older than the last accepted one (stale) or newer than the last published sample.
+uint64 state_counter
+
+# Sled forces [F1, F2] in N, positive along +x. Saturated by the plant at its force limits;
+# NaN or inf is rejected.
+float64[2] force
