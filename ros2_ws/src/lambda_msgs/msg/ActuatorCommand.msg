@@ -7,6 +7,8 @@ std_msgs/Header header
 # counter is older than the last accepted one (stale) or newer than the last published sample.
 uint64 state_counter
 
-# Sled forces [F1, F2] in N, positive along +x. Saturated by the plant at its force limits;
-# NaN or inf is rejected.
-float64[2] force
+# Sled forces [F1, F2] in N, positive along +x: exactly two entries. Saturated by the plant at
+# its force limits; a command with another length, NaN or inf is rejected and counted. (Unbounded
+# rather than float64[2] so that a malformed command reaches the plant's validation: rclpy does
+# not check array sizes before serializing.)
+float64[] force

@@ -18,11 +18,12 @@ float64[] q
 float64[] qd
 float64[] qdd
 
-# Desired dependent coordinates [beta1, beta2] in rad.
-float64[2] joint_angle
+# Desired dependent coordinates [beta1, beta2] in rad (two entries).
+float64[] joint_angle
 
-# Feedforward sled forces [F1, F2] in N from the model inversion.
-float64[2] force_ff
+# Feedforward sled forces [F1, F2] in N from the model inversion (two entries). Array lengths
+# are checked by the controller, which rejects and counts malformed samples.
+float64[] force_ff
 
 # Desired end-effector position (m) and velocity (m/s), z = 0.
 geometry_msgs/Point tip_position

@@ -1,0 +1,1 @@
+"""Bring-up of the lambda robot stack: parameter files, experiments, recording, reports."""

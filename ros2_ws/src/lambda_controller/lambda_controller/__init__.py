@@ -1,0 +1,1 @@
+"""Feedforward by model inversion, control laws (ROS-free) and the controller/trajectory nodes."""

@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>lambda_robot_sim</name>
+  <version>0.1.0</version>
+  <description>Simulator node: the hardware stand-in for the lambda robot.</description>
+  <maintainer email="maintainers@lambda-robot.example.org">Lambda robot maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>lambda_dynamics</exec_depend>
+  <exec_depend>lambda_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
