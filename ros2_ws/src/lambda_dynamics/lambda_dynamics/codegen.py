@@ -7,18 +7,24 @@ coordinates unrolled and every invariant inlined as a literal, then compiled wit
 formulas are those of :class:`lambda_dynamics.model.LambdaModel` (see its comments); the tests check
 the generated functions against the model's M, k, g, J_c and b'' to round-off.
 
-Two functions are generated (on Python floats, q_i and qd_i sequences of length n_i):
+Three functions are generated (on Python floats, q_i and qd_i sequences of length n_i):
 
 ``blocks(q_i, qd_i, b1, b2) -> (a00, a01, a11, row0, row1, fs0, fs1, fe, b1, b2, w1, w2)``
     Mbar = [[a00, a01, row0], [a01, a11, row1], [row0^T, row1^T, diag(mu)]], fbar = [fs0, fs1, fe],
     the solved dependent coordinates (b1, b2) and their rates (w1, w2).
 ``accelerations(q_i, qd_i, u0, u1, b1, b2) -> (qdd, b1, b2)``
     q_i'' from the Schur complement of the diagonal elastic block.
+``blocks_at(q_i, qd_i, b1, b2) -> dict``
+    for given consistent (b1, b2), element-wise on numpy arrays (many samples at once, e.g.
+    along a trajectory): the blocks as named above (elastic rows 'pa', 'pb', forces 'fe'), the
+    rates w1, w2, G's entries g0, g1 and b'' of the dependent coordinates, bb0 and bb1.
 (b1, b2) on input warm-start the Newton solve of c(q) = 0.
 """
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 from .model import NEWTON_TOLERANCE, SINGULAR_SIN, LoopClosureError, SingularConfigurationError
 
@@ -27,17 +33,9 @@ def _lit(x: float) -> str:
     return repr(float(x))
 
 
-def _body_lines(model) -> list[str]:
-    """Statements computing the blocks; names as in the module docstring."""
-    a, l2 = model.a1, model.l2
-    gx, gy = model._gravity_xy
-    els = model._elements
-    n_e = len(els)
-    L = [
-        's1 = q_i[0]', 's2 = q_i[1]', 'sd1 = qd_i[0]', 'sd2 = qd_i[1]',
-        *[f'e{j} = q_i[{2 + j}]' for j in range(n_e)],
-        *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
-        # Newton's method for c(q) = 0, warm-started at (b1, b2)
+def _newton_lines(a: float, l2: float) -> list[str]:
+    """Newton's method for c(q) = 0, warm-started at (b1, b2)."""
+    return [
         'for _ in range(30):',
         '    c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)',
         f'    res1 = s1 + {_lit(a)} * c1 - s2 - {_lit(l2)} * c2',
@@ -53,6 +51,29 @@ def _body_lines(model) -> list[str]:
         f'    b2 -= ({_lit(-a)} * c1 * res1 - {_lit(a)} * n1 * res2) / det',
         'else:',
         '    raise LoopClosureError(f"Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m")',
+    ]
+
+
+def _body_lines(model, solve_loop: bool = True) -> list[str]:
+    """Statements computing the blocks; names as in the module docstring.
+
+    solve_loop=False: (b1, b2) are taken as given (consistent with q_i) and no Newton iteration
+    runs, so the statements are pure arithmetic and work element-wise on numpy arrays.
+    """
+    a, l2 = model.a1, model.l2
+    gx, gy = model._gravity_xy
+    els = model._elements
+    n_e = len(els)
+    L = [
+        's1 = q_i[0]', 's2 = q_i[1]', 'sd1 = qd_i[0]', 'sd2 = qd_i[1]',
+        *[f'e{j} = q_i[{2 + j}]' for j in range(n_e)],
+        *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
+    ]
+    if solve_loop:
+        L += _newton_lines(a, l2)
+    else:
+        L.append('c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)')
+    L += [
         # partition: G = [[g0, -g0], [g1, -g1]], rates, b''
         f'det = {_lit(a * l2)} * (n1 * c2 - c1 * n2)',
         f'g0 = {_lit(l2)} * c2 / det',
@@ -150,15 +171,26 @@ def generate_source(model) -> str:
                  'b1, b2, w1, w2)'])
     acc = (['def accelerations(q_i, qd_i, u0, u1, b1, b2):'] + [ind + line for line in body]
            + [ind + line for line in _schur_lines(model)])
-    return '\n'.join(blocks) + '\n\n\n' + '\n'.join(acc) + '\n'
+    names = ['a00', 'a01', 'a11', 'fs0', 'fs1', 'w1', 'w2', 'g0', 'g1', 'bb0', 'bb1']
+    given = (['def blocks_at(q_i, qd_i, b1, b2):']
+             + [ind + line for line in _body_lines(model, solve_loop=False)]
+             + [ind + 'return {' + ', '.join(f"'{k}': {k}" for k in names)
+                + f", 'pa': [{rows}], 'pb': [{rows1}], 'fe': [{forces}]" + '}'])
+    return '\n\n\n'.join('\n'.join(f) for f in (blocks, acc, given)) + '\n'
 
 
 def compile_fast_path(model):
-    """Compile the generated functions; returns (blocks, accelerations)."""
-    namespace = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh,
-                 'LoopClosureError': LoopClosureError,
-                 'SingularConfigurationError': SingularConfigurationError}
+    """Compile the generated functions.
+
+    Returns (blocks, accelerations, blocks_at): the first two on Python floats; blocks_at (no
+    position solve, (b1, b2) given) element-wise on numpy arrays of any shape.
+    """
     code = compile(generate_source(model), f'<lambda_dynamics generated: {model.config.name}>',
                    'exec')
-    exec(code, namespace)  # noqa: S102 - source generated above from numbers only
-    return namespace['blocks'], namespace['accelerations']
+    scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh,
+              'LoopClosureError': LoopClosureError,
+              'SingularConfigurationError': SingularConfigurationError}
+    vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh)
+    exec(code, scalar)  # noqa: S102 - source generated above from numbers only
+    exec(code, vector)  # noqa: S102
+    return scalar['blocks'], scalar['accelerations'], vector['blocks_at']

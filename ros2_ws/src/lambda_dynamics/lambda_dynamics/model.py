@@ -115,7 +115,7 @@ class LambdaModel:
         self._mu_list = self._mu.tolist()
         self._sled_arm_mass = tuple(p.sled_mass + arm.mass for arm in arms)
         from .codegen import compile_fast_path  # generated from the numbers above
-        self._blocks, self._accelerations = compile_fast_path(self)
+        self._blocks, self._accelerations, self.blocks_at = compile_fast_path(self)
 
     # --- coordinates ----------------------------------------------------------------------
 
@@ -172,6 +172,12 @@ class LambdaModel:
             b1 -= (-l2 * c2 * r1 - l2 * n2 * r2) / det
             b2 -= (-a * c1 * r1 - a * n1 * r2) / det
         raise LoopClosureError(f'Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m')
+
+    def rate_gains(self, b1, b2):
+        """(g0, g1) with [beta1', beta2'] = [g0, g1] (s1' - s2'), i.e. G = -C_d^-1 C_s =
+        [[g0, -g0], [g1, -g1]]; element-wise on numpy arrays."""
+        sin_rel = np.sin(b1 - b2)
+        return np.cos(b2) / (self.a1 * sin_rel), np.cos(b1) / (self.l2 * sin_rel)
 
     def _dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
         """[beta1', beta2'] = G s' with G = -C_d^-1 C_s (on floats)."""
