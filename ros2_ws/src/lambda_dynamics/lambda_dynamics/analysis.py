@@ -96,3 +96,22 @@ def model_report(params: RobotParameters | None = None) -> dict:
         }
     report['arm1_clamped_frequencies_hz'] = clamped_arm1_frequencies(params).tolist()
     return report
+
+
+def modal_projection(source: LambdaModel, target: LambdaModel) -> np.ndarray:
+    """Matrix P (n_e target x n_e source) mapping elastic coordinates of ``source`` to those of
+    ``target`` by mass-weighted least squares of each arm's deflection field (a modal filter).
+
+    Both models must come from the same parameter set (same FE mesh). With the modal bases used
+    here the reduced model's coordinate is exactly the plant's first mode coordinate.
+    """
+    P = np.zeros((target.n_independent - 2, source.n_independent - 2))
+    rows = cols = 0
+    for arm_s, arm_t in ((source.arm1, target.arm1), (source.arm2, target.arm2)):
+        if arm_t.n_modes:
+            M = arm_t.fe.mass
+            P[rows:rows + arm_t.n_modes, cols:cols + arm_s.n_modes] = np.linalg.solve(
+                arm_t.shapes.T @ M @ arm_t.shapes, arm_t.shapes.T @ M @ arm_s.shapes)
+        rows += arm_t.n_modes
+        cols += arm_s.n_modes
+    return P
