@@ -8,6 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={package_name: ['*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -23,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'model_report = lambda_bringup.model_report:main',
+            'compare = lambda_bringup.compare:main',
         ],
     },
 )
