@@ -20,6 +20,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'controller = lambda_controller.controller_node:main',
+            'trajectory = lambda_controller.trajectory_node:main',
         ],
     },
 )

@@ -1,0 +1,204 @@
+"""`ros2 run lambda_controller controller`: computes a command for every state sample.
+
+The command is computed in the state callback (no timer latency) and echoes the sample counter.
+References (/lambda/reference) are buffered and interpolated by stamp: desired state at the
+state's stamp, feedforward terms at stamp + feedforward_lead (the middle of the step the command
+acts on, one sample later). Without an active reference the controller holds the sled positions
+it had when the reference ended. A deadline on the state subscription detects a stale state
+stream; the controller then stops commanding until states return.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, REFERENCE_TOPIC,
+                               STATE_TOPIC, loop_qos, reference_qos)
+from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
+    run_node
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceSample, RobotState
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+
+from lambda_dynamics.analysis import modal_projection
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import ModelConfig, ParameterError as RobotParameterError, \
+    load_parameters
+
+from .control_laws import LAWS, ControlLaw, Reference
+from .gain_design import design_gains
+from .reference import ReferenceBuffer
+from .settings import load_controller_config
+
+PARAMS = COMMON_PARAMS + (
+    Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
+    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
+          'the package default'),
+    Param('feedforward_lead', 0.0015, 's ahead of the state stamp for the feedforward terms',
+          0.0, 0.1),
+    Param('state_timeout', 0.05, 's without a state sample before the stream counts as stale',
+          0.002, 10.0),
+    Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
+          0.1, 3600.0),
+)
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('controller', **kwargs)
+        v = declare_all(self, PARAMS)
+        self.process_options = v
+        try:
+            params = load_parameters(v['robot_parameters'] or None)
+            settings = load_controller_config(v['controller_settings'] or None)
+        except (RobotParameterError, ValueError) as error:
+            raise ParameterError(f'controller: {error}') from None
+        self.params = params
+        self.reduced = LambdaModel(params, 'reduced')
+        gains = design_gains(self.reduced, settings)
+        self.law = ControlLaw(v['control_law'], self.reduced, gains, params.force_limit)
+        self.lead = v['feedforward_lead']
+        self.state_timeout = v['state_timeout']
+        self.max_ahead = v['max_reference_ahead']
+        self.n = self.reduced.n_independent
+        self.refs = ReferenceBuffer(self.n)
+        self.projections = {}          # (n1, n2) of the measured plant -> projection matrix
+        self.hold = None               # sled positions held while no reference is active
+        self.stale = True
+        self.last_state_wall = 0.0
+        self.rejected_references = 0
+        self.goal_id = None
+        self.rejected_states = 0
+        self.last_warning = 0.0
+        self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
+        self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                                loop_qos())
+        self.create_subscription(
+            RobotState, STATE_TOPIC, self.on_state, loop_qos(deadline_s=self.state_timeout),
+            event_callbacks=SubscriptionEventCallbacks(deadline=self.on_state_deadline))
+        self.create_subscription(ReferenceSample, REFERENCE_TOPIC, self.on_reference,
+                                 reference_qos())
+        self.create_timer(self.state_timeout, self.check_stale)   # backs up the QoS deadline
+        self.command = ActuatorCommand()
+        self.status = ControllerStatus(control_law=self.law.name)
+        self.get_logger().info(f'controller: {self.law.name}, gains {gains.as_dict()}')
+
+    # --- measurement ------------------------------------------------------------------------
+
+    def measured(self, msg: RobotState):
+        """Reduced-model state (q_i, qd_i) from a state sample via the modal projection."""
+        arms = list(msg.elastic_arm)
+        key = (arms.count(1), arms.count(2))
+        if key not in self.projections:
+            plant = LambdaModel(self.params, ModelConfig('measured', key[0], key[1], False,
+                                                         False))
+            self.projections[key] = modal_projection(plant, self.reduced)
+        P = self.projections[key]
+        e = P @ np.asarray(msg.elastic_position) if P.shape[1] else np.zeros(self.n - 2)
+        ed = P @ np.asarray(msg.elastic_velocity) if P.shape[1] else np.zeros(self.n - 2)
+        q = np.concatenate([msg.sled_position, e])
+        qd = np.concatenate([msg.sled_velocity, ed])
+        return q, qd
+
+    # --- callbacks --------------------------------------------------------------------------
+
+    def on_state(self, msg: RobotState) -> None:
+        started = time.perf_counter()
+        self.last_state_wall = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self.get_logger().info('state stream active')
+        t = stamp_seconds(msg.header.stamp)
+        try:
+            q, qd = self.measured(msg)
+        except (ValueError, np.linalg.LinAlgError) as error:
+            self.rejected_states += 1
+            self.warn(f'state sample rejected: {error}')
+            return
+        tracking = self.refs.covers(t)
+        if tracking:
+            ref, tip_d = self.refs.at(t, self.lead)
+            self.hold = None
+            tip_error = math.hypot(msg.tip_position.x - tip_d[0], msg.tip_position.y - tip_d[1])
+        else:
+            if self.hold is None:       # entering hold: keep the sleds where they are
+                self.hold = np.array(msg.sled_position)
+            hold_q = np.concatenate([self.hold, np.zeros(self.n - 2)])
+            zero = np.zeros(self.n)
+            ref = Reference(q=hold_q, qd=zero, qdd=zero, force_ff=np.zeros(2))
+            tip_error = 0.0
+        out = self.law.compute(q, qd, ref)
+        cmd = self.command
+        cmd.header.stamp = msg.header.stamp
+        cmd.state_counter = msg.counter
+        cmd.force = list(out.force)
+        self.command_pub.publish(cmd)
+        st = self.status
+        st.header.stamp = msg.header.stamp
+        st.state_counter = msg.counter
+        st.mode = ControllerStatus.MODE_TRACK if tracking else ControllerStatus.MODE_HOLD
+        st.tip_error = tip_error
+        st.coordinate_error = (q - ref.q).tolist()
+        st.force = out.force
+        st.force_ff = ref.force_ff.tolist()
+        st.saturated = out.saturated
+        st.fallback_reason = out.fallback_reason
+        st.compute_time = time.perf_counter() - started
+        self.status_pub.publish(st)
+        if out.fallback_reason:
+            self.warn(f'fallback command: {out.fallback_reason}')
+
+    def on_reference(self, msg: ReferenceSample) -> None:
+        t = stamp_seconds(msg.header.stamp)
+        newest = self.refs.end_time if msg.goal_id == self.goal_id else -math.inf
+        ok = (len(msg.q) == self.n and len(msg.qd) == self.n and len(msg.qdd) == self.n
+              and len(msg.force_ff) == 2)
+        if ok and newest > -math.inf and t > newest + self.max_ahead:
+            ok = False
+        if ok and msg.goal_id != self.goal_id:      # a new goal replaces what is buffered
+            self.refs.clear()
+            self.goal_id = msg.goal_id
+        if ok:
+            ok = self.refs.append(t, msg.q, msg.qd, msg.qdd, msg.force_ff,
+                                  (msg.tip_position.x, msg.tip_position.y))
+        if not ok:
+            self.rejected_references += 1
+            self.warn(f'reference sample rejected (lengths, non-finite values or stamp); '
+                      f'{self.rejected_references} so far')
+
+    def on_state_deadline(self, _event) -> None:
+        self.mark_stale()
+
+    def check_stale(self) -> None:
+        if not self.stale and time.monotonic() - self.last_state_wall > self.state_timeout:
+            self.mark_stale()
+
+    def mark_stale(self) -> None:
+        if self.stale:
+            return
+        self.stale = True
+        self.hold = None
+        st = ControllerStatus(control_law=self.law.name, mode=ControllerStatus.MODE_STOPPED)
+        st.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(st)
+        self.get_logger().warning('state stream stale: no commands until it returns')
+
+    def warn(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self.last_warning > 1.0:
+            self.get_logger().warning(text)
+            self.last_warning = now
+
+
+def main(argv=None) -> int:
+    return run_node(ControllerNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,260 @@
+"""`ros2 run lambda_controller trajectory`: the follow-path action server.
+
+On a goal it computes (or loads from the cache) the feedforward of the path, refuses an
+infeasible path before anything moves, then streams the reference samples on /lambda/reference
+ahead of time (each stamped with the time it applies to), sends feedback, and returns the run's
+tracking metrics. Cancelling brings the robot to rest smoothly (a stop profile of the sleds and
+the elastic coordinate). The action aborts when the state stream is lost.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from lambda_interfaces import (CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION, REFERENCE_TOPIC,
+                               STATE_TOPIC, loop_qos, reference_qos)
+from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
+    run_node
+from lambda_msgs.action import FollowPath
+from lambda_msgs.msg import ControllerStatus, ReferenceSample, RobotState
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.time import Time
+
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import ParameterError as RobotParameterError, load_parameters
+
+from .inversion import InfeasiblePathError, compute_feedforward
+from .metrics import tracking_metrics
+from .paths import PathError, blend, load_path_config, make_path
+
+PARAMS = tuple(p if p.name != 'executor' else Param(
+    'executor', 'multi', p.description, choices=p.choices) for p in COMMON_PARAMS) + (
+    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
+    Param('feedforward', 'stable', "'stable' inversion or the naive 'rigid' feedforward",
+          choices=('stable', 'rigid')),
+    Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot'),
+    Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0),
+    Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
+          0.0, 10.0),
+    Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
+    Param('state_timeout', 0.5, 'wall s without a state sample before the goal aborts',
+          0.01, 60.0),
+)
+
+
+def _time_msg(t: float):
+    return Time(nanoseconds=int(round(t * 1e9))).to_msg()
+
+
+class TrajectoryNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('trajectory', **kwargs)
+        v = declare_all(self, PARAMS)
+        self.process_options = v
+        try:
+            self.params = load_parameters(v['robot_parameters'] or None)
+            self.path_config = load_path_config(v['paths_file'] or None)
+        except (RobotParameterError, PathError) as error:
+            raise ParameterError(f'trajectory: {error}') from None
+        self.v = v
+        self.reduced = LambdaModel(self.params, 'reduced')
+        self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
+        group = ReentrantCallbackGroup()
+        self.ref_pub = self.create_publisher(ReferenceSample, REFERENCE_TOPIC, reference_qos())
+        self.create_subscription(RobotState, STATE_TOPIC, self.on_state, loop_qos(),
+                                 callback_group=group)
+        self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
+                                 loop_qos(), callback_group=group)
+        self.server = ActionServer(self, FollowPath, FOLLOW_PATH_ACTION, self.execute,
+                                   goal_callback=self.on_goal, cancel_callback=self.on_cancel,
+                                   callback_group=group)
+        self.lock = threading.Lock()
+        self.samples = []             # state samples of the active goal
+        self.collecting = False
+        self.last_state_wall = 0.0
+        self.last_state_time = None
+        self.tip_error = 0.0
+        self.goal_counter = 0
+        self.busy = False
+
+    # --- subscriptions ----------------------------------------------------------------------
+
+    def on_state(self, msg: RobotState) -> None:
+        self.last_state_wall = time.monotonic()
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.last_state_time = t
+        if self.collecting:
+            with self.lock:
+                self.samples.append((t, msg.tip_position.x, msg.tip_position.y,
+                                     msg.sled_position[0], msg.joint_angle[0],
+                                     msg.applied_force[0], msg.applied_force[1]))
+
+    def on_status(self, msg: ControllerStatus) -> None:
+        self.tip_error = msg.tip_error
+
+    # --- action -----------------------------------------------------------------------------
+
+    def on_goal(self, goal) -> GoalResponse:
+        if self.busy:
+            self.get_logger().warning('goal rejected: another goal is active')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def on_cancel(self, _goal) -> CancelResponse:
+        return CancelResponse.ACCEPT
+
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def execute(self, goal_handle):
+        self.busy = True
+        try:
+            return self._execute(goal_handle)
+        finally:
+            self.busy = False
+            self.collecting = False
+
+    def _abort(self, goal_handle, message: str):
+        self.get_logger().error(f'goal aborted: {message}')
+        goal_handle.abort()
+        return FollowPath.Result(success=False, message=message)
+
+    def _execute(self, goal_handle):
+        goal = goal_handle.request
+        if len(goal.parameter_names) != len(goal.parameter_values):
+            return self._abort(goal_handle, 'parameter_names and parameter_values differ in '
+                                            'length')
+        overrides = dict(zip(goal.parameter_names, goal.parameter_values))
+        try:
+            path = make_path(goal.path_name, self.home_tip, overrides, self.path_config)
+            traj = compute_feedforward(self.reduced, path, self.v['feedforward'],
+                                       cache_dir=self.v['cache_dir'] or None)
+        except (PathError, InfeasiblePathError, ValueError) as error:
+            return self._abort(goal_handle, f'refused: {error}')
+        if self.last_state_time is None or \
+                time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+            return self._abort(goal_handle, 'no state stream from the robot')
+        self.goal_counter += 1
+        goal_id = self.goal_counter
+        dt = float(traj.t[1] - traj.t[0])
+        # on the sample grid of the robot's time base, so samples meet states exactly
+        grid = self.last_state_time + dt * math.ceil((self.now() + self.v['start_delay']
+                                                      - self.last_state_time) / dt)
+        t_start = round(grid / dt) * dt if abs(self.last_state_time / dt
+                                                - round(self.last_state_time / dt)) < 1e-6 \
+            else grid
+        t_end = t_start + traj.t[-1]
+        with self.lock:
+            self.samples = []
+        self.collecting = True
+        sent = 0
+        msg = ReferenceSample(goal_id=goal_id)
+        msg.header.frame_id = 'rail'
+        feedback = FollowPath.Feedback()
+        last_feedback = 0.0
+        self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
+                               f"{traj.meta['method']}")
+        while True:
+            now = self.now()
+            while sent < len(traj) and t_start + traj.t[sent] <= now + self.v['lookahead']:
+                self._fill(msg, traj, sent, t_start + traj.t[sent])
+                self.ref_pub.publish(msg)
+                sent += 1
+            if goal_handle.is_cancel_requested:
+                self._stream_stop(msg, traj, max(0.0, now - t_start))
+                goal_handle.canceled()
+                return FollowPath.Result(success=False, message='cancelled: brought to rest')
+            if time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+                return self._abort(goal_handle, 'state stream lost: no robot state for '
+                                                f"{self.v['state_timeout']} s")
+            if self.last_state_time is not None and self.last_state_time >= t_end:
+                break
+            if time.monotonic() - last_feedback > 0.1:
+                feedback.time_s = max(0.0, now - t_start)
+                feedback.progress = min(1.0, feedback.time_s / traj.t[-1])
+                feedback.tracking_error_mm = 1e3 * self.tip_error
+                goal_handle.publish_feedback(feedback)
+                last_feedback = time.monotonic()
+            time.sleep(0.005)
+        self.collecting = False
+        result = self._metrics(traj, t_start)
+        goal_handle.succeed()
+        self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
+                               f'max {result.max_error_mm:.4f} mm')
+        return result
+
+    def _fill(self, msg, traj, k, stamp, phase=None):
+        msg.header.stamp = _time_msg(stamp)
+        msg.phase = int(traj.phase[k]) if phase is None else phase
+        msg.q = traj.q_i[k].tolist()
+        msg.qd = traj.qd_i[k].tolist()
+        msg.qdd = traj.qdd_i[k].tolist()
+        msg.joint_angle = traj.beta[k].tolist()
+        msg.force_ff = traj.force[k].tolist()
+        msg.tip_position.x, msg.tip_position.y = float(traj.tip[k, 0]), float(traj.tip[k, 1])
+        msg.tip_velocity.x = float(traj.tip_velocity[k, 0])
+        msg.tip_velocity.y = float(traj.tip_velocity[k, 1])
+
+    def _stream_stop(self, msg, traj, t_rel):
+        """Decelerate from the desired state at t_rel to rest in stop_time (smooth, C^4)."""
+        k = min(int(round(t_rel / (traj.t[1] - traj.t[0]))), len(traj) - 1)
+        T = self.v['stop_time']
+        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
+        dt = traj.t[1] - traj.t[0]
+        tau = np.arange(1, int(round(T / dt)) + 1) * dt / T
+        # velocity v0 (1 - sigma(tau)); its integral uses the blend's antiderivative
+        integral = np.array([np.trapz(1 - blend(np.linspace(0, x, 50)), np.linspace(0, x, 50))
+                             for x in tau])
+        t0 = self.now() + 0.01
+        for j, x in enumerate(tau):
+            q = q0 + v0 * T * integral[j]
+            q[2:] = q0[2:] * (1 - blend(np.array([x]))[0])
+            qd = v0 * (1 - blend(np.array([x]))[0])
+            qd[2:] = -q0[2:] * blend(np.array([x]), 1)[0] / T
+            qdd = -v0 * blend(np.array([x]), 1)[0] / T
+            full, _ = self.reduced.complete(q, qd)
+            d = self.reduced.loop_free(q, qd, full[2:4])
+            force = (d.mass @ qdd - d.force)[:2]
+            msg.header.stamp = _time_msg(t0 + x * T)
+            msg.phase = ReferenceSample.PHASE_STOP
+            msg.q, msg.qd, msg.qdd = q.tolist(), qd.tolist(), qdd.tolist()
+            msg.joint_angle = full[2:4].tolist()
+            msg.force_ff = force.tolist()
+            tip = self.reduced.tip_position(full)
+            msg.tip_position.x, msg.tip_position.y = float(tip[0]), float(tip[1])
+            self.ref_pub.publish(msg)
+
+    def _metrics(self, traj, t_start) -> FollowPath.Result:
+        with self.lock:
+            data = np.array(self.samples)
+        inside = (data[:, 0] >= t_start) & (data[:, 0] <= t_start + traj.t[-1] + 1e-9)
+        data = data[inside]
+        t_rel = data[:, 0] - t_start
+        tip_d = np.column_stack([np.interp(t_rel, traj.t, traj.tip[:, i]) for i in range(2)])
+        L = self.params.arm1_length
+        beta_d = np.interp(t_rel, traj.t, traj.beta[:, 0])
+        s_d = np.interp(t_rel, traj.t, traj.q_i[:, 0])
+        rigid_d = np.column_stack([s_d + L * np.cos(beta_d), L * np.sin(beta_d)])
+        tip = data[:, 1:3]
+        rigid = np.column_stack([data[:, 3] + L * np.cos(data[:, 4]), L * np.sin(data[:, 4])])
+        force = data[:, 5:7]
+        saturated = np.any(np.abs(force) >= self.params.force_limit * (1 - 1e-9), axis=1)
+        phase = np.interp(t_rel, traj.t, traj.phase).round()
+        m = tracking_metrics(t_rel, tip, tip_d, tip - rigid, tip_d - rigid_d, force, saturated,
+                             phase)
+        return FollowPath.Result(success=True, message='', **{
+            k: m[k] for k in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
+                              'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
+
+
+def main(argv=None) -> int:
+    return run_node(TrajectoryNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,53 @@
+"""Names and QoS of the lambda robot's ROS 2 interface, shared by every node and tool.
+
+The robot (simulated or real) publishes its state and takes commands on these topics; the
+controller, trajectory, recorder and player use the same definitions, so they cannot drift apart.
+"""
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STATE_TOPIC = '/lambda/state'
+COMMAND_TOPIC = '/lambda/command'
+REFERENCE_TOPIC = '/lambda/reference'
+CONTROLLER_STATUS_TOPIC = '/lambda/controller_status'
+LOOP_STATISTICS_TOPIC = '/lambda/loop_statistics'
+JOINT_STATES_TOPIC = '/joint_states'
+MARKERS_TOPIC = '/lambda/markers'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
+RESET_SERVICE = '/lambda/reset'
+FOLLOW_PATH_ACTION = '/lambda/follow_path'
+
+JOINT_NAMES = ['sled1', 'sled2', 'arm1_base', 'arm2_base']
+
+
+def loop_qos(deadline_s: float | None = None) -> QoSProfile:
+    """1 kHz loop topics (state, command, status): reliable, depth 10 (depth 1 loses a few % of
+    samples across processes here), volatile; optional deadline for stale-stream detection."""
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    if deadline_s:
+        qos.deadline = Duration(seconds=deadline_s)
+    return qos
+
+
+def reference_qos() -> QoSProfile:
+    """Reference samples arrive in bursts ahead of time: reliable and deep enough for a burst."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def slow_qos() -> QoSProfile:
+    """Joint states, markers, diagnostics, statistics: reliable, depth 10."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def clock_qos() -> QoSProfile:
+    """/clock as rclpy's TimeSource subscribes to it (best effort would also match)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,145 @@
+"""Small helpers every node of the stack uses: parameter declaration with descriptors and
+ranges, validation of parameter files (unknown keys, types, ranges named), executor choice,
+process options (CPU affinity, niceness, garbage collector) and a common main()."""
+from __future__ import annotations
+
+import gc
+import os
+import signal
+import sys
+import threading
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
+    SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+
+class ParameterError(ValueError):
+    """A parameter (file) the node refuses at start-up; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A parameter: name, default (its type is the parameter's type), description, optional
+    numeric range [low, high] or allowed string choices."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: Sequence[str] = ()
+
+
+COMMON_PARAMS = (
+    Param('executor', 'events', 'executor: events (rclpy.experimental.EventsExecutor, lowest '
+          'overhead), single or multi', choices=('events', 'single', 'multi')),
+    Param('cpu_affinity', [-1], 'CPU cores to pin this process to ([-1]: no pinning)'),
+    Param('nice', 0, 'process niceness (negative needs privileges)', low=-20, high=19),
+    Param('gc_mode', 'freeze', "garbage collector: 'freeze' (freeze start-up objects, disable "
+          "automatic collections, collect young generations off the hot path) or 'default'",
+          choices=('freeze', 'default')),
+)
+
+
+def declare_all(node, params: Sequence[Param]) -> dict:
+    """Declare every parameter with a descriptor; refuse unknown keys, wrong types, values out
+    of range or not among the choices, naming the key. Returns {name: value}."""
+    known = {p.name for p in params} | {'use_sim_time'}
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    for key in overrides:
+        if key not in known:
+            raise ParameterError(f"{node.get_name()}: unknown parameter '{key}'")
+    values = {}
+    for p in params:
+        desc = ParameterDescriptor(description=p.description)
+        if p.low is not None:
+            if isinstance(p.default, int) and not isinstance(p.default, bool):
+                desc.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high),
+                                                   step=0)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(p.low), to_value=float(p.high), step=0.0)]
+        if p.choices:
+            desc.additional_constraints = 'one of: ' + ', '.join(p.choices)
+        try:
+            value = node.declare_parameter(p.name, p.default, desc).value
+        except (InvalidParameterTypeException, InvalidParameterValueException,
+                ParameterException, TypeError) as error:
+            raise ParameterError(f"{node.get_name()}: parameter '{p.name}': {error}") from None
+        if p.choices and value not in p.choices:
+            raise ParameterError(f"{node.get_name()}: parameter '{p.name}' must be one of "
+                                 f"{', '.join(p.choices)}, got {value!r}")
+        values[p.name] = value
+    return values
+
+
+def make_executor(kind: str, context=None):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'multi':
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def configure_process(values: dict, logger=None) -> None:
+    """Apply cpu_affinity, nice and gc_mode (call after start-up, before spinning)."""
+    cpus = [c for c in values.get('cpu_affinity', [-1]) if c >= 0]
+    if cpus:
+        os.sched_setaffinity(0, cpus)
+    if values.get('nice', 0):
+        try:
+            os.nice(values['nice'])
+        except PermissionError:
+            if logger:
+                logger.warning(f"cannot set nice {values['nice']}: no permission")
+    if values.get('gc_mode', 'freeze') == 'freeze':
+        # A full collection stalls 14-17 ms here; young collections run from a slow timer.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
+
+def run_node(factory: Callable[[], Any], argv=None) -> int:
+    """Create the node (refusing bad parameters with exit code 2) and spin it with its executor
+    until SIGINT or SIGTERM, then shut down cleanly (exit code 0).
+
+    """
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=argv if argv is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = factory()
+    except ParameterError as error:
+        print(f'error: {error}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = make_executor(node.process_options.get('executor', 'events'))
+    executor.add_node(node)
+    configure_process(node.process_options, node.get_logger())
+    try:
+        # spin_once with a timeout returns to Python regularly, so the signal handlers run
+        # (a blocking spin would hold them off, and waking a spinning EventsExecutor from
+        # another thread can deadlock on shutdown)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if hasattr(node, 'shutdown_hook'):
+            node.shutdown_hook()
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    return 0

@@ -1,0 +1,319 @@
+"""`ros2 run lambda_robot_sim simulator`: the simulated lambda robot (hardware stand-in).
+
+Publishes the complete state every step on /lambda/state, joint states, markers of the deformed
+arms and diagnostics; applies the latest valid command from /lambda/command (zero-order hold,
+saturation, watchdog ramp). The command answering state k acts from step k+1 on (one sample of
+delay, the same in both clock modes):
+
+* realtime: steps on a wall-clock schedule in a dedicated thread; overruns are counted.
+* lockstep: publishes /clock; after the first command arrives it advances one step whenever the
+  command answering the previous state is there (or after lockstep_timeout of wall time), so a
+  whole experiment runs as fast as the computers allow and is deterministic.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
+                               JOINT_STATES_TOPIC, MARKERS_TOPIC, RESET_SERVICE, STATE_TOPIC,
+                               clock_qos, loop_qos, slow_qos)
+from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
+    run_node
+from lambda_msgs.msg import ActuatorCommand, RobotState
+from lambda_msgs.srv import ResetSimulator
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from lambda_dynamics.parameters import ParameterError as RobotParameterError, load_parameters
+
+from .driver import PlantFault, SimulatedRobot
+from .supervisor import CommandSupervisor
+
+PARAMS = COMMON_PARAMS + (
+    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    Param('rate_hz', 1000.0, 'step and state publication rate', 10.0, 5000.0),
+    Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
+    Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
+    Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
+    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics', 0.1, 10.0),
+    Param('watchdog_timeout', 0.005, 's without a valid command before the ramp to zero',
+          0.0005, 10.0),
+    Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
+    Param('lockstep_timeout', 0.02, 'lockstep: wall s to wait for a command before stepping',
+          0.001, 10.0),
+)
+
+
+def _stamp(t: float) -> Time:
+    sec = math.floor(t)
+    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1000000000)
+
+
+class SimulatorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('simulator', **kwargs)
+        v = declare_all(self, PARAMS)
+        self.process_options = v
+        try:
+            self.robot_params = load_parameters(v['robot_parameters'] or None)
+        except RobotParameterError as error:
+            raise ParameterError(f'simulator: robot_parameters: {error}') from None
+        self.robot = SimulatedRobot(self.robot_params)
+        self.period = 1.0 / v['rate_hz']
+        self.lockstep = v['clock_mode'] == 'lockstep'
+        self.lockstep_timeout = v['lockstep_timeout']
+        self.supervisor = CommandSupervisor(self.robot_params.force_limit, v['watchdog_timeout'],
+                                            v['watchdog_ramp_time'],
+                                            max_age=max(1, int(v['watchdog_timeout'] /
+                                                               self.period)))
+        self.lock = threading.Lock()
+        self.counter = 0
+        self.fault = ''
+        self.overruns = 0
+        self.step_times = []            # s, compute time of the steps since the last report
+        self.max_step_time = 0.0
+        self.rejected_log_time = 0.0
+        self.joint_every = max(1, round(v['rate_hz'] / v['joint_states_rate_hz']))
+        self.marker_every = max(1, round(v['rate_hz'] / v['markers_rate_hz']))
+        self.diag_every = max(1, round(v['rate_hz'] / v['diagnostics_rate_hz']))
+        self.time_base = 0.0 if self.lockstep else time.time()
+        # offers a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
+        # shortest state_timeout a controller accepts
+        self.state_pub = self.create_publisher(RobotState, STATE_TOPIC,
+                                               loop_qos(deadline_s=0.002))
+        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
+            if self.lockstep else None
+        self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command, loop_qos())
+        self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
+        self.state_msg = RobotState()
+        self.state_msg.header.frame_id = 'rail'
+        self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
+        self.sample = self.robot.sample()
+        self.running = True
+        self.started = False             # lockstep: waits for the first command
+        self.pending = None              # lockstep: (counter) of the command we wait for
+        self.wait_since = time.monotonic()
+        self.publish_state()
+        if self.lockstep:
+            self.create_timer(0.001, self.lockstep_watch)
+            self.thread = None
+        else:
+            self.thread = threading.Thread(target=self.realtime_loop, name='sim-loop',
+                                           daemon=True)
+            self.thread.start()
+        self.get_logger().info(
+            f"simulator: {v['clock_mode']} at {v['rate_hz']:.0f} Hz, plant with "
+            f'{self.robot.model.n} coordinates, parameter set {self.robot_params.hash}')
+
+    # --- time -----------------------------------------------------------------------------
+
+    @property
+    def sim_time(self) -> float:
+        return self.counter * self.period
+
+    # --- stepping -------------------------------------------------------------------------
+
+    def step(self, force=None) -> None:
+        """Advance one period with the supervised command (or ``force``), publish the state."""
+        t0 = time.perf_counter()
+        with self.lock:
+            supervised = self.supervisor.force_for_step(self.sim_time)
+        force = supervised if force is None else force
+        if not self.fault:
+            try:
+                self.sample = self.robot.step(force, self.period)
+            except PlantFault as error:
+                self.fault = str(error)
+                self.get_logger().error(f'plant stopped: {error}')
+        self.counter += 1
+        self.publish_state()
+        dt = time.perf_counter() - t0
+        self.step_times.append(dt)
+        self.max_step_time = max(self.max_step_time, dt)
+        if self.counter % self.joint_every == 0:
+            self.publish_joint_states()
+        if self.counter % self.marker_every == 0:
+            self.publish_markers()
+        if self.counter % self.diag_every == 0:
+            self.publish_diagnostics()
+
+    def realtime_loop(self) -> None:
+        next_t = time.monotonic() + self.period
+        while self.running:
+            delay = next_t - time.monotonic()
+            if delay > 2e-4:
+                time.sleep(delay - 1.5e-4)
+            while time.monotonic() < next_t:
+                pass
+            try:
+                self.step()
+            except Exception as error:  # noqa: BLE001 - a dead loop must be visible, not silent
+                if self.running:
+                    self.get_logger().fatal(f'simulation loop stopped: {error!r}')
+                return
+            next_t += self.period
+            if time.monotonic() > next_t:          # the step ended after the next deadline
+                self.overruns += 1
+                next_t = time.monotonic() + self.period
+
+    def lockstep_watch(self) -> None:
+        """Lockstep: step on timeout when the awaited command does not come."""
+        if not self.started:
+            if time.monotonic() - self.wait_since > 0.2:   # re-announce state 0 until answered
+                self.publish_state()
+                self.wait_since = time.monotonic()
+            return
+        if time.monotonic() - self.wait_since > self.lockstep_timeout:
+            self.lockstep_advance()
+
+    def lockstep_advance(self, force=None) -> None:
+        self.step(force)
+        self.wait_since = time.monotonic()
+
+    # --- ROS callbacks --------------------------------------------------------------------
+
+    def on_command(self, msg: ActuatorCommand) -> None:
+        with self.lock:
+            reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
+                                           self.sim_time)
+        if reason:
+            now = time.monotonic()
+            if now - self.rejected_log_time > 1.0:
+                self.get_logger().warning(f'command rejected: {reason} (total rejected '
+                                          f'{self.supervisor.counts.rejected})')
+                self.rejected_log_time = now
+            return
+        if not self.lockstep:
+            return
+        if not self.started:
+            # step 0 has no command answering a previous state: it runs with zero force
+            self.started = True
+            self.lockstep_advance(force=(0.0, 0.0))
+        # the step from state k uses the command answering state k - 1
+        if msg.state_counter == self.counter - 1:
+            self.lockstep_advance()
+
+    def on_reset(self, request, response):
+        try:
+            with self.lock:
+                self.sample = self.robot.reset(None if request.use_home
+                                               else list(request.sled_position))
+                self.supervisor.reset(0.0)
+                self.counter = 0
+                self.fault = ''
+                self.started = False
+                if not self.lockstep:
+                    self.time_base = time.time()
+        except ValueError as error:
+            response.success, response.message = False, str(error)
+            return response
+        self.publish_state()
+        response.success = True
+        return response
+
+    # --- publishing -----------------------------------------------------------------------
+
+    def publish_state(self) -> None:
+        s, m = self.sample, self.state_msg
+        t = self.time_base + self.sim_time
+        m.header.stamp = _stamp(t)
+        m.counter = self.counter
+        q, qd = s.q, s.qd
+        m.sled_position = q[0:2]
+        m.sled_velocity = qd[0:2]
+        m.joint_angle = q[2:4]
+        m.joint_rate = qd[2:4]
+        m.elastic_position = q[4:].tolist()
+        m.elastic_velocity = qd[4:].tolist()
+        m.tip_position.x, m.tip_position.y = float(s.tip[0]), float(s.tip[1])
+        m.tip_velocity.x, m.tip_velocity.y = float(s.tip_velocity[0]), float(s.tip_velocity[1])
+        m.applied_force = s.applied_force
+        m.status = (RobotState.STATUS_FAULT if self.fault else
+                    RobotState.STATUS_WATCHDOG if self.supervisor.watchdog_active else
+                    RobotState.STATUS_OK)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=m.header.stamp))
+        self.state_pub.publish(m)
+
+    def publish_joint_states(self) -> None:
+        q, qd = self.sample.q, self.sample.qd
+        msg = JointState(name=JOINT_NAMES, position=q[:4].tolist(), velocity=qd[:4].tolist(),
+                         effort=list(self.sample.applied_force) + [0.0, 0.0])
+        msg.header.stamp = self.state_msg.header.stamp
+        self.joint_pub.publish(msg)
+
+    def publish_markers(self) -> None:
+        arms = self.robot.deformed_arms(self.sample.q)
+        out = MarkerArray()
+        for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
+            mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
+            mk.header.frame_id = 'rail'
+            mk.header.stamp = self.state_msg.header.stamp
+            mk.scale.x = 0.01
+            mk.color.r, mk.color.g, mk.color.b, mk.color.a = (*colour, 1.0)
+            mk.pose.orientation.w = 1.0
+            mk.points = [Point(x=float(x), y=float(y)) for x, y in line]
+            out.markers.append(mk)
+        for i, s in enumerate(self.sample.q[:2]):
+            mk = Marker(ns='lambda_robot', id=10 + i, type=Marker.CUBE, action=Marker.ADD)
+            mk.header = out.markers[0].header
+            mk.pose.position.x = float(s)
+            mk.pose.orientation.w = 1.0
+            mk.scale.x, mk.scale.y, mk.scale.z = 0.06, 0.04, 0.03
+            mk.color.r = mk.color.g = mk.color.b = 0.5
+            mk.color.a = 1.0
+            out.markers.append(mk)
+        self.marker_pub.publish(out)
+
+    def publish_diagnostics(self) -> None:
+        times = np.array(self.step_times) * 1e6 if self.step_times else np.zeros(1)
+        self.step_times = []
+        c = self.supervisor.counts
+        level = (DiagnosticStatus.ERROR if self.fault else
+                 DiagnosticStatus.WARN if self.supervisor.watchdog_active else DiagnosticStatus.OK)
+        values = {
+            'clock_mode': 'lockstep' if self.lockstep else 'realtime',
+            'steps': self.counter, 'step_time_p50_us': float(np.median(times)),
+            'step_time_p99_us': float(np.percentile(times, 99)),
+            'step_time_max_us': self.max_step_time * 1e6, 'overruns': self.overruns,
+            'commands_accepted': c.accepted, 'commands_rejected': c.rejected,
+            'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
+            'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
+            'watchdog_active': self.supervisor.watchdog_active, 'fault': self.fault,
+        }
+        status = DiagnosticStatus(level=level, name='lambda_robot_sim: loop',
+                                  hardware_id='lambda_robot_sim',
+                                  message=self.fault or ('watchdog: forces ramped to zero'
+                                                         if self.supervisor.watchdog_active
+                                                         else 'running'),
+                                  values=[KeyValue(key=k, value=str(v))
+                                          for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.state_msg.header.stamp
+        self.diag_pub.publish(msg)
+        import gc
+        gc.collect(1)   # young generations only, off the step (see node_tools.configure_process)
+
+    def shutdown_hook(self) -> None:
+        self.running = False
+        if self.thread is not None:
+            self.thread.join(timeout=1.0)
+
+
+def main(argv=None) -> int:
+    return run_node(SimulatorNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,87 @@
+"""Command supervision of the robot: validation, zero-order hold, saturation, watchdog (ROS-free).
+
+Hardware-independent safety layer between the command topic and the driver. Times are the
+robot's own time base in s (the simulation time in the simulator).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass
+class CommandCounts:
+    accepted: int = 0
+    rejected_non_finite: int = 0
+    rejected_length: int = 0
+    rejected_stale: int = 0
+    rejected_future: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return (self.rejected_non_finite + self.rejected_length + self.rejected_stale
+                + self.rejected_future)
+
+
+@dataclass
+class CommandSupervisor:
+    """Holds the last valid command and decides the force applied in each step.
+
+    force_limit: |F| in N; watchdog_timeout: s without a valid command before the forces are
+    ramped to zero; ramp_time: s of that linear ramp; max_age: oldest state (in samples behind the
+    newest published one) a command may still answer.
+    """
+
+    force_limit: float
+    watchdog_timeout: float
+    ramp_time: float
+    max_age: int = 50
+    counts: CommandCounts = field(default_factory=CommandCounts)
+
+    def __post_init__(self):
+        self.reset(0.0)
+
+    def reset(self, now: float) -> None:
+        self.held = (0.0, 0.0)
+        self.last_counter = -1
+        self.last_valid_time = now
+        self.watchdog_active = False
+        self._ramp_start_force = (0.0, 0.0)
+        self._ramp_start_time = None
+
+    def offer(self, counter: int, force, newest_published: int, now: float) -> str:
+        """Validate a command answering state ``counter``; '' if accepted, else the reason."""
+        if len(force) != 2:
+            self.counts.rejected_length += 1
+            return f'force must have 2 entries, got {len(force)}'
+        f0, f1 = float(force[0]), float(force[1])
+        if not (math.isfinite(f0) and math.isfinite(f1)):
+            self.counts.rejected_non_finite += 1
+            return 'non-finite force'
+        if counter > newest_published:
+            self.counts.rejected_future += 1
+            return f'counter {counter} answers no published state (newest {newest_published})'
+        if counter <= self.last_counter or counter < newest_published - self.max_age:
+            self.counts.rejected_stale += 1
+            return f'stale counter {counter} (last accepted {self.last_counter})'
+        lim = self.force_limit
+        self.held = (max(-lim, min(lim, f0)), max(-lim, min(lim, f1)))
+        self.last_counter = counter
+        self.last_valid_time = now
+        self.counts.accepted += 1
+        self.watchdog_active = False
+        self._ramp_start_time = None
+        return ''
+
+    def force_for_step(self, now: float) -> tuple[float, float]:
+        """Force to apply over the step starting at ``now`` (held command or watchdog ramp)."""
+        if now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
+            return self.held
+        if self._ramp_start_time is None:
+            self.watchdog_active = True
+            self._ramp_start_time = now
+            self._ramp_start_force = self.held
+        a = 1.0 - (now - self._ramp_start_time) / self.ramp_time if self.ramp_time > 0 else 0.0
+        a = max(0.0, a)
+        self.held = (self._ramp_start_force[0] * a, self._ramp_start_force[1] * a)
+        return self.held

@@ -1,0 +1,63 @@
+"""In-process ROS helpers for the system tests: private contexts, nodes, spinning."""
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+
+
+@contextlib.contextmanager
+def ros_context():
+    """A private rclpy context on this test process's isolated domain."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+    try:
+        yield ctx
+    finally:
+        ctx.try_shutdown()
+
+
+def make_node(cls, ctx, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    return cls(context=ctx, parameter_overrides=overrides)
+
+
+@contextlib.contextmanager
+def spinning(ctx, *nodes, threads: int = 4):
+    """Spin the nodes in a background multi-threaded executor."""
+    executor = MultiThreadedExecutor(num_threads=threads, context=ctx)
+    for n in nodes:
+        executor.add_node(n)
+    stop = threading.Event()
+
+    def run():
+        while not stop.is_set() and ctx.ok():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield executor
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        for n in nodes:
+            if hasattr(n, 'shutdown_hook'):
+                n.shutdown_hook()
+        executor.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            n.destroy_node()
+
+
+def wait_for(predicate, timeout: float, period: float = 0.02) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(period)
+    return predicate()

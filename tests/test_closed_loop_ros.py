@@ -1,0 +1,63 @@
+"""Closed loop through the real topics, in lockstep: simulator, controller and trajectory nodes
+in one process (private context, isolated domain) follow the line path; the tip RMS error agrees
+with the offline closed loop of the same configuration."""
+import numpy as np
+import pytest
+from rclpy.action import ActionClient
+
+from lambda_controller.closed_loop import run_closed_loop
+from lambda_controller.control_laws import ControlLaw
+from lambda_controller.controller_node import ControllerNode
+from lambda_controller.gain_design import design_gains
+from lambda_controller.inversion import stable_inversion
+from lambda_controller.paths import make_path
+from lambda_controller.settings import load_controller_config
+from lambda_controller.trajectory_node import TrajectoryNode
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+from lambda_interfaces import FOLLOW_PATH_ACTION
+from lambda_msgs.action import FollowPath
+from lambda_robot_sim.simulator_node import SimulatorNode
+
+from ros_helpers import make_node, ros_context, spinning, wait_for
+
+
+def offline_rms(path_name: str, law: str) -> float:
+    p = default_parameters()
+    plant, reduced = LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
+    traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0])))
+    gains = design_gains(reduced, load_controller_config())
+    return run_closed_loop(plant, reduced, ControlLaw(law, reduced, gains, 60.0),
+                           traj).metrics['rms_error_mm']
+
+
+def follow(ctx, path_name: str, timeout: float = 120.0):
+    client_node = __import__('rclpy').create_node('test_client', context=ctx)
+    client = ActionClient(client_node, FollowPath, FOLLOW_PATH_ACTION)
+    return client_node, client
+
+
+@pytest.mark.slow
+def test_lockstep_line_matches_offline(tmp_path):
+    law = 'r-nlc'
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default')
+        ctl = make_node(ControllerNode, ctx, control_law=law, use_sim_time=True,
+                        gc_mode='default', state_timeout=2.0)
+        trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
+                        gc_mode='default', state_timeout=5.0)
+        client_node, client = follow(ctx, 'line')
+        with spinning(ctx, sim, ctl, trj, client_node):
+            assert client.wait_for_server(timeout_sec=20)
+            assert wait_for(lambda: sim.counter > 10, 20), 'lockstep did not start'
+            goal = client.send_goal_async(FollowPath.Goal(path_name='line'))
+            assert wait_for(goal.done, 30)
+            handle = goal.result()
+            assert handle.accepted
+            result = handle.get_result_async()
+            assert wait_for(result.done, 180), 'the goal did not finish'
+            res = result.result().result
+    assert res.success, res.message
+    offline = offline_rms('line', law)
+    assert res.rms_error_mm == pytest.approx(offline, rel=0.10, abs=2e-4)
+    assert res.peak_force_n < 60.0
