@@ -25,6 +25,9 @@ setup(
         'console_scripts': [
             'model_report = lambda_bringup.model_report:main',
             'compare = lambda_bringup.compare:main',
+            'record = lambda_bringup.record:main',
+            'play = lambda_bringup.play:main',
+            'experiment = lambda_bringup.experiment:main',
         ],
     },
 )

@@ -40,6 +40,8 @@ PARAMS = COMMON_PARAMS + (
           0.0, 0.1),
     Param('state_timeout', 0.05, 's without a state sample before the stream counts as stale',
           0.002, 10.0),
+    Param('status_decimation', 10, 'publish the status topic every this many commands',
+          1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
 )
@@ -79,8 +81,12 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
+        # depth 1: when the controller falls behind it answers the newest state, not a backlog
+        state_qos = loop_qos(deadline_s=self.state_timeout)
+        state_qos.depth = 1
+        self.status_every = v['status_decimation']
         self.create_subscription(
-            RobotState, STATE_TOPIC, self.on_state, loop_qos(deadline_s=self.state_timeout),
+            RobotState, STATE_TOPIC, self.on_state, state_qos,
             event_callbacks=SubscriptionEventCallbacks(deadline=self.on_state_deadline))
         self.create_subscription(ReferenceSample, REFERENCE_TOPIC, self.on_reference,
                                  reference_qos())
@@ -139,6 +145,10 @@ class ControllerNode(Node):
         cmd.state_counter = msg.counter
         cmd.force = list(out.force)
         self.command_pub.publish(cmd)
+        if out.fallback_reason:
+            self.warn(f'fallback command: {out.fallback_reason}')
+        if msg.counter % self.status_every:
+            return
         st = self.status
         st.header.stamp = msg.header.stamp
         st.state_counter = msg.counter
@@ -151,8 +161,6 @@ class ControllerNode(Node):
         st.fallback_reason = out.fallback_reason
         st.compute_time = time.perf_counter() - started
         self.status_pub.publish(st)
-        if out.fallback_reason:
-            self.warn(f'fallback command: {out.fallback_reason}')
 
     def on_reference(self, msg: ReferenceSample) -> None:
         t = stamp_seconds(msg.header.stamp)

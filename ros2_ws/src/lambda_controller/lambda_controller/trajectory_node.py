@@ -9,19 +9,19 @@ the elastic coordinate). The action aborts when the state stream is lost.
 from __future__ import annotations
 
 import math
-import threading
 import time
 
 import numpy as np
-from lambda_interfaces import (CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION, REFERENCE_TOPIC,
-                               STATE_TOPIC, loop_qos, reference_qos)
+from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
+    reference_qos
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
 from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ControllerStatus, ReferenceSample, RobotState
+from lambda_msgs.msg import ReferenceSample, RobotState
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 
 from lambda_dynamics.model import LambdaModel
@@ -66,36 +66,35 @@ class TrajectoryNode(Node):
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
         self.ref_pub = self.create_publisher(ReferenceSample, REFERENCE_TOPIC, reference_qos())
+        # raw: the 1 kHz samples are only stored here and decoded when the metrics are computed
         self.create_subscription(RobotState, STATE_TOPIC, self.on_state, loop_qos(),
-                                 callback_group=group)
-        self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
-                                 loop_qos(), callback_group=group)
+                                 callback_group=group, raw=True)
         self.server = ActionServer(self, FollowPath, FOLLOW_PATH_ACTION, self.execute,
                                    goal_callback=self.on_goal, cancel_callback=self.on_cancel,
                                    callback_group=group)
-        self.lock = threading.Lock()
-        self.samples = []             # state samples of the active goal
+        self.samples = []             # raw state samples of the active goal
         self.collecting = False
         self.last_state_wall = 0.0
-        self.last_state_time = None
-        self.tip_error = 0.0
+        self.last_state = None
         self.goal_counter = 0
         self.busy = False
 
     # --- subscriptions ----------------------------------------------------------------------
 
-    def on_state(self, msg: RobotState) -> None:
+    def on_state(self, data: bytes) -> None:
         self.last_state_wall = time.monotonic()
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.last_state_time = t
+        self.last_state = data
         if self.collecting:
-            with self.lock:
-                self.samples.append((t, msg.tip_position.x, msg.tip_position.y,
-                                     msg.sled_position[0], msg.joint_angle[0],
-                                     msg.applied_force[0], msg.applied_force[1]))
+            self.samples.append(data)       # list.append is atomic under the GIL
 
-    def on_status(self, msg: ControllerStatus) -> None:
-        self.tip_error = msg.tip_error
+    def state(self, data: bytes) -> RobotState:
+        return deserialize_message(data, RobotState)
+
+    def last_state_time(self):
+        if self.last_state is None:
+            return None
+        st = self.state(self.last_state).header.stamp
+        return st.sec + st.nanosec * 1e-9
 
     # --- action -----------------------------------------------------------------------------
 
@@ -136,21 +135,16 @@ class TrajectoryNode(Node):
                                        cache_dir=self.v['cache_dir'] or None)
         except (PathError, InfeasiblePathError, ValueError) as error:
             return self._abort(goal_handle, f'refused: {error}')
-        if self.last_state_time is None or \
-                time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+        latest = self.last_state_time()
+        if latest is None or time.monotonic() - self.last_state_wall > self.v['state_timeout']:
             return self._abort(goal_handle, 'no state stream from the robot')
         self.goal_counter += 1
         goal_id = self.goal_counter
         dt = float(traj.t[1] - traj.t[0])
         # on the sample grid of the robot's time base, so samples meet states exactly
-        grid = self.last_state_time + dt * math.ceil((self.now() + self.v['start_delay']
-                                                      - self.last_state_time) / dt)
-        t_start = round(grid / dt) * dt if abs(self.last_state_time / dt
-                                                - round(self.last_state_time / dt)) < 1e-6 \
-            else grid
+        t_start = latest + dt * math.ceil((self.now() + self.v['start_delay'] - latest) / dt)
         t_end = t_start + traj.t[-1]
-        with self.lock:
-            self.samples = []
+        self.samples = []
         self.collecting = True
         sent = 0
         msg = ReferenceSample(goal_id=goal_id)
@@ -172,12 +166,16 @@ class TrajectoryNode(Node):
             if time.monotonic() - self.last_state_wall > self.v['state_timeout']:
                 return self._abort(goal_handle, 'state stream lost: no robot state for '
                                                 f"{self.v['state_timeout']} s")
-            if self.last_state_time is not None and self.last_state_time >= t_end:
-                break
             if time.monotonic() - last_feedback > 0.1:
-                feedback.time_s = max(0.0, now - t_start)
+                state = self.state(self.last_state)
+                t_state = state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
+                if t_state >= t_end:
+                    break
+                feedback.time_s = max(0.0, t_state - t_start)
                 feedback.progress = min(1.0, feedback.time_s / traj.t[-1])
-                feedback.tracking_error_mm = 1e3 * self.tip_error
+                k = min(len(traj) - 1, int(round(feedback.time_s / dt)))
+                feedback.tracking_error_mm = 1e3 * math.hypot(
+                    state.tip_position.x - traj.tip[k, 0], state.tip_position.y - traj.tip[k, 1])
                 goal_handle.publish_feedback(feedback)
                 last_feedback = time.monotonic()
             time.sleep(0.005)
@@ -230,8 +228,13 @@ class TrajectoryNode(Node):
             self.ref_pub.publish(msg)
 
     def _metrics(self, traj, t_start) -> FollowPath.Result:
-        with self.lock:
-            data = np.array(self.samples)
+        rows = []
+        for raw in list(self.samples):
+            m = self.state(raw)
+            rows.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.tip_position.x,
+                         m.tip_position.y, m.sled_position[0], m.joint_angle[0],
+                         m.applied_force[0], m.applied_force[1]))
+        data = np.array(rows)
         inside = (data[:, 0] >= t_start) & (data[:, 0] <= t_start + traj.t[-1] + 1e-9)
         data = data[inside]
         t_rel = data[:, 0] - t_start

@@ -5,7 +5,7 @@ arms and diagnostics; applies the latest valid command from /lambda/command (zer
 saturation, watchdog ramp). The command answering state k acts from step k+1 on (one sample of
 delay, the same in both clock modes):
 
-* realtime: steps on a wall-clock schedule in a dedicated thread; overruns are counted.
+* realtime: steps on a wall-clock timer; periods it skips (late steps) are counted as overruns.
 * lockstep: publishes /clock; after the first command arrives it advances one step whenever the
   command answering the previous state is there (or after lockstep_timeout of wall time), so a
   whole experiment runs as fast as the computers allow and is deterministic.
@@ -107,11 +107,11 @@ class SimulatorNode(Node):
         self.publish_state()
         if self.lockstep:
             self.create_timer(0.001, self.lockstep_watch)
-            self.thread = None
         else:
-            self.thread = threading.Thread(target=self.realtime_loop, name='sim-loop',
-                                           daemon=True)
-            self.thread.start()
+            # a wall-clock timer in the node's executor: steps and command callbacks run in
+            # one thread, so a command never waits for the GIL behind a spinning loop thread
+            self.last_tick = None
+            self.create_timer(self.period, self.realtime_tick, clock=self._wall_clock())
         self.get_logger().info(
             f"simulator: {v['clock_mode']} at {v['rate_hz']:.0f} Hz, plant with "
             f'{self.robot.model.n} coordinates, parameter set {self.robot_params.hash}')
@@ -148,24 +148,19 @@ class SimulatorNode(Node):
         if self.counter % self.diag_every == 0:
             self.publish_diagnostics()
 
-    def realtime_loop(self) -> None:
-        next_t = time.monotonic() + self.period
-        while self.running:
-            delay = next_t - time.monotonic()
-            if delay > 2e-4:
-                time.sleep(delay - 1.5e-4)
-            while time.monotonic() < next_t:
-                pass
-            try:
-                self.step()
-            except Exception as error:  # noqa: BLE001 - a dead loop must be visible, not silent
-                if self.running:
-                    self.get_logger().fatal(f'simulation loop stopped: {error!r}')
-                return
-            next_t += self.period
-            if time.monotonic() > next_t:          # the step ended after the next deadline
-                self.overruns += 1
-                next_t = time.monotonic() + self.period
+    def _wall_clock(self):
+        from rclpy.clock import Clock, ClockType
+        return Clock(clock_type=ClockType.STEADY_TIME)
+
+    def realtime_tick(self) -> None:
+        """One step per timer period; periods the timer skipped are counted as overruns."""
+        now = time.monotonic()
+        if self.last_tick is not None:
+            missed = int((now - self.last_tick) / self.period + 0.5) - 1
+            if missed > 0:
+                self.overruns += missed
+        self.last_tick = now
+        self.step()
 
     def lockstep_watch(self) -> None:
         """Lockstep: step on timeout when the awaited command does not come."""
@@ -307,8 +302,6 @@ class SimulatorNode(Node):
 
     def shutdown_hook(self) -> None:
         self.running = False
-        if self.thread is not None:
-            self.thread.join(timeout=1.0)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,38 @@
+# Parameters of every node of an experiment (`--ros-args --params-file` this file).
+# Paths that are empty mean the packages' defaults (robot.yaml, controllers.yaml, paths.yaml).
+simulator:
+  ros__parameters:
+    robot_parameters: ''
+    rate_hz: 1000.0
+    clock_mode: realtime          # the experiment runner sets lockstep with --lockstep
+    joint_states_rate_hz: 100.0
+    markers_rate_hz: 30.0
+    diagnostics_rate_hz: 1.0
+    watchdog_timeout: 0.005
+    watchdog_ramp_time: 0.02
+    lockstep_timeout: 0.02
+    executor: events
+controller:
+  ros__parameters:
+    control_law: r-nlc
+    robot_parameters: ''
+    controller_settings: ''
+    feedforward_lead: 0.0015
+    state_timeout: 0.05
+    executor: events
+trajectory:
+  ros__parameters:
+    robot_parameters: ''
+    paths_file: ''
+    feedforward: stable
+    lookahead: 0.3
+    start_delay: 0.5
+    stop_time: 0.5
+    state_timeout: 0.5
+    executor: multi
+recorder:
+  ros__parameters:
+    flush_period: 0.2
+    chunk_size: 65536
+    compression: zstd
+    executor: events

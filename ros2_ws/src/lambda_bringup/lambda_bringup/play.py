@@ -1,0 +1,137 @@
+"""`ros2 run lambda_bringup play FILE.mcap`: replays a recording onto its topics.
+
+Messages go out with the recorded timing (log_time, scaled by --rate), as the raw recorded CDR
+bytes, with the QoS the recording names (offered_qos_profiles) or reliable depth 10. Options:
+topic filter, /clock from the recorded times. A corrupt or truncated file is reported and the
+readable part before the damage is still played.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import struct
+import sys
+import time
+
+import rclpy
+import yaml
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from lambda_interfaces import CLOCK_TOPIC, clock_qos
+
+
+def read_messages(path, topics=None):
+    """(messages, error): [(topic, type, qos yaml, log_time, data)] in file order, and the
+    reason reading stopped early ('' if the file was read to its end)."""
+    schemas, channels, out = {}, {}, []
+    error = ''
+    try:
+        with open(path, 'rb') as f:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    ch = channels.get(record.channel_id)
+                    if ch is None or (topics and ch.topic not in topics):
+                        continue
+                    out.append((ch.topic, schemas[ch.schema_id].name,
+                                ch.metadata.get('offered_qos_profiles', ''), record.log_time,
+                                record.data))
+    except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as exc:
+        error = f'{type(exc).__name__}: {exc}'
+    return out, error
+
+
+def _qos(text: str) -> QoSProfile:
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    try:
+        profiles = yaml.safe_load(text) if text else None
+    except yaml.YAMLError:
+        profiles = None
+    if profiles:
+        p = profiles[0]
+        qos.depth = max(int(p.get('depth', 10)), 10)
+        if p.get('reliability') == 'best_effort':
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT
+        if p.get('durability') == 'transient_local':
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
+def _msg_class(type_name: str):
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='play', description=__doc__.splitlines()[0])
+    parser.add_argument('file')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--topics', nargs='*', help='play only these topics')
+    parser.add_argument('--clock', action='store_true',
+                        help='publish /clock from the recorded times (and skip recorded /clock)')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.5,
+                        help='s to wait for discovery before playing')
+    args, ros_args = parser.parse_known_args(argv)
+    if not args.rate > 0:
+        print('play: --rate must be positive', file=sys.stderr)
+        return 2
+    messages, error = read_messages(args.file, set(args.topics) if args.topics else None)
+    if error:
+        print(f'play: {args.file} is damaged ({error}); playing the {len(messages)} messages '
+              'read before it', file=sys.stderr)
+    if args.clock:
+        messages = [m for m in messages if m[0] != CLOCK_TOPIC]
+    if not messages:
+        print(f'play: nothing to play in {args.file}', file=sys.stderr)
+        return 1
+    rclpy.init(args=ros_args)
+    node = rclpy.create_node('player')
+    pubs = {}
+    try:
+        for topic, type_name, qos_text, _, _ in messages:
+            if topic not in pubs:
+                try:
+                    pubs[topic] = node.create_publisher(_msg_class(type_name), topic,
+                                                        _qos(qos_text))
+                except (ImportError, AttributeError, ValueError) as exc:
+                    print(f'play: skipping {topic}: type {type_name} unavailable ({exc})',
+                          file=sys.stderr)
+                    pubs[topic] = None
+        clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) if args.clock \
+            else None
+        time.sleep(args.wait_for_subscribers)
+        t0 = messages[0][3]
+        w0 = time.monotonic()
+        counts = {}
+        for topic, _, _, log_time, data in messages:
+            target = w0 + (log_time - t0) * 1e-9 / args.rate
+            delay = target - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if clock_pub is not None:
+                msg = Clock()
+                msg.clock.sec, msg.clock.nanosec = divmod(log_time, 1000000000)
+                clock_pub.publish(msg)
+            if pubs.get(topic) is not None:
+                pubs[topic].publish(data)
+                counts[topic] = counts.get(topic, 0) + 1
+        print('play: published ' + ', '.join(f'{t}: {n}' for t, n in counts.items()))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if not error else 3
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""`ros2 run lambda_bringup record`: records topics to an MCAP file rosbag2 can read.
+
+Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
+graph. A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
+SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
+<output>.tmp to <output>. At the end it reports the messages received per topic.
+"""
+from __future__ import annotations
+
+from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC,
+                               DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC,
+                               REFERENCE_TOPIC, STATE_TOPIC)
+from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
+    run_node
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .recording import McapRecordingWriter, qos_yaml
+
+DEFAULT_TOPICS = [STATE_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC,
+                  JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC]
+
+PARAMS = COMMON_PARAMS + (
+    Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),
+    Param('topics', DEFAULT_TOPICS, 'topics to record (each as soon as it appears)'),
+    Param('flush_period', 0.2, 's: a chunk is closed and written at least this often',
+          0.01, 10.0),
+    Param('chunk_size', 65536, 'bytes: chunk size (small chunks keep writes short)',
+          1024, 16777216),
+    Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
+)
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        v = declare_all(self, PARAMS)
+        self.process_options = v
+        try:
+            self.out = McapRecordingWriter(v['output'], v['chunk_size'], v['compression'])
+        except OSError as error:
+            raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
+        self.wanted = list(v['topics'])
+        self.subs = {}
+        self.closed = False
+        self.error = ''
+        self.create_timer(0.2, self.discover)
+        self.create_timer(v['flush_period'], self.flush)
+        self.discover()
+        self.get_logger().info(f"recording {', '.join(self.wanted)} to {v['output']}")
+
+    def discover(self) -> None:
+        types = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic not in types:
+                continue
+            type_name = types[topic][0]
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                           for i in infos)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT)
+            try:
+                self.out.add_topic(topic, type_name, qos_yaml([i.qos_profile for i in infos]))
+            except (OSError, ValueError, LookupError) as error:
+                self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
+                self.wanted.remove(topic)
+                continue
+            self.subs[topic] = self.create_subscription(
+                _msg_class(type_name), topic, self._writer_for(topic), qos, raw=True)
+
+    def _writer_for(self, topic):
+        clock = self.get_clock()
+
+        def callback(data: bytes) -> None:
+            if self.closed:
+                return
+            try:
+                self.out.write(topic, data, clock.now().nanoseconds)
+            except OSError as error:          # disk full: stop cleanly, keep what is written
+                self.fail(f'write failed: {error}')
+        return callback
+
+    def flush(self) -> None:
+        if self.closed:
+            return
+        try:
+            self.out.flush()
+        except OSError as error:
+            self.fail(f'flush failed: {error}')
+
+    def fail(self, reason: str) -> None:
+        self.error = reason
+        self.get_logger().error(f'recorder stopping: {reason}')
+        self.shutdown_hook()
+
+    def shutdown_hook(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            path = self.out.close()
+            where = f'wrote {path}'
+        except OSError as error:
+            where = f'could not finish the file ({error}); partial data in {self.out.tmp}'
+        counts = ', '.join(f'{t}: {n}' for t, n in self.out.counts.items()) or 'nothing'
+        print(f'recorder: {where}; messages received per topic: {counts}', flush=True)
+
+
+def _msg_class(type_name: str):
+    import importlib
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def main(argv=None) -> int:
+    return run_node(RecorderNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
