@@ -73,21 +73,25 @@ def _duration(d) -> dict:
 
 def qos_yaml(profiles) -> str:
     """offered_qos_profiles in rosbag2's v9 format (policy names as strings)."""
+    # rmw enum values; discovery does not carry history/depth, which then read 'unknown'/0
     names = {
-        'history': {1: 'keep_last', 2: 'keep_all'},
-        'reliability': {1: 'reliable', 2: 'best_effort'},
-        'durability': {1: 'transient_local', 2: 'volatile'},
-        'liveliness': {1: 'automatic', 3: 'manual_by_topic'},
+        'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+        'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                        4: 'best_available'},
+        'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                       4: 'best_available'},
+        'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                       5: 'best_available'},
     }
     out = []
     for q in profiles:
         out.append({
-            'history': names['history'].get(int(q.history), 'system_default'),
+            'history': names['history'].get(int(q.history), 'unknown'),
             'depth': int(q.depth),
-            'reliability': names['reliability'].get(int(q.reliability), 'system_default'),
-            'durability': names['durability'].get(int(q.durability), 'system_default'),
+            'reliability': names['reliability'].get(int(q.reliability), 'unknown'),
+            'durability': names['durability'].get(int(q.durability), 'unknown'),
             'deadline': _duration(q.deadline), 'lifespan': _duration(q.lifespan),
-            'liveliness': names['liveliness'].get(int(q.liveliness), 'system_default'),
+            'liveliness': names['liveliness'].get(int(q.liveliness), 'unknown'),
             'liveliness_lease_duration': _duration(q.liveliness_lease_duration),
             'avoid_ros_namespace_conventions': bool(q.avoid_ros_namespace_conventions),
         })

@@ -1,0 +1,107 @@
+"""Every node starts through `ros2 run`, answers on its interface, and exits cleanly (code 0)
+on SIGINT; bad parameters are refused at start-up naming the key."""
+import os
+import shutil
+import signal
+import subprocess
+import time
+
+import pytest
+import rclpy
+
+from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_TOPIC
+from ros_helpers import ros_context, wait_for
+
+ROS2 = shutil.which('ros2')
+pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
+
+
+def start(*args, **kw):
+    return subprocess.Popen([ROS2, 'run', *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kw)
+
+
+def stop(proc, timeout=15):
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        pytest.fail(f'did not exit on SIGINT:\n{out}')
+    return proc.returncode, out
+
+
+@pytest.fixture
+def graph():
+    with ros_context() as ctx:
+        node = rclpy.create_node('probe', context=ctx)
+        yield node
+        node.destroy_node()
+
+
+def test_simulator_publishes_state_and_stops(graph):
+    proc = start('lambda_robot_sim', 'simulator')
+    try:
+        assert wait_for(lambda: graph.count_publishers(STATE_TOPIC) >= 1, 30)
+    finally:
+        code, out = stop(proc)
+    assert code == 0, out
+
+
+def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
+    ctl = start('lambda_controller', 'controller')
+    trj = start('lambda_controller', 'trajectory', '--ros-args', '-p',
+                f'cache_dir:={tmp_path}')
+    from rclpy.action import ActionClient
+    from lambda_msgs.action import FollowPath
+    client = ActionClient(graph, FollowPath, FOLLOW_PATH_ACTION)
+    try:
+        assert wait_for(lambda: graph.count_publishers(COMMAND_TOPIC) >= 1, 40)
+        assert wait_for(lambda: graph.count_subscribers(STATE_TOPIC) >= 2, 40)
+        assert wait_for(client.server_is_ready, 40)
+    finally:
+        results = [stop(ctl), stop(trj)]
+    for code, out in results:
+        assert code == 0, out
+
+
+def test_recorder_writes_its_file_on_sigint(tmp_path):
+    out_file = tmp_path / 'run.mcap'
+    proc = start('lambda_bringup', 'record', '--ros-args', '-p', f'output:={out_file}')
+    assert wait_for(lambda: (tmp_path / 'run.mcap.tmp').exists(), 30)
+    time.sleep(0.5)
+    code, out = stop(proc)
+    assert code == 0, out
+    assert out_file.exists() and not (tmp_path / 'run.mcap.tmp').exists()
+    assert 'messages received per topic' in out
+
+
+@pytest.mark.parametrize('args, key', [
+    (['--ros-args', '-p', 'rate_hz:=0.0'], 'rate_hz'),
+    (['--ros-args', '-p', 'clock_mode:=warp'], 'clock_mode'),
+    (['--ros-args', '-p', 'colour:=red'], 'colour'),
+])
+def test_bad_parameters_are_refused_naming_the_key(args, key):
+    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', *args],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert key in result.stderr
+
+
+def test_bad_parameter_file_is_refused(tmp_path):
+    bad = tmp_path / 'params.yaml'
+    bad.write_text('controller:\n  ros__parameters:\n    control_law: mpc\n')
+    result = subprocess.run([ROS2, 'run', 'lambda_controller', 'controller', '--ros-args',
+                             '--params-file', str(bad)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and 'control_law' in result.stderr
+
+
+def test_bad_robot_parameter_file_is_refused(tmp_path):
+    bad = tmp_path / 'robot.yaml'
+    bad.write_text('arm1: {length: -1}\n')
+    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', '--ros-args', '-p',
+                             f'robot_parameters:={bad}'], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and 'robot_parameters' in result.stderr

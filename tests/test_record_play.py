@@ -1,0 +1,138 @@
+"""Recording to MCAP and replaying it: rosbag2's layout, readable by the mcap reader and decodable
+with mcap-ros2-support; play then record again gives the same counts and identical payloads."""
+import shutil
+import subprocess
+import time
+
+import pytest
+import rclpy
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from lambda_bringup.record import RecorderNode
+from lambda_interfaces import COMMAND_TOPIC, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
+    reference_qos
+from lambda_msgs.msg import ActuatorCommand, ReferenceSample, RobotState
+from ros_helpers import make_node, ros_context, spinning, wait_for
+
+ROS2 = shutil.which('ros2')
+N = 300
+
+
+def publish_run(ctx, n=N):
+    node = rclpy.create_node('source', context=ctx)
+    pubs = {STATE_TOPIC: node.create_publisher(RobotState, STATE_TOPIC, loop_qos()),
+            COMMAND_TOPIC: node.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()),
+            REFERENCE_TOPIC: node.create_publisher(ReferenceSample, REFERENCE_TOPIC,
+                                                   reference_qos())}
+    return node, pubs
+
+
+def send(pubs, n=N):
+    for k in range(n):
+        s = RobotState(counter=k)
+        s.header.stamp.sec, s.header.stamp.nanosec = divmod(k * 1000000, 1000000000)
+        s.sled_position = [0.001 * k, 0.35]
+        s.elastic_position = [1e-4 * k, 0.0]
+        s.elastic_velocity = [0.0, 0.0]
+        s.elastic_arm = [1, 2]
+        pubs[STATE_TOPIC].publish(s)
+        pubs[COMMAND_TOPIC].publish(ActuatorCommand(state_counter=k, force=[0.1 * k, -1.0]))
+        r = ReferenceSample(goal_id=1, q=[0.0, 0.35, 1e-3 * k], qd=[0.0] * 3, qdd=[0.0] * 3,
+                            joint_angle=[1.0, 2.0], force_ff=[0.0, 0.0])
+        pubs[REFERENCE_TOPIC].publish(r)
+        time.sleep(0.002)
+
+
+def read(path):
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header, summary = reader.get_header(), reader.get_summary()
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        decoded = {}
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages():
+            decoded.setdefault(channel.topic, []).append((message.data, ros_msg))
+    return header, summary, meta, decoded
+
+
+@pytest.mark.slow
+def test_record_then_play_then_record_again(tmp_path):
+    first, second = tmp_path / 'first.mcap', tmp_path / 'second.mcap'
+    topics = [STATE_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC]
+    with ros_context() as ctx:
+        rec = make_node(RecorderNode, ctx, output=str(first), topics=topics, gc_mode='default')
+        src, pubs = publish_run(ctx)
+        with spinning(ctx, rec, src):
+            assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
+                            20)
+            send(pubs)
+            assert wait_for(lambda: all(rec.out.counts.get(t, 0) >= N for t in topics), 20)
+            rec.shutdown_hook()
+    header, summary, meta, decoded = read(first)
+    assert header.profile == 'ros2'
+    assert summary.statistics.message_count == 3 * N
+    assert summary.chunk_indexes and all(ci.message_index_offsets for ci in summary.chunk_indexes)
+    for channel in summary.channels.values():
+        assert channel.message_encoding == 'cdr'
+        qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+        assert qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
+        assert qos[0]['history'] in ('keep_last', 'unknown')   # discovery carries no history
+    state_schema = next(s for s in summary.schemas.values() if s.name == 'lambda_msgs/msg/RobotState')
+    text = state_schema.data.decode()
+    assert state_schema.encoding == 'ros2msg'
+    assert '\n' + '=' * 80 + '\nMSG: std_msgs/Header\n' in text
+    assert 'MSG: builtin_interfaces/Time' in text and 'MSG: geometry_msgs/Point' in text
+    assert 'rosbag2' in meta and 'serialized_metadata' in meta['rosbag2']
+    assert [m.counter for _, m in decoded[STATE_TOPIC]] == list(range(N))
+    assert abs(decoded[COMMAND_TOPIC][7][1].force[0] - 0.7) < 1e-12
+
+    if ROS2 is None:
+        pytest.skip('no ros2 command to run the player')
+    second_decoded = replay_and_record(first, second, topics)
+    third = tmp_path / 'third.mcap'
+    third_decoded = replay_and_record(second, third, topics)
+    for topic in topics:
+        # Fast DDS pads a payload published as raw bytes to a multiple of 4 bytes, so the first
+        # replay may add up to 3 zero bytes to the original; from then on every replay is
+        # byte-identical, and the content is the same throughout.
+        for (orig, _), (again, _) in zip(decoded[topic], second_decoded[topic]):
+            assert again[:len(orig)] == orig and set(again[len(orig):]) <= {0}
+            assert len(again) - len(orig) < 4
+        assert [d for d, _ in third_decoded[topic]] == [d for d, _ in second_decoded[topic]]
+
+
+def replay_and_record(source, target, topics):
+    with ros_context() as ctx:
+        rec = make_node(RecorderNode, ctx, output=str(target), topics=topics, gc_mode='default')
+        with spinning(ctx, rec):
+            player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(source),
+                                     '--rate', '2', '--wait-for-subscribers', '2.0'],
+                                    capture_output=True, text=True, timeout=120)
+            assert player.returncode == 0, player.stderr
+            assert wait_for(lambda: all(rec.out.counts.get(t, 0) >= N for t in topics), 20)
+            rec.shutdown_hook()
+    _, summary, _, decoded = read(target)
+    assert summary.statistics.message_count == 3 * N
+    return decoded
+
+
+def test_truncated_recording_is_reported_and_partly_played(tmp_path):
+    from lambda_bringup.play import read_messages
+    path = tmp_path / 'cut.mcap'
+    with ros_context() as ctx:
+        rec = make_node(RecorderNode, ctx, output=str(path), topics=[STATE_TOPIC],
+                        gc_mode='default', flush_period=0.05, chunk_size=4096)
+        src, pubs = publish_run(ctx)
+        with spinning(ctx, rec, src):
+            assert wait_for(lambda: pubs[STATE_TOPIC].get_subscription_count() >= 1, 20)
+            send(pubs, 200)
+            assert wait_for(lambda: rec.out.counts.get(STATE_TOPIC, 0) >= 200, 20)
+            rec.shutdown_hook()
+    data = path.read_bytes()
+    path.write_bytes(data[:len(data) // 2])
+    messages, error = read_messages(path)
+    assert error
+    assert 0 < len(messages) < 200
+    counters = [int.from_bytes(m[4][12 + 8:12 + 16], 'little') for m in messages[:3]]
+    assert counters == sorted(counters)

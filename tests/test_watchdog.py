@@ -1,0 +1,73 @@
+"""Simulator safety: the watchdog ramps the forces to zero when commands stop and recovers when
+they return; malformed commands are rejected and counted; the state never holds NaN."""
+import math
+
+import pytest
+import rclpy
+
+from lambda_interfaces import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_msgs.msg import ActuatorCommand, RobotState
+from lambda_robot_sim.simulator_node import SimulatorNode
+from ros_helpers import make_node, ros_context, spinning, wait_for
+
+
+class FakeController:
+    """Answers every state with a constant force while `active`."""
+
+    def __init__(self, ctx, force=(10.0, -5.0)):
+        self.node = rclpy.create_node('fake_controller', context=ctx)
+        self.pub = self.node.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
+        self.states = []
+        self.active = True
+        self.force = list(force)
+        self.node.create_subscription(RobotState, STATE_TOPIC, self.on_state, loop_qos())
+
+    def on_state(self, msg):
+        self.states.append((msg.counter, tuple(msg.applied_force), msg.status,
+                            tuple(msg.sled_position)))
+        if self.active:
+            self.pub.publish(ActuatorCommand(header=msg.header, state_counter=msg.counter,
+                                             force=self.force))
+
+    def send(self, counter, force):
+        self.pub.publish(ActuatorCommand(state_counter=counter, force=force))
+
+
+@pytest.mark.slow
+def test_watchdog_ramps_to_zero_and_recovers():
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
+                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default')
+        fake = FakeController(ctx)
+        with spinning(ctx, sim, fake.node):
+            assert wait_for(lambda: sim.counter > 100, 30)
+            assert fake.states[-1][1] == (10.0, -5.0)
+            fake.active = False
+            stopped_at = sim.counter
+            # timeout 5 steps + ramp 20 steps, + 5 steps for the command delay and the commands
+            # still in flight when the fake controller stopped
+            assert wait_for(lambda: sim.counter > stopped_at + 40, 30)
+            after = [s for s in fake.states if s[0] > stopped_at + 5 + 20 + 5]
+            assert after and all(f == (0.0, 0.0) for _, f, _, _ in after)
+            assert all(st == RobotState.STATUS_WATCHDOG for _, _, st, _ in after)
+            ramp = [f[0] for c, f, _, _ in fake.states if stopped_at + 6 < c < stopped_at + 27]
+            assert all(a >= b for a, b in zip(ramp, ramp[1:])) and any(0 < v < 10 for v in ramp)
+            # malformed commands: rejected and counted, the plant keeps running
+            before = sim.supervisor.counts.rejected
+            fake.send(sim.counter - 1, [float('nan'), 1.0])
+            fake.send(sim.counter - 1, [1.0, 2.0, 3.0])
+            fake.send(0, [1.0, 1.0])                       # stale
+            fake.send(sim.counter + 1000, [1.0, 1.0])      # answers no published state
+            assert wait_for(lambda: sim.supervisor.counts.rejected >= before + 4, 10)
+            c = sim.supervisor.counts
+            assert c.rejected_non_finite >= 1 and c.rejected_length >= 1
+            assert c.rejected_stale >= 1 and c.rejected_future >= 1
+            # commands return: the watchdog clears and the force is applied again
+            fake.active = True
+            resumed_at = sim.counter
+            assert wait_for(lambda: sim.counter > resumed_at + 20, 30)
+            assert fake.states[-1][1] == (10.0, -5.0)
+            assert fake.states[-1][2] == RobotState.STATUS_OK
+        fake.node.destroy_node()
+    for _, force, _, sleds in fake.states:
+        assert all(math.isfinite(v) for v in force + sleds)
