@@ -35,7 +35,7 @@ model-report: $(BUILD_STAMP)
 	$(IN_ENV) ros2 run lambda_bringup model_report --json results/model_report.json
 
 bench: $(BUILD_STAMP)
-	$(IN_ENV) python bench/run_all.py
+	$(IN_ENV) python bench/numeric.py
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

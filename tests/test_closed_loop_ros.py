@@ -41,7 +41,8 @@ def follow(ctx, path_name: str, timeout: float = 120.0):
 def test_lockstep_line_matches_offline(tmp_path):
     law = 'r-nlc'
     with ros_context() as ctx:
-        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default')
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
+                        lockstep_timeout=1.0)
         ctl = make_node(ControllerNode, ctx, control_law=law, use_sim_time=True,
                         gc_mode='default', state_timeout=2.0)
         trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),

@@ -10,7 +10,7 @@ simulator:
     diagnostics_rate_hz: 1.0
     watchdog_timeout: 0.005
     watchdog_ramp_time: 0.02
-    lockstep_timeout: 0.02
+    lockstep_timeout: 0.1
     executor: events
 controller:
   ros__parameters:

@@ -40,6 +40,9 @@ PARAMS = COMMON_PARAMS + (
           0.0, 0.1),
     Param('state_timeout', 0.05, 's without a state sample before the stream counts as stale',
           0.002, 10.0),
+    Param('state_queue_depth', 0, 'state subscription depth; 0: automatic (1 in real time, '
+          'so a late controller answers the newest state; 10 with use_sim_time, since lockstep '
+          'pipelines two states)', 0, 100),
     Param('status_decimation', 10, 'publish the status topic every this many commands',
           1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
@@ -81,9 +84,9 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
-        # depth 1: when the controller falls behind it answers the newest state, not a backlog
         state_qos = loop_qos(deadline_s=self.state_timeout)
-        state_qos.depth = 1
+        sim_time = self.get_parameter('use_sim_time').value
+        state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         self.status_every = v['status_decimation']
         self.create_subscription(
             RobotState, STATE_TOPIC, self.on_state, state_qos,

@@ -47,7 +47,8 @@ PARAMS = COMMON_PARAMS + (
     Param('watchdog_timeout', 0.005, 's without a valid command before the ramp to zero',
           0.0005, 10.0),
     Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
-    Param('lockstep_timeout', 0.02, 'lockstep: wall s to wait for a command before stepping',
+    Param('lockstep_timeout', 0.1, 'lockstep: wall s to wait for a command before stepping '
+          '(long enough that a busy controller never misses its turn: determinism)',
           0.001, 10.0),
 )
 

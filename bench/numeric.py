@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""Numerical-core benchmark: prints numbers and writes results/bench/numeric.json.
+
+Measures (each call timed on its own; median and p99 in microseconds unless stated):
+plant right-hand side (q_i'' of the plant), reduced model (Mbar, fbar, Bbar), one plant step
+(one 1 ms control period at the default integration step), the real-time factor of simulating
+10 s of the plant, every control law's step, the feedforward solve for both paths (s) and the
+load of a cached feedforward (ms). No assertions: these machines are noisy; compare runs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def stats(samples_s) -> dict:
+    us = np.asarray(samples_s) * 1e6
+    return {'p50': float(np.median(us)), 'p99': float(np.percentile(us, 99)), 'n': int(us.size)}
+
+
+def timed(fn, n: int, warmup: int = 50) -> list:
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def machine() -> dict:
+    model = platform.processor()
+    try:
+        for line in open('/proc/cpuinfo'):
+            if line.startswith('model name'):
+                model = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {'cores': os.cpu_count(), 'cpu': model, 'python': platform.python_version()}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('results/bench'))
+    parser.add_argument('-n', type=int, default=5000, help='timed calls per item')
+    args = parser.parse_args(argv)
+    from lambda_controller.control_laws import LAWS, ControlLaw, Reference
+    from lambda_controller.gain_design import design_gains
+    from lambda_controller.inversion import compute_feedforward, stable_inversion
+    from lambda_controller.paths import make_path
+    from lambda_controller.settings import load_controller_config
+    from lambda_dynamics.model import LambdaModel
+    from lambda_dynamics.parameters import default_parameters
+    from lambda_dynamics.simulation import FixedStepIntegrator
+
+    p = default_parameters()
+    plant, reduced = LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
+    rng = np.random.default_rng(0)
+    qp, _ = plant.home()
+    qi_p = qp[plant.independent] + np.r_[0.01, 0.0, rng.normal(scale=1e-3, size=6)]
+    qdi_p = rng.normal(scale=0.1, size=plant.n_independent)
+    beta = plant.complete(qi_p, qdi_p)[0][2:4]
+    res = {'machine': machine()}
+    res['plant_rhs_us'] = stats(timed(lambda: plant.accelerations(qi_p, qdi_p, (1.0, 2.0), beta),
+                                      args.n))
+    qr, _ = reduced.home()
+    qi_r = qr[reduced.independent] + np.r_[0.01, 0.0, 1e-3]
+    qdi_r = np.array([0.1, -0.1, 0.01])
+    beta_r = reduced.complete(qi_r, qdi_r)[0][2:4]
+    res['reduced_model_us'] = stats(timed(lambda: reduced.loop_free(qi_r, qdi_r, beta_r), args.n))
+    sim = FixedStepIntegrator(plant)
+    res['plant_step_us'] = stats(timed(lambda: sim.advance((0.5, -0.5), 0.001), args.n // 2))
+    res['plant_step_us']['integration_step_s'] = sim.step
+    sim = FixedStepIntegrator(plant)
+    t0 = time.perf_counter()
+    for k in range(10000):
+        sim.advance((2.0 * np.sin(0.003 * k), 1.0), 0.001)
+    res['plant_realtime_factor_10s'] = 10.0 / (time.perf_counter() - t0)
+    gains = design_gains(reduced, load_controller_config())
+    traj = stable_inversion(reduced, make_path('eight', reduced.tip_position(qr)))
+    k = len(traj) // 2
+    ref = Reference(q=traj.q_i[k], qd=traj.qd_i[k], qdd=traj.qdd_i[k], force_ff=traj.force[k])
+    meas_q, meas_qd = traj.q_i[k] + 1e-4, traj.qd_i[k]
+    res['controller_step_us'] = {
+        law: stats(timed(lambda law=ControlLaw(law, reduced, gains, 60.0):
+                         law.compute(meas_q, meas_qd, ref), args.n)) for law in LAWS}
+    res['feedforward_solve_s'] = {}
+    res['feedforward_load_ms'] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        for name in ('line', 'eight'):
+            path = make_path(name, reduced.tip_position(qr))
+            t0 = time.perf_counter()
+            compute_feedforward(reduced, path, cache_dir=cache)
+            res['feedforward_solve_s'][name] = time.perf_counter() - t0
+            loads = timed(lambda: compute_feedforward(reduced, path, cache_dir=cache), 20, 2)
+            res['feedforward_load_ms'][name] = {k: v / 1e3 if k != 'n' else v
+                                               for k, v in stats(loads).items()}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / 'numeric.json').write_text(json.dumps(res, indent=1) + '\n')
+    print(f"machine: {res['machine']}")
+    for key in ('plant_rhs_us', 'reduced_model_us', 'plant_step_us'):
+        print(f'{key:<28} p50 {res[key]["p50"]:8.1f} us   p99 {res[key]["p99"]:8.1f} us')
+    print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x (10 s simulated)")
+    for law, s in res['controller_step_us'].items():
+        print(f'controller step {law:<12} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
+    for name in ('line', 'eight'):
+        print(f'feedforward {name:<6} solve {res["feedforward_solve_s"][name]:.3f} s   '
+              f'cached load p50 {res["feedforward_load_ms"][name]["p50"]:.2f} ms')
+    print(f'wrote {args.out / "numeric.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
