@@ -62,3 +62,44 @@ def test_lockstep_line_matches_offline(tmp_path):
     offline = offline_rms('line', law)
     assert res.rms_error_mm == pytest.approx(offline, rel=0.10, abs=2e-4)
     assert res.peak_force_n < 60.0
+
+
+@pytest.mark.slow
+def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
+    from lambda_interfaces import RESET_SERVICE
+    from lambda_msgs.srv import ResetSimulator
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
+                        lockstep_timeout=1.0)
+        ctl = make_node(ControllerNode, ctx, control_law='r-nlc', use_sim_time=True,
+                        gc_mode='default', state_timeout=2.0)
+        trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
+                        gc_mode='default', state_timeout=5.0, stop_time=0.5)
+        client_node, client = follow(ctx, 'eight')
+        reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
+        with spinning(ctx, sim, ctl, trj, client_node):
+            assert client.wait_for_server(timeout_sec=20)
+            assert wait_for(lambda: sim.counter > 10, 20)
+            goal = client.send_goal_async(FollowPath.Goal(path_name='eight'))
+            assert wait_for(goal.done, 30) and goal.result().accepted
+            start = sim.counter
+            # cancel in the middle of the motion (pre-actuation 1 s + 1 s into the figure)
+            assert wait_for(lambda: sim.counter > start + 2300, 120)
+            cancel = goal.result().cancel_goal_async()
+            assert wait_for(cancel.done, 30)
+            result = goal.result().get_result_async()
+            assert wait_for(result.done, 60)
+            assert 'cancel' in result.result().result.message
+            stopped = sim.counter
+            assert wait_for(lambda: sim.counter > stopped + 1500, 120)
+            q, qd = sim.sample.q, sim.sample.qd
+            assert abs(qd[0]) < 0.01 and abs(qd[1]) < 0.01       # sleds at rest
+            assert max(abs(f) for f in sim.sample.applied_force) < 60.0
+            assert reset.wait_for_service(timeout_sec=10)
+            done = reset.call_async(ResetSimulator.Request(use_home=True))
+            assert wait_for(done.done, 20) and done.result().success
+            assert sim.counter < 50 and abs(sim.sample.q[0]) < 1e-9
+            bad = reset.call_async(ResetSimulator.Request(use_home=False,
+                                                          sled_position=[0.0, 2.0]))
+            assert wait_for(bad.done, 20)
+            assert not bad.result().success and 'rail travel' in bad.result().message

@@ -8,7 +8,6 @@ readable part before the damage is still played.
 from __future__ import annotations
 
 import argparse
-import importlib
 import struct
 import sys
 import time
@@ -22,6 +21,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from lambda_interfaces import CLOCK_TOPIC, clock_qos
+
+from .record import message_class
 
 
 def read_messages(path, topics=None):
@@ -66,11 +67,6 @@ def _qos(text: str) -> QoSProfile:
     return qos
 
 
-def _msg_class(type_name: str):
-    pkg, kind, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='play', description=__doc__.splitlines()[0])
     parser.add_argument('file')
@@ -100,7 +96,7 @@ def main(argv=None) -> int:
         for topic, type_name, qos_text, _, _ in messages:
             if topic not in pubs:
                 try:
-                    pubs[topic] = node.create_publisher(_msg_class(type_name), topic,
+                    pubs[topic] = node.create_publisher(message_class(type_name), topic,
                                                         _qos(qos_text))
                 except (ImportError, AttributeError, ValueError) as exc:
                     print(f'play: skipping {topic}: type {type_name} unavailable ({exc})',

@@ -7,6 +7,8 @@ SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename
 """
 from __future__ import annotations
 
+import importlib
+
 from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC,
                                DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC,
                                REFERENCE_TOPIC, STATE_TOPIC)
@@ -70,7 +72,7 @@ class RecorderNode(Node):
                 self.wanted.remove(topic)
                 continue
             self.subs[topic] = self.create_subscription(
-                _msg_class(type_name), topic, self._writer_for(topic), qos, raw=True)
+                message_class(type_name), topic, self._writer_for(topic), qos, raw=True)
 
     def _writer_for(self, topic):
         clock = self.get_clock()
@@ -110,8 +112,8 @@ class RecorderNode(Node):
         print(f'recorder: {where}; messages received per topic: {counts}', flush=True)
 
 
-def _msg_class(type_name: str):
-    import importlib
+def message_class(type_name: str):
+    """The Python class of 'pkg/msg/Type'."""
     pkg, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 

@@ -23,6 +23,7 @@ PHASE_PRE, PHASE_MOTION, PHASE_POST = 0, 1, 2     # as lambda_msgs/ReferenceSamp
 
 _BLEND = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
 _BLEND_D = [_BLEND.deriv(k) for k in range(5)]
+_BLEND_INTEGRAL = _BLEND.integ()
 _PATH_KEYS = {'line': {'type', 'length', 'direction_deg', 'duration'},
               'eight': {'type', 'width', 'height', 'duration'}}
 
@@ -37,6 +38,11 @@ def blend(tau: np.ndarray, order: int = 0) -> np.ndarray:
     inside = (tau > 0) & (tau < 1)
     out = np.where(tau >= 1, 1.0 if order == 0 else 0.0, 0.0)
     return np.where(inside, _BLEND_D[order](np.clip(tau, 0, 1)), out)
+
+
+def blend_integral(tau: np.ndarray) -> np.ndarray:
+    """Integral of sigma from 0 to tau, for tau in [0, 1]."""
+    return _BLEND_INTEGRAL(np.clip(np.asarray(tau, dtype=float), 0, 1))
 
 
 @dataclass(frozen=True)

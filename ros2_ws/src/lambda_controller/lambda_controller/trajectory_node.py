@@ -29,7 +29,7 @@ from lambda_dynamics.parameters import ParameterError as RobotParameterError, lo
 
 from .inversion import InfeasiblePathError, compute_feedforward
 from .metrics import tracking_metrics
-from .paths import PathError, blend, load_path_config, make_path
+from .paths import PathError, blend, blend_integral, load_path_config, make_path
 
 PARAMS = tuple(p if p.name != 'executor' else Param(
     'executor', 'multi', p.description, choices=p.choices) for p in COMMON_PARAMS) + (
@@ -160,7 +160,10 @@ class TrajectoryNode(Node):
                 self.ref_pub.publish(msg)
                 sent += 1
             if goal_handle.is_cancel_requested:
-                self._stream_stop(msg, traj, max(0.0, now - t_start))
+                # a new goal id: the controller drops the references already streamed ahead
+                self.goal_counter += 1
+                msg.goal_id = self.goal_counter
+                self._stream_stop(msg, traj, max(0.0, now - t_start), now)
                 goal_handle.canceled()
                 return FollowPath.Result(success=False, message='cancelled: brought to rest')
             if time.monotonic() - self.last_state_wall > self.v['state_timeout']:
@@ -198,17 +201,16 @@ class TrajectoryNode(Node):
         msg.tip_velocity.x = float(traj.tip_velocity[k, 0])
         msg.tip_velocity.y = float(traj.tip_velocity[k, 1])
 
-    def _stream_stop(self, msg, traj, t_rel):
-        """Decelerate from the desired state at t_rel to rest in stop_time (smooth, C^4)."""
+    def _stream_stop(self, msg, traj, t_rel, t0):
+        """Decelerate from the desired state at t_rel to rest in stop_time (smooth, C^4),
+        starting at time t0."""
         k = min(int(round(t_rel / (traj.t[1] - traj.t[0]))), len(traj) - 1)
         T = self.v['stop_time']
         q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
         dt = traj.t[1] - traj.t[0]
         tau = np.arange(1, int(round(T / dt)) + 1) * dt / T
-        # velocity v0 (1 - sigma(tau)); its integral uses the blend's antiderivative
-        integral = np.array([np.trapz(1 - blend(np.linspace(0, x, 50)), np.linspace(0, x, 50))
-                             for x in tau])
-        t0 = self.now() + 0.01
+        # velocity v0 (1 - sigma(tau)): position q0 + v0 T (tau - int_0^tau sigma)
+        integral = tau - blend_integral(tau)
         for j, x in enumerate(tau):
             q = q0 + v0 * T * integral[j]
             q[2:] = q0[2:] * (1 - blend(np.array([x]))[0])

@@ -12,6 +12,7 @@ delay, the same in both clock modes):
 """
 from __future__ import annotations
 
+import gc
 import math
 import threading
 import time
@@ -298,7 +299,6 @@ class SimulatorNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.state_msg.header.stamp
         self.diag_pub.publish(msg)
-        import gc
         gc.collect(1)   # young generations only, off the step (see node_tools.configure_process)
 
     def shutdown_hook(self) -> None:
