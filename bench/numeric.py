@@ -79,12 +79,20 @@ def main(argv=None) -> int:
     beta_r = reduced.complete(qi_r, qdi_r)[0][2:4]
     res['reduced_model_us'] = stats(timed(lambda: reduced.loop_free(qi_r, qdi_r, beta_r), args.n))
     sim = FixedStepIntegrator(plant)
-    res['plant_step_us'] = stats(timed(lambda: sim.advance((0.5, -0.5), 0.001), args.n // 2))
+    step_count = [0]
+
+    def plant_step():            # a zero-mean input keeps the robot near home
+        step_count[0] += 1
+        f = 3.0 * np.cos(0.01 * step_count[0])
+        sim.advance((f, -0.5 * f), 0.001)
+
+    res['plant_step_us'] = stats(timed(plant_step, args.n // 2))
     res['plant_step_us']['integration_step_s'] = sim.step
     sim = FixedStepIntegrator(plant)
     t0 = time.perf_counter()
     for k in range(10000):
-        sim.advance((2.0 * np.sin(0.003 * k), 1.0), 0.001)
+        f = 0.5 * np.cos(0.003 * k)            # bounded motion around home
+        sim.advance((f, -f), 0.001)
     res['plant_realtime_factor_10s'] = 10.0 / (time.perf_counter() - t0)
     gains = design_gains(reduced, load_controller_config())
     traj = stable_inversion(reduced, make_path('eight', reduced.tip_position(qr)))
