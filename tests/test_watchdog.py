@@ -71,3 +71,45 @@ def test_watchdog_ramps_to_zero_and_recovers():
         fake.node.destroy_node()
     for _, force, _, sleds in fake.states:
         assert all(math.isfinite(v) for v in force + sleds)
+
+
+@pytest.mark.slow
+def test_real_controller_stopped_and_restarted(tmp_path):
+    """Stop the controller mid-run: the forces reach zero within the timeout plus the ramp;
+    restart it: commands are accepted again and it holds the robot again (in-plane gravity
+    along the rail makes the holding force non-zero)."""
+    from lambda_controller.controller_node import ControllerNode
+    import yaml
+    from lambda_dynamics.parameters import DEFAULT_PATH
+    data = yaml.safe_load(DEFAULT_PATH.read_text())
+    data['gravity'] = [2.0, 0.0]
+    robot = tmp_path / 'robot.yaml'
+    robot.write_text(yaml.safe_dump(data))
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
+                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default',
+                        robot_parameters=str(robot))
+        seen = []
+        probe = rclpy.create_node('probe', context=ctx)
+        probe.create_subscription(RobotState, STATE_TOPIC, lambda m: seen.append(
+            (m.counter, tuple(m.applied_force), m.status)), loop_qos())
+        with spinning(ctx, sim, probe):
+            with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,
+                                         gc_mode='default', state_timeout=5.0,
+                                         robot_parameters=str(robot))):
+                assert wait_for(lambda: sim.counter > 300, 60)
+                holding = sim.sample.applied_force
+                assert abs(holding[0]) > 1.0        # pushing against gravity
+            stopped_at = sim.counter                # controller gone
+            assert wait_for(lambda: sim.counter > stopped_at + 60, 60)
+            late = [f for c, f, st in seen if c > stopped_at + 5 + 20 + 5]
+            assert late and all(f == (0.0, 0.0) for f in late)
+            accepted = sim.supervisor.counts.accepted
+            with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,
+                                         gc_mode='default', state_timeout=5.0,
+                                         robot_parameters=str(robot))):
+                assert wait_for(lambda: sim.supervisor.counts.accepted > accepted + 200, 60)
+                assert wait_for(lambda: seen[-1][2] == RobotState.STATUS_OK, 20)
+                assert abs(sim.sample.applied_force[0]) > 1.0
+                assert max(abs(f) for _, force, _ in seen for f in force) <= 60.0
+        probe.destroy_node()

@@ -193,3 +193,22 @@ def test_first_mode_of_the_clamped_free_shape_would_be_far_off():
     rayleigh = math.sqrt(shape @ fe.stiffness @ shape / (shape @ fe.mass @ shape)) / (2 * math.pi)
     plant = natural_frequencies(LambdaModel(p, 'plant'))[0]
     assert rayleigh > 1.3 * plant
+
+
+def test_generated_loop_free_form_with_gravity_and_friction():
+    """The generated hot path includes in-plane gravity (vertical-plane variant) and friction."""
+    params = default_parameters().with_overrides({'gravity': [0.0, -9.81],
+                                                  'sleds.friction.enabled': True})
+    model = LambdaModel(params, 'plant')
+    assert model.friction_on
+    for _ in range(5):
+        q, qd = random_state(model)
+        d = model.loop_free(q[model.independent], qd[model.independent])
+        J = model.velocity_map(d.q)
+        M = model.mass_matrix(d.q)
+        f = (model.applied_forces(d.q, d.qd) - model.quadratic_velocity(d.q, d.qd)
+             - M @ model.acceleration_offset(d.q, d.qd))
+        np.testing.assert_allclose(d.force, J.T @ f, atol=1e-10)
+        u = np.array([3.0, -1.0])
+        qdd, _ = model.accelerations(q[model.independent], qd[model.independent], u)
+        np.testing.assert_allclose(d.mass @ qdd, d.force + d.input_matrix @ u, atol=1e-9)

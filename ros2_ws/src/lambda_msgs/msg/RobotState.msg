@@ -20,10 +20,11 @@ float64[2] sled_velocity
 float64[2] joint_angle
 float64[2] joint_rate
 
-# Elastic (modal) coordinates of the simulated plant and their rates. Each shape function is
-# scaled so that its coordinate is the transverse deflection in m of its normalisation point
-# (arm 1: the tip; arm 2: the joint at arm 1's midpoint). elastic_arm[k] is the arm (1 or 2)
-# that coordinate k belongs to; the three arrays have equal length.
+# Elastic (modal) coordinates of the simulated plant and their rates: the amplitudes of each arm's
+# bending modes pinned at its base and supported at its other joint (see README, "Model"). Each
+# shape function is scaled to a largest transverse displacement of 1, so the coordinates are in m
+# (arm 1's first coordinate is its tip deflection relative to the base-joint chord).
+# elastic_arm[k] is the arm (1 or 2) coordinate k belongs to; the three arrays have equal length.
 float64[] elastic_position
 float64[] elastic_velocity
 uint8[] elastic_arm
