@@ -9,7 +9,8 @@ import time
 import pytest
 import rclpy
 
-from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_TOPIC
+from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, \
+    STATE_TOPIC
 from ros_helpers import ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
@@ -58,7 +59,8 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
     client = ActionClient(graph, FollowPath, FOLLOW_PATH_ACTION)
     try:
         assert wait_for(lambda: graph.count_publishers(COMMAND_TOPIC) >= 1, 40)
-        assert wait_for(lambda: graph.count_subscribers(STATE_TOPIC) >= 2, 40)
+        assert wait_for(lambda: graph.count_subscribers(STATE_TOPIC) >= 1, 40)
+        assert wait_for(lambda: graph.count_subscribers(STATE_MONITOR_TOPIC) >= 1, 40)
         assert wait_for(client.server_is_ready, 40)
     finally:
         results = [stop(ctl), stop(trj)]

@@ -75,7 +75,7 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
-    from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_TOPIC
+    from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC
     from lambda_msgs.action import FollowPath
 
     rclpy.init(args=[])
@@ -93,12 +93,13 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
     try:
         client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
         end = time.monotonic() + 60
-        needed = 3 if recorder_needed else 2      # controller, trajectory (+ recorder)
+        needed = 2 if recorder_needed else 1      # controller (+ recorder)
         while time.monotonic() < end:
             if procs.dead():
                 raise RuntimeError('a node died during start-up: ' + ', '.join(procs.dead()))
             if (node.count_publishers(STATE_TOPIC) >= 1
                     and node.count_subscribers(STATE_TOPIC) >= needed
+                    and node.count_subscribers(STATE_MONITOR_TOPIC) >= 1   # trajectory
                     and client.server_is_ready()):
                 break
             time.sleep(0.1)

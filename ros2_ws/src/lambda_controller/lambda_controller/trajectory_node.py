@@ -3,7 +3,7 @@
 On a goal it computes (or loads from the cache) the feedforward of the path, refuses an
 infeasible path before anything moves, then streams the reference samples on /lambda/reference
 ahead of time (each stamped with the time it applies to), sends feedback, and returns the run's
-tracking metrics. Cancelling brings the robot to rest smoothly (a stop profile of the sleds and
+tracking metrics (from the decimated state monitor). Cancelling brings the robot to rest smoothly (a stop profile of the sleds and
 the elastic coordinate). The action aborts when the state stream is lost.
 """
 from __future__ import annotations
@@ -12,8 +12,8 @@ import math
 import time
 
 import numpy as np
-from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
-    reference_qos
+from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_MONITOR_TOPIC, \
+    reference_qos, slow_qos
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
 from lambda_msgs.action import FollowPath
@@ -66,8 +66,10 @@ class TrajectoryNode(Node):
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
         self.ref_pub = self.create_publisher(ReferenceSample, REFERENCE_TOPIC, reference_qos())
-        # raw: the 1 kHz samples are only stored here and decoded when the metrics are computed
-        self.create_subscription(RobotState, STATE_TOPIC, self.on_state, loop_qos(),
+        # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
+        # (the experiment runner computes them from every recorded sample); the 1 kHz stream
+        # would cost this node half a core. Raw: samples are decoded only for the metrics.
+        self.create_subscription(RobotState, STATE_MONITOR_TOPIC, self.on_state, slow_qos(),
                                  callback_group=group, raw=True)
         self.server = ActionServer(self, FollowPath, FOLLOW_PATH_ACTION, self.execute,
                                    goal_callback=self.on_goal, cancel_callback=self.on_cancel,

@@ -7,6 +7,8 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 STATE_TOPIC = '/lambda/state'
+# every Nth state sample (default 100 Hz) for monitoring: trajectory feedback, dashboards
+STATE_MONITOR_TOPIC = '/lambda/state_monitor'
 COMMAND_TOPIC = '/lambda/command'
 REFERENCE_TOPIC = '/lambda/reference'
 CONTROLLER_STATUS_TOPIC = '/lambda/controller_status'

@@ -22,7 +22,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
-                               JOINT_STATES_TOPIC, MARKERS_TOPIC, RESET_SERVICE, STATE_TOPIC,
+                               JOINT_STATES_TOPIC, MARKERS_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC,
+                               STATE_TOPIC,
                                clock_qos, loop_qos, slow_qos)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
@@ -43,6 +44,8 @@ PARAMS = COMMON_PARAMS + (
     Param('rate_hz', 1000.0, 'step and state publication rate', 10.0, 5000.0),
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
+    Param('monitor_rate_hz', 100.0, 'rate of /lambda/state_monitor (decimated state)', 1.0,
+          1000.0),
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
     Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics', 0.1, 10.0),
     Param('watchdog_timeout', 0.005, 's without a valid command before the ramp to zero',
@@ -84,6 +87,7 @@ class SimulatorNode(Node):
         self.max_step_time = 0.0
         self.rejected_log_time = 0.0
         self.joint_every = max(1, round(v['rate_hz'] / v['joint_states_rate_hz']))
+        self.monitor_every = max(1, round(v['rate_hz'] / v['monitor_rate_hz']))
         self.marker_every = max(1, round(v['rate_hz'] / v['markers_rate_hz']))
         self.diag_every = max(1, round(v['rate_hz'] / v['diagnostics_rate_hz']))
         self.time_base = 0.0 if self.lockstep else time.time()
@@ -91,6 +95,7 @@ class SimulatorNode(Node):
         # shortest state_timeout a controller accepts
         self.state_pub = self.create_publisher(RobotState, STATE_TOPIC,
                                                loop_qos(deadline_s=0.002))
+        self.monitor_pub = self.create_publisher(RobotState, STATE_MONITOR_TOPIC, slow_qos())
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
@@ -242,6 +247,8 @@ class SimulatorNode(Node):
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=m.header.stamp))
         self.state_pub.publish(m)
+        if self.counter % self.monitor_every == 0:
+            self.monitor_pub.publish(m)
 
     def publish_joint_states(self) -> None:
         q, qd = self.sample.q, self.sample.qd
