@@ -204,32 +204,49 @@ class TrajectoryNode(Node):
         msg.tip_velocity.y = float(traj.tip_velocity[k, 1])
 
     def _stream_stop(self, msg, traj, t_rel, t0):
-        """Decelerate from the desired state at t_rel to rest in stop_time (smooth, C^4),
-        starting at time t0."""
-        k = min(int(round(t_rel / (traj.t[1] - traj.t[0]))), len(traj) - 1)
-        T = self.v['stop_time']
-        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
+        """Decelerate from the desired state at t_rel to rest (C^4 velocity profile), starting at
+        t0. The stop lasts stop_time, longer if its feedforward would need more than 80 % of
+        the force limit (stopping from full speed in 0.5 s can need more than the motors have).
+        """
         dt = traj.t[1] - traj.t[0]
-        tau = np.arange(1, int(round(T / dt)) + 1) * dt / T
-        # velocity v0 (1 - sigma(tau)): position q0 + v0 T (tau - int_0^tau sigma)
-        integral = tau - blend_integral(tau)
-        for j, x in enumerate(tau):
-            q = q0 + v0 * T * integral[j]
-            q[2:] = q0[2:] * (1 - blend(np.array([x]))[0])
-            qd = v0 * (1 - blend(np.array([x]))[0])
-            qd[2:] = -q0[2:] * blend(np.array([x]), 1)[0] / T
-            qdd = -v0 * blend(np.array([x]), 1)[0] / T
-            full, _ = self.reduced.complete(q, qd)
-            d = self.reduced.loop_free(q, qd, full[2:4])
-            force = (d.mass @ qdd - d.force)[:2]
+        k = min(int(round(t_rel / dt)), len(traj) - 1)
+        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
+        T = self.v['stop_time']
+        for _ in range(8):
+            samples = self._stop_profile(q0, v0, T, dt)
+            if max(abs(f) for *_, force, _ in samples for f in force) \
+                    <= 0.8 * self.params.force_limit:
+                break
+            T *= 1.5
+        for x, q, qd, qdd, beta, force, tip in samples:
             msg.header.stamp = _time_msg(t0 + x * T)
             msg.phase = ReferenceSample.PHASE_STOP
             msg.q, msg.qd, msg.qdd = q.tolist(), qd.tolist(), qdd.tolist()
-            msg.joint_angle = full[2:4].tolist()
+            msg.joint_angle = beta.tolist()
             msg.force_ff = force.tolist()
-            tip = self.reduced.tip_position(full)
             msg.tip_position.x, msg.tip_position.y = float(tip[0]), float(tip[1])
             self.ref_pub.publish(msg)
+        self.get_logger().info(f'cancelled: stopping in {T:.2f} s')
+
+    def _stop_profile(self, q0, v0, T, dt):
+        """Samples (tau, q, qd, qdd, beta, u_ff, tip) of the stop: sled velocity v0 (1 - sigma),
+        position q0 + v0 T (tau - int sigma), elastic coordinate decaying as (1 - sigma)."""
+        tau = np.arange(1, int(round(T / dt)) + 1) * dt / T
+        s0, s1, s2 = blend(tau), blend(tau, 1), blend(tau, 2)
+        integral = tau - blend_integral(tau)
+        out = []
+        for j, x in enumerate(tau):
+            q = q0 + v0 * T * integral[j]
+            qd = v0 * (1 - s0[j])
+            qdd = -v0 * s1[j] / T
+            q[2:] = q0[2:] * (1 - s0[j])
+            qd[2:] = -q0[2:] * s1[j] / T
+            qdd[2:] = -q0[2:] * s2[j] / T ** 2
+            full, _ = self.reduced.complete(q, qd)
+            d = self.reduced.loop_free(q, qd, full[2:4])
+            force = (d.mass @ qdd - d.force)[:2]
+            out.append((x, q, qd, qdd, full[2:4], force, self.reduced.tip_position(full)))
+        return out
 
     def _metrics(self, traj, t_start) -> FollowPath.Result:
         rows = []
