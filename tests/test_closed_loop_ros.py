@@ -98,11 +98,10 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             assert 'cancel' in result.result().result.message
             stopped = sim.counter
             assert wait_for(lambda: sim.counter > stopped + 3000, 120)
-            # the sleds stop within stop_time (0.5 s); what moves afterwards is the decaying first
-            # mode of the arm (the cancel came in full motion), held by the controller
+            # the sleds decelerate smoothly (stop_time or longer) and end at rest
             def peak(a, b):
                 return max(v for c, v, _ in speeds if stopped + a < c < stopped + b)
-            assert peak(600, 1100) < 0.1 and peak(2500, 3000) < 0.5 * peak(600, 1100)
+            assert peak(600, 1100) < 0.1 and peak(2500, 3000) < 1e-3
             assert max(f for c, _, f in speeds if c > stopped) < 60.0
             assert reset.wait_for_service(timeout_sec=10)
             done = reset.call_async(ResetSimulator.Request(use_home=True))

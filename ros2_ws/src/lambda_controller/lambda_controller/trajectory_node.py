@@ -228,24 +228,35 @@ class TrajectoryNode(Node):
             self.ref_pub.publish(msg)
         self.get_logger().info(f'cancelled: stopping in {T:.2f} s')
 
-    def _stop_profile(self, q0, v0, T, dt):
-        """Samples (tau, q, qd, qdd, beta, u_ff, tip) of the stop: sled velocity v0 (1 - sigma),
-        position q0 + v0 T (tau - int sigma), elastic coordinate decaying as (1 - sigma)."""
-        tau = np.arange(1, int(round(T / dt)) + 1) * dt / T
-        s0, s1, s2 = blend(tau), blend(tau, 1), blend(tau, 2)
-        integral = tau - blend_integral(tau)
+    def _stop_profile(self, q0, v0, T, dt, settle: float = 1.5):
+        """Samples (tau, q, qd, qdd, beta, u_ff, tip) of the stop, tau = time / T.
+
+        Sleds: velocity v0 (1 - sigma(t / T)), i.e. position q0 + v0 T (tau - int sigma), then at
+        rest for ``settle`` s. The elastic coordinates are not prescribed freely (they are the
+        internal dynamics): they follow the reduced model's elastic rows driven by that sled
+        motion, integrated from the desired state at the cancel (semi-implicit Euler at dt), so
+        the feedforward of the sled rows is consistent with them.
+        """
+        n_stop = int(round(T / dt))
+        n = n_stop + int(round(settle / dt))
+        e, ed = q0[2:].copy(), v0[2:].copy()
         out = []
-        for j, x in enumerate(tau):
-            q = q0 + v0 * T * integral[j]
-            qd = v0 * (1 - s0[j])
-            qdd = -v0 * s1[j] / T
-            q[2:] = q0[2:] * (1 - s0[j])
-            qd[2:] = -q0[2:] * s1[j] / T
-            qdd[2:] = -q0[2:] * s2[j] / T ** 2
+        for j in range(1, n + 1):
+            x = min(j / n_stop, 1.0)
+            q, qd, qdd = q0.copy(), v0.copy(), np.zeros_like(q0)
+            q[:2] = q0[:2] + v0[:2] * T * (x - blend_integral(np.array([x]))[0])
+            qd[:2] = v0[:2] * (1 - blend(np.array([x]))[0])
+            qdd[:2] = -v0[:2] * blend(np.array([x]), 1)[0] / T
+            q[2:], qd[2:] = e, ed
             full, _ = self.reduced.complete(q, qd)
             d = self.reduced.loop_free(q, qd, full[2:4])
+            # elastic rows: Mbar_es s'' + Mbar_ee e'' = fbar_e
+            qdd[2:] = np.linalg.solve(d.mass[2:, 2:], d.force[2:] - d.mass[2:, :2] @ qdd[:2])
             force = (d.mass @ qdd - d.force)[:2]
-            out.append((x, q, qd, qdd, full[2:4], force, self.reduced.tip_position(full)))
+            out.append((j / n_stop, q, qd, qdd, full[2:4], force,
+                        self.reduced.tip_position(full)))
+            ed = ed + dt * qdd[2:]
+            e = e + dt * ed
         return out
 
     def _metrics(self, traj, t_start) -> FollowPath.Result:
