@@ -1,7 +1,6 @@
 """Closed loop through the real topics, in lockstep: simulator, controller and trajectory nodes
 in one process (private context, isolated domain) follow the line path; the tip RMS error agrees
 with the offline closed loop of the same configuration."""
-import numpy as np
 import pytest
 from rclpy.action import ActionClient
 

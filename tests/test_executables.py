@@ -1,6 +1,5 @@
 """Every node starts through `ros2 run`, answers on its interface, and exits cleanly (code 0)
 on SIGINT; bad parameters are refused at start-up naming the key."""
-import os
 import shutil
 import signal
 import subprocess

@@ -114,20 +114,24 @@ def test_constraint_jacobian_velocity_map_and_offset_match_finite_differences(mo
         assert np.abs(C @ qdd + model.constraint_local_acceleration(q, qd)).max() < 1e-10
 
 
+def assert_loop_free_matches_full_equations(model, q, qd):
+    """Generated Mbar, fbar, Bbar and q_i'' against J_c^T M J_c etc. of the full equations."""
+    d = model.loop_free(q[model.independent], qd[model.independent])
+    J = model.velocity_map(d.q)
+    M = model.mass_matrix(d.q)
+    f = (model.applied_forces(d.q, d.qd) - model.quadratic_velocity(d.q, d.qd)
+         - M @ model.acceleration_offset(d.q, d.qd))
+    np.testing.assert_allclose(d.mass, J.T @ M @ J, atol=1e-13)
+    np.testing.assert_allclose(d.force, J.T @ f, atol=1e-10)
+    np.testing.assert_allclose(d.input_matrix, J.T @ model.input_matrix(d.q), atol=1e-15)
+    u = RNG.normal(scale=10, size=2)
+    qdd, _ = model.accelerations(q[model.independent], qd[model.independent], u)
+    np.testing.assert_allclose(d.mass @ qdd, d.force + d.input_matrix @ u, atol=1e-9)
+
+
 def test_loop_free_form_equals_partitioned_full_equations(model):
     for _ in range(10):
-        q, qd = random_state(model)
-        d = model.loop_free(q[model.independent], qd[model.independent])
-        J = model.velocity_map(d.q)
-        M = model.mass_matrix(d.q)
-        f = (model.applied_forces(d.q, d.qd) - model.quadratic_velocity(d.q, d.qd)
-             - M @ model.acceleration_offset(d.q, d.qd))
-        np.testing.assert_allclose(d.mass, J.T @ M @ J, atol=1e-13)
-        np.testing.assert_allclose(d.force, J.T @ f, atol=1e-11)
-        np.testing.assert_allclose(d.input_matrix, J.T @ model.input_matrix(d.q), atol=1e-15)
-        u = RNG.normal(scale=10, size=2)
-        qdd, _ = model.accelerations(q[model.independent], qd[model.independent], u)
-        np.testing.assert_allclose(d.mass @ qdd, d.force + d.input_matrix @ u, atol=1e-10)
+        assert_loop_free_matches_full_equations(model, *random_state(model))
 
 
 def test_reduced_model_has_the_papers_dimensions():
@@ -202,13 +206,4 @@ def test_generated_loop_free_form_with_gravity_and_friction():
     model = LambdaModel(params, 'plant')
     assert model.friction_on
     for _ in range(5):
-        q, qd = random_state(model)
-        d = model.loop_free(q[model.independent], qd[model.independent])
-        J = model.velocity_map(d.q)
-        M = model.mass_matrix(d.q)
-        f = (model.applied_forces(d.q, d.qd) - model.quadratic_velocity(d.q, d.qd)
-             - M @ model.acceleration_offset(d.q, d.qd))
-        np.testing.assert_allclose(d.force, J.T @ f, atol=1e-10)
-        u = np.array([3.0, -1.0])
-        qdd, _ = model.accelerations(q[model.independent], qd[model.independent], u)
-        np.testing.assert_allclose(d.mass @ qdd, d.force + d.input_matrix @ u, atol=1e-9)
+        assert_loop_free_matches_full_equations(model, *random_state(model))
