@@ -79,6 +79,7 @@ class ControllerNode(Node):
         self.last_state_wall = 0.0
         self.rejected_references = 0
         self.goal_id = None
+        self.last_counter = -1
         self.rejected_states = 0
         self.last_warning = 0.0
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
@@ -124,6 +125,11 @@ class ControllerNode(Node):
             self.stale = False
             self.get_logger().info('state stream active')
         t = stamp_seconds(msg.header.stamp)
+        if msg.counter < self.last_counter:       # the robot was reset: forget hold and goal
+            self.hold = None
+            self.refs.clear()
+            self.get_logger().info('robot reset detected (sample counter went back)')
+        self.last_counter = msg.counter
         try:
             q, qd = self.measured(msg)
         except (ValueError, np.linalg.LinAlgError) as error:
