@@ -113,3 +113,21 @@ def test_real_controller_stopped_and_restarted(tmp_path):
                 assert abs(sim.sample.applied_force[0]) > 1.0
                 assert max(abs(f) for _, force, _ in seen for f in force) <= 60.0
         probe.destroy_node()
+
+
+@pytest.mark.slow
+def test_numerical_failure_stops_the_plant_safely():
+    """Forces that tear the loop open: the plant stops with the reason, forces zero, no NaN."""
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', lockstep_timeout=0.005,
+                        gc_mode='default')
+        fake = FakeController(ctx, force=(-60.0, 60.0))
+        with spinning(ctx, sim, fake.node):
+            assert wait_for(lambda: sim.fault != '', 60), 'the loop never opened'
+            assert 'loop' in sim.fault
+            at = sim.counter
+            assert wait_for(lambda: sim.counter > at + 20, 30)
+            last = fake.states[-1]
+            assert last[2] == RobotState.STATUS_FAULT and last[1] == (0.0, 0.0)
+        fake.node.destroy_node()
+    assert all(math.isfinite(v) for _, f, _, s in fake.states for v in f + s)

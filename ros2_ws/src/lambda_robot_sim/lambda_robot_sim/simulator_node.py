@@ -12,6 +12,7 @@ delay, the same in both clock modes):
 """
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import threading
@@ -142,6 +143,7 @@ class SimulatorNode(Node):
                 self.sample = self.robot.step(force, self.period)
             except PlantFault as error:
                 self.fault = str(error)
+                self.sample = dataclasses.replace(self.sample, applied_force=(0.0, 0.0))
                 self.get_logger().error(f'plant stopped: {error}')
         self.counter += 1
         self.publish_state()
