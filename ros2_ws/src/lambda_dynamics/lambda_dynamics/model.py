@@ -181,9 +181,9 @@ class LambdaModel:
 
     def _dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
         """[beta1', beta2'] = G s' with G = -C_d^-1 C_s (on floats)."""
-        det = self.a1 * self.l2 * math.sin(b1 - b2)
-        rel = (sd1 - sd2) / det
-        return self.l2 * math.cos(b2) * rel, self.a1 * math.cos(b1) * rel
+        g0, g1 = self.rate_gains(b1, b2)
+        rel = sd1 - sd2
+        return float(g0 * rel), float(g1 * rel)
 
     def complete(self, q_i, qd_i, beta_guess=None) -> tuple[np.ndarray, np.ndarray]:
         """Full q and qd (n,) from independent coordinates and velocities (n_i,)."""

@@ -108,7 +108,6 @@ class SimulatorNode(Node):
         self.state_msg.header.frame_id = 'rail'
         self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
         self.sample = self.robot.sample()
-        self.running = True
         self.started = False             # lockstep: waits for the first command
         self.pending = None              # lockstep: (counter) of the command we wait for
         self.wait_since = time.monotonic()
@@ -309,9 +308,6 @@ class SimulatorNode(Node):
         msg.header.stamp = self.state_msg.header.stamp
         self.diag_pub.publish(msg)
         gc.collect(1)   # young generations only, off the step (see node_tools.configure_process)
-
-    def shutdown_hook(self) -> None:
-        self.running = False
 
 
 def main(argv=None) -> int:
