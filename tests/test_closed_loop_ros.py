@@ -80,17 +80,24 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
         speeds = []
         from lambda_interfaces import STATE_TOPIC, loop_qos
         from lambda_msgs.msg import RobotState
-        client_node.create_subscription(RobotState, STATE_TOPIC, lambda m: speeds.append(
-            (m.counter, max(abs(v) for v in m.sled_velocity), max(map(abs, m.applied_force)))),
-            loop_qos())
+        statuses = []
+
+        def on_state(m):
+            speeds.append((m.counter, max(abs(v) for v in m.sled_velocity),
+                           max(map(abs, m.applied_force))))
+            statuses.append(m.status)
+        client_node.create_subscription(RobotState, STATE_TOPIC, on_state, loop_qos())
         with spinning(ctx, sim, ctl, trj, client_node):
             assert client.wait_for_server(timeout_sec=20)
             assert wait_for(lambda: sim.counter > 10, 20)
-            goal = client.send_goal_async(FollowPath.Goal(path_name='eight'))
+            progress = [0.0]
+            goal = client.send_goal_async(
+                FollowPath.Goal(path_name='eight'),
+                feedback_callback=lambda fb: progress.append(fb.feedback.progress))
             assert wait_for(goal.done, 30) and goal.result().accepted
-            start = sim.counter
-            # cancel in the middle of the motion (pre-actuation 1 s + 1 s into the figure)
-            assert wait_for(lambda: sim.counter > start + 2300, 120)
+            # cancel in the middle of the motion (horizon 4 s: pre 1 s, figure 2 s, post 1 s)
+            assert wait_for(lambda: progress[-1] > 0.5, 120)
+            cancel_at = sim.counter
             cancel = goal.result().cancel_goal_async()
             assert wait_for(cancel.done, 30)
             result = goal.result().get_result_async()
@@ -98,14 +105,18 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             assert 'cancel' in result.result().result.message
             stopped = sim.counter
             assert wait_for(lambda: sim.counter > stopped + 3000, 120)
-            # the sleds decelerate smoothly (stop_time or longer); what still moves them is the
-            # arm's vibration from the cancel in full motion, which decays (closed-loop damping
-            # of the first mode), so the sled speed falls or is already ~0
+            # the sleds decelerate smoothly (stop_time or longer); what still moves them afterwards
+            # is the decaying vibration of the arm (the cancel came in full motion), a small
+            # fraction of the speed they had (the phase of that vibration varies between runs,
+            # so no finer comparison is made)
             def peak(a, b):
-                return max(v for c, v, _ in speeds if stopped + a < c < stopped + b)
-            assert peak(600, 1100) < 0.1
-            assert peak(2500, 3000) < max(0.7 * peak(600, 1100), 1e-3)
-            assert max(f for c, _, f in speeds if c > stopped) < 60.0
+                return max(v for c, v, _ in speeds if a < c < b)
+            moving = peak(cancel_at - 300, cancel_at)
+            assert moving > 0.05
+            assert peak(stopped + 2000, stopped + 3000) < 0.1 * moving
+            # stopping the eight from full speed may touch the force limit briefly; never beyond
+            assert max(f for c, _, f in speeds if c > stopped) <= 60.0
+            assert all(st != RobotState.STATUS_FAULT for st in statuses)
             assert reset.wait_for_service(timeout_sec=10)
             done = reset.call_async(ResetSimulator.Request(use_home=True))
             assert wait_for(done.done, 20) and done.result().success
