@@ -28,7 +28,7 @@ trajectory:
     lookahead: 0.3
     start_delay: 0.5
     stop_time: 0.5
-    state_timeout: 0.5
+    state_timeout: 2.0
     executor: multi
 recorder:
   ros__parameters:

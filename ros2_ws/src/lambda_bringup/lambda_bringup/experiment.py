@@ -167,8 +167,11 @@ def main(argv=None) -> int:
                     common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
         procs.start('simulator', 'lambda_robot_sim', 'simulator', common + [
             '-p', f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"])
+        # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
+        # command), so the controller's wall-clock stale-state deadline must be much longer
+        lockstep_ctl = ['-p', 'state_timeout:=1.0'] if args.lockstep else []
         procs.start('controller', 'lambda_controller', 'controller',
-                    common + ['-p', f'control_law:={args.controller}'] + sim_time)
+                    common + ['-p', f'control_law:={args.controller}'] + sim_time + lockstep_ctl)
         procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time)
         signal.signal(signal.SIGINT, previous)
         result = run_goal(args.path, args.controller, args.timeout, procs)

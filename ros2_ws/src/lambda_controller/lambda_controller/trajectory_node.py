@@ -42,7 +42,9 @@ PARAMS = tuple(p if p.name != 'executor' else Param(
     Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
           0.0, 10.0),
     Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
-    Param('state_timeout', 0.5, 'wall s without a state sample before the goal aborts',
+    Param('state_timeout', 2.0, 'wall s without a state sample before the goal aborts (the '
+          'robot itself is safe sooner: controller deadline, simulator watchdog); long enough '
+          'for lockstep pauses',
           0.01, 60.0),
 )
 
