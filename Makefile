@@ -9,7 +9,7 @@ WS_SOURCES := $(shell find ros2_ws/src -type f -not -path '*/__pycache__/*' -not
 IN_ENV := source tools/env.sh &&
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test compare bench model-report clean
+.PHONY: setup demo test compare bench bench-loop model-report clean
 
 setup: $(BUILD_STAMP)
 
@@ -36,6 +36,10 @@ model-report: $(BUILD_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(IN_ENV) python bench/numeric.py
+	$(IN_ENV) python bench/loop.py
+
+bench-loop: $(BUILD_STAMP)
+	$(IN_ENV) python bench/loop.py --effects
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

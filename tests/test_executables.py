@@ -106,3 +106,51 @@ def test_bad_robot_parameter_file_is_refused(tmp_path):
                              f'robot_parameters:={bad}'], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2 and 'robot_parameters' in result.stderr
+
+
+def _robot_file(tmp_path, section, key, value):
+    import yaml
+    from lambda_dynamics.parameters import DEFAULT_PATH
+    data = yaml.safe_load(DEFAULT_PATH.read_text())
+    node = data
+    for part in section.split('.'):
+        node = node[part]
+    node[key] = value
+    path = tmp_path / 'robot.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize('section, key, value', [
+    ('sleds', 'mass', -2.0),                   # negative mass
+    ('arm1', 'tip_mass', -0.1),
+    ('models.reduced', 'arm1_modes', 0),       # zero modes where the controllers need one
+    ('models.plant', 'arm1_modes', 0),
+    ('simulation', 'step', 0.0),
+    ('sleds', 'force_limit', 'strong'),        # wrong type
+    ('section', 'youngs_moduls', 7e10),        # unknown (misspelt) key
+])
+def test_invalid_robot_parameter_files_are_refused_naming_the_key(tmp_path, section, key, value):
+    path = _robot_file(tmp_path, section, key, value)
+    for package, executable in (('lambda_robot_sim', 'simulator'),
+                                ('lambda_controller', 'controller')):
+        result = subprocess.run([ROS2, 'run', package, executable, '--ros-args', '-p',
+                                 f'robot_parameters:={path}'], capture_output=True, text=True,
+                                timeout=60)
+        assert result.returncode == 2, result.stderr
+        assert f'{section.split(".")[-1]}.{key}' in result.stderr
+
+
+@pytest.mark.parametrize('text, key', [
+    ('simulator:\n  ros__parameters:\n    rate_hz: 0.0\n', 'rate_hz'),          # rate 0
+    ('simulator:\n  ros__parameters:\n    rate_hz: fast\n', 'rate_hz'),         # wrong type
+    ('simulator:\n  ros__parameters:\n    watchdog_timeout: -1.0\n', 'watchdog_timeout'),
+    ('simulator:\n  ros__parameters:\n    rate_hz: 1000.0\n    colour: red\n', 'colour'),
+])
+def test_invalid_node_parameter_files_are_refused_naming_the_key(tmp_path, text, key):
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', '--ros-args',
+                             '--params-file', str(path)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2 and key in result.stderr, result.stderr

@@ -1,5 +1,6 @@
 """The experiment runner end to end through `ros2 run` (lockstep): nodes started, goal followed,
-everything stopped (no orphans), metrics computed from the recording."""
+everything stopped (no orphans), metrics and loop statistics computed from the recording; the
+composed deployment (simulator and controller in one process) gives the same run."""
 import json
 import shutil
 import subprocess
@@ -10,14 +11,18 @@ ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
 
 
+def run_experiment(record, *flags):
+    result = subprocess.run([ROS2, 'run', 'lambda_bringup', 'experiment', '--path', 'line',
+                             '--controller', 'pd', '--lockstep', '--record', str(record),
+                             *flags], capture_output=True, text=True, timeout=400)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return json.loads(record.with_suffix('.metrics.json').read_text())
+
+
 @pytest.mark.slow
 def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
-    result = subprocess.run([ROS2, 'run', 'lambda_bringup', 'experiment', '--path', 'line',
-                             '--controller', 'pd', '--lockstep', '--record', str(record)],
-                            capture_output=True, text=True, timeout=400)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    metrics = json.loads(record.with_suffix('.metrics.json').read_text())
+    metrics = run_experiment(record)
     for key in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
                 'peak_force_n', 'saturated_s'):
         assert key in metrics
@@ -25,6 +30,19 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert metrics['action_result']['success']
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
+    # the run's own timing statistics are in the recording
+    loop = metrics['loop_statistics']
+    assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']
+    assert loop['deadline_misses'] == 0 and loop['latency_us']['p50'] > 0
+    assert metrics['recorder']['messages_lost'] and not any(
+        metrics['recorder']['messages_lost'].values())
+    assert metrics['recorder']['state_counter_gaps'] == 0
+    assert set(metrics['cpu_percent']) == {'recorder', 'simulator', 'controller', 'trajectory'}
     assert record.exists() and not record.with_name(record.name + '.tmp').exists()
     leftover = subprocess.run(['pgrep', '-f', str(record)], capture_output=True, text=True)
     assert leftover.stdout.strip() == '', 'child processes left running'
+    composed = run_experiment(tmp_path / 'line_pd_composed.mcap', '--composed')
+    assert composed['deployment'] == 'composed'
+    assert set(composed['cpu_percent']) == {'recorder', 'simulator+controller', 'trajectory'}
+    # lockstep is deterministic: one process or two, the same run
+    assert composed['rms_error_mm'] == pytest.approx(metrics['rms_error_mm'], rel=1e-6)

@@ -5,7 +5,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
 from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceSample, RobotState
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from lambda_msgs.srv import ResetSimulator
 
 
@@ -29,14 +29,17 @@ def filled_state():
 
 
 def filled_reference():
-    m = ReferenceSample()
+    m = ReferenceChunk()
     m.goal_id = 3
-    m.phase = ReferenceSample.PHASE_MOTION
-    m.q, m.qd, m.qdd = [0.0, 0.35, 1e-3], [0.1, 0.2, 0.3], [1.0, -2.0, 3.0]
-    m.joint_angle = [1.0, 2.0]
-    m.force_ff = [4.0, -5.0]
-    m.tip_position.x = 0.3
-    m.tip_velocity.y = -0.1
+    m.time_offset = [0.0, 0.001]
+    m.phase = [ReferenceChunk.PHASE_MOTION, ReferenceChunk.PHASE_POST]
+    m.n_coordinates = 3
+    m.q, m.qd = [0.0, 0.35, 1e-3, 0.0, 0.35, 2e-3], [0.1, 0.2, 0.3] * 2
+    m.qdd = [1.0, -2.0, 3.0] * 2
+    m.joint_angle = [1.0, 2.0] * 2
+    m.force_ff = [4.0, -5.0, 4.5, -5.5]
+    m.tip_position = [0.3, 0.4] * 2
+    m.tip_velocity = [0.0, -0.1] * 2
     return m
 
 

@@ -13,7 +13,7 @@ from mcap_ros2.decoder import DecoderFactory
 from lambda_bringup.record import RecorderNode
 from lambda_interfaces import COMMAND_TOPIC, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
     reference_qos
-from lambda_msgs.msg import ActuatorCommand, ReferenceSample, RobotState
+from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
 from ros_helpers import make_node, ros_context, spinning, wait_for
 
 ROS2 = shutil.which('ros2')
@@ -24,7 +24,7 @@ def publish_run(ctx, n=N):
     node = rclpy.create_node('source', context=ctx)
     pubs = {STATE_TOPIC: node.create_publisher(RobotState, STATE_TOPIC, loop_qos()),
             COMMAND_TOPIC: node.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()),
-            REFERENCE_TOPIC: node.create_publisher(ReferenceSample, REFERENCE_TOPIC,
+            REFERENCE_TOPIC: node.create_publisher(ReferenceChunk, REFERENCE_TOPIC,
                                                    reference_qos())}
     return node, pubs
 
@@ -39,8 +39,10 @@ def send(pubs, n=N):
         s.elastic_arm = [1, 2]
         pubs[STATE_TOPIC].publish(s)
         pubs[COMMAND_TOPIC].publish(ActuatorCommand(state_counter=k, force=[0.1 * k, -1.0]))
-        r = ReferenceSample(goal_id=1, q=[0.0, 0.35, 1e-3 * k], qd=[0.0] * 3, qdd=[0.0] * 3,
-                            joint_angle=[1.0, 2.0], force_ff=[0.0, 0.0])
+        r = ReferenceChunk(goal_id=1, time_offset=[0.0], phase=[1], n_coordinates=3,
+                           q=[0.0, 0.35, 1e-3 * k], qd=[0.0] * 3, qdd=[0.0] * 3,
+                           joint_angle=[1.0, 2.0], force_ff=[0.0, 0.0], tip_position=[0.3, 0.3],
+                           tip_velocity=[0.0, 0.0])
         pubs[REFERENCE_TOPIC].publish(r)
         time.sleep(0.002)
 
@@ -117,9 +119,8 @@ def replay_and_record(source, target, topics):
     return decoded
 
 
-def test_truncated_recording_is_reported_and_partly_played(tmp_path):
-    from lambda_bringup.play import read_messages
-    path = tmp_path / 'cut.mcap'
+def small_recording(path):
+    """200 states recorded in small chunks (many flushes), closed properly."""
     with ros_context() as ctx:
         rec = make_node(RecorderNode, ctx, output=str(path), topics=[STATE_TOPIC],
                         gc_mode='default', flush_period=0.05, chunk_size=4096)
@@ -129,6 +130,12 @@ def test_truncated_recording_is_reported_and_partly_played(tmp_path):
             send(pubs, 200)
             assert wait_for(lambda: rec.out.counts.get(STATE_TOPIC, 0) >= 200, 20)
             rec.shutdown_hook()
+    return path
+
+
+def test_truncated_recording_is_reported_and_partly_played(tmp_path):
+    from lambda_bringup.play import read_messages
+    path = small_recording(tmp_path / 'cut.mcap')
     data = path.read_bytes()
     path.write_bytes(data[:len(data) // 2])
     messages, error = read_messages(path)
@@ -136,3 +143,30 @@ def test_truncated_recording_is_reported_and_partly_played(tmp_path):
     assert 0 < len(messages) < 200
     counters = [int.from_bytes(m[4][12 + 8:12 + 16], 'little') for m in messages[:3]]
     assert counters == sorted(counters)
+
+
+def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
+    """Garbage in the middle of the file: the player says so and plays what precedes it."""
+    if ROS2 is None:
+        pytest.skip('no ros2 command to run the player')
+    path = small_recording(tmp_path / 'corrupt.mcap')
+    with open(path, 'rb') as f:
+        chunks = sorted(c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes)
+    data = bytearray(path.read_bytes())
+    middle = chunks[len(chunks) // 2]
+    data[middle + 1:middle + 9] = b'\xff' * 8          # the middle chunk's record length
+    path.write_bytes(bytes(data))
+    with ros_context() as ctx:
+        got = []
+        node = rclpy.create_node('listener', context=ctx)
+        node.create_subscription(RobotState, STATE_TOPIC, lambda m: got.append(m.counter),
+                                 loop_qos())
+        with spinning(ctx, node):
+            player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(path),
+                                     '--rate', '5', '--wait-for-subscribers', '2.0'],
+                                    capture_output=True, text=True, timeout=120)
+            assert wait_for(lambda: len(got) > 0, 10), (player.stdout, player.stderr)
+            time.sleep(0.5)
+    assert player.returncode == 3, player.stderr              # damaged, partly played
+    assert 'is damaged' in player.stderr and 'published /lambda/state' in player.stdout
+    assert 0 < len(got) < 200 and got == sorted(got)

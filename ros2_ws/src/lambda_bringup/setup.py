@@ -28,6 +28,7 @@ setup(
             'record = lambda_bringup.record:main',
             'play = lambda_bringup.play:main',
             'experiment = lambda_bringup.experiment:main',
+            'composed = lambda_bringup.composed:main',
         ],
     },
 )

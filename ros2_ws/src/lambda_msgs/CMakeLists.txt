@@ -10,8 +10,9 @@ find_package(geometry_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotState.msg"
   "msg/ActuatorCommand.msg"
-  "msg/ReferenceSample.msg"
+  "msg/ReferenceChunk.msg"
   "msg/ControllerStatus.msg"
+  "msg/LoopStatistics.msg"
   "srv/ResetSimulator.srv"
   "action/FollowPath.action"
   DEPENDENCIES std_msgs geometry_msgs

@@ -12,6 +12,7 @@ simulator:
     watchdog_ramp_time: 0.02
     lockstep_timeout: 0.1
     executor: events
+    realtime_priority: 80         # SCHED_FIFO for the loop's processes (ignored without privileges)
 controller:
   ros__parameters:
     control_law: r-nlc
@@ -20,6 +21,7 @@ controller:
     feedforward_lead: 0.0015
     state_timeout: 0.05
     executor: events
+    realtime_priority: 80
 trajectory:
   ros__parameters:
     robot_parameters: ''
@@ -29,7 +31,7 @@ trajectory:
     start_delay: 0.5
     stop_time: 0.5
     state_timeout: 2.0
-    executor: multi
+    executor: events
 recorder:
   ros__parameters:
     flush_period: 0.2

@@ -1,9 +1,11 @@
 """Metrics and loop statistics of a recorded run, computed from the MCAP file alone."""
 from __future__ import annotations
 
+import json
 import pathlib
 
 import numpy as np
+import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 
@@ -11,11 +13,13 @@ from lambda_controller.metrics import tracking_metrics
 from lambda_controller.reference import ReferenceBuffer
 from lambda_dynamics.parameters import default_parameters
 from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, DIAGNOSTICS_TOPIC,
-                               REFERENCE_TOPIC, STATE_TOPIC)
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceSample, RobotState
+                               LOOP_STATISTICS_TOPIC, REFERENCE_TOPIC, STATE_TOPIC)
+from lambda_msgs.msg import (ActuatorCommand, ControllerStatus, LoopStatistics, ReferenceChunk,
+                             RobotState)
 
 TYPES = {STATE_TOPIC: RobotState, COMMAND_TOPIC: ActuatorCommand,
-         REFERENCE_TOPIC: ReferenceSample, CONTROLLER_STATUS_TOPIC: ControllerStatus}
+         REFERENCE_TOPIC: ReferenceChunk, CONTROLLER_STATUS_TOPIC: ControllerStatus,
+         LOOP_STATISTICS_TOPIC: LoopStatistics}
 
 
 def _seconds(stamp) -> float:
@@ -34,6 +38,40 @@ def read_topics(path, topics=tuple(TYPES) + (DIAGNOSTICS_TOPIC,)) -> dict:
     return out
 
 
+def recorder_statistics(path) -> dict:
+    """The recorder's per-topic counts from the rosbag2 metadata record ({} when absent, e.g.
+    after the recorder was killed): {'messages_received': {...}, 'messages_lost': {...}}."""
+    with open(path, 'rb') as f:
+        try:
+            records = list(make_reader(f).iter_metadata())
+        except Exception:       # noqa: BLE001 - an unindexed (killed) file has no metadata
+            return {}
+    for record in records:
+        if record.name == 'rosbag2':
+            custom = yaml.safe_load(record.metadata['serialized_metadata']).get('custom_data')
+            return {k: json.loads(v) for k, v in (custom or {}).items()
+                    if k in ('messages_received', 'messages_lost')}
+    return {}
+
+
+def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) -> dict:
+    """Loop timing over the LoopStatistics windows that lie in [t_start, t_end] (stamps in s):
+    latency_us {p50, p99, p999, max}, steps, deadline_misses (+ fraction), overruns."""
+    chosen = [m for m in windows if t_start <= _seconds(m.header.stamp) <= t_end]
+    steps = sum(m.last_counter - m.first_counter + 1 for m in chosen)
+    misses = sum(m.deadline_misses for m in chosen)
+    latency = np.concatenate([np.asarray(m.latency_us, dtype=float) for m in chosen]) \
+        if chosen else np.zeros(0)
+    step_time = np.concatenate([np.asarray(m.step_time_us, dtype=float) for m in chosen]) \
+        if chosen else np.zeros(0)
+    return {'windows': len(chosen), 'steps': int(steps), 'latency_us': _percentiles(latency),
+            'commands': int(latency.size), 'deadline_misses': int(misses),
+            'deadline_miss_fraction': misses / steps if steps else None,
+            'overruns': int(sum(m.overruns for m in chosen)),
+            'commands_rejected': int(sum(m.commands_rejected for m in chosen)),
+            'step_time_us': _percentiles(step_time)}
+
+
 def _percentiles(values) -> dict:
     v = np.asarray(values, dtype=float)
     if v.size == 0:
@@ -47,20 +85,26 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     data = read_topics(path)
     params = default_parameters()
     L, limit = params.arm1_length, params.force_limit
-    refs_msgs = [m for _, m in data[REFERENCE_TOPIC]]
-    if not refs_msgs:
+    chunks = [m for _, m in data[REFERENCE_TOPIC]]
+    if not chunks:
         raise ValueError(f'{path}: no reference samples recorded')
-    goal = refs_msgs[-1].goal_id
-    refs_msgs = [m for m in refs_msgs if m.goal_id == goal and m.phase != ReferenceSample.PHASE_STOP]
-    n = len(refs_msgs[0].q)
-    buf = ReferenceBuffer(n, capacity=len(refs_msgs) + 1)
+    starts = [_seconds(m.header.stamp) for m in chunks]
+    goals_start = min(starts)
+    goals_end = max(t + m.time_offset[-1] for t, m in zip(starts, chunks) if m.time_offset)
+    goal = chunks[-1].goal_id
+    n = chunks[-1].n_coordinates
+    buf = ReferenceBuffer(n, capacity=sum(len(m.time_offset) for m in chunks) + 1)
     beta_d, phases, ref_t = [], [], []
-    for m in refs_msgs:
-        if buf.append(_seconds(m.header.stamp), m.q, m.qd, m.qdd, m.force_ff,
-                      (m.tip_position.x, m.tip_position.y)):
-            beta_d.append(m.joint_angle[0])
-            phases.append(m.phase)
-            ref_t.append(_seconds(m.header.stamp))
+    for t0, m in zip(starts, chunks):
+        if m.goal_id != goal or ReferenceChunk.PHASE_STOP in m.phase:
+            continue
+        times = t0 + np.asarray(m.time_offset)
+        if buf.extend(times, m.q, m.qd, m.qdd, m.force_ff, m.tip_position):
+            beta_d.extend(np.asarray(m.joint_angle)[0::2])
+            phases.extend(m.phase)
+            ref_t.extend(times)
+    if not ref_t:
+        raise ValueError(f'{path}: no usable reference chunk of the last goal')
     ref_t = np.array(ref_t)
     states = [m for _, m in data[STATE_TOPIC]]
     rows = []
@@ -90,6 +134,13 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     answered = {m.state_counter for _, m in data[COMMAND_TOPIC]}
     counters = sorted(state_time)
     missing = sum(1 for c in counters[:-1] if c not in answered)
+    windows = [m for _, m in data[LOOP_STATISTICS_TOPIC]]
+    # full windows inside the goals (a window reports the second before its stamp)
+    loop = loop_statistics(windows, goals_start + 1.0, goals_end)
+    recorder = recorder_statistics(path)
+    # exact loss check on the one topic with a contiguous sequence: the sample counter
+    recorder['state_counter_gaps'] = int(sum(b - a - 1 for a, b in zip(counters, counters[1:])
+                                             if b > a))
     compute = [1e6 * m.compute_time for _, m in data[CONTROLLER_STATUS_TOPIC]]
     diag = {}
     for _, m in data[DIAGNOSTICS_TOPIC]:
@@ -106,6 +157,8 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
             'controller_compute_us': _percentiles(compute),
             'simulator': diag,
         },
+        'loop_statistics': loop,
+        'recorder': recorder,
         'topics': {t: len(v) for t, v in data.items()},
         'recording': str(path),
     }

@@ -1,9 +1,11 @@
 """`ros2 run lambda_bringup experiment`: one whole run, the launch file of this stack.
 
 Starts simulator, controller, trajectory and recorder as separate processes (`ros2 run`, one
-parameter file), waits until they are connected, sends the follow-path goal, waits for the
-result, stops everything cleanly (also on Ctrl-C or when a child dies), then computes the
-metrics from the recording and writes <name>.metrics.json and plots next to the MCAP.
+parameter file; with --composed simulator and controller share one process and one executor),
+waits until they are connected, sends the follow-path goal (--repeat times), waits for the
+results, stops everything cleanly (also on Ctrl-C or when a child dies), then computes the
+metrics and loop statistics from the recording, adds the CPU use of every process while the
+goals ran, and writes <name>.metrics.json and plots next to the MCAP.
 """
 from __future__ import annotations
 
@@ -44,6 +46,24 @@ class Processes:
                                                start_new_session=True)
         log.close()
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system, s) of each child's process group, from /proc."""
+        groups = {p.pid: name for name, p in self.children.items()}
+        out = {name: 0.0 for name in self.children}
+        tick = os.sysconf('SC_CLK_TCK')
+        for entry in os.listdir('/proc'):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f'/proc/{entry}/stat') as f:
+                    fields = f.read().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            name = groups.get(int(fields[2]))         # process group id
+            if name:
+                out[name] += (int(fields[11]) + int(fields[12])) / tick   # utime + stime
+        return out
+
     def dead(self) -> list[str]:
         return [f'{n} (exit code {p.returncode})' for n, p in self.children.items()
                 if p.poll() is not None]
@@ -69,14 +89,17 @@ class Processes:
 
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
-             recorder_needed: bool = True) -> dict:
-    """Wait for the graph, send the goal, return the result as a dict (raises on failure)."""
+             recorder_needed: bool = True, repeat: int = 1) -> dict:
+    """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
+    return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
+    while the goals ran; 100 = one core). Raises RuntimeError on failure."""
     import rclpy
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
-    from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC
+    from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC, slow_qos
     from lambda_msgs.action import FollowPath
+    from lambda_msgs.msg import RobotState
 
     rclpy.init(args=[])
     node = rclpy.create_node('experiment')
@@ -88,6 +111,9 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
 
+    robot_time = [None]         # stamp of the newest monitored state (s): sim time per wall time
+    node.create_subscription(RobotState, STATE_MONITOR_TOPIC, lambda m: robot_time.__setitem__(
+        0, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), slow_qos())
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
@@ -106,18 +132,27 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
         else:
             raise RuntimeError('nodes did not connect within 60 s')
         time.sleep(1.0)     # let the recorder subscribe to every topic
-        print(f'experiment: connected; sending goal {path} ({controller_law})', flush=True)
-        goal_future = client.send_goal_async(FollowPath.Goal(path_name=path), feedback_callback=(
-            lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip error '
-                             f'{fb.feedback.tracking_error_mm:8.4f} mm', flush=True)))
-        handle = _wait(goal_future, 60, procs)
-        if not handle.accepted:
-            raise RuntimeError('goal rejected by the trajectory node')
-        result = _wait(handle.get_result_async(), timeout, procs).result
-        return {k: getattr(result, k) for k in ('success', 'message', 'rms_error_mm',
-                                               'max_error_mm', 'max_oscillation_mm',
-                                               'residual_vibration_mm', 'peak_force_n',
-                                               'saturated_s')}
+        cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), robot_time[0]
+        results = []
+        for k in range(repeat):
+            print(f'experiment: connected; sending goal {path} ({controller_law})'
+                  + (f', run {k + 1} of {repeat}' if repeat > 1 else ''), flush=True)
+            goal_future = client.send_goal_async(
+                FollowPath.Goal(path_name=path), feedback_callback=(
+                    lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip error '
+                                     f'{fb.feedback.tracking_error_mm:8.4f} mm', flush=True)))
+            handle = _wait(goal_future, 60, procs)
+            if not handle.accepted:
+                raise RuntimeError('goal rejected by the trajectory node')
+            result = _wait(handle.get_result_async(), timeout, procs).result
+            results.append({k: getattr(result, k) for k in (
+                'success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
+                'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
+        cpu1, wall = procs.cpu_seconds(), time.monotonic() - wall0
+        robot_s = robot_time[0] - robot0 if robot0 is not None else None
+        return dict(results[-1], all=results, goals_wall_s=wall, goals_robot_s=robot_s,
+                    realtime_factor=robot_s / wall if robot_s else None,
+                    cpu_percent={n: 100.0 * (cpu1[n] - cpu0[n]) / wall for n in cpu1})
     finally:
         stop.set()
         thread.join(2)
@@ -145,6 +180,9 @@ def main(argv=None) -> int:
     parser.add_argument('--lockstep', action='store_true', help='simulation time, lockstep')
     parser.add_argument('--params', type=pathlib.Path, default=None, help='parameter file')
     parser.add_argument('--timeout', type=float, default=300.0, help='s to wait for the result')
+    parser.add_argument('--repeat', type=int, default=1, help='send the goal this many times')
+    parser.add_argument('--composed', action='store_true',
+                        help='simulator and controller in one process sharing one executor')
     args = parser.parse_args(argv)
     params = args.params or default_params_file()
     if not params.exists():
@@ -154,6 +192,8 @@ def main(argv=None) -> int:
     record = args.record or pathlib.Path('results/runs') / f'{args.path}_{args.controller}_{stamp}.mcap'
     record = record.resolve()
     record.parent.mkdir(parents=True, exist_ok=True)
+    for stale in (record, record.with_name(record.name + '.tmp')):
+        stale.unlink(missing_ok=True)       # never analyse the file of an earlier run
     log_dir = record.with_suffix('.logs')
     log_dir.mkdir(parents=True, exist_ok=True)
     common = ['--params-file', str(params)]
@@ -165,36 +205,53 @@ def main(argv=None) -> int:
     try:
         procs.start('recorder', 'lambda_bringup', 'record',
                     common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
-        procs.start('simulator', 'lambda_robot_sim', 'simulator', common + [
-            '-p', f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"])
         # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
-        # command), so the controller's wall-clock stale-state deadline must be much longer
-        lockstep_ctl = ['-p', 'state_timeout:=1.0'] if args.lockstep else []
-        procs.start('controller', 'lambda_controller', 'controller',
-                    common + ['-p', f'control_law:={args.controller}'] + sim_time + lockstep_ctl)
+        # command), so the controller's wall-clock stale-state deadline must be much longer;
+        # and no SCHED_FIFO there: two flat-out FIFO processes would starve all others
+        lockstep_only = ['realtime_priority:=0'] if args.lockstep else []
+        sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"] + lockstep_only
+        ctl_args = [f'control_law:={args.controller}'] + \
+            (['state_timeout:=1.0'] if args.lockstep else []) + lockstep_only
+        if args.composed:       # one process: parameters addressed to their node by name
+            # the simulator makes the clock: sim time is for the controller only
+            procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
+                a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
+                a for v in sim_args for a in ('-p', f'simulator:{v}')] + [
+                a for v in ctl_args for a in ('-p', f'controller:{v}')])
+        else:
+            procs.start('simulator', 'lambda_robot_sim', 'simulator',
+                        common + [a for v in sim_args for a in ('-p', v)])
+            procs.start('controller', 'lambda_controller', 'controller',
+                        common + sim_time + [a for v in ctl_args for a in ('-p', v)])
         procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time)
         signal.signal(signal.SIGINT, previous)
-        result = run_goal(args.path, args.controller, args.timeout, procs)
+        result = run_goal(args.path, args.controller, args.timeout, procs,
+                          repeat=max(1, args.repeat))
     except KeyboardInterrupt:
         error = 'interrupted'
     except RuntimeError as exc:
         error = str(exc)
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        codes = procs.stop(['trajectory', 'controller', 'simulator'])
+        codes = procs.stop([n for n in reversed(procs.children) if n != 'recorder'])
         codes.update(procs.stop(['recorder']))
         signal.signal(signal.SIGINT, previous)
     print(f'experiment: stopped all nodes (exit codes {codes}); logs in {log_dir}')
     if error or interrupted:
         print(f'experiment failed: {error or "interrupted"}', file=sys.stderr)
         return 1
-    if not record.exists():
-        print(f'experiment: no recording at {record}', file=sys.stderr)
+    if not record.exists() or codes.get('recorder') != 0:
+        print(f'experiment: the recorder did not finish the file (exit code '
+              f"{codes.get('recorder')}); what it flushed is in "
+              f"{record.with_name(record.name + '.tmp')}", file=sys.stderr)
         return 1
     from .analysis import analyse_recording
     report = analyse_recording(record, args.path, args.controller)
+    report['cpu_percent'] = result.pop('cpu_percent') if result else {}
     report['action_result'] = result
     report['lockstep'] = args.lockstep
+    report['deployment'] = 'composed' if args.composed else 'separate'
+
     metrics_file = record.with_suffix('.metrics.json')
     metrics_file.write_text(json.dumps(report, indent=1) + '\n')
     print(json.dumps({k: report[k] for k in report if k not in ('topics',)}, indent=1))

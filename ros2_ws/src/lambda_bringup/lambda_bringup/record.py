@@ -3,24 +3,31 @@
 Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
 graph. A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
 SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
-<output>.tmp to <output>. At the end it reports the messages received per topic.
+<output>.tmp to <output>. Messages the middleware reports lost (a publisher's history overwrote a
+sample before the recorder had it, or a best-effort gap) are counted per topic, as rosbag2 does
+with the same QoS event; the counts go into the file's rosbag2 metadata (custom_data
+"messages_received", "messages_lost") and are printed at the end. The default topics include /lambda/loop_statistics, so every recording carries the timing of its
+own run.
 """
 from __future__ import annotations
 
 import importlib
+import json
 
 from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC,
-                               DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC,
-                               REFERENCE_TOPIC, STATE_TOPIC)
+                               DIAGNOSTICS_TOPIC, JOINT_STATES_TOPIC, LOOP_STATISTICS_TOPIC,
+                               MARKERS_TOPIC, REFERENCE_TOPIC, STATE_TOPIC)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .recording import McapRecordingWriter, qos_yaml
 
 DEFAULT_TOPICS = [STATE_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC,
-                  JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC]
+                  LOOP_STATISTICS_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC,
+                  CLOCK_TOPIC]
 
 PARAMS = COMMON_PARAMS + (
     Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),
@@ -44,8 +51,10 @@ class RecorderNode(Node):
             raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
         self.wanted = list(v['topics'])
         self.subs = {}
+        self.lost: dict[str, int] = {}
         self.closed = False
         self.error = ''
+        self.exit_code = 0
         self.create_timer(0.2, self.discover)
         self.create_timer(v['flush_period'], self.flush)
         self.discover()
@@ -71,8 +80,16 @@ class RecorderNode(Node):
                 self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
                 self.wanted.remove(topic)
                 continue
+            self.lost[topic] = 0
             self.subs[topic] = self.create_subscription(
-                message_class(type_name), topic, self._writer_for(topic), qos, raw=True)
+                message_class(type_name), topic, self._writer_for(topic), qos, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    message_lost=self._loss_counter_for(topic)))
+
+    def _loss_counter_for(self, topic):
+        def callback(event) -> None:
+            self.lost[topic] = event.total_count
+        return callback
 
     def _writer_for(self, topic):
         clock = self.get_clock()
@@ -95,21 +112,28 @@ class RecorderNode(Node):
             self.fail(f'flush failed: {error}')
 
     def fail(self, reason: str) -> None:
+        """A write failed (disk full, file gone): close what can be closed and end the
+        process with exit code 1 instead of recording nothing silently."""
         self.error = reason
+        self.exit_code = 1
         self.get_logger().error(f'recorder stopping: {reason}')
         self.shutdown_hook()
+        self.context.try_shutdown()
 
     def shutdown_hook(self) -> None:
         if self.closed:
             return
         self.closed = True
         try:
-            path = self.out.close()
+            path = self.out.close(custom_data={
+                'messages_received': json.dumps(self.out.counts),
+                'messages_lost': json.dumps(self.lost)})
             where = f'wrote {path}'
         except OSError as error:
             where = f'could not finish the file ({error}); partial data in {self.out.tmp}'
         counts = ', '.join(f'{t}: {n}' for t, n in self.out.counts.items()) or 'nothing'
-        print(f'recorder: {where}; messages received per topic: {counts}', flush=True)
+        print(f'recorder: {where}; messages received per topic: {counts}; lost (middleware '
+              f'events): {sum(self.lost.values())}', flush=True)
 
 
 def message_class(type_name: str):

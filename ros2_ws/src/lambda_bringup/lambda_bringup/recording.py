@@ -142,7 +142,9 @@ class McapRecordingWriter:
     def flush(self) -> None:
         self.writer.flush()
 
-    def close(self) -> pathlib.Path:
+    def close(self, custom_data: dict[str, str] | None = None) -> pathlib.Path:
+        """Write the summary and rosbag2's metadata (``custom_data``: string pairs, shown by
+        `ros2 bag info`), rename ``<path>.tmp`` to ``path``."""
         start = self.first_time or 0
         meta = {'version': 9, 'storage_identifier': 'mcap',
                 'duration': {'nanoseconds': self.last_time - start},
@@ -157,7 +159,7 @@ class McapRecordingWriter:
                            {'nanoseconds_since_epoch': start},
                            'duration': {'nanoseconds': self.last_time - start},
                            'message_count': sum(self.counts.values())}],
-                'custom_data': {}, 'ros_distro': 'jazzy'}
+                'custom_data': dict(custom_data or {}), 'ros_distro': 'jazzy'}
         self.writer.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(meta)})
         self.writer.finish()
         self.file.close()

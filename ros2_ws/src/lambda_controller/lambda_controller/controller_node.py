@@ -1,7 +1,7 @@
 """`ros2 run lambda_controller controller`: computes a command for every state sample.
 
 The command is computed in the state callback (no timer latency) and echoes the sample counter.
-References (/lambda/reference) are buffered and interpolated by stamp: desired state at the
+Reference chunks (/lambda/reference) are buffered and interpolated by stamp: desired state at the
 state's stamp, feedforward terms at stamp + feedforward_lead (the middle of the step the command
 acts on, one sample later). Without an active reference the controller holds the sled positions
 it had when the reference ended. A deadline on the state subscription detects a stale state
@@ -17,7 +17,7 @@ from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, REFERENCE
                                STATE_TOPIC, loop_qos, reference_qos)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceSample, RobotState
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
@@ -92,7 +92,7 @@ class ControllerNode(Node):
         self.create_subscription(
             RobotState, STATE_TOPIC, self.on_state, state_qos,
             event_callbacks=SubscriptionEventCallbacks(deadline=self.on_state_deadline))
-        self.create_subscription(ReferenceSample, REFERENCE_TOPIC, self.on_reference,
+        self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                  reference_qos())
         self.create_timer(self.state_timeout, self.check_stale)   # backs up the QoS deadline
         self.command = ActuatorCommand()
@@ -132,9 +132,13 @@ class ControllerNode(Node):
         self.last_counter = msg.counter
         try:
             q, qd = self.measured(msg)
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(t)):
+                raise ValueError('non-finite values')
         except (ValueError, np.linalg.LinAlgError) as error:
+            # not answered: a single bad sample is skipped, a stream of them lets the robot's
+            # watchdog ramp the forces to zero
             self.rejected_states += 1
-            self.warn(f'state sample rejected: {error}')
+            self.warn(f'state sample rejected: {error}; {self.rejected_states} so far')
             return
         tracking = self.refs.covers(t)
         if tracking:
@@ -171,22 +175,24 @@ class ControllerNode(Node):
         st.compute_time = time.perf_counter() - started
         self.status_pub.publish(st)
 
-    def on_reference(self, msg: ReferenceSample) -> None:
-        t = stamp_seconds(msg.header.stamp)
+    def on_reference(self, msg: ReferenceChunk) -> None:
+        t0 = stamp_seconds(msg.header.stamp)
+        N, n = len(msg.time_offset), self.n
         newest = self.refs.end_time if msg.goal_id == self.goal_id else -math.inf
-        ok = (len(msg.q) == self.n and len(msg.qd) == self.n and len(msg.qdd) == self.n
-              and len(msg.force_ff) == 2)
-        if ok and newest > -math.inf and t > newest + self.max_ahead:
+        ok = (N > 0 and msg.n_coordinates == n and len(msg.phase) == N
+              and len(msg.q) == len(msg.qd) == len(msg.qdd) == N * n
+              and len(msg.force_ff) == len(msg.tip_position) == 2 * N)
+        if ok and newest > -math.inf and t0 > newest + self.max_ahead:
             ok = False
         if ok and msg.goal_id != self.goal_id:      # a new goal replaces what is buffered
             self.refs.clear()
             self.goal_id = msg.goal_id
         if ok:
-            ok = self.refs.append(t, msg.q, msg.qd, msg.qdd, msg.force_ff,
-                                  (msg.tip_position.x, msg.tip_position.y))
+            ok = self.refs.extend(t0 + np.asarray(msg.time_offset), msg.q, msg.qd, msg.qdd,
+                                  msg.force_ff, msg.tip_position)
         if not ok:
             self.rejected_references += 1
-            self.warn(f'reference sample rejected (lengths, non-finite values or stamp); '
+            self.warn(f'reference chunk rejected (lengths, non-finite values or stamps); '
                       f'{self.rejected_references} so far')
 
     def on_state_deadline(self, _event) -> None:

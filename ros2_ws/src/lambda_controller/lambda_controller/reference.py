@@ -17,8 +17,9 @@ from .control_laws import Reference
 class ReferenceBuffer:
     """Time-ordered reference samples; ``at(t, lead)`` interpolates linearly.
 
-    Each sample: time t (s), q, qd, qdd (n_i,), force_ff (2,), tip (2,). Samples must be appended
-    in increasing time; a sample not newer than the last is refused (returns False).
+    Each sample: time t (s), q, qd, qdd (n_i,), force_ff (2,), tip (2,). Samples are appended in
+    blocks in increasing time; a block that is malformed or not newer than the last sample is
+    refused whole (returns False).
     """
 
     def __init__(self, n: int, capacity: int = 20000):
@@ -34,15 +35,22 @@ class ReferenceBuffer:
         self.times.clear()
         self.rows.clear()
 
-    def append(self, t: float, q, qd, qdd, force_ff, tip) -> bool:
-        row = [*map(float, q), *map(float, qd), *map(float, qdd), *map(float, force_ff),
-               *map(float, tip)]
-        if (len(row) != 3 * self.n + 4 or not math.isfinite(t)
-                or not all(math.isfinite(v) for v in row)
-                or (self.times and t <= self.times[-1])):
+    def extend(self, times, q, qd, qdd, force_ff, tip) -> bool:
+        """Append a block of N samples: times (N,) in s, q, qd, qdd (N, n), force_ff and tip
+        (N, 2). All or nothing: refused (False) unless the shapes fit, every value is finite
+        and the times increase strictly, also across the last sample already held."""
+        times = np.asarray(times, dtype=float).reshape(-1)
+        try:
+            rows = np.hstack([np.asarray(a, dtype=float).reshape(times.size, -1)
+                              for a in (q, qd, qdd, force_ff, tip)])
+        except ValueError:
             return False
-        self.times.append(float(t))
-        self.rows.append(row)
+        if (times.size == 0 or rows.shape[1] != 3 * self.n + 4
+                or not (np.all(np.isfinite(times)) and np.all(np.isfinite(rows)))
+                or np.any(np.diff(times) <= 0) or (self.times and times[0] <= self.times[-1])):
+            return False
+        self.times.extend(times.tolist())
+        self.rows.extend(rows.tolist())
         if len(self.times) > self.capacity:
             del self.times[:len(self.times) - self.capacity]
             del self.rows[:len(self.rows) - self.capacity]
@@ -51,9 +59,7 @@ class ReferenceBuffer:
     @classmethod
     def from_trajectory(cls, traj, t_offset: float = 0.0) -> 'ReferenceBuffer':
         buf = cls(traj.q_i.shape[1], capacity=len(traj) + 1)
-        for k in range(len(traj)):
-            buf.append(traj.t[k] + t_offset, traj.q_i[k], traj.qd_i[k], traj.qdd_i[k],
-                       traj.force[k], traj.tip[k])
+        buf.extend(traj.t + t_offset, traj.q_i, traj.qd_i, traj.qdd_i, traj.force, traj.tip)
         return buf
 
     @property

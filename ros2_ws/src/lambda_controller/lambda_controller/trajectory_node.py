@@ -2,13 +2,14 @@
 
 On a goal it computes (or loads from the cache) the feedforward of the path, refuses an
 infeasible path before anything moves, then streams the reference samples on /lambda/reference
-ahead of time (each stamped with the time it applies to), sends feedback, and returns the run's
+ahead of time in chunks (each sample with the time it applies to), sends feedback, and returns the run's
 tracking metrics (from the decimated state monitor). Cancelling brings the robot to rest smoothly (a stop profile of the sleds and
 the elastic coordinate). The action aborts when the state stream is lost.
 """
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -17,11 +18,12 @@ from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_MONITOR
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
 from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ReferenceSample, RobotState
+from lambda_msgs.msg import ReferenceChunk, RobotState
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rclpy.task import Future
 from rclpy.time import Time
 
 from lambda_dynamics.model import LambdaModel
@@ -31,14 +33,15 @@ from .inversion import InfeasiblePathError, compute_feedforward
 from .metrics import tracking_metrics
 from .paths import PathError, blend, blend_integral, load_path_config, make_path
 
-PARAMS = tuple(p if p.name != 'executor' else Param(
-    'executor', 'multi', p.description, choices=p.choices) for p in COMMON_PARAMS) + (
+PARAMS = COMMON_PARAMS + (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
     Param('feedforward', 'stable', "'stable' inversion or the naive 'rigid' feedforward",
           choices=('stable', 'rigid')),
     Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot'),
     Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0),
+    Param('chunk_duration', 0.02, 's of samples per reference message (fewer, larger messages '
+          'cost far less CPU in every node than one message per sample)', 0.001, 1.0),
     Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
           0.0, 10.0),
     Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
@@ -67,7 +70,7 @@ class TrajectoryNode(Node):
         self.reduced = LambdaModel(self.params, 'reduced')
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
-        self.ref_pub = self.create_publisher(ReferenceSample, REFERENCE_TOPIC, reference_qos())
+        self.ref_pub = self.create_publisher(ReferenceChunk, REFERENCE_TOPIC, reference_qos())
         # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
@@ -114,13 +117,25 @@ class TrajectoryNode(Node):
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def execute(self, goal_handle):
+    async def execute(self, goal_handle):
+        """Runs the goal in its own thread (it paces the stream with sleeps) and awaits it, so
+        the executor stays free for the state and action callbacks: any executor works, also
+        the single-threaded EventsExecutor (a MultiThreadedExecutor cost this node ~30 % CPU)."""
         self.busy = True
-        try:
-            return self._execute(goal_handle)
-        finally:
-            self.busy = False
-            self.collecting = False
+        done = Future()
+
+        def run():
+            try:
+                done.set_result(self._execute(goal_handle))
+            except Exception as error:  # noqa: BLE001 - reported as the goal's failure
+                self.get_logger().error(f'goal failed: {error!r}')
+                done.set_result(self._abort(goal_handle, f'internal error: {error!r}'))
+            finally:
+                self.busy = False
+                self.collecting = False
+
+        threading.Thread(target=run, name='goal', daemon=True).start()
+        return await done
 
     def _abort(self, goal_handle, message: str):
         self.get_logger().error(f'goal aborted: {message}')
@@ -151,8 +166,7 @@ class TrajectoryNode(Node):
         self.samples = []
         self.collecting = True
         sent = 0
-        msg = ReferenceSample(goal_id=goal_id)
-        msg.header.frame_id = 'rail'
+        chunk = max(1, int(round(self.v['chunk_duration'] / dt)))
         feedback = FollowPath.Feedback()
         last_feedback = 0.0
         self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
@@ -160,14 +174,17 @@ class TrajectoryNode(Node):
         while True:
             now = self.now()
             while sent < len(traj) and t_start + traj.t[sent] <= now + self.v['lookahead']:
-                self._fill(msg, traj, sent, t_start + traj.t[sent])
-                self.ref_pub.publish(msg)
-                sent += 1
+                end = min(len(traj), sent + chunk)
+                rows = slice(sent, end)
+                self.publish_chunk(goal_id, t_start + traj.t[rows], traj.phase[rows],
+                                   traj.q_i[rows], traj.qd_i[rows], traj.qdd_i[rows],
+                                   traj.beta[rows], traj.force[rows], traj.tip[rows],
+                                   traj.tip_velocity[rows])
+                sent = end
             if goal_handle.is_cancel_requested:
                 # a new goal id: the controller drops the references already streamed ahead
                 self.goal_counter += 1
-                msg.goal_id = self.goal_counter
-                self._stream_stop(msg, traj, max(0.0, now - t_start), now)
+                self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now)
                 goal_handle.canceled()
                 return FollowPath.Result(success=False, message='cancelled: brought to rest')
             if time.monotonic() - self.last_state_wall > self.v['state_timeout']:
@@ -193,19 +210,22 @@ class TrajectoryNode(Node):
                                f'max {result.max_error_mm:.4f} mm')
         return result
 
-    def _fill(self, msg, traj, k, stamp, phase=None):
-        msg.header.stamp = _time_msg(stamp)
-        msg.phase = int(traj.phase[k]) if phase is None else phase
-        msg.q = traj.q_i[k].tolist()
-        msg.qd = traj.qd_i[k].tolist()
-        msg.qdd = traj.qdd_i[k].tolist()
-        msg.joint_angle = traj.beta[k].tolist()
-        msg.force_ff = traj.force[k].tolist()
-        msg.tip_position.x, msg.tip_position.y = float(traj.tip[k, 0]), float(traj.tip[k, 1])
-        msg.tip_velocity.x = float(traj.tip_velocity[k, 0])
-        msg.tip_velocity.y = float(traj.tip_velocity[k, 1])
+    def publish_chunk(self, goal_id, times, phase, q, qd, qdd, beta, force, tip,
+                      tip_velocity) -> None:
+        """One ReferenceChunk of N samples: times (N,) s, phase (N,), q, qd, qdd (N, n),
+        beta, force, tip, tip_velocity (N, 2)."""
+        msg = ReferenceChunk(goal_id=goal_id, n_coordinates=int(np.shape(q)[1]))
+        msg.header.frame_id = 'rail'
+        msg.header.stamp = _time_msg(float(times[0]))
+        msg.time_offset = (np.asarray(times, dtype=float) - float(times[0])).tolist()
+        msg.phase = np.asarray(phase, dtype=np.uint8).tolist()
+        for name, rows in (('q', q), ('qd', qd), ('qdd', qdd), ('joint_angle', beta),
+                           ('force_ff', force), ('tip_position', tip),
+                           ('tip_velocity', tip_velocity)):
+            setattr(msg, name, np.asarray(rows, dtype=float).reshape(-1).tolist())
+        self.ref_pub.publish(msg)
 
-    def _stream_stop(self, msg, traj, t_rel, t0):
+    def _stream_stop(self, goal_id, traj, t_rel, t0):
         """Decelerate from the desired state at t_rel to rest (C^4 velocity profile), starting at
         t0. The stop lasts stop_time, longer if its feedforward would need more than 80 % of
         the force limit (stopping from full speed in 0.5 s can need more than the motors have).
@@ -216,22 +236,23 @@ class TrajectoryNode(Node):
         T = self.v['stop_time']
         for _ in range(8):
             samples = self._stop_profile(q0, v0, T, dt)
-            if max(abs(f) for *_, force, _ in samples for f in force) \
+            if max(abs(f) for *_, force, _, _ in samples for f in force) \
                     <= 0.8 * self.params.force_limit:
                 break
             T *= 1.5
-        for x, q, qd, qdd, beta, force, tip in samples:
-            msg.header.stamp = _time_msg(t0 + x * T)
-            msg.phase = ReferenceSample.PHASE_STOP
-            msg.q, msg.qd, msg.qdd = q.tolist(), qd.tolist(), qdd.tolist()
-            msg.joint_angle = beta.tolist()
-            msg.force_ff = force.tolist()
-            msg.tip_position.x, msg.tip_position.y = float(tip[0]), float(tip[1])
-            self.ref_pub.publish(msg)
+        columns = [np.array(c) for c in zip(*samples)]
+        times = t0 + columns[0] * T
+        # the whole stop at once (the robot must stop even if this node dies), in chunks of
+        # at most 100 samples so that no single message blocks the controller for long
+        for k in range(0, len(times), 100):
+            rows = slice(k, k + 100)
+            self.publish_chunk(goal_id, times[rows],
+                               np.full(len(times[rows]), ReferenceChunk.PHASE_STOP),
+                               *(c[rows] for c in columns[1:]))
         self.get_logger().info(f'cancelled: stopping in {T:.2f} s')
 
     def _stop_profile(self, q0, v0, T, dt, settle: float = 1.5):
-        """Samples (tau, q, qd, qdd, beta, u_ff, tip) of the stop, tau = time / T.
+        """Samples (tau, q, qd, qdd, beta, u_ff, tip, tip velocity) of the stop, tau = time / T.
 
         Sleds: velocity v0 (1 - sigma(t / T)), i.e. position q0 + v0 T (tau - int sigma), then at
         rest for ``settle`` s. The elastic coordinates are not prescribed freely (they are the
@@ -250,13 +271,13 @@ class TrajectoryNode(Node):
             qd[:2] = v0[:2] * (1 - blend(np.array([x]))[0])
             qdd[:2] = -v0[:2] * blend(np.array([x]), 1)[0] / T
             q[2:], qd[2:] = e, ed
-            full, _ = self.reduced.complete(q, qd)
+            full, full_d = self.reduced.complete(q, qd)
             d = self.reduced.loop_free(q, qd, full[2:4])
             # elastic rows: Mbar_es s'' + Mbar_ee e'' = fbar_e
             qdd[2:] = np.linalg.solve(d.mass[2:, 2:], d.force[2:] - d.mass[2:, :2] @ qdd[:2])
             force = (d.mass @ qdd - d.force)[:2]
             out.append((j / n_stop, q, qd, qdd, full[2:4], force,
-                        self.reduced.tip_position(full)))
+                        self.reduced.tip_position(full), self.reduced.tip_velocity(full, full_d)))
             ed = ed + dt * qdd[2:]
             e = e + dt * ed
         return out

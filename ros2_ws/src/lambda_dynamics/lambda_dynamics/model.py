@@ -368,6 +368,18 @@ class LambdaModel:
     def tip_velocity(self, q, qd) -> np.ndarray:
         return self.tip_jacobian_full(q) @ qd
 
+    def tip_state(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
+        """Tip position and velocity (2,) each, in one pass (the simulator's per-step output;
+        equal to tip_position and tip_velocity, without building the Jacobian)."""
+        c, s = math.cos(q[2]), math.sin(q[2])
+        lx, ly = self.tip_shape @ q[self.eta1]
+        dlx, dly = self.tip_shape @ qd[self.eta1]
+        lx += self.params.arm1_length
+        w = qd[2]
+        return (np.array([q[0] + c * lx - s * ly, s * lx + c * ly]),
+                np.array([qd[0] - (s * lx + c * ly) * w + c * dlx - s * dly,
+                          (c * lx - s * ly) * w + s * dlx + c * dly]))
+
     def energy(self, q, qd) -> float:
         """Kinetic + elastic + gravitational potential energy (J)."""
         e = 0.5 * qd @ self.mass_matrix(q) @ qd + 0.5 * self._kappa @ q[4:] ** 2

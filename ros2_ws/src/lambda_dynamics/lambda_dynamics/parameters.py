@@ -201,3 +201,14 @@ def _validate(d):
     for required in ('plant', 'reduced'):
         if required not in d['models']:
             raise ParameterError(f'models.{required}: missing')
+    # The stack is about the flexible end-effector arm: the reduced model's elastic coordinate
+    # (q_i in R^3 for the controllers) is arm 1's first mode, and a plant coarser than the
+    # model of the controllers would make the comparison meaningless.
+    plant, reduced = d['models']['plant'], d['models']['reduced']
+    if reduced['arm1_modes'] < 1:
+        raise ParameterError('models.reduced.arm1_modes: must be at least 1 (the controllers '
+                             'need the elastic coordinate of arm 1)')
+    for arm in ('arm1_modes', 'arm2_modes'):
+        if plant[arm] < reduced[arm]:
+            raise ParameterError(f'models.plant.{arm}: must be at least models.reduced.{arm} '
+                                 f'({reduced[arm]}), got {plant[arm]}')

@@ -158,6 +158,13 @@ def test_tip_jacobian_matches_finite_differences(model):
     np.testing.assert_allclose(model.tip_jacobian(q), J_fd, atol=1e-6)
 
 
+def test_tip_state_equals_tip_position_and_jacobian_velocity(model):
+    q, qd = random_state(model)
+    tip, velocity = model.tip_state(q, qd)
+    np.testing.assert_allclose(tip, model.tip_position(q), atol=1e-14)
+    np.testing.assert_allclose(velocity, model.tip_jacobian_full(q) @ qd, atol=1e-12)
+
+
 def test_singular_and_unclosable_loops_are_reported(model):
     with pytest.raises(SingularConfigurationError, match='aligned'):
         model.solve_dependent([0.0, 0.7], beta_guess=[0.0, 0.0])

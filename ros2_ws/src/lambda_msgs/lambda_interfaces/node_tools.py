@@ -1,6 +1,7 @@
 """Small helpers every node of the stack uses: parameter declaration with descriptors and
 ranges, validation of parameter files (unknown keys, types, ranges named), executor choice,
-process options (CPU affinity, niceness, garbage collector) and a common main()."""
+process options (CPU affinity, niceness, real-time priority, garbage collector) and a common
+main()."""
 from __future__ import annotations
 
 import gc
@@ -18,6 +19,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
     SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 
 class ParameterError(ValueError):
@@ -42,6 +44,9 @@ COMMON_PARAMS = (
           'overhead), single or multi', choices=('events', 'single', 'multi')),
     Param('cpu_affinity', [-1], 'CPU cores to pin this process to ([-1]: no pinning)'),
     Param('nice', 0, 'process niceness (negative needs privileges)', low=-20, high=19),
+    Param('realtime_priority', 0, 'SCHED_FIFO priority of every thread of the process (1-99; '
+          '0: the normal scheduler). Needs CAP_SYS_NICE; the kernel keeps 5 % of each second '
+          'for other tasks (RT throttling)', low=0, high=99),
     Param('gc_mode', 'freeze', "garbage collector: 'freeze' (freeze start-up objects, disable "
           "automatic collections, collect young generations off the hot path) or 'default'",
           choices=('freeze', 'default')),
@@ -89,17 +94,40 @@ def make_executor(kind: str, context=None):
     return SingleThreadedExecutor(context=context)
 
 
+def _threads() -> list[int]:
+    """Thread ids of this process (Linux): scheduling attributes are per thread, and the
+    middleware's threads (Fast DDS receive, timers) exist before the parameters are known."""
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
 def configure_process(values: dict, logger=None) -> None:
-    """Apply cpu_affinity, nice and gc_mode (call after start-up, before spinning)."""
+    """Apply cpu_affinity, nice, realtime_priority (to every thread) and gc_mode (call after
+    start-up, before spinning). A setting the process may not apply is logged, not fatal."""
+    def warn(text):
+        if logger:
+            logger.warning(text)
     cpus = [c for c in values.get('cpu_affinity', [-1]) if c >= 0]
-    if cpus:
-        os.sched_setaffinity(0, cpus)
-    if values.get('nice', 0):
+    nice = values.get('nice', 0)
+    priority = values.get('realtime_priority', 0)
+    for tid in _threads():
         try:
-            os.nice(values['nice'])
+            if cpus:
+                os.sched_setaffinity(tid, cpus)
+            if nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            if priority:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:       # the thread ended meanwhile
+            continue
         except PermissionError:
-            if logger:
-                logger.warning(f"cannot set nice {values['nice']}: no permission")
+            warn(f'cannot apply nice {nice} / realtime priority {priority}: no permission')
+            break
+        except (OSError, ValueError) as error:
+            warn(f'cannot apply CPU affinity {cpus} / priority: {error}')
+            break
     if values.get('gc_mode', 'freeze') == 'freeze':
         # A full collection stalls 14-17 ms here; young collections run from a slow timer.
         gc.collect()
@@ -107,39 +135,52 @@ def configure_process(values: dict, logger=None) -> None:
         gc.disable()
 
 
-def run_node(factory: Callable[[], Any], argv=None) -> int:
-    """Create the node (refusing bad parameters with exit code 2) and spin it with its executor
-    until SIGINT or SIGTERM, then shut down cleanly (exit code 0).
+def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None) -> int:
+    """Create the node(s) (refusing bad parameters with exit code 2) and spin them with one
+    executor until SIGINT or SIGTERM, then shut down cleanly (exit code 0, or the largest
+    ``exit_code`` a node set when it ended the process itself, e.g. on a failed write).
 
+    Several factories compose their nodes in one process sharing one executor (ROS 2's
+    composition); the first node's executor and process options apply to the process.
     """
+    factories = list(factory) if isinstance(factory, (list, tuple)) else [factory]
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=argv if argv is not None else sys.argv,
                signal_handler_options=SignalHandlerOptions.NO)
+    nodes = []
     try:
-        node = factory()
+        for make in factories:
+            nodes.append(make())
     except ParameterError as error:
         print(f'error: {error}', file=sys.stderr)
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    executor = make_executor(node.process_options.get('executor', 'events'))
-    executor.add_node(node)
-    configure_process(node.process_options, node.get_logger())
+    options = nodes[0].process_options
+    executor = make_executor(options.get('executor', 'events'))
+    for node in nodes:
+        executor.add_node(node)
+    configure_process(options, nodes[0].get_logger())
+    never = Future()
     try:
-        # spin_once with a timeout returns to Python regularly, so the signal handlers run
-        # (a blocking spin would hold them off, and waking a spinning EventsExecutor from
-        # another thread can deadlock on shutdown)
+        # spin in slices of 0.1 s: the signal handlers run and the loop sees ``stop`` (a
+        # blocking spin would hold them off, and waking a spinning EventsExecutor from another
+        # thread can deadlock on shutdown); spin_once would cost an rclpy.ok() per event
         while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if hasattr(node, 'shutdown_hook'):
-            node.shutdown_hook()
+        for node in nodes:
+            if hasattr(node, 'shutdown_hook'):
+                node.shutdown_hook()
         executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
     for sig, handler in previous.items():
         signal.signal(sig, handler)
-    return 0
+    return max(getattr(node, 'exit_code', 0) for node in nodes)

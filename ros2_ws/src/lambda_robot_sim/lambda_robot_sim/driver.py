@@ -40,11 +40,13 @@ class SimulatedRobot:
         self.integrator = FixedStepIntegrator(self.model)
         self.elastic_arm = self.model.elastic_arm()
         self._force = (0.0, 0.0)
+        self._arm_lines = None
 
     def sample(self) -> RobotSample:
         m, it = self.model, self.integrator
-        return RobotSample(time=it.time, q=it.q, qd=it.qd, tip=m.tip_position(it.q),
-                           tip_velocity=m.tip_velocity(it.q, it.qd), applied_force=self._force)
+        tip, tip_velocity = m.tip_state(it.q, it.qd)
+        return RobotSample(time=it.time, q=it.q, qd=it.qd, tip=tip, tip_velocity=tip_velocity,
+                           applied_force=self._force)
 
     def step(self, force, period: float) -> RobotSample:
         """Advance by ``period`` with ``force`` held; raises PlantFault on numerical failure."""
@@ -66,16 +68,21 @@ class SimulatedRobot:
 
     def deformed_arms(self, q, points: int = 12) -> list[np.ndarray]:
         """Deformed centre lines of both arms, each (points, 2), for visualization."""
+        if self._arm_lines is None or self._arm_lines[0] != points:
+            # the modal interpolation at fixed points is constant: built once (1.5 ms)
+            lines = []
+            for arm, i_s, i_b, sl in ((self.model.arm1, 0, 2, self.model.eta1),
+                                      (self.model.arm2, 1, 3, self.model.eta2)):
+                x = np.linspace(0.0, arm.length, points)
+                n_u, n_w = arm.fe.interpolation(x)
+                lines.append((i_s, i_b, sl, x, n_u @ arm.shapes, n_w @ arm.shapes))
+            self._arm_lines = (points, lines)
         out = []
-        for arm, i_s, i_b, sl in ((self.model.arm1, 0, 2, self.model.eta1),
-                                  (self.model.arm2, 1, 3, self.model.eta2)):
-            x = np.linspace(0.0, arm.length, points)
-            n_u, n_w = arm.fe.interpolation(x)
-            u = x + n_u @ arm.shapes @ q[sl]
-            w = n_w @ arm.shapes @ q[sl]
+        for i_s, i_b, sl, x, shape_u, shape_w in self._arm_lines[1]:
+            u = x + shape_u @ q[sl]
+            w = shape_w @ q[sl]
             c, s = np.cos(q[i_b]), np.sin(q[i_b])
             out.append(np.column_stack([q[i_s] + c * u - s * w, s * u + c * w]))
         return out
-
 
 __all__ = ['RobotDriver', 'RobotSample', 'SimulatedRobot', 'PlantFault']

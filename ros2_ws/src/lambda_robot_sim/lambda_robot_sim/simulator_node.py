@@ -1,14 +1,21 @@
 """`ros2 run lambda_robot_sim simulator`: the simulated lambda robot (hardware stand-in).
 
 Publishes the complete state every step on /lambda/state, joint states, markers of the deformed
-arms and diagnostics; applies the latest valid command from /lambda/command (zero-order hold,
-saturation, watchdog ramp). The command answering state k acts from step k+1 on (one sample of
-delay, the same in both clock modes):
+arms, diagnostics and the loop's timing (/lambda/loop_statistics); applies the latest valid
+command from /lambda/command (zero-order hold, saturation, watchdog ramp). The command answering
+sample k acts over the interval from sample k+1 to k+2: one sample of delay, the same in both
+clock modes and in the offline closed loop, like a drive that latches its input at the sampling
+instants (so the plant does not depend on how early within the period a command arrived):
 
-* realtime: steps on a wall-clock timer; periods it skips (late steps) are counted as overruns.
+* realtime: steps on a wall-clock timer. The tick at t_k publishes sample k first (like a drive
+  sampling at t_k) and latches the command answering sample k-1 for [t_k, t_(k+1)] (a deadline
+  miss if it is not there). That interval is integrated ahead, as soon as the command answering
+  sample k has arrived (its force is already latched, so nothing depends on when), or at the
+  next tick at the latest: the controller gets the whole period, and in a composed process the
+  integration never runs between a state and its command. Skipped timer periods are overruns.
 * lockstep: publishes /clock; after the first command arrives it advances one step whenever the
-  command answering the previous state is there (or after lockstep_timeout of wall time), so a
-  whole experiment runs as fast as the computers allow and is deterministic.
+  command answering the previous state is there (or after lockstep_timeout of wall time, a
+  deadline miss), so a whole experiment runs as fast as the computers allow and is deterministic.
 """
 from __future__ import annotations
 
@@ -23,12 +30,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
-                               JOINT_STATES_TOPIC, MARKERS_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC,
-                               STATE_TOPIC,
-                               clock_qos, loop_qos, slow_qos)
+                               JOINT_STATES_TOPIC, LOOP_STATISTICS_TOPIC, MARKERS_TOPIC,
+                               RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC, clock_qos,
+                               loop_qos, slow_qos)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
-from lambda_msgs.msg import ActuatorCommand, RobotState
+from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
 from lambda_msgs.srv import ResetSimulator
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -38,6 +45,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from lambda_dynamics.parameters import ParameterError as RobotParameterError, load_parameters
 
 from .driver import PlantFault, SimulatedRobot
+from .loop_monitor import LoopMonitor
 from .supervisor import CommandSupervisor
 
 PARAMS = COMMON_PARAMS + (
@@ -45,10 +53,14 @@ PARAMS = COMMON_PARAMS + (
     Param('rate_hz', 1000.0, 'step and state publication rate', 10.0, 5000.0),
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
+    Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time (every node on '
+          'sim time takes each /clock message in Python; the loop itself runs on the stamps '
+          'of the state samples)', 1.0, 5000.0),
     Param('monitor_rate_hz', 100.0, 'rate of /lambda/state_monitor (decimated state)', 1.0,
           1000.0),
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
-    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics', 0.1, 10.0),
+    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
+          0.1, 10.0),
     Param('watchdog_timeout', 0.005, 's without a valid command before the ramp to zero',
           0.0005, 10.0),
     Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
@@ -83,12 +95,13 @@ class SimulatorNode(Node):
         self.lock = threading.Lock()
         self.counter = 0
         self.fault = ''
-        self.overruns = 0
-        self.step_times = []            # s, compute time of the steps since the last report
+        self.monitor = LoopMonitor()
         self.max_step_time = 0.0
+        self.rejected_reported = 0
         self.rejected_log_time = 0.0
         self.joint_every = max(1, round(v['rate_hz'] / v['joint_states_rate_hz']))
         self.monitor_every = max(1, round(v['rate_hz'] / v['monitor_rate_hz']))
+        self.clock_every = max(1, round(v['rate_hz'] / v['clock_rate_hz']))
         self.marker_every = max(1, round(v['rate_hz'] / v['markers_rate_hz']))
         self.diag_every = max(1, round(v['rate_hz'] / v['diagnostics_rate_hz']))
         self.time_base = 0.0 if self.lockstep else time.time()
@@ -100,6 +113,7 @@ class SimulatorNode(Node):
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
+        self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
             if self.lockstep else None
         self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command, loop_qos())
@@ -109,6 +123,8 @@ class SimulatorNode(Node):
         self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
         self.sample = self.robot.sample()
         self.started = False             # lockstep: waits for the first command
+        self.next_ready = False          # the sample after the newest published one is ready
+        self.integration_time = 0.0
         self.pending = None              # lockstep: (counter) of the command we wait for
         self.wait_since = time.monotonic()
         self.publish_state()
@@ -118,6 +134,7 @@ class SimulatorNode(Node):
             # a wall-clock timer in the node's executor: steps and command callbacks run in
             # one thread, so a command never waits for the GIL behind a spinning loop thread
             self.last_tick = None
+            self.latched = (0.0, 0.0)    # force for the interval after the current sample
             self.create_timer(self.period, self.realtime_tick, clock=self._wall_clock())
         self.get_logger().info(
             f"simulator: {v['clock_mode']} at {v['rate_hz']:.0f} Hz, plant with "
@@ -131,12 +148,16 @@ class SimulatorNode(Node):
 
     # --- stepping -------------------------------------------------------------------------
 
-    def step(self, force=None) -> None:
-        """Advance one period with the supervised command (or ``force``), publish the state."""
-        t0 = time.perf_counter()
+    def supervised_force(self) -> tuple[tuple, int]:
+        """Force of the held command (or watchdog ramp) from now on, and the newest sample a
+        command has answered."""
         with self.lock:
-            supervised = self.supervisor.force_for_step(self.sim_time)
-        force = supervised if force is None else force
+            return self.supervisor.force_for_step(self.sim_time), self.supervisor.last_counter
+
+    def integrate(self, force) -> None:
+        """Integrate the period after the newest published sample with ``force`` held (the
+        result is the next sample, published by the next step or tick)."""
+        t0 = time.perf_counter()
         if not self.fault:
             try:
                 self.sample = self.robot.step(force, self.period)
@@ -144,10 +165,22 @@ class SimulatorNode(Node):
                 self.fault = str(error)
                 self.sample = dataclasses.replace(self.sample, applied_force=(0.0, 0.0))
                 self.get_logger().error(f'plant stopped: {error}')
+        self.next_ready = True
+        self.integration_time = time.perf_counter() - t0
+
+    def step(self, force) -> None:
+        """Lockstep: advance one period with ``force`` held and publish the new sample."""
+        self.integrate(force)
+        self.publish_next()
+
+    def publish_next(self) -> None:
+        """Publish the integrated sample as the next one, then the decimated topics."""
+        t0 = time.perf_counter()
         self.counter += 1
+        self.next_ready = False
         self.publish_state()
-        dt = time.perf_counter() - t0
-        self.step_times.append(dt)
+        dt = self.integration_time + time.perf_counter() - t0   # step time: CPU of the step
+        self.monitor.step_done(dt)
         self.max_step_time = max(self.max_step_time, dt)
         if self.counter % self.joint_every == 0:
             self.publish_joint_states()
@@ -161,14 +194,20 @@ class SimulatorNode(Node):
         return Clock(clock_type=ClockType.STEADY_TIME)
 
     def realtime_tick(self) -> None:
-        """One step per timer period; periods the timer skipped are counted as overruns."""
+        """Sampling instant t_k: publish sample k, latch the command answering sample k-1."""
         now = time.monotonic()
         if self.last_tick is not None:
             missed = int((now - self.last_tick) / self.period + 0.5) - 1
             if missed > 0:
-                self.overruns += missed
+                self.monitor.overrun(missed)
         self.last_tick = now
-        self.step()
+        if not self.next_ready:
+            self.integrate(self.latched)
+        with self.lock:
+            answered = self.supervisor.last_counter
+        self.monitor.deadline_check(answered, self.counter)
+        self.publish_next()
+        self.latched, _ = self.supervised_force()
 
     def lockstep_watch(self) -> None:
         """Lockstep: step on timeout when the awaited command does not come."""
@@ -178,18 +217,23 @@ class SimulatorNode(Node):
                 self.wait_since = time.monotonic()
             return
         if time.monotonic() - self.wait_since > self.lockstep_timeout:
-            self.lockstep_advance()
+            force, answered = self.supervised_force()
+            self.monitor.deadline_check(answered, self.counter - 1)
+            self.lockstep_advance(force)
 
-    def lockstep_advance(self, force=None) -> None:
+    def lockstep_advance(self, force) -> None:
         self.step(force)
         self.wait_since = time.monotonic()
 
     # --- ROS callbacks --------------------------------------------------------------------
 
     def on_command(self, msg: ActuatorCommand) -> None:
+        received = time.perf_counter()
         with self.lock:
             reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
                                            self.sim_time)
+        if not reason:
+            self.monitor.command_received(msg.state_counter, received)
         if reason:
             now = time.monotonic()
             if now - self.rejected_log_time > 1.0:
@@ -198,6 +242,8 @@ class SimulatorNode(Node):
                 self.rejected_log_time = now
             return
         if not self.lockstep:
+            if msg.state_counter == self.counter and not self.next_ready:
+                self.integrate(self.latched)
             return
         if not self.started:
             # step 0 has no command answering a previous state: it runs with zero force
@@ -205,7 +251,7 @@ class SimulatorNode(Node):
             self.lockstep_advance(force=(0.0, 0.0))
         # the step from state k uses the command answering state k - 1
         if msg.state_counter == self.counter - 1:
-            self.lockstep_advance()
+            self.lockstep_advance(self.supervised_force()[0])
 
     def on_reset(self, request, response):
         try:
@@ -216,8 +262,11 @@ class SimulatorNode(Node):
                 self.counter = 0
                 self.fault = ''
                 self.started = False
+                self.monitor.reset()
                 if not self.lockstep:
                     self.time_base = time.time()
+                    self.latched = (0.0, 0.0)
+                self.next_ready = False
         except ValueError as error:
             response.success, response.message = False, str(error)
             return response
@@ -245,8 +294,9 @@ class SimulatorNode(Node):
         m.status = (RobotState.STATUS_FAULT if self.fault else
                     RobotState.STATUS_WATCHDOG if self.supervisor.watchdog_active else
                     RobotState.STATUS_OK)
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and self.counter % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=m.header.stamp))
+        self.monitor.sample_published(self.counter, time.perf_counter())
         self.state_pub.publish(m)
         if self.counter % self.monitor_every == 0:
             self.monitor_pub.publish(m)
@@ -282,16 +332,32 @@ class SimulatorNode(Node):
         self.marker_pub.publish(out)
 
     def publish_diagnostics(self) -> None:
-        times = np.array(self.step_times) * 1e6 if self.step_times else np.zeros(1)
-        self.step_times = []
+        """Loop statistics of the window since the last report, and the diagnostics summary."""
+        window = self.monitor.take_window()
         c = self.supervisor.counts
+        stats = LoopStatistics(clock_mode='lockstep' if self.lockstep else 'realtime',
+                               first_counter=max(0, window.first_counter),
+                               last_counter=max(0, window.last_counter),
+                               overruns=window.overruns, deadline_misses=window.deadline_misses,
+                               latency_us=window.latency_us, step_time_us=window.step_time_us,
+                               commands_rejected=c.rejected - self.rejected_reported)
+        stats.header.stamp = self.state_msg.header.stamp
+        self.rejected_reported = c.rejected
+        self.stats_pub.publish(stats)
+        latency = np.array(window.latency_us or [np.nan])
+        times = np.array(window.step_time_us or [np.nan])
         level = (DiagnosticStatus.ERROR if self.fault else
                  DiagnosticStatus.WARN if self.supervisor.watchdog_active else DiagnosticStatus.OK)
+        m = self.monitor
         values = {
-            'clock_mode': 'lockstep' if self.lockstep else 'realtime',
+            'clock_mode': stats.clock_mode,
             'steps': self.counter, 'step_time_p50_us': float(np.median(times)),
             'step_time_p99_us': float(np.percentile(times, 99)),
-            'step_time_max_us': self.max_step_time * 1e6, 'overruns': self.overruns,
+            'step_time_max_us': self.max_step_time * 1e6,
+            'latency_p50_us': float(np.median(latency)),
+            'latency_p99_us': float(np.percentile(latency, 99)),
+            'latency_max_us': float(np.max(latency)),
+            'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
             'commands_accepted': c.accepted, 'commands_rejected': c.rejected,
             'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
@@ -308,7 +374,6 @@ class SimulatorNode(Node):
         msg.header.stamp = self.state_msg.header.stamp
         self.diag_pub.publish(msg)
         gc.collect(1)   # young generations only, off the step (see node_tools.configure_process)
-
 
 def main(argv=None) -> int:
     return run_node(SimulatorNode, argv)

@@ -1,0 +1,153 @@
+#!/usr/bin/env python3
+"""Real-time loop benchmark over ROS 2: prints numbers, writes results/bench/loop.json and
+results/bench/lockstep.json. Run with `make bench-loop` (about 5 minutes).
+
+Each run is a whole experiment (`ros2 run lambda_bringup experiment`): simulator, controller,
+trajectory and recorder, the path repeated for --duration seconds. The loop figures come from
+the recording itself (the simulator's /lambda/loop_statistics windows that lie inside the goals):
+state-to-command latency measured in the simulator (publish of sample k to receipt of the
+command answering k), deadline misses (steps whose latched command did not answer the previous
+sample), overruns; recorder loss per topic from the file's metadata (middleware-reported) plus
+the exact counter check on /lambda/state; CPU per process over the goals (/proc).
+
+Deployments: separate (four processes, as `ros2 run` starts them) and composed (simulator and
+controller in one process, one executor: `experiment --composed`); lockstep (sim time) for the
+real-time factor. --effects adds shorter runs with other executor, priority and CPU-affinity
+settings. No assertions: these machines are noisy; compare runs of one batch.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import yaml
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from numeric import machine  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PARAMS = ROOT / 'ros2_ws' / 'src' / 'lambda_bringup' / 'config' / 'lambda.yaml'
+
+# variant name -> (experiment flags, parameter changes {node: {key: value}})
+EFFECTS = {
+    'separate, single-threaded executors': ([], {'simulator': {'executor': 'single'},
+                                                 'controller': {'executor': 'single'}}),
+    'separate, default scheduling (realtime_priority 0)': (
+        [], {'simulator': {'realtime_priority': 0}, 'controller': {'realtime_priority': 0}}),
+    'separate, nice -10 instead of SCHED_FIFO': (
+        [], {'simulator': {'realtime_priority': 0, 'nice': -10},
+             'controller': {'realtime_priority': 0, 'nice': -10}}),
+    # pinned with normal scheduling: with SCHED_FIFO, a process's FIFO threads (its Fast DDS
+    # threads too) share the one core at one priority and starve each other
+    'separate, simulator on CPU 0, controller on CPU 1 (normal scheduling)': (
+        [], {'simulator': {'cpu_affinity': [0], 'realtime_priority': 0},
+             'controller': {'cpu_affinity': [1], 'realtime_priority': 0}}),
+    'composed, default scheduling (realtime_priority 0)': (
+        ['--composed'], {'simulator': {'realtime_priority': 0}}),
+    'composed, single-threaded executor': (['--composed'], {'simulator': {'executor': 'single'}}),
+    'composed, GC default (no freeze)': (['--composed'], {'simulator': {'gc_mode': 'default'}}),
+}
+
+
+def repeats_for(path: str, duration: float, params: dict) -> int:
+    from lambda_controller.paths import load_path_config, make_path
+    horizon = make_path(path, (0.0, 0.5), None, load_path_config()).horizon
+    start_delay = params['trajectory']['ros__parameters'].get('start_delay', 0.3)
+    return max(1, math.ceil(duration / (horizon + start_delay + 0.2)))
+
+
+def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path) -> dict:
+    params = yaml.safe_load(PARAMS.read_text())
+    for node, values in changes.items():
+        params[node]['ros__parameters'].update(values)
+    slug = ''.join(c if c.isalnum() else '_' for c in name).strip('_')
+    params_file = out_dir / f'{slug}.params.yaml'
+    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    record = out_dir / f'{slug}.mcap'
+    repeat = repeats_for(args.path, args.duration if '--lockstep' not in flags
+                         else args.lockstep_duration, params)
+    cmd = ['ros2', 'run', 'lambda_bringup', 'experiment', '--path', args.path, '--controller',
+           args.controller, '--repeat', str(repeat), '--record', str(record),
+           '--params', str(params_file), *flags]
+    print(f'[{name}] {" ".join(cmd[3:])}', flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    (out_dir / f'{slug}.log').write_text(proc.stdout)
+    metrics_file = record.with_suffix('.metrics.json')
+    if proc.returncode != 0 or not metrics_file.exists():
+        print(f'[{name}] failed (exit {proc.returncode}); log: {out_dir / (slug + ".log")}')
+        return {'error': f'experiment exit code {proc.returncode}', 'command': cmd}
+    m = json.loads(metrics_file.read_text())
+    loop, rec = m['loop_statistics'], m['recorder']
+    lost = dict(rec.get('messages_lost', {}))
+    lost['/lambda/state (counter gaps)'] = rec.get('state_counter_gaps')
+    result = {
+        'latency_us': loop['latency_us'], 'deadline_misses': loop['deadline_misses'],
+        'deadline_miss_fraction': loop['deadline_miss_fraction'], 'steps': loop['steps'],
+        'overruns': loop['overruns'], 'recorder_loss': lost,
+        'recorder_received': rec.get('messages_received', {}),
+        'cpu_percent': m['cpu_percent'], 'step_time_us': loop['step_time_us'],
+        'commands_rejected': loop['commands_rejected'],
+        'goals': repeat, 'goals_wall_s': m['action_result']['goals_wall_s'],
+        'goals_robot_s': m['action_result']['goals_robot_s'],
+        'realtime_factor': m['action_result']['realtime_factor'],
+        'rms_error_mm': m['rms_error_mm'], 'max_error_mm': m['max_error_mm'],
+        'run_wall_s': time.monotonic() - t0, 'recording': os.path.relpath(record, ROOT),
+        'parameter_changes': changes, 'flags': flags,
+    }
+    lat = result['latency_us']
+    print(f'[{name}] latency p50 {lat["p50"]:.0f} p99 {lat["p99"]:.0f} p99.9 {lat["p999"]:.0f} '
+          f'max {lat["max"]:.0f} us; deadline misses {result["deadline_misses"]} of '
+          f'{result["steps"]} ({100 * (result["deadline_miss_fraction"] or 0):.2f} %); overruns '
+          f'{result["overruns"]}; recorder loss {sum(v or 0 for v in lost.values())}; CPU '
+          + ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent'].items())
+          + f'; real-time factor {result["realtime_factor"]:.2f}; tip RMS '
+          f'{result["rms_error_mm"]:.4f} mm', flush=True)
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=60.0, help='s of goals per run')
+    parser.add_argument('--lockstep-duration', type=float, default=30.0,
+                        help='robot s of goals in the lockstep run')
+    parser.add_argument('--path', default='eight')
+    parser.add_argument('--controller', default='r-nlc')
+    parser.add_argument('--effects', action='store_true',
+                        help='also run the executor / priority / affinity variants')
+    parser.add_argument('--effects-duration', type=float, default=20.0)
+    parser.add_argument('--out', type=pathlib.Path, default=ROOT / 'results' / 'bench')
+    args = parser.parse_args(argv)
+    runs_dir = args.out / 'runs'
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    info = dict(machine(), load_average_before=os.getloadavg())
+    loop = {'machine': info, 'path': args.path, 'controller': args.controller,
+            'duration_s': args.duration}
+    loop['separate'] = run('separate', [], {}, args, runs_dir)
+    loop['composed'] = run('composed', ['--composed'], {}, args, runs_dir)
+    if args.effects:
+        short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
+        loop['effects'] = {name: run(name, flags, changes, short, runs_dir)
+                           for name, (flags, changes) in EFFECTS.items()}
+    lock = run('lockstep', ['--lockstep'], {}, args, runs_dir)
+    lockstep = {'machine': info, 'path': args.path, 'controller': args.controller,
+                'realtime_factor': lock.get('realtime_factor'),
+                'robot_s': lock.get('goals_robot_s'), 'wall_s': lock.get('goals_wall_s'),
+                'rms_error_mm': lock.get('rms_error_mm'), 'cpu_percent': lock.get('cpu_percent'),
+                'recording': lock.get('recording'), 'error': lock.get('error')}
+    (args.out / 'loop.json').write_text(json.dumps(loop, indent=1) + '\n')
+    (args.out / 'lockstep.json').write_text(json.dumps(lockstep, indent=1) + '\n')
+    print(f'wrote {args.out / "loop.json"} and {args.out / "lockstep.json"}')
+    failed = [k for k, v in [('separate', loop['separate']), ('composed', loop['composed']),
+                             ('lockstep', lock)] if 'error' in v]
+    return 1 if failed else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,157 @@
+"""The stack as separate processes (`ros2 run`, the experiment's parameter file) and an
+in-process probe that records what the robot publishes: for the fault tests."""
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import threading
+import time
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.experimental import EventsExecutor
+from rclpy.task import Future
+
+from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION,
+                               RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC, loop_qos)
+from lambda_msgs.action import FollowPath
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, RobotState
+from lambda_msgs.srv import ResetSimulator
+
+ROS2 = shutil.which('ros2')
+PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
+          / 'config' / 'lambda.yaml')
+EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
+               'controller': ('lambda_controller', 'controller'),
+               'trajectory': ('lambda_controller', 'trajectory'),
+               'recorder': ('lambda_bringup', 'record')}
+
+
+class Stack:
+    """Processes of the stack, each in its own process group, logs in ``log_dir``."""
+
+    def __init__(self, log_dir: pathlib.Path, env: dict | None = None):
+        self.log_dir = log_dir
+        self.env = dict(os.environ, **(env or {}))
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, *params: str, kind: str | None = None) -> subprocess.Popen:
+        """Start executable ``kind`` (default: ``name``) as node ``name`` with the parameter
+        file and ``params`` ('key:=value'); a restart under the same name replaces it."""
+        package, executable = EXECUTABLES[kind or name]
+        args = ['--ros-args', '--params-file', str(PARAMS)]
+        if kind and kind != name:
+            args += ['-r', f'__node:={name}']
+        for p in params:
+            args += ['-p', p]
+        log = open(self.log_dir / f'{name}.log', 'ab')     # noqa: SIM115 - owned by the child
+        self.procs[name] = subprocess.Popen([ROS2, 'run', package, executable, *args],
+                                            stdout=log, stderr=subprocess.STDOUT,
+                                            start_new_session=True, env=self.env)
+        log.close()
+        return self.procs[name]
+
+    def signal(self, name: str, sig=signal.SIGKILL) -> float:
+        """Send ``sig`` to the process group; returns the monotonic time it was sent."""
+        os.killpg(self.procs[name].pid, sig)
+        return time.monotonic()
+
+    def wait(self, name: str, timeout: float = 20.0) -> int:
+        return self.procs[name].wait(timeout)
+
+    def log(self, name: str) -> str:
+        return (self.log_dir / f'{name}.log').read_text(errors='replace')
+
+    def stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    continue
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+
+
+class Probe:
+    """Records states, commands and controller status (with the monotonic receive time); sends
+    goals and resets."""
+
+    def __init__(self, ctx):
+        self.node = rclpy.create_node('fault_probe', context=ctx)
+        self.states, self.commands, self.status = [], [], []
+        self.node.create_subscription(RobotState, STATE_TOPIC, self._state, loop_qos())
+        self.node.create_subscription(ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
+            (time.monotonic(), m.state_counter, tuple(m.force))), loop_qos())
+        self.node.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                      lambda m: self.status.append((time.monotonic(), m.mode)),
+                                      loop_qos())
+        self.action = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
+        self.reset_client = self.node.create_client(ResetSimulator, RESET_SERVICE)
+        # one C++ thread keeps up with 2 kHz of callbacks (a Python executor would drop states)
+        self.executor = EventsExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        never = Future()
+        while not self._stop.is_set():
+            self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+
+    def _state(self, m: RobotState) -> None:
+        values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
+                  *m.elastic_position, *m.elastic_velocity, m.tip_position.x, m.tip_position.y,
+                  *m.applied_force]
+        self.states.append((time.monotonic(), m.counter, tuple(m.applied_force), m.status,
+                            tuple(m.sled_velocity), all(math.isfinite(v) for v in values)))
+
+    def connected(self, publishers=(STATE_TOPIC,), subscribers=()) -> bool:
+        return (all(self.node.count_publishers(t) >= 1 for t in publishers)
+                and all(self.node.count_subscribers(t) >= 1 for t in subscribers))
+
+    def send_goal(self, path: str):
+        """Sends a goal; returns the future of its result (None if not accepted in 30 s)."""
+        if not self.action.wait_for_server(timeout_sec=60):
+            return None
+        future = self.action.send_goal_async(FollowPath.Goal(path_name=path))
+        end = time.monotonic() + 30
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.02)
+        if not future.done() or not future.result().accepted:
+            return None
+        return future.result().get_result_async()
+
+    def reset(self) -> bool:
+        if not self.reset_client.wait_for_service(timeout_sec=20):
+            return False
+        future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
+        end = time.monotonic() + 20
+        while not future.done() and time.monotonic() < end:
+            time.sleep(0.02)
+        return future.done() and future.result().success
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+
+def wait_result(future, timeout: float):
+    end = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < end:
+        time.sleep(0.05)
+    return future.result() if future.done() else None
+
+
+__all__ = ['Probe', 'ROS2', 'STATE_MONITOR_TOPIC', 'Stack', 'wait_result']

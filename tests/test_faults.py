@@ -1,0 +1,205 @@
+"""Faults of a running stack (separate processes, real time, the experiment's parameter file):
+each test kills or starves one part and states what must hold afterwards. The figures they
+measure are printed (pytest -s) and summarised in the README's reliability table."""
+import json
+import signal
+import subprocess
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from lambda_bringup.play import read_messages
+from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
+from lambda_msgs.msg import ControllerStatus, RobotState
+from ros_helpers import ros_context, wait_for
+from stack import ROS2, Probe, Stack, wait_result
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
+
+FORCE_LIMIT = 60.0
+PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after tracking starts
+
+
+@pytest.fixture
+def running(tmp_path):
+    """Simulator, controller and trajectory running and connected; yields (stack, probe)."""
+    stack = Stack(tmp_path)
+    with ros_context() as ctx:
+        probe = Probe(ctx)
+        try:
+            stack.start('simulator')
+            stack.start('controller')
+            stack.start('trajectory', f'cache_dir:={tmp_path}')
+            assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
+                            and len(probe.commands) > 100, 90), stack.log('controller')
+            yield stack, probe
+        finally:
+            stack.stop_all()
+            probe.close()
+
+
+def report(name, **figures):
+    print(f'\nreliability {name}: ' + json.dumps(figures))
+
+
+def start_motion(probe, path):
+    """Send a goal and return when the sleds are in mid-motion; returns the result future."""
+    goal = probe.send_goal(path)
+    assert goal is not None
+    assert wait_for(lambda: probe.status and probe.status[-1][1] == ControllerStatus.MODE_TRACK,
+                    30)
+    time.sleep(PRE_ACTUATION + 0.6)
+    return goal
+
+
+def test_controller_killed_mid_run_then_restarted(running):
+    stack, probe = running
+    goal = start_motion(probe, 'eight')
+    before = [f for _, _, f, *_ in probe.states[-50:]]
+    killed = stack.signal('controller')
+    assert wait_for(lambda: probe.states and probe.states[-1][0] > killed + 0.5, 10)
+    after = [(t, c, f, st) for t, c, f, st, _, _ in probe.states if t > killed]
+    ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
+    zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
+    report('controller SIGKILL', force_before_n=max(abs(x) for f in before for x in f),
+           zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start)
+    assert max(abs(x) for f in before for x in f) > 1.0          # it was really pushing
+    # in robot time: the ramp of 20 samples (+1 of command latching); in wall time: timeout
+    # + ramp plus the one-sample delay, transport to this probe and scheduling
+    assert zero[1] - ramp_start <= 20 + 1
+    assert zero[0] - killed < 0.005 + 0.020 + 0.015
+    assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
+               for t, _, f, st in after if t > zero[0])
+    assert all(ok for *_, ok in probe.states)                     # never NaN
+    # the coasting robot (the simulated rail has no end stops) is put back home, then a
+    # restarted controller takes over and the next goal tracks as before
+    assert probe.reset()
+    restarted = time.monotonic()
+    stack.start('controller')
+    assert wait_for(lambda: any(t > restarted for t, *_ in probe.commands), 60)
+    first = [f for t, _, f in probe.commands if t > restarted][:200]
+    assert max(abs(x) for f in first for x in f) <= FORCE_LIMIT
+    assert wait_result(goal, 30) is not None                      # the old goal ended
+    result = wait_result(probe.send_goal('line'), 60)
+    report('controller restarted', rms_error_mm=result.result.rms_error_mm,
+           peak_force_n=result.result.peak_force_n)
+    assert result.result.success and result.result.rms_error_mm < 0.1
+    assert result.result.peak_force_n <= FORCE_LIMIT
+
+
+def test_simulator_killed_controller_stops_and_goal_aborts(running):
+    stack, probe = running
+    goal = start_motion(probe, 'eight')
+    killed = stack.signal('simulator')
+    assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_STOPPED
+                                for t, mode in probe.status), 5)
+    stopped = next(t for t, mode in probe.status
+                   if t > killed and mode == ControllerStatus.MODE_STOPPED) - killed
+    result = wait_result(goal, 15)
+    assert result is not None
+    aborted = time.monotonic() - killed
+    late_commands = [c for t, c, _ in probe.commands if t > killed + 0.1]
+    report('simulator SIGKILL', controller_stopped_after_s=stopped, goal_aborted_within_s=aborted,
+           commands_after_kill=len(late_commands))
+    assert stopped < 0.05 + 0.5           # state_timeout 50 ms plus scheduling and transport
+    assert not late_commands
+    assert not result.result.success and 'state stream lost' in result.result.message
+
+
+def test_trajectory_killed_mid_path_controller_holds(running):
+    stack, probe = running
+    goal = start_motion(probe, 'eight')
+    killed = stack.signal('trajectory')
+    assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_HOLD
+                                for t, mode in probe.status), 5)
+    hold = next(t for t, mode in probe.status
+                if t > killed and mode == ControllerStatus.MODE_HOLD) - killed
+    assert wait_for(lambda: probe.states[-1][0] > killed + 6.0, 15)
+
+    def speed(t0, t1):
+        return max(abs(x) for t, _, _, _, v, _ in probe.states if t0 < t - killed < t1 for x in v)
+    after = [(f, st) for t, _, f, st, _, _ in probe.states if t > killed]
+    report('trajectory SIGKILL', hold_after_s=hold, sled_speed_first_s_mm_s=1e3 * speed(0, 1),
+           sled_speed_after_5s_mm_s=1e3 * speed(5, 6))
+    assert hold < 0.3 + 0.5               # the buffered references (lookahead 0.3 s) run out
+    # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
+    assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
+    assert all(st == RobotState.STATUS_OK and max(map(abs, f)) <= FORCE_LIMIT
+               for f, st in after)
+    assert all(ok for *_, ok in probe.states)
+
+
+def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
+    stack = Stack(tmp_path)
+    with ros_context() as ctx:
+        probe = Probe(ctx)
+        try:
+            stack.start('simulator')
+            killed_file, closed_file = tmp_path / 'killed.mcap', tmp_path / 'closed.mcap'
+            stack.start('recorder', f'output:={killed_file}')
+            stack.start('closer', f'output:={closed_file}', kind='recorder')
+            assert wait_for(lambda: probe.connected() and len(probe.states) > 3000, 60)
+            killed = stack.signal('recorder')
+            newest = max(c for t, c, *_ in probe.states if t <= killed)
+            stack.signal('closer', signal.SIGTERM)
+            assert stack.wait('closer') == 0
+        finally:
+            stack.stop_all()
+            probe.close()
+    partial = killed_file.with_name(killed_file.name + '.tmp')
+    assert partial.exists() and not killed_file.exists()
+    messages, error = read_messages(partial, topics=[STATE_TOPIC])
+    assert messages and error                            # readable up to the damage, reported
+    from rclpy.serialization import deserialize_message
+    last = deserialize_message(messages[-1][4], RobotState).counter
+    report('recorder SIGKILL', newest_published=newest, last_recorded=last,
+           lost_samples=newest - last)
+    assert newest - last <= 200 + 50                     # flush_period 0.2 s at 1 kHz + in flight
+    with open(closed_file, 'rb') as f:                   # SIGTERM: complete and indexed
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes and summary.statistics.message_count
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    mount = tmp_path / 'disk'
+    mount.mkdir()
+    done = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=256k', 'tmpfs', str(mount)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f'cannot mount a small tmpfs here (needs root): {done.stderr.strip()}')
+    try:
+        yield mount
+    finally:
+        subprocess.run(['umount', '-l', str(mount)], check=False)
+
+
+def test_recorder_on_a_full_disk_stops_cleanly(tmp_path, small_disk):
+    stack = Stack(tmp_path)
+    out = small_disk / 'run.mcap'
+    with ros_context() as ctx:
+        probe = Probe(ctx)
+        try:
+            stack.start('simulator')
+            assert wait_for(probe.connected, 60)
+            stack.start('recorder', f'output:={out}')
+            code = stack.wait('recorder', 90)             # never a hang
+        finally:
+            stack.stop_all()
+            probe.close()
+    log = stack.log('recorder')
+    messages, _ = read_messages(out.with_name(out.name + '.tmp'))
+    report('recorder disk full', exit_code=code, messages_readable=len(messages))
+    assert code == 1 and 'No space left' in log and 'recorder stopping' in log
+    assert len(messages) > 100                            # what was flushed stays readable
+
+
+def test_recorder_with_an_unwritable_path_fails_at_start(tmp_path):
+    blocker = tmp_path / 'not_a_directory'
+    blocker.write_text('')
+    done = subprocess.run([ROS2, 'run', 'lambda_bringup', 'record', '--ros-args', '-p',
+                           f'output:={blocker / "run.mcap"}'], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2 and 'cannot write' in done.stderr

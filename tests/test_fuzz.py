@@ -1,0 +1,124 @@
+"""Property-based fuzzing of the command and reference inputs (hypothesis): NaN, inf, huge
+values, wrong array lengths, stale, future and wrapped-around counters, stamps far ahead. The
+simulator and the controller never raise, never publish a non-finite number, and count every
+message they reject. The callbacks are driven directly (no transport), thousands of cases."""
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from lambda_controller.controller_node import ControllerNode
+from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
+from lambda_robot_sim.simulator_node import SimulatorNode
+from ros_helpers import make_node, ros_context
+
+LIMIT = 60.0
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+wild = st.one_of(floats, st.sampled_from([0.0, 1e308, -1e308, 5e-324, 1e9]))
+SETTINGS = settings(max_examples=400, deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                           HealthCheck.too_slow])
+
+
+@pytest.fixture(scope='module')
+def nodes():
+    with ros_context() as ctx:
+        sim = make_node(SimulatorNode, ctx, gc_mode='default')
+        ctl = make_node(ControllerNode, ctx, gc_mode='default')
+        published = []
+        ctl.command_pub.publish = published.append      # capture, do not send
+        yield sim, ctl, published
+        sim.destroy_node()
+        ctl.destroy_node()
+
+
+def finite_state(sim) -> bool:
+    s = sim.sample
+    return bool(np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.qd))
+                and all(math.isfinite(f) for f in s.applied_force))
+
+
+@SETTINGS
+@given(force=st.lists(wild, min_size=0, max_size=5),
+       counter=st.one_of(st.integers(-60, 5), st.sampled_from([2 ** 63, 2 ** 64 - 1])))
+def test_simulator_survives_any_command(nodes, force, counter):
+    sim, _, _ = nodes
+    c = sim.supervisor.counts
+    before = (c.accepted, c.rejected)
+    msg = ActuatorCommand(state_counter=max(0, min(2 ** 64 - 1, sim.counter + counter)
+                                            if counter < 2 ** 63 else counter), force=force)
+    sim.on_command(msg)
+    assert (c.accepted + c.rejected) - sum(before) == 1           # every message counted
+    valid = (len(force) == 2 and all(math.isfinite(f) for f in force)
+             and msg.state_counter <= sim.counter)
+    if not valid:
+        assert c.rejected == before[1] + 1
+    sim.realtime_tick()                                            # latch, integrate, publish
+    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.latched)
+    assert finite_state(sim) or sim.fault                          # a fault stops the plant
+    if sim.fault:                                                  # e.g. 60 N held too long:
+        sim.on_reset(type('R', (), {'use_home': True})(), type('S', (), {})())
+
+
+def chunk(n_samples, n_coordinates, values, offsets, sec, goal_id, lengths_off):
+    m = ReferenceChunk(goal_id=goal_id, n_coordinates=n_coordinates)
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, 0
+    m.time_offset = offsets[:n_samples]
+    m.phase = [1] * max(0, n_samples + lengths_off[0])
+    take = itertools.cycle(values)
+    for name, width in (('q', n_coordinates), ('qd', n_coordinates), ('qdd', n_coordinates),
+                        ('joint_angle', 2), ('force_ff', 2), ('tip_position', 2),
+                        ('tip_velocity', 2)):
+        size = max(0, n_samples * width + (lengths_off[1] if name == 'qd' else 0))
+        setattr(m, name, [next(take) for _ in range(size)])
+    return m
+
+
+@SETTINGS
+@given(n_samples=st.integers(0, 6), n_coordinates=st.integers(0, 5),
+       values=st.lists(wild, min_size=1, max_size=8),
+       offsets=st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=6, max_size=6),
+       sec=st.integers(0, 2 ** 31 - 1), goal_id=st.integers(0, 3),
+       lengths_off=st.tuples(st.integers(-1, 1), st.integers(-1, 1)))
+def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, values, offsets,
+                                           sec, goal_id, lengths_off):
+    sim, ctl, published = nodes
+    rejected, held = ctl.rejected_references, len(ctl.refs)
+    ctl.on_reference(chunk(n_samples, n_coordinates, values, offsets, sec, goal_id,
+                           lengths_off))
+    accepted = ctl.rejected_references == rejected
+    if accepted:      # only well-formed, finite, increasing samples get into the buffer
+        assert n_coordinates == 3 and n_samples > 0 and lengths_off == (0, 0)
+        assert all(math.isfinite(v) for row in ctl.refs.rows for v in row)
+    else:
+        assert ctl.rejected_references == rejected + 1 and len(ctl.refs) <= held
+    del published[:]
+    ctl.on_state(sim.state_msg)                    # a good state is still answered
+    assert len(published) == 1
+    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
+
+
+@SETTINGS
+@given(values=st.lists(wild, min_size=14, max_size=14), extra=st.integers(-1, 1),
+       counter=st.integers(0, 2 ** 64 - 1))
+def test_controller_never_answers_a_state_with_nan(nodes, values, extra, counter):
+    sim, ctl, published = nodes
+    m = RobotState(counter=counter)
+    m.sled_position, m.sled_velocity = values[0:2], values[2:4]
+    m.joint_angle, m.joint_rate = values[4:6], values[6:8]
+    n = len(sim.state_msg.elastic_arm)
+    m.elastic_arm = list(sim.state_msg.elastic_arm)
+    m.elastic_position = (values[8:11] * n)[:max(0, n + extra)]
+    m.elastic_velocity = (values[11:14] * n)[:n]
+    rejected = ctl.rejected_states
+    del published[:]
+    ctl.on_state(m)
+    # the controller uses the sleds and the elastic coordinates (it solves the joint angles)
+    ok = extra == 0 and all(math.isfinite(v) for v in [*values[:4], *m.elastic_position,
+                                                       *m.elastic_velocity])
+    if published:
+        assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
+    if not ok:
+        assert not published and ctl.rejected_states == rejected + 1
