@@ -206,12 +206,10 @@ def main(argv=None) -> int:
         procs.start('recorder', 'lambda_bringup', 'record',
                     common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
         # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
-        # command), so the controller's wall-clock stale-state deadline must be much longer;
-        # and no SCHED_FIFO there: two flat-out FIFO processes would starve all others
-        lockstep_only = ['realtime_priority:=0'] if args.lockstep else []
-        sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"] + lockstep_only
+        # command), so the controller's wall-clock stale-state deadline must be much longer
+        sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
         ctl_args = [f'control_law:={args.controller}'] + \
-            (['state_timeout:=1.0'] if args.lockstep else []) + lockstep_only
+            (['state_timeout:=1.0'] if args.lockstep else [])
         if args.composed:       # one process: parameters addressed to their node by name
             # the simulator makes the clock: sim time is for the controller only
             procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [

@@ -159,7 +159,14 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
             node.destroy_node()
         rclpy.try_shutdown()
         return 2
-    options = nodes[0].process_options
+    options = dict(nodes[0].process_options)
+    if options.get('realtime_priority') and any(
+            n.get_parameter('use_sim_time').value
+            or n.process_options.get('clock_mode') == 'lockstep' for n in nodes):
+        # on simulated time the loop runs flat out: SCHED_FIFO would starve every other process
+        nodes[0].get_logger().warning('realtime_priority ignored: the process runs on '
+                                      'simulated time (lockstep)')
+        options['realtime_priority'] = 0
     executor = make_executor(options.get('executor', 'events'))
     for node in nodes:
         executor.add_node(node)
