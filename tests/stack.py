@@ -17,9 +17,10 @@ from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 
 from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION,
-                               RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC, loop_qos)
+                               REFERENCE_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC,
+                               loop_qos, reference_qos)
 from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, RobotState
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from lambda_msgs.srv import ResetSimulator
 
 ROS2 = shutil.which('ros2')
@@ -29,6 +30,10 @@ EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
                'controller': ('lambda_controller', 'controller'),
                'trajectory': ('lambda_controller', 'trajectory'),
                'recorder': ('lambda_bringup', 'record')}
+
+
+def seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class Stack:
@@ -92,8 +97,12 @@ class Probe:
         self.node.create_subscription(ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
             (time.monotonic(), m.state_counter, tuple(m.force))), loop_qos())
         self.node.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC,
-                                      lambda m: self.status.append((time.monotonic(), m.mode)),
+                                      lambda m: self.status.append((time.monotonic(), m.mode,
+                                                                    seconds(m.header.stamp))),
                                       loop_qos())
+        self.reference_end = None      # robot time (s) of the last reference sample received
+        self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
+                                      reference_qos())
         self.action = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
         self.reset_client = self.node.create_client(ResetSimulator, RESET_SERVICE)
         # one C++ thread keeps up with 2 kHz of callbacks (a Python executor would drop states)
@@ -107,6 +116,10 @@ class Probe:
         never = Future()
         while not self._stop.is_set():
             self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+
+    def _reference(self, m: ReferenceChunk) -> None:
+        if m.time_offset:
+            self.reference_end = seconds(m.header.stamp) + m.time_offset[-1]
 
     def _state(self, m: RobotState) -> None:
         values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,

@@ -94,8 +94,8 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
     goal = start_motion(probe, 'eight')
     killed = stack.signal('simulator')
     assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_STOPPED
-                                for t, mode in probe.status), 5)
-    stopped = next(t for t, mode in probe.status
+                                for t, mode, _ in probe.status), 5)
+    stopped = next(t for t, mode, _ in probe.status
                    if t > killed and mode == ControllerStatus.MODE_STOPPED) - killed
     result = wait_result(goal, 15)
     assert result is not None
@@ -113,17 +113,23 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     goal = start_motion(probe, 'eight')
     killed = stack.signal('trajectory')
     assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_HOLD
-                                for t, mode in probe.status), 5)
-    hold = next(t for t, mode in probe.status
-                if t > killed and mode == ControllerStatus.MODE_HOLD) - killed
+                                for t, mode, _ in probe.status), 5)
+    hold, _, hold_stamp = next(s for s in probe.status
+                               if s[0] > killed and s[1] == ControllerStatus.MODE_HOLD)
+    hold -= killed
+    # in robot time: HOLD from the first sample after the last buffered reference (status
+    # every 10th sample); in wall time that is the references' lead (0.3 s + a chunk) plus
+    # however far the robot's clock fell behind (overruns)
+    hold_after_references_s = hold_stamp - probe.reference_end
     assert wait_for(lambda: probe.states[-1][0] > killed + 6.0, 15)
 
     def speed(t0, t1):
         return max(abs(x) for t, _, _, _, v, _ in probe.states if t0 < t - killed < t1 for x in v)
     after = [(f, st) for t, _, f, st, _, _ in probe.states if t > killed]
-    report('trajectory SIGKILL', hold_after_s=hold, sled_speed_first_s_mm_s=1e3 * speed(0, 1),
-           sled_speed_after_5s_mm_s=1e3 * speed(5, 6))
-    assert hold < 0.3 + 0.5               # the buffered references (lookahead 0.3 s) run out
+    report('trajectory SIGKILL', hold_after_s=hold, hold_after_references_s=hold_after_references_s,
+           sled_speed_first_s_mm_s=1e3 * speed(0, 1), sled_speed_after_5s_mm_s=1e3 * speed(5, 6))
+    assert 0.0 < hold_after_references_s <= 0.011
+    assert hold < 2.0
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
     assert all(st == RobotState.STATUS_OK and max(map(abs, f)) <= FORCE_LIMIT

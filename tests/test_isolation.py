@@ -7,7 +7,6 @@ import rclpy
 
 from lambda_interfaces import COMMAND_TOPIC, STATE_TOPIC, loop_qos
 from lambda_msgs.msg import RobotState
-from ros_helpers import wait_for
 from stack import ROS2, Stack
 
 domain_coordinator = pytest.importorskip('domain_coordinator')
@@ -40,7 +39,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
                     node.count_publishers(COMMAND_TOPIC) >= 1 and len(stamps) > 2000):
                 executor.spin_once(timeout_sec=0.05)
             publishers = node.count_publishers(STATE_TOPIC)
-            names = sorted(n for n in node.get_node_names() if n != 'isolation_probe')
+            names = node.get_node_names()
         finally:
             executor.shutdown()
             node.destroy_node()
@@ -48,6 +47,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
             for stack in stacks.values():
                 stack.stop_all()
     steps = sorted(round((b - a) * 1e4) for a, b in zip(stamps[-1000:], stamps[-999:]))
-    assert publishers == 1 and names == ['controller', 'simulator']
+    # the other domain runs nodes of the same names: a leak would show them twice
+    assert publishers == 1 and names.count('simulator') == 1 and names.count('controller') == 1
     assert steps[len(steps) // 2] == 10                  # 1 ms: only our own 1 kHz robot
     assert all(s > 0 for s in steps)                      # no interleaved foreign samples
