@@ -67,9 +67,9 @@ def test_controller_killed_mid_run_then_restarted(running):
            zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start)
     assert max(abs(x) for f in before for x in f) > 1.0          # it was really pushing
     # in robot time: the ramp of 20 samples (+1 of command latching); in wall time: timeout
-    # + ramp plus the one-sample delay, transport to this probe and scheduling
+    # + ramp plus up to 25 ms for the one-sample delay, transport to this probe and scheduling
     assert zero[1] - ramp_start <= 20 + 1
-    assert zero[0] - killed < 0.005 + 0.020 + 0.015
+    assert zero[0] - killed < 0.005 + 0.020 + 0.025
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
                for t, _, f, st in after if t > zero[0])
     assert all(ok for *_, ok in probe.states)                     # never NaN

@@ -134,9 +134,9 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
         time.sleep(1.0)     # let the recorder subscribe to every topic
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), robot_time[0]
         results = []
-        for k in range(repeat):
+        for run in range(repeat):
             print(f'experiment: connected; sending goal {path} ({controller_law})'
-                  + (f', run {k + 1} of {repeat}' if repeat > 1 else ''), flush=True)
+                  + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
             goal_future = client.send_goal_async(
                 FollowPath.Goal(path_name=path), feedback_callback=(
                     lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip error '
