@@ -109,13 +109,17 @@ class Probe:
         self.executor = EventsExecutor(context=ctx)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
+        # requests are sent only while the executor does not spin: rclpy's action client
+        # registers a future after sending, so a fast response could be lost (ros2/rclpy#1123)
+        self._spin_lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self):
         never = Future()
         while not self._stop.is_set():
-            self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+            with self._spin_lock:
+                self.executor.spin_until_future_complete(never, timeout_sec=0.05)
 
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
@@ -136,18 +140,21 @@ class Probe:
         """Sends a goal; returns the future of its result (None if not accepted in 30 s)."""
         if not self.action.wait_for_server(timeout_sec=60):
             return None
-        future = self.action.send_goal_async(FollowPath.Goal(path_name=path))
+        with self._spin_lock:
+            future = self.action.send_goal_async(FollowPath.Goal(path_name=path))
         end = time.monotonic() + 30
         while not future.done() and time.monotonic() < end:
             time.sleep(0.02)
         if not future.done() or not future.result().accepted:
             return None
-        return future.result().get_result_async()
+        with self._spin_lock:
+            return future.result().get_result_async()
 
     def reset(self) -> bool:
         if not self.reset_client.wait_for_service(timeout_sec=20):
             return False
-        future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
+        with self._spin_lock:
+            future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
         end = time.monotonic() + 20
         while not future.done() and time.monotonic() < end:
             time.sleep(0.02)

@@ -117,6 +117,13 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             # stopping the eight from full speed may touch the force limit briefly; never beyond
             assert max(f for c, _, f in speeds if c > stopped) <= 60.0
             assert all(st != RobotState.STATUS_FAULT for st in statuses)
+            # stopped away from the start of the path: a new goal is refused, nothing moves
+            again = client.send_goal_async(FollowPath.Goal(path_name='eight'))
+            assert wait_for(again.done, 30) and again.result().accepted
+            refused = again.result().get_result_async()
+            assert wait_for(refused.done, 60)
+            assert not refused.result().result.success
+            assert 'from the start of path' in refused.result().result.message
             assert reset.wait_for_service(timeout_sec=10)
             done = reset.call_async(ResetSimulator.Request(use_home=True))
             assert wait_for(done.done, 20) and done.result().success

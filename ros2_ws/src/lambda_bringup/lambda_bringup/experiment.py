@@ -106,10 +106,15 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     stop = threading.Event()
+    # rclpy's action client registers a request's future after sending it: a response taken by
+    # a concurrently spinning executor before that is dropped and the future never completes
+    # (ros2/rclpy#1123). Requests are therefore sent only while the executor does not spin.
+    spin_lock = threading.Lock()
 
     def spin():
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            with spin_lock:
+                executor.spin_once(timeout_sec=0.05)
 
     robot_time = [None]         # stamp of the newest monitored state (s): sim time per wall time
     node.create_subscription(RobotState, STATE_MONITOR_TOPIC, lambda m: robot_time.__setitem__(
@@ -137,14 +142,18 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
         for run in range(repeat):
             print(f'experiment: connected; sending goal {path} ({controller_law})'
                   + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
-            goal_future = client.send_goal_async(
-                FollowPath.Goal(path_name=path), feedback_callback=(
-                    lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip error '
-                                     f'{fb.feedback.tracking_error_mm:8.4f} mm', flush=True)))
+            with spin_lock:
+                goal_future = client.send_goal_async(
+                    FollowPath.Goal(path_name=path), feedback_callback=(
+                        lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip '
+                                         f'error {fb.feedback.tracking_error_mm:8.4f} mm',
+                                         flush=True)))
             handle = _wait(goal_future, 60, procs)
             if not handle.accepted:
                 raise RuntimeError('goal rejected by the trajectory node')
-            result = _wait(handle.get_result_async(), timeout, procs).result
+            with spin_lock:
+                result_future = handle.get_result_async()
+            result = _wait(result_future, timeout, procs).result
             results.append({k: getattr(result, k) for k in (
                 'success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
                 'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
@@ -180,7 +189,10 @@ def main(argv=None) -> int:
     parser.add_argument('--lockstep', action='store_true', help='simulation time, lockstep')
     parser.add_argument('--params', type=pathlib.Path, default=None, help='parameter file')
     parser.add_argument('--timeout', type=float, default=300.0, help='s to wait for the result')
-    parser.add_argument('--repeat', type=int, default=1, help='send the goal this many times')
+    parser.add_argument('--repeat', type=int, default=1,
+                        help='send the goal this many times (the path must end where it starts, '
+                             'as the eight does; the trajectory node refuses a goal whose path '
+                             'starts away from the tip)')
     parser.add_argument('--composed', action='store_true',
                         help='simulator and controller in one process sharing one executor')
     args = parser.parse_args(argv)

@@ -44,6 +44,8 @@ PARAMS = COMMON_PARAMS + (
           'cost far less CPU in every node than one message per sample)', 0.001, 1.0),
     Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
           0.0, 10.0),
+    Param('start_tolerance', 0.005, 'm: a goal is refused when the tip is further than this '
+          'from the start of its path', 1e-5, 1.0),
     Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
     Param('state_timeout', 2.0, 'wall s without a state sample before the goal aborts (the '
           'robot itself is safe sooner: controller deadline, simulator watchdog); long enough '
@@ -157,6 +159,14 @@ class TrajectoryNode(Node):
         latest = self.last_state_time()
         if latest is None or time.monotonic() - self.last_state_wall > self.v['state_timeout']:
             return self._abort(goal_handle, 'no state stream from the robot')
+        tip = self.state(self.last_state).tip_position
+        offset = math.hypot(tip.x - traj.tip[0, 0], tip.y - traj.tip[0, 1])
+        if offset > self.v['start_tolerance']:
+            # the reference would jump: saturated forces and a violent start
+            return self._abort(goal_handle, f'refused: the tip is {1e3 * offset:.1f} mm from '
+                                            f"the start of path '{path.name}' (tolerance "
+                                            f"{1e3 * self.v['start_tolerance']:.1f} mm); reset "
+                                            'the robot or choose a path that starts there')
         self.goal_counter += 1
         goal_id = self.goal_counter
         dt = float(traj.t[1] - traj.t[0])
