@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Real-time loop benchmark over ROS 2: prints numbers, writes results/bench/loop.json and
-results/bench/lockstep.json. Run with `make bench-loop` (about 5 minutes).
+results/bench/lockstep.json. `make bench` runs it (about 5 minutes); `make bench-loop` adds the
+variants (--effects, about 12 minutes).
 
 Each run is a whole experiment (`ros2 run lambda_bringup experiment`): simulator, controller,
 trajectory and recorder, the path repeated for --duration seconds. The loop figures come from
