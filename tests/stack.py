@@ -2,6 +2,7 @@
 in-process probe that records what the robot publishes: for the fault tests."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import pathlib
@@ -17,11 +18,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 
 from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION,
-                               REFERENCE_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC,
-                               loop_qos, reference_qos)
+                               REFERENCE_TOPIC, RESET_SERVICE, STATE_TOPIC, loop_qos,
+                               reference_qos)
 from lambda_msgs.action import FollowPath
 from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from lambda_msgs.srv import ResetSimulator
+from ros_helpers import ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
@@ -142,23 +144,19 @@ class Probe:
             return None
         with self._spin_lock:
             future = self.action.send_goal_async(FollowPath.Goal(path_name=path))
-        end = time.monotonic() + 30
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.02)
-        if not future.done() or not future.result().accepted:
+        handle = wait_result(future, 30)
+        if handle is None or not handle.accepted:
             return None
         with self._spin_lock:
-            return future.result().get_result_async()
+            return handle.get_result_async()
 
     def reset(self) -> bool:
         if not self.reset_client.wait_for_service(timeout_sec=20):
             return False
         with self._spin_lock:
             future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
-        end = time.monotonic() + 20
-        while not future.done() and time.monotonic() < end:
-            time.sleep(0.02)
-        return future.done() and future.result().success
+        response = wait_result(future, 20)
+        return response is not None and response.success
 
     def close(self) -> None:
         self._stop.set()
@@ -168,10 +166,21 @@ class Probe:
 
 
 def wait_result(future, timeout: float):
-    end = time.monotonic() + timeout
-    while not future.done() and time.monotonic() < end:
-        time.sleep(0.05)
-    return future.result() if future.done() else None
+    """The future's result, or None if it is not done within ``timeout`` s."""
+    return future.result() if wait_for(future.done, timeout) else None
 
 
-__all__ = ['Probe', 'ROS2', 'STATE_MONITOR_TOPIC', 'Stack', 'wait_result']
+@contextlib.contextmanager
+def running_stack(log_dir: pathlib.Path):
+    """A Stack and a Probe on a private context; everything stopped afterwards."""
+    stack = Stack(log_dir)
+    with ros_context() as ctx:
+        probe = Probe(ctx)
+        try:
+            yield stack, probe
+        finally:
+            stack.stop_all()
+            probe.close()
+
+
+__all__ = ['Probe', 'ROS2', 'Stack', 'running_stack', 'wait_result']

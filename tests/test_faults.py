@@ -12,8 +12,8 @@ from mcap.reader import make_reader
 from lambda_bringup.play import read_messages
 from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
-from ros_helpers import ros_context, wait_for
-from stack import ROS2, Probe, Stack, wait_result
+from ros_helpers import wait_for
+from stack import ROS2, running_stack, wait_result
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
@@ -25,19 +25,13 @@ PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after 
 @pytest.fixture
 def running(tmp_path):
     """Simulator, controller and trajectory running and connected; yields (stack, probe)."""
-    stack = Stack(tmp_path)
-    with ros_context() as ctx:
-        probe = Probe(ctx)
-        try:
-            stack.start('simulator')
-            stack.start('controller')
-            stack.start('trajectory', f'cache_dir:={tmp_path}')
-            assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
-                            and len(probe.commands) > 100, 90), stack.log('controller')
-            yield stack, probe
-        finally:
-            stack.stop_all()
-            probe.close()
+    with running_stack(tmp_path) as (stack, probe):
+        stack.start('simulator')
+        stack.start('controller')
+        stack.start('trajectory', f'cache_dir:={tmp_path}')
+        assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
+                        and len(probe.commands) > 100, 90), stack.log('controller')
+        yield stack, probe
 
 
 def report(name, **figures):
@@ -138,22 +132,16 @@ def test_trajectory_killed_mid_path_controller_holds(running):
 
 
 def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
-    stack = Stack(tmp_path)
-    with ros_context() as ctx:
-        probe = Probe(ctx)
-        try:
-            stack.start('simulator')
-            killed_file, closed_file = tmp_path / 'killed.mcap', tmp_path / 'closed.mcap'
-            stack.start('recorder', f'output:={killed_file}')
-            stack.start('closer', f'output:={closed_file}', kind='recorder')
-            assert wait_for(lambda: probe.connected() and len(probe.states) > 3000, 60)
-            killed = stack.signal('recorder')
-            newest = max(c for t, c, *_ in probe.states if t <= killed)
-            stack.signal('closer', signal.SIGTERM)
-            assert stack.wait('closer') == 0
-        finally:
-            stack.stop_all()
-            probe.close()
+    killed_file, closed_file = tmp_path / 'killed.mcap', tmp_path / 'closed.mcap'
+    with running_stack(tmp_path) as (stack, probe):
+        stack.start('simulator')
+        stack.start('recorder', f'output:={killed_file}')
+        stack.start('closer', f'output:={closed_file}', kind='recorder')
+        assert wait_for(lambda: probe.connected() and len(probe.states) > 3000, 60)
+        killed = stack.signal('recorder')
+        newest = max(c for t, c, *_ in probe.states if t <= killed)
+        stack.signal('closer', signal.SIGTERM)
+        assert stack.wait('closer') == 0
     partial = killed_file.with_name(killed_file.name + '.tmp')
     assert partial.exists() and not killed_file.exists()
     messages, error = read_messages(partial, topics=[STATE_TOPIC])
@@ -183,18 +171,12 @@ def small_disk(tmp_path):
 
 
 def test_recorder_on_a_full_disk_stops_cleanly(tmp_path, small_disk):
-    stack = Stack(tmp_path)
     out = small_disk / 'run.mcap'
-    with ros_context() as ctx:
-        probe = Probe(ctx)
-        try:
-            stack.start('simulator')
-            assert wait_for(probe.connected, 60)
-            stack.start('recorder', f'output:={out}')
-            code = stack.wait('recorder', 90)             # never a hang
-        finally:
-            stack.stop_all()
-            probe.close()
+    with running_stack(tmp_path) as (stack, probe):
+        stack.start('simulator')
+        assert wait_for(probe.connected, 60)
+        stack.start('recorder', f'output:={out}')
+        code = stack.wait('recorder', 90)                 # never a hang
     log = stack.log('recorder')
     messages, _ = read_messages(out.with_name(out.name + '.tmp'))
     report('recorder disk full', exit_code=code, messages_readable=len(messages))
