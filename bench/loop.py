@@ -49,6 +49,10 @@ EFFECTS = {
     'separate, simulator on CPU 0, controller on CPU 1 (normal scheduling)': (
         [], {'simulator': {'cpu_affinity': [0], 'realtime_priority': 0},
              'controller': {'cpu_affinity': [1], 'realtime_priority': 0}}),
+    # the loop's subscriptions reliable instead of best effort (loop_reliability auto)
+    'separate, reliable loop subscriptions': (
+        [], {'simulator': {'loop_reliability': 'reliable'},
+             'controller': {'loop_reliability': 'reliable'}}),
     'composed, default scheduling (realtime_priority 0)': (
         ['--composed'], {'simulator': {'realtime_priority': 0}}),
     'composed, single-threaded executor': (['--composed'], {'simulator': {'executor': 'single'}}),

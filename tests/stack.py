@@ -3,6 +3,7 @@ in-process probe that records what the robot publishes: for the fault tests."""
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import pathlib
@@ -46,9 +47,12 @@ class Stack:
         self.env = dict(os.environ, **(env or {}))
         self.procs: dict[str, subprocess.Popen] = {}
 
-    def start(self, name: str, *params: str, kind: str | None = None) -> subprocess.Popen:
+    def start(self, name: str, *params: str, kind: str | None = None,
+              prefix: tuple = ()) -> subprocess.Popen:
         """Start executable ``kind`` (default: ``name``) as node ``name`` with the parameter
-        file and ``params`` ('key:=value'); a restart under the same name replaces it."""
+        file and ``params`` ('key:=value'), behind the command ``prefix`` (e.g. `ip netns exec
+        NS`, which execs the command: the pid stays the node's); a restart under the same name
+        replaces it."""
         package, executable = EXECUTABLES[kind or name]
         args = ['--ros-args', '--params-file', str(PARAMS)]
         if kind and kind != name:
@@ -56,9 +60,9 @@ class Stack:
         for p in params:
             args += ['-p', p]
         log = open(self.log_dir / f'{name}.log', 'ab')     # noqa: SIM115 - owned by the child
-        self.procs[name] = subprocess.Popen([ROS2, 'run', package, executable, *args],
-                                            stdout=log, stderr=subprocess.STDOUT,
-                                            start_new_session=True, env=self.env)
+        self.procs[name] = subprocess.Popen(
+            [*prefix, ROS2, 'run', package, executable, *args], stdout=log,
+            stderr=subprocess.STDOUT, start_new_session=True, env=self.env)
         log.close()
         return self.procs[name]
 
@@ -165,6 +169,11 @@ class Probe:
         self.node.destroy_node()
 
 
+def report(name: str, **figures) -> None:
+    """Print a measured figure for the README's reliability table (shown with pytest -s)."""
+    print(f'\nreliability {name}: ' + json.dumps(figures))
+
+
 def wait_result(future, timeout: float):
     """The future's result, or None if it is not done within ``timeout`` s."""
     return future.result() if wait_for(future.done, timeout) else None
@@ -183,4 +192,4 @@ def running_stack(log_dir: pathlib.Path):
             probe.close()
 
 
-__all__ = ['Probe', 'ROS2', 'Stack', 'running_stack', 'wait_result']
+__all__ = ['Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'seconds', 'wait_result']

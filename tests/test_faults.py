@@ -1,7 +1,6 @@
 """Faults of a running stack (separate processes, real time, the experiment's parameter file):
 each test kills or starves one part and states what must hold afterwards. The figures they
 measure are printed (pytest -s) and summarised in the README's reliability table."""
-import json
 import signal
 import subprocess
 import time
@@ -13,7 +12,7 @@ from lambda_bringup.play import read_messages
 from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
 from ros_helpers import wait_for
-from stack import ROS2, running_stack, wait_result
+from stack import ROS2, report, running_stack, wait_result
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
@@ -32,10 +31,6 @@ def running(tmp_path):
         assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
                         and len(probe.commands) > 100, 90), stack.log('controller')
         yield stack, probe
-
-
-def report(name, **figures):
-    print(f'\nreliability {name}: ' + json.dumps(figures))
 
 
 def start_motion(probe, path):

@@ -87,3 +87,16 @@ def test_service_and_action_types_round_trip():
 
 def test_reset_defaults_to_home():
     assert ResetSimulator.Request().use_home is True
+
+
+def test_loop_subscriptions_best_effort_in_real_time_reliable_on_simulated_time():
+    from rclpy.qos import ReliabilityPolicy
+    from lambda_interfaces import loop_qos
+    assert loop_qos().reliability == ReliabilityPolicy.RELIABLE          # publishers
+    assert loop_qos(reliability='auto').reliability == ReliabilityPolicy.BEST_EFFORT
+    assert (loop_qos(reliability='auto', simulated_time=True).reliability
+            == ReliabilityPolicy.RELIABLE)
+    assert (loop_qos(reliability='best_effort', simulated_time=True).reliability
+            == ReliabilityPolicy.BEST_EFFORT)
+    with pytest.raises(ValueError, match='reliability must be one of'):
+        loop_qos(reliability='sometimes')

@@ -11,6 +11,7 @@ simulator:
     watchdog_timeout: 0.005
     watchdog_ramp_time: 0.02
     lockstep_timeout: 0.1
+    loop_reliability: auto        # command subscription: best effort in real time, reliable in lockstep
     executor: events
     realtime_priority: 80         # SCHED_FIFO for the loop's processes (ignored without privileges)
 controller:
@@ -20,6 +21,7 @@ controller:
     controller_settings: ''
     feedforward_lead: 0.0015
     state_timeout: 0.05
+    loop_reliability: auto        # state subscription: best effort in real time, reliable on sim time
     executor: events
     realtime_priority: 80
 trajectory:

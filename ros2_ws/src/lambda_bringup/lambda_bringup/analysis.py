@@ -149,6 +149,7 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
                 diag = {kv.key: kv.value for kv in st.values}
     report = {
         'path': path_name, 'controller': controller, **metrics,
+        'goals_time_s': [goals_start, goals_end],       # robot time, first to last reference
         'loop': {
             'steps': len(counters),
             'state_to_command_latency_us_at_recorder': _percentiles(latency),

@@ -13,8 +13,8 @@ import math
 import time
 
 import numpy as np
-from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, REFERENCE_TOPIC,
-                               STATE_TOPIC, loop_qos, reference_qos)
+from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_RELIABILITY,
+                               REFERENCE_TOPIC, STATE_TOPIC, loop_qos, reference_qos)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
 from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
@@ -43,6 +43,9 @@ PARAMS = COMMON_PARAMS + (
     Param('state_queue_depth', 0, 'state subscription depth; 0: automatic (1 in real time, '
           'so a late controller answers the newest state; 10 with use_sim_time, since lockstep '
           'pipelines two states)', 0, 100),
+    Param('loop_reliability', 'auto', 'state subscription: reliable, best_effort or auto (best '
+          'effort in real time: a repaired sample comes too late and holds back newer ones; '
+          'reliable with use_sim_time)', choices=LOOP_RELIABILITY),
     Param('status_decimation', 10, 'publish the status topic every this many commands',
           1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
@@ -85,8 +88,9 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
-        state_qos = loop_qos(deadline_s=self.state_timeout)
         sim_time = self.get_parameter('use_sim_time').value
+        state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
+                             simulated_time=sim_time)
         state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         self.status_every = v['status_decimation']
         self.create_subscription(

@@ -23,11 +23,26 @@ FOLLOW_PATH_ACTION = '/lambda/follow_path'
 JOINT_NAMES = ['sled1', 'sled2', 'arm1_base', 'arm2_base']
 
 
-def loop_qos(deadline_s: float | None = None) -> QoSProfile:
-    """1 kHz loop topics (state, command, status): reliable, depth 10 (depth 1 loses a few % of
-    samples across processes here), volatile; optional deadline for stale-stream detection."""
+LOOP_RELIABILITY = ('auto', 'reliable', 'best_effort')
+
+
+def loop_qos(deadline_s: float | None = None, reliability: str = 'reliable',
+             simulated_time: bool = False) -> QoSProfile:
+    """1 kHz loop topics (state, command, status): depth 10 (depth 1 loses a few % of samples
+    across processes here), volatile; optional deadline for stale-stream detection.
+
+    reliability: 'reliable' (publishers always are, so that the recorder gets every sample),
+    'best_effort', or 'auto' for the loop's own subscriptions: best effort in real time (over a
+    lossy network a repaired sample comes too late to be used and holds back the newer ones
+    behind it; the robot holds the last command instead), reliable on simulated time (lockstep
+    waits for every sample: determinism).
+    """
+    if reliability not in LOOP_RELIABILITY:
+        raise ValueError(f'reliability must be one of {LOOP_RELIABILITY}, got {reliability!r}')
+    best_effort = reliability == 'best_effort' or (reliability == 'auto' and not simulated_time)
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                     reliability=ReliabilityPolicy.RELIABLE,
+                     reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                     else ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     if deadline_s:
         qos.deadline = Duration(seconds=deadline_s)

@@ -30,9 +30,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
 from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
-                               JOINT_STATES_TOPIC, LOOP_STATISTICS_TOPIC, MARKERS_TOPIC,
-                               RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC, clock_qos,
-                               loop_qos, slow_qos)
+                               JOINT_STATES_TOPIC, LOOP_RELIABILITY, LOOP_STATISTICS_TOPIC,
+                               MARKERS_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC,
+                               clock_qos, loop_qos, slow_qos)
 from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
     run_node
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
@@ -67,6 +67,9 @@ PARAMS = COMMON_PARAMS + (
     Param('lockstep_timeout', 0.1, 'lockstep: wall s to wait for a command before stepping '
           '(long enough that a busy controller never misses its turn: determinism)',
           0.001, 10.0),
+    Param('loop_reliability', 'auto', 'command subscription: reliable, best_effort or auto '
+          '(best effort in real time: a repaired command comes too late and holds back newer '
+          'ones, the last one is held instead; reliable in lockstep)', choices=LOOP_RELIABILITY),
 )
 
 
@@ -116,7 +119,9 @@ class SimulatorNode(Node):
         self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
             if self.lockstep else None
-        self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command, loop_qos())
+        self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
+                                 loop_qos(reliability=v['loop_reliability'],
+                                          simulated_time=self.lockstep))
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
         self.state_msg = RobotState()
         self.state_msg.header.frame_id = 'rail'

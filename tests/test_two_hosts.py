@@ -1,0 +1,208 @@
+"""Robot and controller on two hosts: two network namespaces, DDS over UDP between them.
+
+The simulator (and the recorder, like a logging computer next to the robot) runs in namespace
+'robot', controller and trajectory in 'control'. Shared memory, which would bypass the link, is
+switched off (FASTDDS_BUILTIN_TRANSPORTS=UDPv4); discovery range SUBNET so that the namespaces
+find each other. The only addresses are loopback and the test's own 10.231.7.0/24 and
+10.231.9.0/24. Needs root (ip netns); skips otherwise.
+
+* lockstep over a veth pair: the line path tracks as on one host (the offline closed loop);
+* real time over a link that delays every packet 1 ms and drops 1 % (tests/link_emulator.py; the
+  kernel here has no netem): deadline misses, latency and tracking error are measured, forces
+  stay finite and within the limit, and when the link is then cut the robot's watchdog ramps the
+  forces to zero and the controller stops commanding.
+"""
+import contextlib
+import json
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+
+import pytest
+
+from lambda_bringup.analysis import analyse_recording, read_topics
+from lambda_interfaces import STATE_TOPIC
+from lambda_msgs.msg import RobotState
+from stack import ROS2, Stack, report, seconds
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
+
+ACROSS_HOSTS = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
+LINK_EMULATOR = pathlib.Path(__file__).with_name('link_emulator.py')
+FORCE_LIMIT = 60.0
+WATCHDOG_TIMEOUT, RAMP_SAMPLES = 0.005, 20      # lambda.yaml: watchdog_timeout, ramp 20 ms
+
+
+def ip(*args, check=True):
+    return subprocess.run(['ip', *args], capture_output=True, text=True, check=check)
+
+
+@pytest.fixture
+def hosts():
+    """Two empty network namespaces (robot, control) with loopback up; removed afterwards."""
+    tag = uuid.uuid4().hex[:6]
+    robot, control = f'lr_robot_{tag}', f'lr_ctl_{tag}'
+    if os.geteuid() != 0 or ip('netns', 'add', robot, check=False).returncode != 0:
+        pytest.skip('needs root to create network namespaces (ip netns add)')
+    try:
+        ip('netns', 'add', control)
+        for ns in (robot, control):
+            ip('-n', ns, 'link', 'set', 'lo', 'up')
+        yield robot, control
+    finally:        # the processes in them are this test's children, stopped by Stack.stop_all
+        for ns in (robot, control):
+            ip('netns', 'del', ns, check=False)
+
+
+def join_by_veth(robot: str, control: str) -> None:
+    """A veth pair: robot 10.231.7.1, control 10.231.7.2, with the route for SPDP multicast."""
+    tag = uuid.uuid4().hex[:6]
+    ip('link', 'add', f'va{tag}', 'type', 'veth', 'peer', 'name', f'vb{tag}')
+    for ns, dev, host in ((robot, f'va{tag}', 1), (control, f'vb{tag}', 2)):
+        ip('link', 'set', dev, 'netns', ns)
+        ip('-n', ns, 'addr', 'add', f'10.231.7.{host}/24', 'dev', dev)
+        ip('-n', ns, 'link', 'set', dev, 'up', 'multicast', 'on')
+        ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', dev)
+
+
+@contextlib.contextmanager
+def emulated_link(robot: str, control: str, delay_ms: float, loss: float):
+    """The link emulator between the namespaces (robot 10.231.9.1, control 10.231.9.2); yields
+    (process, statistics), the statistics filled in when the link is taken down."""
+    if not os.path.exists('/dev/net/tun'):
+        pytest.skip('no /dev/net/tun for the link emulator')
+    proc = subprocess.Popen([sys.executable, str(LINK_EMULATOR), robot, '10.231.9.1', control,
+                             '10.231.9.2', '--delay-ms', str(delay_ms), '--loss', str(loss)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    statistics = {}
+    try:
+        assert proc.stdout.readline().strip() == 'ready', proc.stderr.read()
+        yield proc, statistics
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+        statistics.update(json.loads(out.strip().splitlines()[-1]) if out.strip() else
+                          {'error': err})
+
+
+# Sent from the control namespace, as an operator there would: waits until the simulator,
+# controller, trajectory and recorder have all matched, sends the goal, prints the result.
+GOAL_SCRIPT = textwrap.dedent('''
+    import json, sys, time
+    import rclpy
+    from rclpy.action import ActionClient
+    from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC
+    from lambda_msgs.action import FollowPath
+    rclpy.init()
+    node = rclpy.create_node('goal_sender')
+    client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
+    end = time.monotonic() + 90
+    while time.monotonic() < end and not (
+            client.server_is_ready() and node.count_publishers(STATE_TOPIC) >= 1
+            and node.count_subscribers(STATE_TOPIC) >= 2          # controller and recorder
+            and node.count_subscribers(REFERENCE_TOPIC) >= 2):
+        rclpy.spin_once(node, timeout_sec=0.1)
+    end = time.monotonic() + 2.0                 # the matching of every endpoint pair
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    goal = client.send_goal_async(FollowPath.Goal(path_name=sys.argv[1]))
+    rclpy.spin_until_future_complete(node, goal, timeout_sec=30)
+    result = goal.result().get_result_async()
+    rclpy.spin_until_future_complete(node, result, timeout_sec=180)
+    r = result.result().result
+    print(json.dumps({k: getattr(r, k) for k in ('success', 'message', 'rms_error_mm',
+                                                 'max_error_mm', 'peak_force_n')}))
+''')
+
+
+def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, lockstep: bool,
+                 loop_reliability: str = 'auto'):
+    """Simulator and recorder in ``robot``, controller and trajectory in ``control``."""
+    sim_time = ('use_sim_time:=true',) if lockstep else ()
+    in_robot, in_control = ('ip', 'netns', 'exec', robot), ('ip', 'netns', 'exec', control)
+    reliability = f'loop_reliability:={loop_reliability}'
+    stack.start('simulator', f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
+                reliability, prefix=in_robot)
+    stack.start('recorder', f'output:={record}', *sim_time, prefix=in_robot)
+    stack.start('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
+                reliability, prefix=in_control)
+    stack.start('trajectory', *sim_time, f'cache_dir:={stack.log_dir}', prefix=in_control)
+
+
+def follow_path(control: str, path: str) -> dict:
+    done = subprocess.run(['ip', 'netns', 'exec', control, sys.executable, '-c', GOAL_SCRIPT,
+                           path], capture_output=True, text=True, timeout=240,
+                          env=dict(os.environ, **ACROSS_HOSTS))
+    assert done.returncode == 0, done.stdout + done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
+    from test_closed_loop_ros import offline_rms
+    robot, control = hosts
+    join_by_veth(robot, control)
+    stack = Stack(tmp_path, env=ACROSS_HOSTS)
+    try:
+        start_across(stack, robot, control, tmp_path / 'run.mcap', lockstep=True)
+        result = follow_path(control, 'line')
+    finally:
+        stack.stop_all()
+    offline = offline_rms('line', 'r-nlc')
+    report('two hosts lockstep', **result, offline_rms_mm=offline)
+    assert result['success'], result['message']
+    assert result['rms_error_mm'] == pytest.approx(offline, rel=0.10, abs=2e-4)
+
+
+# auto: the loop's subscriptions best effort in real time (the default); reliable: for comparison
+@pytest.mark.parametrize('loop_reliability', ['auto', 'reliable'])
+def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliability):
+    robot, control = hosts
+    record = tmp_path / 'run.mcap'
+    stack = Stack(tmp_path, env=ACROSS_HOSTS)
+    with emulated_link(robot, control, delay_ms=1.0, loss=0.01) as (link, link_statistics):
+        try:
+            start_across(stack, robot, control, record, lockstep=False,
+                         loop_reliability=loop_reliability)
+            result = follow_path(control, 'eight')
+            # the robot holds the end of the path; now the link goes down
+            os.killpg(link.pid, signal.SIGUSR1)
+            time.sleep(1.0)
+        finally:
+            stack.stop_all()
+    analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
+    loop = analysis['loop_statistics']
+    states = [m for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]]
+    watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
+    start, end = analysis['goals_time_s']
+    in_goal = [w for m, w in zip(states, watchdog) if start <= seconds(m.header.stamp) <= end]
+    # the cut: the start of the last watchdog episode (it lasts to the end); zero force
+    # RAMP_SAMPLES later
+    cut = max(i for i in range(1, len(states)) if watchdog[i] and not watchdog[i - 1])
+    zero = next(i for i in range(cut, len(states)) if tuple(states[i].applied_force) == (0, 0))
+    report(f'two hosts real time, link 1 ms delay 1 % loss, {loop_reliability}', goal=result,
+           tip_rms_mm=analysis['rms_error_mm'], tip_max_mm=analysis['max_error_mm'],
+           deadline_misses=loop['deadline_misses'], steps=loop['steps'],
+           deadline_miss_fraction=loop['deadline_miss_fraction'], latency_us=loop['latency_us'],
+           commands_rejected=analysis['loop']['simulator'].get('commands_rejected'),
+           link=link_statistics, watchdog_samples_in_goal=[sum(in_goal), len(in_goal)],
+           watchdog_to_zero_samples=zero - cut)
+    assert link_statistics['dropped'][0] > 0 and link_statistics['dropped'][1] > 0
+    assert result['peak_force_n'] <= FORCE_LIMIT
+    assert all(math.isfinite(v) for m in states
+               for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))
+    assert all(abs(f) <= FORCE_LIMIT for m in states for f in m.applied_force)
+    assert loop['steps'] >= 2000 and len(in_goal) > 3000
+    assert analysis['max_error_mm'] < 5.0             # it followed the path (0.1 mm expected)
+    # after the cut: forces ramped to zero within the ramp, and zero from then on
+    assert seconds(states[cut].header.stamp) > end
+    assert zero - cut <= RAMP_SAMPLES + 1
+    assert all(tuple(m.applied_force) == (0, 0) for m in states[zero:])
+    assert 'state stream stale' in stack.log('controller')
