@@ -134,7 +134,10 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
     stack.start('recorder', f'output:={record}', *sim_time, prefix=in_robot)
     stack.start('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
                 reliability, prefix=in_control)
-    stack.start('trajectory', *sim_time, f'cache_dir:={stack.log_dir}', prefix=in_control)
+    # in lockstep on the SingleThreadedExecutor, as the experiment runner does (README: an
+    # EventsExecutor action server left a lockstep goal unanswered in some runs)
+    stack.start('trajectory', *sim_time, *(('executor:=single',) if lockstep else ()),
+                f'cache_dir:={stack.log_dir}', prefix=in_control)
 
 
 def follow_path(control: str, path: str) -> dict:
@@ -195,6 +198,7 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
            link=link_statistics, watchdog_samples_in_goal=[sum(in_goal), len(in_goal)],
            watchdog_to_zero_samples=zero - cut)
     assert link_statistics['dropped'][0] > 0 and link_statistics['dropped'][1] > 0
+    assert result['success'], result['message']
     assert result['peak_force_n'] <= FORCE_LIMIT
     assert all(math.isfinite(v) for m in states
                for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))

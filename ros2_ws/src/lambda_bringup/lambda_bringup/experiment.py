@@ -234,11 +234,11 @@ def main(argv=None) -> int:
             procs.start('controller', 'lambda_controller', 'controller',
                         common + sim_time + [a for v in ctl_args for a in ('-p', v)])
         # on simulated time the trajectory node runs its action server on the
-        # MultiThreadedExecutor: with the EventsExecutor, 2 of 4 composed lockstep runs in the
+        # SingleThreadedExecutor: with the EventsExecutor, 2 of 4 composed lockstep runs in the
         # full test suite never answered the goal request (cause not found; never seen in
-        # real time, where the EventsExecutor saves it ~25 % of a core)
+        # real time). The MultiThreadedExecutor took 44 % of a core here, this one 18 %
         procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + (
-            ['-p', 'executor:=multi'] if args.lockstep else []))
+            ['-p', 'executor:=single'] if args.lockstep else []))
         signal.signal(signal.SIGINT, previous)
         result = run_goal(args.path, args.controller, args.timeout, procs,
                           repeat=max(1, args.repeat))
