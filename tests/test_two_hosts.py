@@ -17,6 +17,7 @@ import json
 import math
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -37,7 +38,7 @@ pytestmark = [pytest.mark.slow,
 ACROSS_HOSTS = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
 LINK_EMULATOR = pathlib.Path(__file__).with_name('link_emulator.py')
 FORCE_LIMIT = 60.0
-WATCHDOG_TIMEOUT, RAMP_SAMPLES = 0.005, 20      # lambda.yaml: watchdog_timeout, ramp 20 ms
+RAMP_SAMPLES = 20               # lambda.yaml: watchdog_ramp_time 20 ms at 1 kHz
 
 
 def ip(*args, check=True):
@@ -49,6 +50,8 @@ def hosts():
     """Two empty network namespaces (robot, control) with loopback up; removed afterwards."""
     tag = uuid.uuid4().hex[:6]
     robot, control = f'lr_robot_{tag}', f'lr_ctl_{tag}'
+    if shutil.which('ip') is None:
+        pytest.skip('needs iproute2 (ip) for network namespaces')
     if os.geteuid() != 0 or ip('netns', 'add', robot, check=False).returncode != 0:
         pytest.skip('needs root to create network namespaces (ip netns add)')
     try:
@@ -104,19 +107,28 @@ GOAL_SCRIPT = textwrap.dedent('''
     rclpy.init()
     node = rclpy.create_node('goal_sender')
     client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
+
+    def matched():
+        return (client.server_is_ready() and node.count_publishers(STATE_TOPIC) >= 1
+                and node.count_subscribers(STATE_TOPIC) >= 2      # controller and recorder
+                and node.count_subscribers(REFERENCE_TOPIC) >= 2)
+
     end = time.monotonic() + 90
-    while time.monotonic() < end and not (
-            client.server_is_ready() and node.count_publishers(STATE_TOPIC) >= 1
-            and node.count_subscribers(STATE_TOPIC) >= 2          # controller and recorder
-            and node.count_subscribers(REFERENCE_TOPIC) >= 2):
+    while time.monotonic() < end and not matched():
         rclpy.spin_once(node, timeout_sec=0.1)
+    if not matched():
+        sys.exit('the two sides did not discover each other in 90 s')
     end = time.monotonic() + 2.0                 # the matching of every endpoint pair
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.1)
     goal = client.send_goal_async(FollowPath.Goal(path_name=sys.argv[1]))
     rclpy.spin_until_future_complete(node, goal, timeout_sec=30)
+    if not goal.done() or not goal.result().accepted:
+        sys.exit('goal not accepted within 30 s')
     result = goal.result().get_result_async()
     rclpy.spin_until_future_complete(node, result, timeout_sec=180)
+    if not result.done():
+        sys.exit('no result within 180 s')
     r = result.result().result
     print(json.dumps({k: getattr(r, k) for k in ('success', 'message', 'rms_error_mm',
                                                  'max_error_mm', 'peak_force_n')}))
