@@ -19,6 +19,20 @@ def run_experiment(record, *flags):
     return json.loads(record.with_suffix('.metrics.json').read_text())
 
 
+def tip_by_goal_time(record, goals_time_s) -> dict:
+    """{ms since the goal's first reference: recorded tip (x, y) in m} over the goal. The goal
+    starts at a robot time that depends on when it came in, the motion from then on does not."""
+    from lambda_bringup.analysis import read_topics
+    from lambda_interfaces import STATE_TOPIC
+    start, end = goals_time_s
+    out = {}
+    for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]:
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        if start <= t <= end:
+            out[round((t - start) * 1000)] = (m.tip_position.x, m.tip_position.y)
+    return out
+
+
 @pytest.mark.slow
 def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
@@ -44,8 +58,15 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert record.exists() and not record.with_name(record.name + '.tmp').exists()
     leftover = subprocess.run(['pgrep', '-f', str(record)], capture_output=True, text=True)
     assert leftover.stdout.strip() == '', 'child processes left running'
-    composed = run_experiment(tmp_path / 'line_pd_composed.mcap', '--composed')
+    composed_record = tmp_path / 'line_pd_composed.mcap'
+    composed = run_experiment(composed_record, '--composed')
     assert composed['deployment'] == 'composed'
     assert set(composed['cpu_percent']) == {'recorder', 'simulator+controller', 'trajectory'}
-    # lockstep is deterministic: one process or two, the same run
-    assert composed['rms_error_mm'] == pytest.approx(metrics['rms_error_mm'], rel=1e-6)
+    # lockstep is deterministic: one process or two, the same run, sample by sample (not just
+    # the RMS, which differs when a recorder lost samples)
+    separate_run = tip_by_goal_time(record, metrics['goals_time_s'])
+    composed_run = tip_by_goal_time(composed_record, composed['goals_time_s'])
+    common = separate_run.keys() & composed_run.keys()
+    assert len(common) > 0.9 * max(len(separate_run), len(composed_run)) > 2000
+    assert max(abs(separate_run[k][i] - composed_run[k][i]) for k in common for i in (0, 1)) \
+        < 1e-12

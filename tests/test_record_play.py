@@ -109,7 +109,7 @@ def replay_and_record(source, target, topics):
         rec = make_node(RecorderNode, ctx, output=str(target), topics=topics, gc_mode='default')
         with spinning(ctx, rec):
             player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(source),
-                                     '--rate', '2', '--wait-for-subscribers', '2.0'],
+                                     '--rate', '2', '--wait-for-subscribers', '30'],
                                     capture_output=True, text=True, timeout=120)
             assert player.returncode == 0, player.stderr
             assert wait_for(lambda: all(rec.out.counts.get(t, 0) >= N for t in topics), 20)
@@ -163,7 +163,7 @@ def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
                                  loop_qos())
         with spinning(ctx, node):
             player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(path),
-                                     '--rate', '5', '--wait-for-subscribers', '2.0'],
+                                     '--rate', '5', '--wait-for-subscribers', '30'],
                                     capture_output=True, text=True, timeout=120)
             assert wait_for(lambda: len(got) > 0, 10), (player.stdout, player.stderr)
             time.sleep(0.5)

@@ -75,7 +75,8 @@ def main(argv=None) -> int:
     parser.add_argument('--clock', action='store_true',
                         help='publish /clock from the recorded times (and skip recorded /clock)')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.5,
-                        help='s to wait for discovery before playing')
+                        help='s to wait at most, before playing, until every topic has a '
+                        'subscriber (a message published before that is lost to it)')
     args, ros_args = parser.parse_known_args(argv)
     if not args.rate > 0:
         print('play: --rate must be positive', file=sys.stderr)
@@ -104,7 +105,12 @@ def main(argv=None) -> int:
                     pubs[topic] = None
         clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) if args.clock \
             else None
-        time.sleep(args.wait_for_subscribers)
+        # a fixed sleep is not enough on a loaded machine: a recorder subscribes only after it
+        # has discovered the publisher, and whatever is published before that is lost to it
+        end = time.monotonic() + args.wait_for_subscribers
+        while time.monotonic() < end and not all(
+                p.get_subscription_count() >= 1 for p in pubs.values() if p is not None):
+            time.sleep(0.01)
         t0 = messages[0][3]
         w0 = time.monotonic()
         counts = {}
