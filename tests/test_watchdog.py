@@ -86,8 +86,11 @@ def test_real_controller_stopped_and_restarted(tmp_path):
     robot = tmp_path / 'robot.yaml'
     robot.write_text(yaml.safe_dump(data))
     with ros_context() as ctx:
+        # lockstep_timeout 50 ms: the real controller shares this process's GIL with the
+        # simulator and the probe; with 5 ms a loaded machine made it miss its turn for > 50
+        # samples, its commands were then refused as stale and the watchdog let go of the robot
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
-                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default',
+                        watchdog_ramp_time=0.02, lockstep_timeout=0.05, gc_mode='default',
                         robot_parameters=str(robot))
         seen = []
         probe = rclpy.create_node('probe', context=ctx)
