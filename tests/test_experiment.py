@@ -24,10 +24,11 @@ def tip_by_goal_time(record, goals_time_s) -> dict:
     starts at a robot time that depends on when it came in, the motion from then on does not."""
     from lambda_bringup.analysis import read_topics
     from lambda_interfaces import STATE_TOPIC
+    from stack import seconds
     start, end = goals_time_s
     out = {}
     for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]:
-        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        t = seconds(m.header.stamp)
         if start <= t <= end:
             out[round((t - start) * 1000)] = (m.tip_position.x, m.tip_position.y)
     return out
