@@ -99,13 +99,17 @@ class Probe:
     def __init__(self, ctx):
         self.node = rclpy.create_node('fault_probe', context=ctx)
         self.states, self.commands, self.status = [], [], []
-        self.node.create_subscription(RobotState, STATE_TOPIC, self._state, loop_qos())
+        # deep queues: the middleware keeps receiving while this (test) process's Python
+        # stalls, so a stall delays the probe's receive times but loses no sample
+        qos = loop_qos()
+        qos.depth = 2000
+        self.node.create_subscription(RobotState, STATE_TOPIC, self._state, qos)
         self.node.create_subscription(ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
-            (time.monotonic(), m.state_counter, tuple(m.force))), loop_qos())
+            (time.monotonic(), m.state_counter, tuple(m.force))), qos)
         self.node.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                       lambda m: self.status.append((time.monotonic(), m.mode,
                                                                     seconds(m.header.stamp))),
-                                      loop_qos())
+                                      qos)
         self.reference_end = None      # robot time (s) of the last reference sample received
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
                                       reference_qos())

@@ -49,16 +49,23 @@ def test_controller_killed_mid_run_then_restarted(running):
     before = [f for _, _, f, *_ in probe.states[-50:]]
     killed = stack.signal('controller')
     assert wait_for(lambda: probe.states and probe.states[-1][0] > killed + 0.5, 10)
+    last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
     after = [(t, c, f, st) for t, c, f, st, _, _ in probe.states if t > killed]
+    counters = [c for _, c, _, _ in after]
     ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
     report('controller SIGKILL', force_before_n=max(abs(x) for f in before for x in f),
-           zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start)
+           zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start,
+           zero_force_samples_after_last_command=zero[1] - last_answered,
+           probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters))
     assert max(abs(x) for f in before for x in f) > 1.0          # it was really pushing
-    # in robot time: the ramp of 20 samples (+1 of command latching); in wall time: timeout
-    # + ramp plus up to 25 ms for the one-sample delay, transport to this probe and scheduling
+    assert counters == list(range(counters[0], counters[-1] + 1))  # the probe saw every sample
+    # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
+    # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching)
     assert zero[1] - ramp_start <= 20 + 1
-    assert zero[0] - killed < 0.005 + 0.020 + 0.025
+    assert zero[1] - last_answered <= 2 + 5 + 20 + 1
+    # (the wall time at this probe, reported, adds transport and this test process's own
+    # scheduling: once 1 s when the machine was loaded)
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
                for t, _, f, st in after if t > zero[0])
     assert all(ok for *_, ok in probe.states)                     # never NaN
