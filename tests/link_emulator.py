@@ -83,7 +83,7 @@ def main(argv=None) -> int:
 
     rng = random.Random(args.seed)
     delay = args.delay_ms * 1e-3
-    queue: collections.deque = collections.deque()  # (due, out fd, packet, time in); FIFO
+    queue: collections.deque = collections.deque()  # (due, direction, packet, time in); FIFO
     forwarded, dropped, cut_dropped = [0, 0], [0, 0], [0, 0]
     delays = []
     while state['run']:
@@ -105,15 +105,15 @@ def main(argv=None) -> int:
                 elif rng.random() < args.loss:
                     dropped[direction] += 1
                 else:
-                    queue.append((t_in + delay, fds[1 - direction], packet, t_in))
+                    queue.append((t_in + delay, direction, packet, t_in))
         now = time.monotonic()
         while queue and queue[0][0] <= now:
-            _, out, packet, t_in = queue.popleft()
+            _, direction, packet, t_in = queue.popleft()
             try:
-                os.write(out, packet)
+                os.write(fds[1 - direction], packet)
             except OSError:
                 continue                        # the far end is down (namespace removed)
-            forwarded[fds.index(out) ^ 1] += 1
+            forwarded[direction] += 1
             delays.append(time.monotonic() - t_in)
     d = np.array(delays or [np.nan]) * 1e6
     print(json.dumps({'forwarded': forwarded, 'dropped': dropped, 'cut_dropped': cut_dropped,

@@ -3,12 +3,20 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import subprocess
 import threading
 import time
 
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
+
+
+def ros2_run(package: str, executable: str, *args: str, timeout: float = 60):
+    """`ros2 run package executable args` to its end; the CompletedProcess (text output)."""
+    return subprocess.run([shutil.which('ros2'), 'run', package, executable, *args],
+                          capture_output=True, text=True, timeout=timeout)
 
 
 @contextlib.contextmanager

@@ -142,6 +142,13 @@ class Probe:
         self.states.append((time.monotonic(), m.counter, tuple(m.applied_force), m.status,
                             tuple(m.sled_velocity), all(math.isfinite(v) for v in values)))
 
+    def first_status(self, mode: int, after: float, timeout: float):
+        """The first status (receive time, mode, stamp) in ``mode`` received after monotonic
+        time ``after``, waiting up to ``timeout`` s; None if none came."""
+        def found():
+            return next((s for s in self.status if s[0] > after and s[1] == mode), None)
+        return found() if wait_for(lambda: found() is not None, timeout) else None
+
     def connected(self, publishers=(STATE_TOPIC,), subscribers=()) -> bool:
         return (all(self.node.count_publishers(t) >= 1 for t in publishers)
                 and all(self.node.count_subscribers(t) >= 1 for t in subscribers))

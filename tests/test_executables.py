@@ -10,7 +10,7 @@ import rclpy
 
 from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, \
     STATE_TOPIC
-from ros_helpers import ros_context, wait_for
+from ros_helpers import ros2_run, ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
@@ -84,8 +84,7 @@ def test_recorder_writes_its_file_on_sigint(tmp_path):
     (['--ros-args', '-p', 'colour:=red'], 'colour'),
 ])
 def test_bad_parameters_are_refused_naming_the_key(args, key):
-    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', *args],
-                            capture_output=True, text=True, timeout=60)
+    result = ros2_run('lambda_robot_sim', 'simulator', *args)
     assert result.returncode == 2
     assert key in result.stderr
 
@@ -93,18 +92,15 @@ def test_bad_parameters_are_refused_naming_the_key(args, key):
 def test_bad_parameter_file_is_refused(tmp_path):
     bad = tmp_path / 'params.yaml'
     bad.write_text('controller:\n  ros__parameters:\n    control_law: mpc\n')
-    result = subprocess.run([ROS2, 'run', 'lambda_controller', 'controller', '--ros-args',
-                             '--params-file', str(bad)], capture_output=True, text=True,
-                            timeout=60)
+    result = ros2_run('lambda_controller', 'controller', '--ros-args', '--params-file', str(bad))
     assert result.returncode == 2 and 'control_law' in result.stderr
 
 
 def test_bad_robot_parameter_file_is_refused(tmp_path):
     bad = tmp_path / 'robot.yaml'
     bad.write_text('arm1: {length: -1}\n')
-    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', '--ros-args', '-p',
-                             f'robot_parameters:={bad}'], capture_output=True, text=True,
-                            timeout=60)
+    result = ros2_run('lambda_robot_sim', 'simulator', '--ros-args', '-p',
+                      f'robot_parameters:={bad}')
     assert result.returncode == 2 and 'robot_parameters' in result.stderr
 
 
@@ -134,9 +130,7 @@ def test_invalid_robot_parameter_files_are_refused_naming_the_key(tmp_path, sect
     path = _robot_file(tmp_path, section, key, value)
     for package, executable in (('lambda_robot_sim', 'simulator'),
                                 ('lambda_controller', 'controller')):
-        result = subprocess.run([ROS2, 'run', package, executable, '--ros-args', '-p',
-                                 f'robot_parameters:={path}'], capture_output=True, text=True,
-                                timeout=60)
+        result = ros2_run(package, executable, '--ros-args', '-p', f'robot_parameters:={path}')
         assert result.returncode == 2, result.stderr
         assert f'{section.split(".")[-1]}.{key}' in result.stderr
 
@@ -150,7 +144,5 @@ def test_invalid_robot_parameter_files_are_refused_naming_the_key(tmp_path, sect
 def test_invalid_node_parameter_files_are_refused_naming_the_key(tmp_path, text, key):
     path = tmp_path / 'params.yaml'
     path.write_text(text)
-    result = subprocess.run([ROS2, 'run', 'lambda_robot_sim', 'simulator', '--ros-args',
-                             '--params-file', str(path)], capture_output=True, text=True,
-                            timeout=60)
+    result = ros2_run('lambda_robot_sim', 'simulator', '--ros-args', '--params-file', str(path))
     assert result.returncode == 2 and key in result.stderr, result.stderr

@@ -7,14 +7,15 @@ import subprocess
 
 import pytest
 
+from ros_helpers import ros2_run
+
 ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
 
 
 def run_experiment(record, *flags):
-    result = subprocess.run([ROS2, 'run', 'lambda_bringup', 'experiment', '--path', 'line',
-                             '--controller', 'pd', '--lockstep', '--record', str(record),
-                             *flags], capture_output=True, text=True, timeout=400)
+    result = ros2_run('lambda_bringup', 'experiment', '--path', 'line', '--controller', 'pd',
+                      '--lockstep', '--record', str(record), *flags, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return json.loads(record.with_suffix('.metrics.json').read_text())
 

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from lambda_bringup.play import read_messages
 from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
-from ros_helpers import wait_for
+from ros_helpers import ros2_run, wait_for
 from stack import ROS2, report, running_stack, wait_result
 
 pytestmark = [pytest.mark.slow,
@@ -89,10 +89,9 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
     stack, probe = running
     goal = start_motion(probe, 'eight')
     killed = stack.signal('simulator')
-    assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_STOPPED
-                                for t, mode, _ in probe.status), 5)
-    stopped = next(t for t, mode, _ in probe.status
-                   if t > killed and mode == ControllerStatus.MODE_STOPPED) - killed
+    status = probe.first_status(ControllerStatus.MODE_STOPPED, killed, 5)
+    assert status is not None
+    stopped = status[0] - killed
     result = wait_result(goal, 15)
     assert result is not None
     aborted = time.monotonic() - killed
@@ -108,10 +107,9 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     stack, probe = running
     goal = start_motion(probe, 'eight')
     killed = stack.signal('trajectory')
-    assert wait_for(lambda: any(t > killed and mode == ControllerStatus.MODE_HOLD
-                                for t, mode, _ in probe.status), 5)
-    hold, _, hold_stamp = next(s for s in probe.status
-                               if s[0] > killed and s[1] == ControllerStatus.MODE_HOLD)
+    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 5)
+    assert status is not None
+    hold, _, hold_stamp = status
     hold -= killed
     # in robot time: HOLD from the first sample after the last buffered reference (status
     # every 10th sample); in wall time that is the references' lead (0.3 s + a chunk) plus
@@ -189,7 +187,6 @@ def test_recorder_on_a_full_disk_stops_cleanly(tmp_path, small_disk):
 def test_recorder_with_an_unwritable_path_fails_at_start(tmp_path):
     blocker = tmp_path / 'not_a_directory'
     blocker.write_text('')
-    done = subprocess.run([ROS2, 'run', 'lambda_bringup', 'record', '--ros-args', '-p',
-                           f'output:={blocker / "run.mcap"}'], capture_output=True, text=True,
-                          timeout=60)
+    done = ros2_run('lambda_bringup', 'record', '--ros-args', '-p',
+                    f'output:={blocker / "run.mcap"}')
     assert done.returncode == 2 and 'cannot write' in done.stderr

@@ -1,7 +1,6 @@
 """Recording to MCAP and replaying it: rosbag2's layout, readable by the mcap reader and decodable
 with mcap-ros2-support; play then record again gives the same counts and identical payloads."""
 import shutil
-import subprocess
 import time
 
 import pytest
@@ -14,7 +13,7 @@ from lambda_bringup.record import RecorderNode
 from lambda_interfaces import COMMAND_TOPIC, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
     reference_qos
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
-from ros_helpers import make_node, ros_context, spinning, wait_for
+from ros_helpers import make_node, ros2_run, ros_context, spinning, wait_for
 
 ROS2 = shutil.which('ros2')
 N = 300
@@ -108,9 +107,8 @@ def replay_and_record(source, target, topics):
     with ros_context() as ctx:
         rec = make_node(RecorderNode, ctx, output=str(target), topics=topics, gc_mode='default')
         with spinning(ctx, rec):
-            player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(source),
-                                     '--rate', '2', '--wait-for-subscribers', '30'],
-                                    capture_output=True, text=True, timeout=120)
+            player = ros2_run('lambda_bringup', 'play', str(source), '--rate', '2',
+                              '--wait-for-subscribers', '30', timeout=120)
             assert player.returncode == 0, player.stderr
             assert wait_for(lambda: all(rec.out.counts.get(t, 0) >= N for t in topics), 20)
             rec.shutdown_hook()
@@ -162,9 +160,8 @@ def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
         node.create_subscription(RobotState, STATE_TOPIC, lambda m: got.append(m.counter),
                                  loop_qos())
         with spinning(ctx, node):
-            player = subprocess.run([ROS2, 'run', 'lambda_bringup', 'play', str(path),
-                                     '--rate', '5', '--wait-for-subscribers', '30'],
-                                    capture_output=True, text=True, timeout=120)
+            player = ros2_run('lambda_bringup', 'play', str(path), '--rate', '5',
+                              '--wait-for-subscribers', '30', timeout=120)
             assert wait_for(lambda: len(got) > 0, 10), (player.stdout, player.stderr)
             time.sleep(0.5)
     assert player.returncode == 3, player.stderr              # damaged, partly played
