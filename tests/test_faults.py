@@ -61,9 +61,11 @@ def test_controller_killed_mid_run_then_restarted(running):
     assert max(abs(x) for f in before for x in f) > 1.0          # it was really pushing
     assert counters == list(range(counters[0], counters[-1] + 1))  # the probe saw every sample
     # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
-    # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching)
+    # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching);
+    # the timeout runs from when that command arrived, up to 3 periods after its sample (the
+    # loop's latency reaches 3 ms at times: 27 or 28 samples measured)
     assert zero[1] - ramp_start <= 20 + 1
-    assert zero[1] - last_answered <= 2 + 5 + 20 + 1
+    assert zero[1] - last_answered <= 2 + 5 + 20 + 3
     # (the wall time at this probe, reported, adds transport and this test process's own
     # scheduling: once 1 s when the machine was loaded)
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
