@@ -17,6 +17,7 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
+from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
@@ -126,6 +127,12 @@ def main(argv=None) -> int:
             if pubs.get(topic) is not None:
                 pubs[topic].publish(data)
                 counts[topic] = counts.get(topic, 0) + 1
+        # exiting right after the last publish can lose what is not yet delivered (reliable
+        # topics: the last samples); wait until the subscribers have acknowledged everything
+        for pub in pubs.values():
+            if pub is not None and not pub.wait_for_all_acked(Duration(seconds=5.0)):
+                print(f'play: {pub.topic_name}: not every message acknowledged within 5 s',
+                      file=sys.stderr)
         print('play: published ' + ', '.join(f'{t}: {n}' for t, n in counts.items()))
     except KeyboardInterrupt:
         pass
