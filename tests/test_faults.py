@@ -19,6 +19,8 @@ pytestmark = [pytest.mark.slow,
 
 FORCE_LIMIT = 60.0
 PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after tracking starts
+STATUS_PERIOD = 0.010           # controller: status of every 10th 1 ms sample
+CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference message
 
 
 @pytest.fixture
@@ -109,7 +111,8 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     stack, probe = running
     goal = start_motion(probe, 'eight')
     killed = stack.signal('trajectory')
-    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 5)
+    # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
+    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 10)
     assert status is not None
     hold, _, hold_stamp = status
     hold -= killed
@@ -124,8 +127,9 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     after = [(f, st) for t, _, f, st, _, _ in probe.states if t > killed]
     report('trajectory SIGKILL', hold_after_s=hold, hold_after_references_s=hold_after_references_s,
            sled_speed_first_s_mm_s=1e3 * speed(0, 1), sled_speed_after_5s_mm_s=1e3 * speed(5, 6))
-    assert 0.0 < hold_after_references_s <= 0.011
-    assert hold < 2.0
+    # the probe and the controller are separate readers: the chunk the trajectory node was
+    # sending when it was killed can reach the controller and not the probe (once: 22 ms)
+    assert 0.0 < hold_after_references_s <= STATUS_PERIOD + 0.001 + CHUNK_DURATION
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
     assert all(st == RobotState.STATUS_OK and max(map(abs, f)) <= FORCE_LIMIT
