@@ -12,6 +12,8 @@ import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
+from lambda_interfaces.node_tools import end_ros
+
 
 def ros2_run(package: str, executable: str, *args: str, timeout: float = 60):
     """`ros2 run package executable args` to its end; the CompletedProcess (text output)."""
@@ -27,7 +29,7 @@ def ros_context():
     try:
         yield ctx
     finally:
-        ctx.try_shutdown()
+        end_ros(ctx)
 
 
 def make_node(cls, ctx, **params):

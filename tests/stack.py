@@ -177,6 +177,7 @@ class Probe:
         self._stop.set()
         self._thread.join(5)
         self.executor.shutdown(timeout_sec=1.0)
+        self.action.destroy()            # destroy_node leaves action clients alive
         self.node.destroy_node()
 
 

@@ -146,3 +146,13 @@ def test_invalid_node_parameter_files_are_refused_naming_the_key(tmp_path, text,
     path.write_text(text)
     result = ros2_run('lambda_robot_sim', 'simulator', '--ros-args', '--params-file', str(path))
     assert result.returncode == 2 and key in result.stderr, result.stderr
+
+
+@pytest.mark.parametrize('text', [None, 'simulator:\n  ros__parameters:\n    rate_hz: [1\n'])
+def test_missing_or_malformed_parameter_file_is_refused(tmp_path, text):
+    path = tmp_path / 'params.yaml'
+    if text is not None:
+        path.write_text(text)
+    result = ros2_run('lambda_robot_sim', 'simulator', '--ros-args', '--params-file', str(path))
+    assert result.returncode == 2, result.stderr
+    assert str(path) in result.stderr and 'Traceback' not in result.stderr, result.stderr

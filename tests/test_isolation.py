@@ -6,6 +6,7 @@ import pytest
 import rclpy
 
 from lambda_interfaces import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_interfaces.node_tools import end_ros
 from lambda_msgs.msg import RobotState
 from stack import ROS2, Stack
 
@@ -43,7 +44,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
         finally:
             executor.shutdown()
             node.destroy_node()
-            ctx.try_shutdown()
+            end_ros(ctx)
             for stack in stacks.values():
                 stack.stop_all()
     steps = sorted(round((b - a) * 1e4) for a, b in zip(stamps[-1000:], stamps[-999:]))

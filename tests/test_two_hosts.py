@@ -103,6 +103,7 @@ GOAL_SCRIPT = textwrap.dedent('''
     import rclpy
     from rclpy.action import ActionClient
     from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC
+    from lambda_interfaces.node_tools import end_ros
     from lambda_msgs.action import FollowPath
     rclpy.init()
     node = rclpy.create_node('goal_sender')
@@ -131,7 +132,10 @@ GOAL_SCRIPT = textwrap.dedent('''
         sys.exit('no result within 180 s')
     r = result.result().result
     print(json.dumps({k: getattr(r, k) for k in ('success', 'message', 'rms_error_mm',
-                                                 'max_error_mm', 'peak_force_n')}))
+                                                 'max_error_mm', 'peak_force_n')}), flush=True)
+    client.destroy()
+    node.destroy_node()
+    end_ros()
 ''')
 
 

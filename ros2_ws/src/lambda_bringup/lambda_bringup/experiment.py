@@ -98,6 +98,7 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
     from rclpy.executors import SingleThreadedExecutor
 
     from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC, slow_qos
+    from lambda_interfaces.node_tools import end_ros
     from lambda_msgs.action import FollowPath
     from lambda_msgs.msg import RobotState
 
@@ -121,8 +122,8 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
         0, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), slow_qos())
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
+    client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
     try:
-        client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
         end = time.monotonic() + 60
         needed = 2 if recorder_needed else 1      # controller (+ recorder)
         while time.monotonic() < end:
@@ -165,8 +166,9 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
     finally:
         stop.set()
         thread.join(2)
+        client.destroy()        # destroy_node leaves action clients (and the participant) alive
         node.destroy_node()
-        rclpy.try_shutdown()
+        end_ros()
 
 
 def _wait(future, timeout, procs):

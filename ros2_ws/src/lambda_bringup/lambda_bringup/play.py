@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 
 from lambda_interfaces import CLOCK_TOPIC, clock_qos
+from lambda_interfaces.node_tools import end_ros
 
 from .record import message_class
 
@@ -138,7 +139,7 @@ def main(argv=None) -> int:
         pass
     finally:
         node.destroy_node()
-        rclpy.try_shutdown()
+        end_ros()
     return 0 if not error else 3
 
 

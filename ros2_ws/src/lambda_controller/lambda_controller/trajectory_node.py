@@ -107,6 +107,12 @@ class TrajectoryNode(Node):
 
     # --- action -----------------------------------------------------------------------------
 
+    def destroy_node(self) -> None:
+        # rclpy's destroy_node leaves action servers alive, and with them the DDS participant
+        # (see lambda_interfaces.node_tools.end_ros)
+        self.server.destroy()
+        super().destroy_node()
+
     def on_goal(self, goal) -> GoalResponse:
         if self.busy:
             self.get_logger().warning('goal rejected: another goal is active')

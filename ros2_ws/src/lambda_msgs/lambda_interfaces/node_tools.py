@@ -18,6 +18,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
                               ParameterException)
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
     SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
@@ -135,6 +136,20 @@ def configure_process(values: dict, logger=None) -> None:
         gc.disable()
 
 
+def end_ros(context: rclpy.Context | None = None) -> None:
+    """Shut down and destroy ``context`` (default: the global one; a fresh default replaces it,
+    so rclpy.init works again). Call it after the nodes are destroyed.
+
+    Destroying the context deletes the DDS participant now, while the process runs normally.
+    Left alive, Fast DDS deletes it in its factory's exit-time destructor, which can deadlock
+    with its own receive threads: a node then hangs after SIGINT (seen in the two-hosts test,
+    about 1 run in 20).
+    """
+    ctx = context if context is not None else rclpy.get_default_context()
+    rclpy.try_shutdown(context=context)
+    ctx.destroy()
+
+
 def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None) -> int:
     """Create the node(s) (refusing bad parameters with exit code 2) and spin them with one
     executor until SIGINT or SIGTERM, then shut down cleanly (exit code 0, or the largest
@@ -147,8 +162,13 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=argv if argv is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv if argv is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as error:        # e.g. a missing or malformed --params-file
+        print(f'error: {error}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     nodes = []
     try:
         for make in factories:
@@ -157,7 +177,7 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
         print(f'error: {error}', file=sys.stderr)
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
+        end_ros()
         return 2
     options = dict(nodes[0].process_options)
     if options.get('realtime_priority') and any(
@@ -187,7 +207,7 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
         executor.shutdown(timeout_sec=1.0)
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
+        end_ros()
     for sig, handler in previous.items():
         signal.signal(sig, handler)
     return max(getattr(node, 'exit_code', 0) for node in nodes)
