@@ -1,8 +1,12 @@
 """Every node starts through `ros2 run`, answers on its interface, and exits cleanly (code 0)
-on SIGINT; bad parameters are refused at start-up naming the key."""
+on SIGINT with its DDS participant deleted; bad parameters are refused at start-up naming the
+key, a missing or malformed parameter file with an error."""
+import json
 import shutil
 import signal
 import subprocess
+import sys
+import textwrap
 import time
 
 import pytest
@@ -156,3 +160,44 @@ def test_missing_or_malformed_parameter_file_is_refused(tmp_path, text):
     result = ros2_run('lambda_robot_sim', 'simulator', '--ros-args', '--params-file', str(path))
     assert result.returncode == 2, result.stderr
     assert str(path) in result.stderr and 'Traceback' not in result.stderr, result.stderr
+
+
+# Runs a node's main() in this interpreter, sends itself SIGINT once the node is up and prints
+# the Fast DDS participant threads seen while running and after main() returned.
+PARTICIPANT_SCRIPT = textwrap.dedent('''
+    import importlib, json, os, signal, sys, threading, time
+    def participant_threads():
+        names = []
+        for task in os.listdir('/proc/self/task'):
+            try:
+                names.append(open(f'/proc/self/task/{task}/comm').read().strip())
+            except OSError:
+                pass
+        return sorted(n for n in names if n.startswith('dds.udp'))
+    running = []
+    def interrupt():
+        time.sleep(4.0)
+        running.extend(participant_threads())
+        os.kill(os.getpid(), signal.SIGINT)
+    threading.Thread(target=interrupt, daemon=True).start()
+    code = importlib.import_module(sys.argv[1]).main(['node', '--ros-args', *sys.argv[2:]])
+    print(json.dumps({'code': code, 'running': running, 'after': participant_threads()}))
+''')
+
+
+@pytest.mark.parametrize('module, args', [
+    ('lambda_robot_sim.simulator_node', []),
+    ('lambda_controller.controller_node', []),
+    ('lambda_controller.trajectory_node', []),
+    ('lambda_bringup.record', ['output:=recording.mcap']),
+])
+def test_node_ends_with_its_participant_deleted(tmp_path, module, args):
+    """Left to the exit handlers, Fast DDS deletes a live participant in a destructor that can
+    deadlock (a node then hangs after SIGINT); main() must have deleted it already."""
+    params = [a for p in args for a in ('-p', p)]
+    result = subprocess.run([sys.executable, '-c', PARTICIPANT_SCRIPT, module, *params],
+                            capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    seen = json.loads(result.stdout.strip().splitlines()[-1])
+    assert seen['code'] == 0, result.stderr
+    assert seen['running']                      # the check can see a participant
+    assert seen['after'] == [], seen
