@@ -14,6 +14,7 @@ import rclpy
 
 from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, \
     STATE_TOPIC
+from lambda_bringup.analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
@@ -71,15 +72,20 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
         assert code == 0, out
 
 
-def test_recorder_writes_its_file_on_sigint(tmp_path):
+@pytest.mark.parametrize('count_lost', [False, True])
+def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
     out_file = tmp_path / 'run.mcap'
-    proc = start('lambda_bringup', 'record', '--ros-args', '-p', f'output:={out_file}')
+    proc = start('lambda_bringup', 'record', '--ros-args', '-p', f'output:={out_file}',
+                 '-p', f'count_lost_messages:={str(count_lost).lower()}')
     assert wait_for(lambda: (tmp_path / 'run.mcap.tmp').exists(), 30)
     time.sleep(0.5)
     code, out = stop(proc)
     assert code == 0, out
     assert out_file.exists() and not (tmp_path / 'run.mcap.tmp').exists()
     assert 'messages received per topic' in out
+    # the middleware's loss events are counted only on request (they can deadlock the recorder)
+    assert ('lost (middleware events): 0' in out) == count_lost
+    assert ('messages_lost' in recorder_statistics(out_file)) == count_lost
 
 
 @pytest.mark.parametrize('args, key', [

@@ -3,11 +3,17 @@
 Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
 graph. A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
 SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
-<output>.tmp to <output>. Messages the middleware reports lost (a publisher's history overwrote a
-sample before the recorder had it, or a best-effort gap) are counted per topic, as rosbag2 does
-with the same QoS event; the counts go into the file's rosbag2 metadata (custom_data
-"messages_received", "messages_lost") and are printed at the end. The default topics include /lambda/loop_statistics, so every recording carries the timing of its
-own run.
+<output>.tmp to <output>. The messages received per topic go into the file's rosbag2 metadata
+(custom_data "messages_received") and are printed at the end. The default topics include
+/lambda/loop_statistics, so every recording carries the timing of its own run.
+
+With count_lost_messages, the messages the middleware reports lost (a publisher's history
+overwrote a sample before the recorder had it, or a best-effort gap) are counted per topic, as
+rosbag2 does with the same QoS event (custom_data "messages_lost"). It is off by default:
+rmw_fastrtps 8.4.3 (Jazzy) takes that event and reports a lost sample under two mutexes in
+opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so on a lossy link the recorder
+deadlocked and its file was lost (2 of 30 runs of the two-hosts test). Loss is then seen, exactly,
+in the gaps of the state counter (lambda_bringup.analysis).
 """
 from __future__ import annotations
 
@@ -37,6 +43,8 @@ PARAMS = COMMON_PARAMS + (
     Param('chunk_size', 65536, 'bytes: chunk size (small chunks keep writes short)',
           1024, 16777216),
     Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
+    Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
+          '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
 )
 
 
@@ -51,7 +59,7 @@ class RecorderNode(Node):
             raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
         self.wanted = list(v['topics'])
         self.subs = {}
-        self.lost: dict[str, int] = {}
+        self.lost: dict[str, int] | None = {} if v['count_lost_messages'] else None
         self.closed = False
         self.error = ''
         self.exit_code = 0
@@ -80,11 +88,13 @@ class RecorderNode(Node):
                 self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
                 self.wanted.remove(topic)
                 continue
-            self.lost[topic] = 0
+            events = None
+            if self.lost is not None:
+                self.lost[topic] = 0
+                events = SubscriptionEventCallbacks(message_lost=self._loss_counter_for(topic))
             self.subs[topic] = self.create_subscription(
                 message_class(type_name), topic, self._writer_for(topic), qos, raw=True,
-                event_callbacks=SubscriptionEventCallbacks(
-                    message_lost=self._loss_counter_for(topic)))
+                event_callbacks=events)
 
     def _loss_counter_for(self, topic):
         def callback(event) -> None:
@@ -124,16 +134,18 @@ class RecorderNode(Node):
         if self.closed:
             return
         self.closed = True
+        custom = {'messages_received': json.dumps(self.out.counts)}
+        if self.lost is not None:
+            custom['messages_lost'] = json.dumps(self.lost)
         try:
-            path = self.out.close(custom_data={
-                'messages_received': json.dumps(self.out.counts),
-                'messages_lost': json.dumps(self.lost)})
+            path = self.out.close(custom_data=custom)
             where = f'wrote {path}'
         except OSError as error:
             where = f'could not finish the file ({error}); partial data in {self.out.tmp}'
         counts = ', '.join(f'{t}: {n}' for t, n in self.out.counts.items()) or 'nothing'
-        print(f'recorder: {where}; messages received per topic: {counts}; lost (middleware '
-              f'events): {sum(self.lost.values())}', flush=True)
+        lost = (f'; lost (middleware events): {sum(self.lost.values())}'
+                if self.lost is not None else '')
+        print(f'recorder: {where}; messages received per topic: {counts}{lost}', flush=True)
 
 
 def message_class(type_name: str):
