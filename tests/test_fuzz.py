@@ -122,3 +122,16 @@ def test_controller_never_answers_a_state_with_nan(nodes, values, extra, counter
         assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
     if not ok:
         assert not published and ctl.rejected_states == rejected + 1
+
+
+def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
+    sim, ctl, _ = nodes
+    ctl.on_state(sim.state_msg)
+    now = sim.state_msg.header.stamp.sec + sim.state_msg.header.stamp.nanosec * 1e-9
+    late = ctl.late_references
+    ahead = chunk(2, 3, [0.0], [0.0, 0.001], int(now) + 2, 7, (0, 0))
+    ctl.on_reference(ahead)                         # streamed ahead, as it should be
+    assert ctl.late_references == late
+    behind = chunk(2, 3, [0.0], [0.0, 0.001], int(now) - 1, 8, (0, 0))   # a new goal
+    ctl.on_reference(behind)
+    assert ctl.late_references == late + 1

@@ -81,6 +81,8 @@ class ControllerNode(Node):
         self.stale = True
         self.last_state_wall = 0.0
         self.rejected_references = 0
+        self.late_references = 0       # chunks whose first sample the robot had already passed
+        self.last_state_time = -math.inf
         self.goal_id = None
         self.last_counter = -1
         self.rejected_states = 0
@@ -144,6 +146,7 @@ class ControllerNode(Node):
             self.rejected_states += 1
             self.warn(f'state sample rejected: {error}; {self.rejected_states} so far')
             return
+        self.last_state_time = t
         tracking = self.refs.covers(t)
         if tracking:
             ref, tip_d = self.refs.at(t, self.lead)
@@ -198,6 +201,13 @@ class ControllerNode(Node):
             self.rejected_references += 1
             self.warn(f'reference chunk rejected (lengths, non-finite values or stamps); '
                       f'{self.rejected_references} so far')
+        elif t0 < self.last_state_time:
+            # references are streamed ahead: a late one means the trajectory node fell behind
+            # the robot's clock (in lockstep the simulator waits for the controller, not for it)
+            self.late_references += 1
+            self.warn(f'reference chunk late: its first sample is '
+                      f'{1e3 * (self.last_state_time - t0):.0f} ms behind the robot (the '
+                      f'trajectory node is behind); {self.late_references} so far')
 
     def on_state_deadline(self, _event) -> None:
         self.mark_stale()
