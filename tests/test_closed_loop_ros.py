@@ -55,10 +55,18 @@ def test_lockstep_line_matches_offline(tmp_path):
             assert wait_for(goal.done, 30)
             handle = goal.result()
             assert handle.accepted
+
+            # on simulated time the whole 3 s line is streamed at once (10 s lookahead), long
+            # before the robot gets there: the simulator does not wait for references
+            def buffered_s():
+                return ctl.refs.end_time - ctl.refs.times[0] if ctl.refs else 0.0
+            assert wait_for(lambda: buffered_s() >= 3.0 - 1e-6, 20)
+            assert ctl.last_state_time < ctl.refs.end_time - 2.0
             result = handle.get_result_async()
             assert wait_for(result.done, 180), 'the goal did not finish'
             res = result.result().result
     assert res.success, res.message
+    assert ctl.late_references == 0
     offline = offline_rms('line', law)
     assert res.rms_error_mm == pytest.approx(offline, rel=0.10, abs=2e-4)
     assert res.peak_force_n < 60.0

@@ -30,6 +30,7 @@ trajectory:
     paths_file: ''
     feedforward: stable
     lookahead: 0.3
+    lookahead_simulated_time: 10.0
     start_delay: 0.5
     stop_time: 0.5
     state_timeout: 2.0

@@ -40,6 +40,9 @@ PARAMS = COMMON_PARAMS + (
           choices=('stable', 'rigid')),
     Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot'),
     Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0),
+    Param('lookahead_simulated_time', 10.0, 's of references streamed ahead on simulated time '
+          '(lockstep): the simulator waits for the controller, not for this node, so a long '
+          'lead keeps a slow trajectory node from falling behind the robot', 0.01, 20.0),
     Param('chunk_duration', 0.02, 's of samples per reference message (fewer, larger messages '
           'cost far less CPU in every node than one message per sample)', 0.001, 1.0),
     Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
@@ -183,13 +186,15 @@ class TrajectoryNode(Node):
         self.collecting = True
         sent = 0
         chunk = max(1, int(round(self.v['chunk_duration'] / dt)))
+        lookahead = self.v['lookahead_simulated_time' if self.get_parameter('use_sim_time').value
+                           else 'lookahead']
         feedback = FollowPath.Feedback()
         last_feedback = 0.0
         self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
                                f"{traj.meta['method']}")
         while True:
             now = self.now()
-            while sent < len(traj) and t_start + traj.t[sent] <= now + self.v['lookahead']:
+            while sent < len(traj) and t_start + traj.t[sent] <= now + lookahead:
                 end = min(len(traj), sent + chunk)
                 rows = slice(sent, end)
                 self.publish_chunk(goal_id, t_start + traj.t[rows], traj.phase[rows],
