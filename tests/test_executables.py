@@ -12,9 +12,9 @@ import time
 import pytest
 import rclpy
 
+from lambda_bringup.analysis import recorder_statistics
 from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, \
     STATE_TOPIC
-from lambda_bringup.analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
 
 ROS2 = shutil.which('ros2')

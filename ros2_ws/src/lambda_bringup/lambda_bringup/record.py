@@ -11,9 +11,10 @@ With count_lost_messages, the messages the middleware reports lost (a publisher'
 overwrote a sample before the recorder had it, or a best-effort gap) are counted per topic, as
 rosbag2 does with the same QoS event (custom_data "messages_lost"). It is off by default:
 rmw_fastrtps 8.4.3 (Jazzy) takes that event and reports a lost sample under two mutexes in
-opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so on a lossy link the recorder
-deadlocked and its file was lost (2 of 30 runs of the two-hosts test). Loss is then seen, exactly,
-in the gaps of the state counter (lambda_bringup.analysis).
+opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so when samples were lost (lossy
+link, or lockstep with a slow recorder) the recorder deadlocked and its file was lost (caught
+twice in 16 runs of the two-hosts tests). Loss is then seen, exactly, in the gaps of the state
+counter (lambda_bringup.analysis).
 """
 from __future__ import annotations
 
