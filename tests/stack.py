@@ -18,6 +18,7 @@ from rclpy.action import ActionClient
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 
+from lambda_dynamics.parameters import default_parameters
 from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION,
                                REFERENCE_TOPIC, RESET_SERVICE, STATE_TOPIC, loop_qos,
                                reference_qos)
@@ -29,6 +30,7 @@ from ros_helpers import ros_context, wait_for
 ROS2 = shutil.which('ros2')
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
           / 'config' / 'lambda.yaml')
+FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
 EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
                'controller': ('lambda_controller', 'controller'),
                'trajectory': ('lambda_controller', 'trajectory'),
@@ -204,4 +206,4 @@ def running_stack(log_dir: pathlib.Path):
             probe.close()
 
 
-__all__ = ['Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'seconds', 'wait_result']
+__all__ = ['FORCE_LIMIT', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'seconds', 'wait_result']

@@ -12,12 +12,11 @@ from lambda_bringup.play import read_messages
 from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
 from ros_helpers import ros2_run, wait_for
-from stack import ROS2, report, running_stack, wait_result
+from stack import FORCE_LIMIT, ROS2, report, running_stack, wait_result
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
-FORCE_LIMIT = 60.0
 PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after tracking starts
 STATUS_PERIOD = 0.010           # controller: status of every 10th 1 ms sample
 CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference message

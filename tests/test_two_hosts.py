@@ -30,19 +30,23 @@ import pytest
 from lambda_bringup.analysis import analyse_recording, read_topics
 from lambda_interfaces import STATE_TOPIC
 from lambda_msgs.msg import RobotState
-from stack import ROS2, Stack, report, seconds
+from stack import FORCE_LIMIT, ROS2, Stack, report, seconds
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
 ACROSS_HOSTS = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
 LINK_EMULATOR = pathlib.Path(__file__).with_name('link_emulator.py')
-FORCE_LIMIT = 60.0
 RAMP_SAMPLES = 20               # lambda.yaml: watchdog_ramp_time 20 ms at 1 kHz
 
 
 def ip(*args, check=True):
     return subprocess.run(['ip', *args], capture_output=True, text=True, check=check)
+
+
+def in_namespace(ns: str) -> tuple:
+    """The command prefix that runs a command in network namespace ``ns``."""
+    return ('ip', 'netns', 'exec', ns)
 
 
 @pytest.fixture
@@ -143,7 +147,7 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
                  loop_reliability: str = 'auto'):
     """Simulator and recorder in ``robot``, controller and trajectory in ``control``."""
     sim_time = ('use_sim_time:=true',) if lockstep else ()
-    in_robot, in_control = ('ip', 'netns', 'exec', robot), ('ip', 'netns', 'exec', control)
+    in_robot, in_control = in_namespace(robot), in_namespace(control)
     reliability = f'loop_reliability:={loop_reliability}'
     stack.start('simulator', f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
                 reliability, prefix=in_robot)
@@ -157,8 +161,8 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
 
 
 def follow_path(control: str, path: str) -> dict:
-    done = subprocess.run(['ip', 'netns', 'exec', control, sys.executable, '-c', GOAL_SCRIPT,
-                           path], capture_output=True, text=True, timeout=240,
+    done = subprocess.run([*in_namespace(control), sys.executable, '-c', GOAL_SCRIPT, path],
+                          capture_output=True, text=True, timeout=240,
                           env=dict(os.environ, **ACROSS_HOSTS))
     assert done.returncode == 0, done.stdout + done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])

@@ -167,7 +167,7 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
                    signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as error:        # e.g. a missing or malformed --params-file
         print(f'error: {error}', file=sys.stderr)
-        rclpy.try_shutdown()
+        end_ros()
         return 2
     nodes = []
     try:
