@@ -9,7 +9,7 @@ WS_SOURCES := $(shell find ros2_ws/src -type f -not -path '*/__pycache__/*' -not
 IN_ENV := source tools/env.sh &&
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test compare bench bench-loop model-report clean
+.PHONY: setup lint demo test compare bench bench-loop model-report clean
 
 setup: $(BUILD_STAMP)
 
@@ -25,7 +25,10 @@ $(BUILD_STAMP): $(VENV_STAMP) $(WS_SOURCES)
 demo: $(BUILD_STAMP)
 	$(IN_ENV) ros2 run lambda_bringup experiment --path eight --controller r-nlc --record results/demo/eight_r-nlc.mcap
 
-test: $(BUILD_STAMP)
+lint: $(VENV_STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint $(BUILD_STAMP)
 	$(IN_ENV) python -m pytest $(PYTEST_ARGS)
 
 compare: $(BUILD_STAMP)

@@ -61,8 +61,10 @@ EFFECTS = {
 
 
 def repeats_for(path: str, duration: float, params: dict) -> int:
-    from lambda_controller.paths import load_path_config, make_path
-    horizon = make_path(path, (0.0, 0.5), None, load_path_config()).horizon
+    from lambda_control.paths import load_path_config, make_path
+    from lambda_dynamics.parameters import default_parameters
+    horizon = make_path(path, (0.0, 0.5), None, load_path_config(),
+                        sample_rate=default_parameters().control_rate).horizon
     start_delay = params['trajectory']['ros__parameters'].get('start_delay', 0.3)
     return max(1, math.ceil(duration / (horizon + start_delay + 0.2)))
 

@@ -26,13 +26,14 @@ def stats(samples_s) -> dict:
     return {'p50': float(np.median(us)), 'p99': float(np.percentile(us, 99)), 'n': int(us.size)}
 
 
-def timed(fn, n: int, warmup: int = 50) -> list:
+def timed(fn, n: int, *args, warmup: int = 50, **kwargs) -> list:
+    """Seconds of each of ``n`` calls fn(*args, **kwargs), after ``warmup`` untimed calls."""
     for _ in range(warmup):
-        fn()
+        fn(*args, **kwargs)
     out = []
     for _ in range(n):
         t0 = time.perf_counter()
-        fn()
+        fn(*args, **kwargs)
         out.append(time.perf_counter() - t0)
     return out
 
@@ -54,11 +55,11 @@ def main(argv=None) -> int:
     parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('results/bench'))
     parser.add_argument('-n', type=int, default=5000, help='timed calls per item')
     args = parser.parse_args(argv)
-    from lambda_controller.control_laws import LAWS, ControlLaw, Reference
-    from lambda_controller.gain_design import design_gains
-    from lambda_controller.inversion import compute_feedforward, stable_inversion
-    from lambda_controller.paths import make_path
-    from lambda_controller.settings import load_controller_config
+    from lambda_control.control_laws import LAWS, ControlLaw, Reference
+    from lambda_control.gain_design import design_gains
+    from lambda_control.inversion import compute_feedforward, stable_inversion
+    from lambda_control.paths import make_path
+    from lambda_control.settings import load_controller_config
     from lambda_dynamics.model import LambdaModel
     from lambda_dynamics.parameters import default_parameters
     from lambda_dynamics.simulation import FixedStepIntegrator
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     def plant_step():            # a zero-mean input keeps the robot near home
         step_count[0] += 1
         f = 3.0 * np.cos(0.01 * step_count[0])
-        sim.advance((f, -0.5 * f), 0.001)
+        sim.advance((f, -0.5 * f), p.control_period)
 
     res['plant_step_us'] = stats(timed(plant_step, args.n // 2))
     res['plant_step_us']['integration_step_s'] = sim.step
@@ -92,25 +93,26 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for k in range(10000):
         f = 0.5 * np.cos(0.003 * k)            # bounded motion around home
-        sim.advance((f, -f), 0.001)
+        sim.advance((f, -f), p.control_period)
     res['plant_realtime_factor_10s'] = 10.0 / (time.perf_counter() - t0)
     gains = design_gains(reduced, load_controller_config())
-    traj = stable_inversion(reduced, make_path('eight', reduced.tip_position(qr)))
+    traj = stable_inversion(reduced, make_path('eight', reduced.tip_position(qr),
+                                              sample_rate=p.control_rate))
     k = len(traj) // 2
     ref = Reference(q=traj.q_i[k], qd=traj.qd_i[k], qdd=traj.qdd_i[k], force_ff=traj.force[k])
     meas_q, meas_qd = traj.q_i[k] + 1e-4, traj.qd_i[k]
     res['controller_step_us'] = {
-        law: stats(timed(lambda law=ControlLaw(law, reduced, gains, 60.0):
-                         law.compute(meas_q, meas_qd, ref), args.n)) for law in LAWS}
+        name: stats(timed(ControlLaw(name, reduced, gains, p.force_limit).compute, args.n,
+                          meas_q, meas_qd, ref)) for name in LAWS}
     res['feedforward_solve_s'] = {}
     res['feedforward_load_ms'] = {}
     with tempfile.TemporaryDirectory() as cache:
         for name in ('line', 'eight'):
-            path = make_path(name, reduced.tip_position(qr))
+            path = make_path(name, reduced.tip_position(qr), sample_rate=p.control_rate)
             t0 = time.perf_counter()
             compute_feedforward(reduced, path, cache_dir=cache)
             res['feedforward_solve_s'][name] = time.perf_counter() - t0
-            loads = timed(lambda: compute_feedforward(reduced, path, cache_dir=cache), 20, 2)
+            loads = timed(compute_feedforward, 20, reduced, path, cache_dir=cache, warmup=2)
             res['feedforward_load_ms'][name] = {k: v / 1e3 if k != 'n' else v
                                                for k, v in stats(loads).items()}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -118,7 +120,8 @@ def main(argv=None) -> int:
     print(f"machine: {res['machine']}")
     for key in ('plant_rhs_us', 'reduced_model_us', 'plant_step_us'):
         print(f'{key:<28} p50 {res[key]["p50"]:8.1f} us   p99 {res[key]["p99"]:8.1f} us')
-    print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x (10 s simulated)")
+    print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x "
+          '(10 s simulated)')
     for law, s in res['controller_step_us'].items():
         print(f'controller step {law:<12} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     for name in ('line', 'eight'):

@@ -27,7 +27,7 @@ services:
               "/ws/install/lambda_bringup/share/lambda_bringup/config/lambda.yaml"]
   recorder:
     <<: *node
-    command: ["ros2", "run", "lambda_bringup", "record", "--ros-args", "--params-file",
+    command: ["ros2", "run", "lambda_recording", "record", "--ros-args", "--params-file",
               "/ws/install/lambda_bringup/share/lambda_bringup/config/lambda.yaml",
               "-p", "output:=/ws/results/container_run.mcap"]
 

@@ -12,7 +12,8 @@ import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
-from lambda_interfaces.node_tools import end_ros
+from lambda_common.node import LambdaNode
+from lambda_common.process import end_ros
 
 
 def ros2_run(package: str, executable: str, *args: str, timeout: float = 60):
@@ -57,7 +58,7 @@ def spinning(ctx, *nodes, threads: int = 4):
         stop.set()
         thread.join(timeout=5)
         for n in nodes:
-            if hasattr(n, 'shutdown_hook'):
+            if isinstance(n, LambdaNode):
                 n.shutdown_hook()
         executor.shutdown(timeout_sec=1.0)
         for n in nodes:

@@ -5,10 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import pathlib
 import shutil
-import signal
 import subprocess
 import threading
 import time
@@ -18,10 +16,19 @@ from rclpy.action import ActionClient
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 
+from lambda_bringup.processes import NodeProcesses
+from lambda_common.stamps import to_seconds
+from lambda_common.topics import (
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    FOLLOW_PATH_ACTION,
+    REFERENCE_TOPIC,
+    RESET_SERVICE,
+    STATE_TOPIC,
+    loop_qos,
+    reference_qos,
+)
 from lambda_dynamics.parameters import default_parameters
-from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, FOLLOW_PATH_ACTION,
-                               REFERENCE_TOPIC, RESET_SERVICE, STATE_TOPIC, loop_qos,
-                               reference_qos)
 from lambda_msgs.action import FollowPath
 from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from lambda_msgs.srv import ResetSimulator
@@ -34,64 +41,24 @@ FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's rob
 EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
                'controller': ('lambda_controller', 'controller'),
                'trajectory': ('lambda_controller', 'trajectory'),
-               'recorder': ('lambda_bringup', 'record')}
+               'recorder': ('lambda_recording', 'record')}
 
 
-def seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+class Stack(NodeProcesses):
+    """The stack's node processes (the experiment runner's supervisor), started by node name
+    with the experiment's parameter file; logs in ``log_dir``."""
 
-
-class Stack:
-    """Processes of the stack, each in its own process group, logs in ``log_dir``."""
-
-    def __init__(self, log_dir: pathlib.Path, env: dict | None = None):
-        self.log_dir = log_dir
-        self.env = dict(os.environ, **(env or {}))
-        self.procs: dict[str, subprocess.Popen] = {}
-
-    def start(self, name: str, *params: str, kind: str | None = None,
-              prefix: tuple = ()) -> subprocess.Popen:
+    def start_node(self, name: str, *params: str, kind: str | None = None,
+                   prefix: tuple = ()) -> subprocess.Popen:
         """Start executable ``kind`` (default: ``name``) as node ``name`` with the parameter
-        file and ``params`` ('key:=value'), behind the command ``prefix`` (e.g. `ip netns exec
-        NS`, which execs the command: the pid stays the node's); a restart under the same name
-        replaces it."""
+        file and ``params`` ('key:=value'), behind the command ``prefix``."""
         package, executable = EXECUTABLES[kind or name]
-        args = ['--ros-args', '--params-file', str(PARAMS)]
+        args = ['--params-file', str(PARAMS)]
         if kind and kind != name:
             args += ['-r', f'__node:={name}']
         for p in params:
             args += ['-p', p]
-        log = open(self.log_dir / f'{name}.log', 'ab')     # noqa: SIM115 - owned by the child
-        self.procs[name] = subprocess.Popen(
-            [*prefix, ROS2, 'run', package, executable, *args], stdout=log,
-            stderr=subprocess.STDOUT, start_new_session=True, env=self.env)
-        log.close()
-        return self.procs[name]
-
-    def signal(self, name: str, sig=signal.SIGKILL) -> float:
-        """Send ``sig`` to the process group; returns the monotonic time it was sent."""
-        os.killpg(self.procs[name].pid, sig)
-        return time.monotonic()
-
-    def wait(self, name: str, timeout: float = 20.0) -> int:
-        return self.procs[name].wait(timeout)
-
-    def log(self, name: str) -> str:
-        return (self.log_dir / f'{name}.log').read_text(errors='replace')
-
-    def stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    continue
-        for proc in self.procs.values():
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+        return self.start(name, package, executable, args, prefix)
 
 
 class Probe:
@@ -106,11 +73,12 @@ class Probe:
         qos = loop_qos()
         qos.depth = 2000
         self.node.create_subscription(RobotState, STATE_TOPIC, self._state, qos)
-        self.node.create_subscription(ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
-            (time.monotonic(), m.state_counter, tuple(m.force))), qos)
+        self.node.create_subscription(
+            ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
+                (time.monotonic(), m.state_counter, tuple(m.force))), qos)
         self.node.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                       lambda m: self.status.append((time.monotonic(), m.mode,
-                                                                    seconds(m.header.stamp))),
+                                                                    to_seconds(m.header.stamp))),
                                       qos)
         self.reference_end = None      # robot time (s) of the last reference sample received
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
@@ -135,7 +103,7 @@ class Probe:
 
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
-            self.reference_end = seconds(m.header.stamp) + m.time_offset[-1]
+            self.reference_end = to_seconds(m.header.stamp) + m.time_offset[-1]
 
     def _state(self, m: RobotState) -> None:
         values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
@@ -202,8 +170,8 @@ def running_stack(log_dir: pathlib.Path):
         try:
             yield stack, probe
         finally:
-            stack.stop_all()
+            stack.stop()
             probe.close()
 
 
-__all__ = ['FORCE_LIMIT', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'seconds', 'wait_result']
+__all__ = ['FORCE_LIMIT', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'wait_result']

@@ -5,29 +5,30 @@ import pytest
 import rclpy
 from rclpy.action import ActionClient
 
-from lambda_controller.closed_loop import run_closed_loop
-from lambda_controller.control_laws import ControlLaw
+from lambda_common.topics import FOLLOW_PATH_ACTION
+from lambda_control.closed_loop import run_closed_loop
+from lambda_control.control_laws import ControlLaw
+from lambda_control.gain_design import design_gains
+from lambda_control.inversion import stable_inversion
+from lambda_control.paths import make_path
+from lambda_control.settings import load_controller_config
 from lambda_controller.controller_node import ControllerNode
-from lambda_controller.gain_design import design_gains
-from lambda_controller.inversion import stable_inversion
-from lambda_controller.paths import make_path
-from lambda_controller.settings import load_controller_config
 from lambda_controller.trajectory_node import TrajectoryNode
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
-from lambda_interfaces import FOLLOW_PATH_ACTION
 from lambda_msgs.action import FollowPath
 from lambda_robot_sim.simulator_node import SimulatorNode
-
 from ros_helpers import make_node, ros_context, spinning, wait_for
+from stack import FORCE_LIMIT
 
 
 def offline_rms(path_name: str, law: str) -> float:
     p = default_parameters()
     plant, reduced = LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
-    traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0])))
+    traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
+                                                 sample_rate=p.control_rate))
     gains = design_gains(reduced, load_controller_config())
-    return run_closed_loop(plant, reduced, ControlLaw(law, reduced, gains, 60.0),
+    return run_closed_loop(plant, reduced, ControlLaw(law, reduced, gains, p.force_limit),
                            traj).metrics['rms_error_mm']
 
 
@@ -67,14 +68,16 @@ def test_lockstep_line_matches_offline(tmp_path):
             res = result.result().result
     assert res.success, res.message
     assert ctl.late_references == 0
+    # the same loop as the offline closed loop (one-sample delay, same lead); the action's RMS
+    # is taken over the 100 Hz monitor samples, the offline one over every sample
     offline = offline_rms('line', law)
-    assert res.rms_error_mm == pytest.approx(offline, rel=0.10, abs=2e-4)
-    assert res.peak_force_n < 60.0
+    assert res.rms_error_mm == pytest.approx(offline, rel=0.10)
+    assert res.peak_force_n < FORCE_LIMIT
 
 
 @pytest.mark.slow
 def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
-    from lambda_interfaces import RESET_SERVICE
+    from lambda_common.topics import RESET_SERVICE
     from lambda_msgs.srv import ResetSimulator
     with ros_context() as ctx:
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
@@ -86,7 +89,7 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
         client_node, client = action_client(ctx)
         reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
         speeds = []
-        from lambda_interfaces import STATE_TOPIC, loop_qos
+        from lambda_common.topics import STATE_TOPIC, loop_qos
         from lambda_msgs.msg import RobotState
         statuses = []
 
@@ -123,7 +126,7 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             assert moving > 0.05
             assert peak(stopped + 2000, stopped + 3000) < 0.1 * moving
             # stopping the eight from full speed may touch the force limit briefly; never beyond
-            assert max(f for c, _, f in speeds if c > stopped) <= 60.0
+            assert max(f for c, _, f in speeds if c > stopped) <= FORCE_LIMIT
             assert all(st != RobotState.STATUS_FAULT for st in statuses)
             # stopped away from the start of the path: a new goal is refused, nothing moves
             again = client.send_goal_async(FollowPath.Goal(path_name='eight'))

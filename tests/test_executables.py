@@ -12,9 +12,8 @@ import time
 import pytest
 import rclpy
 
-from lambda_bringup.analysis import recorder_statistics
-from lambda_interfaces import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, \
-    STATE_TOPIC
+from lambda_common.topics import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC
+from lambda_recording.run_analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
@@ -59,6 +58,7 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
     trj = start('lambda_controller', 'trajectory', '--ros-args', '-p',
                 f'cache_dir:={tmp_path}')
     from rclpy.action import ActionClient
+
     from lambda_msgs.action import FollowPath
     client = ActionClient(graph, FollowPath, FOLLOW_PATH_ACTION)
     try:
@@ -75,7 +75,7 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
 @pytest.mark.parametrize('count_lost', [False, True])
 def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
     out_file = tmp_path / 'run.mcap'
-    proc = start('lambda_bringup', 'record', '--ros-args', '-p', f'output:={out_file}',
+    proc = start('lambda_recording', 'record', '--ros-args', '-p', f'output:={out_file}',
                  '-p', f'count_lost_messages:={str(count_lost).lower()}')
     assert wait_for(lambda: (tmp_path / 'run.mcap.tmp').exists(), 30)
     time.sleep(0.5)
@@ -89,7 +89,7 @@ def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
 
 
 @pytest.mark.parametrize('args, key', [
-    (['--ros-args', '-p', 'rate_hz:=0.0'], 'rate_hz'),
+    (['--ros-args', '-p', 'lockstep_timeout:=0.0'], 'lockstep_timeout'),
     (['--ros-args', '-p', 'clock_mode:=warp'], 'clock_mode'),
     (['--ros-args', '-p', 'colour:=red'], 'colour'),
 ])
@@ -116,6 +116,7 @@ def test_bad_robot_parameter_file_is_refused(tmp_path):
 
 def _robot_file(tmp_path, section, key, value):
     import yaml
+
     from lambda_dynamics.parameters import DEFAULT_PATH
     data = yaml.safe_load(DEFAULT_PATH.read_text())
     node = data
@@ -146,10 +147,10 @@ def test_invalid_robot_parameter_files_are_refused_naming_the_key(tmp_path, sect
 
 
 @pytest.mark.parametrize('text, key', [
-    ('simulator:\n  ros__parameters:\n    rate_hz: 0.0\n', 'rate_hz'),          # rate 0
-    ('simulator:\n  ros__parameters:\n    rate_hz: fast\n', 'rate_hz'),         # wrong type
+    ('simulator:\n  ros__parameters:\n    lockstep_timeout: 0.0\n', 'lockstep_timeout'),
+    ('simulator:\n  ros__parameters:\n    lockstep_timeout: fast\n', 'lockstep_timeout'),  # type
     ('simulator:\n  ros__parameters:\n    watchdog_timeout: -1.0\n', 'watchdog_timeout'),
-    ('simulator:\n  ros__parameters:\n    rate_hz: 1000.0\n    colour: red\n', 'colour'),
+    ('simulator:\n  ros__parameters:\n    lockstep_timeout: 0.1\n    colour: red\n', 'colour'),
 ])
 def test_invalid_node_parameter_files_are_refused_naming_the_key(tmp_path, text, key):
     path = tmp_path / 'params.yaml'
@@ -158,7 +159,8 @@ def test_invalid_node_parameter_files_are_refused_naming_the_key(tmp_path, text,
     assert result.returncode == 2 and key in result.stderr, result.stderr
 
 
-@pytest.mark.parametrize('text', [None, 'simulator:\n  ros__parameters:\n    rate_hz: [1\n'])
+@pytest.mark.parametrize('text', [
+    None, 'simulator:\n  ros__parameters:\n    lockstep_timeout: [1\n'])
 def test_missing_or_malformed_parameter_file_is_refused(tmp_path, text):
     path = tmp_path / 'params.yaml'
     if text is not None:
@@ -195,7 +197,7 @@ PARTICIPANT_SCRIPT = textwrap.dedent('''
     ('lambda_robot_sim.simulator_node', []),
     ('lambda_controller.controller_node', []),
     ('lambda_controller.trajectory_node', []),
-    ('lambda_bringup.record', ['output:=recording.mcap']),
+    ('lambda_recording.record', ['output:=recording.mcap']),
 ])
 def test_node_ends_with_its_participant_deleted(tmp_path, module, args):
     """Left to the exit handlers, Fast DDS deletes a live participant in a destructor that can

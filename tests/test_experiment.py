@@ -23,13 +23,13 @@ def run_experiment(record, *flags):
 def tip_by_goal_time(record, goals_time_s) -> dict:
     """{ms since the goal's first reference: recorded tip (x, y) in m} over the goal. The goal
     starts at a robot time that depends on when it came in, the motion from then on does not."""
-    from lambda_bringup.analysis import read_topics
-    from lambda_interfaces import STATE_TOPIC
-    from stack import seconds
+    from lambda_common.stamps import to_seconds
+    from lambda_common.topics import STATE_TOPIC
+    from lambda_recording.run_analysis import read_topics
     start, end = goals_time_s
     out = {}
     for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]:
-        t = seconds(m.header.stamp)
+        t = to_seconds(m.header.stamp)
         if start <= t <= end:
             out[round((t - start) * 1000)] = (m.tip_position.x, m.tip_position.y)
     return out
@@ -56,7 +56,13 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     received = metrics['recorder']['messages_received']
     assert {'/lambda/state', '/lambda/command', '/lambda/loop_statistics'} <= set(received)
     assert received['/lambda/state'] == metrics['loop']['steps']
-    assert metrics['recorder']['state_counter_gaps'] >= 0
+    # the gap count is the one an independent reading of the file gives, and small
+    from lambda_common.topics import STATE_TOPIC
+    from lambda_recording.run_analysis import read_topics
+    counters = sorted({m.counter for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]})
+    gaps = counters[-1] - counters[0] + 1 - len(counters)
+    assert metrics['recorder']['state_counter_gaps'] == gaps
+    assert gaps < 0.05 * len(counters)
     assert set(metrics['cpu_percent']) == {'recorder', 'simulator', 'controller', 'trajectory'}
     assert record.exists() and not record.with_name(record.name + '.tmp').exists()
     leftover = subprocess.run(['pgrep', '-f', str(record)], capture_output=True, text=True)
@@ -73,3 +79,16 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert len(common) > 0.9 * max(len(separate_run), len(composed_run)) > 2000
     assert max(abs(separate_run[k][i] - composed_run[k][i]) for k in common for i in (0, 1)) \
         < 1e-12
+
+
+@pytest.mark.parametrize('flags, message', [
+    (['--path', 'circle'], "unknown path 'circle' (known: eight, line)"),
+    (['--controller', 'foo'], "unknown controller 'foo' (known: r-nlc, r-nlc-lqr, nlc, pd)"),
+])
+def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, message):
+    record = tmp_path / 'never.mcap'
+    result = ros2_run('lambda_bringup', 'experiment', *flags, '--record', str(record), '--lockstep',
+                      timeout=60)
+    assert result.returncode == 2
+    assert message in result.stderr and 'Traceback' not in result.stderr
+    assert not record.with_suffix('.logs').exists()         # no node was started

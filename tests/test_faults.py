@@ -8,9 +8,9 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from lambda_bringup.play import read_messages
-from lambda_interfaces import STATE_MONITOR_TOPIC, STATE_TOPIC
+from lambda_common.topics import STATE_MONITOR_TOPIC, STATE_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
+from lambda_recording.play import read_messages
 from ros_helpers import ros2_run, wait_for
 from stack import FORCE_LIMIT, ROS2, report, running_stack, wait_result
 
@@ -26,9 +26,9 @@ CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference me
 def running(tmp_path):
     """Simulator, controller and trajectory running and connected; yields (stack, probe)."""
     with running_stack(tmp_path) as (stack, probe):
-        stack.start('simulator')
-        stack.start('controller')
-        stack.start('trajectory', f'cache_dir:={tmp_path}')
+        stack.start_node('simulator')
+        stack.start_node('controller')
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
         assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
                         and len(probe.commands) > 100, 90), stack.log('controller')
         yield stack, probe
@@ -76,7 +76,7 @@ def test_controller_killed_mid_run_then_restarted(running):
     # restarted controller takes over and the next goal tracks as before
     assert probe.reset()
     restarted = time.monotonic()
-    stack.start('controller')
+    stack.start_node('controller')
     assert wait_for(lambda: any(t > restarted for t, *_ in probe.commands), 60)
     first = [f for t, _, f in probe.commands if t > restarted][:200]
     assert max(abs(x) for f in first for x in f) <= FORCE_LIMIT
@@ -108,7 +108,7 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
 
 def test_trajectory_killed_mid_path_controller_holds(running):
     stack, probe = running
-    goal = start_motion(probe, 'eight')
+    start_motion(probe, 'eight')
     killed = stack.signal('trajectory')
     # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
     status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 10)
@@ -139,9 +139,9 @@ def test_trajectory_killed_mid_path_controller_holds(running):
 def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
     killed_file, closed_file = tmp_path / 'killed.mcap', tmp_path / 'closed.mcap'
     with running_stack(tmp_path) as (stack, probe):
-        stack.start('simulator')
-        stack.start('recorder', f'output:={killed_file}')
-        stack.start('closer', f'output:={closed_file}', kind='recorder')
+        stack.start_node('simulator')
+        stack.start_node('recorder', f'output:={killed_file}')
+        stack.start_node('closer', f'output:={closed_file}', kind='recorder')
         assert wait_for(lambda: probe.connected() and len(probe.states) > 3000, 60)
         killed = stack.signal('recorder')
         newest = max(c for t, c, *_ in probe.states if t <= killed)
@@ -178,9 +178,9 @@ def small_disk(tmp_path):
 def test_recorder_on_a_full_disk_stops_cleanly(tmp_path, small_disk):
     out = small_disk / 'run.mcap'
     with running_stack(tmp_path) as (stack, probe):
-        stack.start('simulator')
+        stack.start_node('simulator')
         assert wait_for(probe.connected, 60)
-        stack.start('recorder', f'output:={out}')
+        stack.start_node('recorder', f'output:={out}')
         code = stack.wait('recorder', 90)                 # never a hang
     log = stack.log('recorder')
     messages, _ = read_messages(out.with_name(out.name + '.tmp'))
@@ -192,6 +192,6 @@ def test_recorder_on_a_full_disk_stops_cleanly(tmp_path, small_disk):
 def test_recorder_with_an_unwritable_path_fails_at_start(tmp_path):
     blocker = tmp_path / 'not_a_directory'
     blocker.write_text('')
-    done = ros2_run('lambda_bringup', 'record', '--ros-args', '-p',
+    done = ros2_run('lambda_recording', 'record', '--ros-args', '-p',
                     f'output:={blocker / "run.mcap"}')
     assert done.returncode == 2 and 'cannot write' in done.stderr

@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from lambda_controller.controller_node import ControllerNode
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
@@ -55,8 +56,8 @@ def test_simulator_survives_any_command(nodes, force, counter):
              and msg.state_counter <= sim.counter)
     if not valid:
         assert c.rejected == before[1] + 1
-    sim.realtime_tick()                                            # latch, integrate, publish
-    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.latched)
+    sim.clock.tick()                                               # latch, integrate, publish
+    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.clock.latched)
     assert finite_state(sim) or sim.fault                          # a fault stops the plant
     if sim.fault:                                                  # e.g. 60 N held too long:
         sim.on_reset(type('R', (), {'use_home': True})(), type('S', (), {})())

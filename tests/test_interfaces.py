@@ -91,7 +91,8 @@ def test_reset_defaults_to_home():
 
 def test_loop_subscriptions_best_effort_in_real_time_reliable_on_simulated_time():
     from rclpy.qos import ReliabilityPolicy
-    from lambda_interfaces import loop_qos
+
+    from lambda_common.topics import loop_qos
     assert loop_qos().reliability == ReliabilityPolicy.RELIABLE          # publishers
     assert loop_qos(reliability='auto').reliability == ReliabilityPolicy.BEST_EFFORT
     assert (loop_qos(reliability='auto', simulated_time=True).reliability

@@ -4,9 +4,12 @@ import time
 
 import pytest
 import rclpy
+import yaml
 
-from lambda_interfaces import COMMAND_TOPIC, STATE_TOPIC, loop_qos
-from lambda_interfaces.node_tools import end_ros
+from lambda_common.process import end_ros
+from lambda_common.stamps import to_seconds
+from lambda_common.topics import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
 from stack import ROS2, Stack
 
@@ -23,14 +26,17 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
         for domain, stack in stacks.items():
             stack.log_dir.mkdir()
             # the second robot runs at another rate, so a leaked sample would show
-            stack.start('simulator', f'rate_hz:={1000.0 if domain == own else 500.0}')
-            stack.start('controller')
+            robot = tmp_path / f'robot_{domain}.yaml'
+            robot.write_text(yaml.safe_dump(default_parameters().with_overrides(
+                {'control.period': 0.001 if domain == own else 0.002}).data))
+            stack.start_node('simulator', f'robot_parameters:={robot}')
+            stack.start_node('controller')
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=own)
         node = rclpy.create_node('isolation_probe', context=ctx)
         stamps = []
         node.create_subscription(RobotState, STATE_TOPIC, lambda m: stamps.append(
-            m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), loop_qos())
+            to_seconds(m.header.stamp)), loop_qos())
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor(context=ctx)
         executor.add_node(node)
@@ -46,7 +52,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
             node.destroy_node()
             end_ros(ctx)
             for stack in stacks.values():
-                stack.stop_all()
+                stack.stop()
     steps = sorted(round((b - a) * 1e4) for a, b in zip(stamps[-1000:], stamps[-999:]))
     # the other domain runs nodes of the same names: a leak would show them twice
     assert publishers == 1 and names.count('simulator') == 1 and names.count('controller') == 1

@@ -9,10 +9,15 @@ import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from lambda_bringup.record import RecorderNode
-from lambda_interfaces import COMMAND_TOPIC, REFERENCE_TOPIC, STATE_TOPIC, loop_qos, \
-    reference_qos
+from lambda_common.topics import (
+    COMMAND_TOPIC,
+    REFERENCE_TOPIC,
+    STATE_TOPIC,
+    loop_qos,
+    reference_qos,
+)
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
+from lambda_recording.record import RecorderNode
 from ros_helpers import make_node, ros2_run, ros_context, spinning, wait_for
 
 ROS2 = shutil.which('ros2')
@@ -52,7 +57,7 @@ def read(path):
         header, summary = reader.get_header(), reader.get_summary()
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         decoded = {}
-        for schema, channel, message, ros_msg in reader.iter_decoded_messages():
+        for _schema, channel, message, ros_msg in reader.iter_decoded_messages():
             decoded.setdefault(channel.topic, []).append((message.data, ros_msg))
     return header, summary, meta, decoded
 
@@ -79,7 +84,8 @@ def test_record_then_play_then_record_again(tmp_path):
         qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
         assert qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
         assert qos[0]['history'] in ('keep_last', 'unknown')   # discovery carries no history
-    state_schema = next(s for s in summary.schemas.values() if s.name == 'lambda_msgs/msg/RobotState')
+    state_schema = next(s for s in summary.schemas.values()
+                        if s.name == 'lambda_msgs/msg/RobotState')
     text = state_schema.data.decode()
     assert state_schema.encoding == 'ros2msg'
     assert '\n' + '=' * 80 + '\nMSG: std_msgs/Header\n' in text
@@ -107,7 +113,7 @@ def replay_and_record(source, target, topics):
     with ros_context() as ctx:
         rec = make_node(RecorderNode, ctx, output=str(target), topics=topics, gc_mode='default')
         with spinning(ctx, rec):
-            player = ros2_run('lambda_bringup', 'play', str(source), '--rate', '2',
+            player = ros2_run('lambda_recording', 'play', str(source), '--rate', '2',
                               '--wait-for-subscribers', '30', timeout=120)
             assert player.returncode == 0, player.stderr
             assert wait_for(lambda: all(rec.out.counts.get(t, 0) >= N for t in topics), 20)
@@ -132,7 +138,7 @@ def small_recording(path):
 
 
 def test_truncated_recording_is_reported_and_partly_played(tmp_path):
-    from lambda_bringup.play import read_messages
+    from lambda_recording.play import read_messages
     path = small_recording(tmp_path / 'cut.mcap')
     data = path.read_bytes()
     path.write_bytes(data[:len(data) // 2])
@@ -160,10 +166,19 @@ def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
         node.create_subscription(RobotState, STATE_TOPIC, lambda m: got.append(m.counter),
                                  loop_qos())
         with spinning(ctx, node):
-            player = ros2_run('lambda_bringup', 'play', str(path), '--rate', '5',
+            player = ros2_run('lambda_recording', 'play', str(path), '--rate', '5',
                               '--wait-for-subscribers', '30', timeout=120)
             assert wait_for(lambda: len(got) > 0, 10), (player.stdout, player.stderr)
             time.sleep(0.5)
     assert player.returncode == 3, player.stderr              # damaged, partly played
     assert 'is damaged' in player.stderr and 'published /lambda/state' in player.stdout
     assert 0 < len(got) < 200 and got == sorted(got)
+
+
+def test_missing_recording_is_refused_not_called_damaged(tmp_path):
+    if ROS2 is None:
+        pytest.skip('no ros2 command to run the player')
+    player = ros2_run('lambda_recording', 'play', str(tmp_path / 'missing.mcap'))
+    assert player.returncode == 2
+    assert 'no such file' in player.stderr and 'damaged' not in player.stderr
+    assert 'Traceback' not in player.stderr

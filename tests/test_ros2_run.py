@@ -6,7 +6,8 @@ import subprocess
 import pytest
 
 ROS2 = shutil.which('ros2')
-pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command on PATH (source tools/env.sh)')
+pytestmark = pytest.mark.skipif(ROS2 is None,
+                                reason='no ros2 command on PATH (source tools/env.sh)')
 
 
 def run(*args, timeout=60):

@@ -27,10 +27,11 @@ import uuid
 
 import pytest
 
-from lambda_bringup.analysis import analyse_recording, read_topics
-from lambda_interfaces import STATE_TOPIC
+from lambda_common.stamps import to_seconds
+from lambda_common.topics import STATE_TOPIC
 from lambda_msgs.msg import RobotState
-from stack import FORCE_LIMIT, ROS2, Stack, report, seconds
+from lambda_recording.run_analysis import analyse_recording, read_topics
+from stack import FORCE_LIMIT, ROS2, Stack, report
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
@@ -63,7 +64,7 @@ def hosts():
         for ns in (robot, control):
             ip('-n', ns, 'link', 'set', 'lo', 'up')
         yield robot, control
-    finally:        # the processes in them are this test's children, stopped by Stack.stop_all
+    finally:        # the processes in them are this test's children, stopped by Stack.stop
         for ns in (robot, control):
             ip('netns', 'del', ns, check=False)
 
@@ -106,8 +107,8 @@ GOAL_SCRIPT = textwrap.dedent('''
     import json, sys, time
     import rclpy
     from rclpy.action import ActionClient
-    from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC
-    from lambda_interfaces.node_tools import end_ros
+    from lambda_common.topics import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC
+    from lambda_common.process import end_ros
     from lambda_msgs.action import FollowPath
     rclpy.init()
     node = rclpy.create_node('goal_sender')
@@ -149,14 +150,14 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
     sim_time = ('use_sim_time:=true',) if lockstep else ()
     in_robot, in_control = in_namespace(robot), in_namespace(control)
     reliability = f'loop_reliability:={loop_reliability}'
-    stack.start('simulator', f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
+    stack.start_node('simulator', f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
                 reliability, prefix=in_robot)
-    stack.start('recorder', f'output:={record}', *sim_time, prefix=in_robot)
-    stack.start('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
+    stack.start_node('recorder', f'output:={record}', *sim_time, prefix=in_robot)
+    stack.start_node('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
                 reliability, prefix=in_control)
     # in lockstep on the SingleThreadedExecutor, as the experiment runner does (README: an
     # EventsExecutor action server left a lockstep goal unanswered in some runs)
-    stack.start('trajectory', *sim_time, *(('executor:=single',) if lockstep else ()),
+    stack.start_node('trajectory', *sim_time, *(('executor:=single',) if lockstep else ()),
                 f'cache_dir:={stack.log_dir}', prefix=in_control)
 
 
@@ -177,7 +178,7 @@ def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
         start_across(stack, robot, control, tmp_path / 'run.mcap', lockstep=True)
         result = follow_path(control, 'line')
     finally:
-        stack.stop_all()
+        stack.stop()
     offline = offline_rms('line', 'r-nlc')
     report('two hosts lockstep', **result, offline_rms_mm=offline)
     assert result['success'], result['message']
@@ -199,13 +200,13 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
             os.killpg(link.pid, signal.SIGUSR1)
             time.sleep(1.0)
         finally:
-            stack.stop_all()
+            stack.stop()
     analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
     loop = analysis['loop_statistics']
     states = [m for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]]
     watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
     start, end = analysis['goals_time_s']
-    in_goal = [w for m, w in zip(states, watchdog) if start <= seconds(m.header.stamp) <= end]
+    in_goal = [w for m, w in zip(states, watchdog) if start <= to_seconds(m.header.stamp) <= end]
     # the cut: the start of the last watchdog episode (it lasts to the end); zero force
     # RAMP_SAMPLES later
     cut = max(i for i in range(1, len(states)) if watchdog[i] and not watchdog[i - 1])
@@ -226,7 +227,7 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     assert loop['steps'] >= 2000 and len(in_goal) > 3000
     assert analysis['max_error_mm'] < 5.0             # it followed the path (0.1 mm expected)
     # after the cut: forces ramped to zero within the ramp, and zero from then on
-    assert seconds(states[cut].header.stamp) > end
+    assert to_seconds(states[cut].header.stamp) > end
     assert zero - cut <= RAMP_SAMPLES + 1
     assert all(tuple(m.applied_force) == (0, 0) for m in states[zero:])
     assert 'state stream stale' in stack.log('controller')

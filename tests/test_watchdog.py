@@ -5,7 +5,7 @@ import math
 import pytest
 import rclpy
 
-from lambda_interfaces import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_common.topics import COMMAND_TOPIC, STATE_TOPIC, loop_qos
 from lambda_msgs.msg import ActuatorCommand, RobotState
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context, spinning, wait_for
@@ -78,8 +78,9 @@ def test_real_controller_stopped_and_restarted(tmp_path):
     """Stop the controller mid-run: the forces reach zero within the timeout plus the ramp;
     restart it: commands are accepted again and it holds the robot again (in-plane gravity
     along the rail makes the holding force non-zero)."""
-    from lambda_controller.controller_node import ControllerNode
     import yaml
+
+    from lambda_controller.controller_node import ControllerNode
     from lambda_dynamics.parameters import DEFAULT_PATH
     data = yaml.safe_load(DEFAULT_PATH.read_text())
     data['gravity'] = [2.0, 0.0]

@@ -10,7 +10,8 @@ import subprocess
 import sys
 
 BUILD_HOST_PYTHON_INCLUDE = '/opt/python/cp311-cp311/include/python3.11'
-BUILD_HOST_NUMPY_INCLUDE = '/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include'
+BUILD_HOST_NUMPY_INCLUDE = ('/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/'
+                            'include')
 
 
 def venv_include_dirs(venv: pathlib.Path) -> tuple[str, str]:

@@ -3,12 +3,15 @@
 <package format="3">
   <name>lambda_bringup</name>
   <version>0.1.0</version>
-  <description>Parameter files, experiment runner, recorder, player, comparison and reports.</description>
+  <description>Parameter files, experiment runner, composed deployment and the offline studies.</description>
   <maintainer email="maintainers@lambda-robot.example.org">Lambda robot maintainers</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>lambda_dynamics</exec_depend>
+  <exec_depend>lambda_common</exec_depend>
+  <exec_depend>lambda_control</exec_depend>
   <exec_depend>lambda_controller</exec_depend>
   <exec_depend>lambda_robot_sim</exec_depend>
+  <exec_depend>lambda_recording</exec_depend>
+  <exec_depend>lambda_dynamics</exec_depend>
   <exec_depend>lambda_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <test_depend>python3-pytest</test_depend>

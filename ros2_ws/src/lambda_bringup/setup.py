@@ -8,7 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['*.yaml']},
+    package_data={package_name + '.studies': ['*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -18,15 +18,13 @@ setup(
     zip_safe=True,
     maintainer='Lambda robot maintainers',
     maintainer_email='maintainers@lambda-robot.example.org',
-    description='Parameter files, experiment runner, recorder, player, comparison and reports.',
+    description='Parameter files, experiment runner, composed deployment and the offline studies.',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'model_report = lambda_bringup.model_report:main',
-            'compare = lambda_bringup.compare:main',
-            'record = lambda_bringup.record:main',
-            'play = lambda_bringup.play:main',
+            'model_report = lambda_bringup.studies.model_report:main',
+            'compare = lambda_bringup.studies.compare:main',
             'experiment = lambda_bringup.experiment:main',
             'composed = lambda_bringup.composed:main',
         ],

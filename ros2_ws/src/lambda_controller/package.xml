@@ -3,9 +3,11 @@
 <package format="3">
   <name>lambda_controller</name>
   <version>0.1.0</version>
-  <description>Feedforward (model inversion), control laws, controller and trajectory nodes.</description>
+  <description>Controller and trajectory nodes (thin ROS wrappers of lambda_control).</description>
   <maintainer email="maintainers@lambda-robot.example.org">Lambda robot maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>lambda_common</exec_depend>
+  <exec_depend>lambda_control</exec_depend>
   <exec_depend>lambda_dynamics</exec_depend>
   <exec_depend>lambda_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -6,7 +6,6 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['*.yaml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -15,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='Lambda robot maintainers',
     maintainer_email='maintainers@lambda-robot.example.org',
-    description='Feedforward (model inversion), control laws, controller and trajectory nodes.',
+    description='Controller and trajectory nodes (thin ROS wrappers of lambda_control).',
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

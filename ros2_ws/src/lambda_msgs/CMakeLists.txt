@@ -2,7 +2,6 @@ cmake_minimum_required(VERSION 3.8)
 project(lambda_msgs)
 
 find_package(ament_cmake REQUIRED)
-find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
@@ -17,9 +16,6 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/FollowPath.action"
   DEPENDENCIES std_msgs geometry_msgs
 )
-
-# Topic names and QoS of the interface, as a small Python package beside the messages.
-ament_python_install_package(lambda_interfaces)
 
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

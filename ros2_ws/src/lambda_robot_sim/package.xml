@@ -3,13 +3,14 @@
 <package format="3">
   <name>lambda_robot_sim</name>
   <version>0.1.0</version>
-  <description>Simulator node: the hardware stand-in for the lambda robot.</description>
+  <description>Simulator node: the hardware stand-in, the simulated robot of lambda_hardware over ROS.</description>
   <maintainer email="maintainers@lambda-robot.example.org">Lambda robot maintainers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>lambda_common</exec_depend>
+  <exec_depend>lambda_hardware</exec_depend>
   <exec_depend>lambda_dynamics</exec_depend>
   <exec_depend>lambda_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

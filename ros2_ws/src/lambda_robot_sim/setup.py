@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='Lambda robot maintainers',
     maintainer_email='maintainers@lambda-robot.example.org',
-    description='Simulator node: the hardware stand-in for the lambda robot.',
+    description=('Simulator node: the hardware stand-in, the simulated robot of lambda_hardware '
+                 'over ROS.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

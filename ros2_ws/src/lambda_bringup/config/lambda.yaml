@@ -1,9 +1,9 @@
 # Parameters of every node of an experiment (`--ros-args --params-file` this file).
 # Paths that are empty mean the packages' defaults (robot.yaml, controllers.yaml, paths.yaml).
+# The loop's period and command delay are the robot's (robot.yaml, control:), not set here.
 simulator:
   ros__parameters:
     robot_parameters: ''
-    rate_hz: 1000.0
     clock_mode: realtime          # the experiment runner sets lockstep with --lockstep
     joint_states_rate_hz: 100.0
     markers_rate_hz: 30.0
@@ -19,7 +19,6 @@ controller:
     control_law: r-nlc
     robot_parameters: ''
     controller_settings: ''
-    feedforward_lead: 0.0015
     state_timeout: 0.05
     loop_reliability: auto        # state subscription: best effort in real time, reliable on sim time
     executor: events

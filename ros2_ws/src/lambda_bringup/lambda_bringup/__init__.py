@@ -1,1 +1,2 @@
-"""Bring-up of the lambda robot stack: parameter files, experiments, recording, reports."""
+"""Bring-up of the lambda robot stack: parameter files, the experiment runner and its process
+supervisor, the composed deployment, and the offline studies."""

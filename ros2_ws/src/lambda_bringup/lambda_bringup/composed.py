@@ -4,13 +4,13 @@ ROS 2's composition for this stack: the two nodes of the 1 kHz loop share one pr
 executor thread, so a state sample reaches the controller and its command reaches the simulator
 without crossing a process boundary or waiting for the other process to be scheduled. Parameters
 as for the separate executables (one parameter file with `simulator:` and `controller:`
-sections; per-node overrides as `-p simulator:rate_hz:=500.0`); the simulator's executor and
+sections; per-node overrides as `-p simulator:watchdog_timeout:=0.01`); the simulator's executor and
 process options (cpu_affinity, nice, gc_mode) apply to the process.
 """
 from __future__ import annotations
 
+from lambda_common.process import run_node
 from lambda_controller.controller_node import ControllerNode
-from lambda_interfaces.node_tools import run_node
 from lambda_robot_sim.simulator_node import SimulatorNode
 
 

@@ -12,15 +12,17 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import os
 import pathlib
 import signal
-import subprocess
 import sys
 import threading
 import time
 
+from .processes import NodeProcesses
+
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
+RESULT_FIELDS = ('success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
+                 'residual_vibration_mm', 'peak_force_n', 'saturated_s')
 
 
 def default_params_file() -> pathlib.Path:
@@ -32,157 +34,130 @@ def default_params_file() -> pathlib.Path:
         return DEFAULT_PARAMS
 
 
-class Processes:
-    """Child processes in their own process groups; stopped with SIGINT, then harder."""
+class GoalClient:
+    """The runner's own node: the follow-path action client and the robot's clock (from the
+    decimated state), spun in a background thread."""
 
-    def __init__(self, log_dir: pathlib.Path):
-        self.log_dir = log_dir
-        self.children: dict[str, subprocess.Popen] = {}
+    def __init__(self):
+        import rclpy
+        from rclpy.action import ActionClient
+        from rclpy.executors import SingleThreadedExecutor
 
-    def start(self, name: str, package: str, executable: str, ros_args: list[str]):
-        log = open(self.log_dir / f'{name}.log', 'wb')    # noqa: SIM115 - closed by the child
-        cmd = ['ros2', 'run', package, executable, '--ros-args', *ros_args]
-        self.children[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               start_new_session=True)
-        log.close()
+        from lambda_common.stamps import to_seconds
+        from lambda_common.topics import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, slow_qos
+        from lambda_msgs.action import FollowPath
+        from lambda_msgs.msg import RobotState
 
-    def cpu_seconds(self) -> dict[str, float]:
-        """CPU time (user + system, s) of each child's process group, from /proc."""
-        groups = {p.pid: name for name, p in self.children.items()}
-        out = {name: 0.0 for name in self.children}
-        tick = os.sysconf('SC_CLK_TCK')
-        for entry in os.listdir('/proc'):
-            if not entry.isdigit():
-                continue
-            try:
-                with open(f'/proc/{entry}/stat') as f:
-                    fields = f.read().rsplit(')', 1)[1].split()
-            except OSError:
-                continue
-            name = groups.get(int(fields[2]))         # process group id
-            if name:
-                out[name] += (int(fields[11]) + int(fields[12])) / tick   # utime + stime
-        return out
+        rclpy.init(args=[])
+        self.node = rclpy.create_node('experiment')
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.robot_time = None    # stamp of the newest monitored state (s)
+        self.node.create_subscription(
+            RobotState, STATE_MONITOR_TOPIC,
+            lambda m: setattr(self, 'robot_time', to_seconds(m.header.stamp)), slow_qos())
+        self.client = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
+        self.goal_type = FollowPath.Goal
+        self._stop = threading.Event()
+        # rclpy's action client registers a request's future after sending it: a response taken
+        # by a concurrently spinning executor before that is dropped and the future never
+        # completes (ros2/rclpy#1123). Requests are therefore sent only while it does not spin.
+        self.spin_lock = threading.Lock()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
 
-    def dead(self) -> list[str]:
-        return [f'{n} (exit code {p.returncode})' for n, p in self.children.items()
-                if p.poll() is not None]
+    def _spin(self):
+        while not self._stop.is_set():
+            with self.spin_lock:
+                self.executor.spin_once(timeout_sec=0.05)
 
-    def stop(self, names=None, timeout: float = 10.0) -> dict:
-        codes = {}
-        for name in (names or list(self.children)):
-            proc = self.children[name]
-            for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
-                              (signal.SIGKILL, 3.0)):
-                if proc.poll() is not None:
-                    break
-                try:
-                    os.killpg(proc.pid, sig)
-                except ProcessLookupError:
-                    break
-                try:
-                    proc.wait(wait)
-                except subprocess.TimeoutExpired:
-                    continue
-            codes[name] = proc.poll()
-        return codes
+    def wait_for_graph(self, procs: NodeProcesses, recorder_needed: bool,
+                       timeout: float = 60.0) -> None:
+        """Until the robot publishes, the controller (and recorder) and the trajectory node
+        listen and the action server answers; RuntimeError if a node dies or time runs out."""
+        from lambda_common.topics import STATE_MONITOR_TOPIC, STATE_TOPIC
+        node, needed = self.node, 2 if recorder_needed else 1
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            _raise_if_dead(procs, 'during start-up')
+            if (node.count_publishers(STATE_TOPIC) >= 1
+                    and node.count_subscribers(STATE_TOPIC) >= needed
+                    and node.count_subscribers(STATE_MONITOR_TOPIC) >= 1   # trajectory
+                    and self.client.server_is_ready()):
+                return
+            time.sleep(0.1)
+        raise RuntimeError(f'nodes did not connect within {timeout:.0f} s')
+
+    def follow(self, path: str, timeout: float, procs: NodeProcesses, feedback=None) -> dict:
+        """Send one goal and wait for its result: {field: value} of RESULT_FIELDS."""
+        with self.spin_lock:
+            goal_future = self.client.send_goal_async(self.goal_type(path_name=path),
+                                                      feedback_callback=feedback)
+        handle = _wait(goal_future, 60, procs)
+        if not handle.accepted:
+            raise RuntimeError('goal rejected by the trajectory node')
+        with self.spin_lock:
+            result_future = handle.get_result_async()
+        result = _wait(result_future, timeout, procs).result
+        return {k: getattr(result, k) for k in RESULT_FIELDS}
+
+    def close(self) -> None:
+        from lambda_common.process import end_ros
+        self._stop.set()
+        self._thread.join(2)
+        self.client.destroy()    # destroy_node leaves action clients (and the participant) alive
+        self.node.destroy_node()
+        end_ros()
 
 
-def run_goal(path: str, controller_law: str, timeout: float, procs: Processes,
+def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
              recorder_needed: bool = True, repeat: int = 1) -> dict:
     """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
     return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
     while the goals ran; 100 = one core). Raises RuntimeError on failure."""
-    import rclpy
-    from rclpy.action import ActionClient
-    from rclpy.executors import SingleThreadedExecutor
-
-    from lambda_interfaces import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC, slow_qos
-    from lambda_interfaces.node_tools import end_ros
-    from lambda_msgs.action import FollowPath
-    from lambda_msgs.msg import RobotState
-
-    rclpy.init(args=[])
-    node = rclpy.create_node('experiment')
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    stop = threading.Event()
-    # rclpy's action client registers a request's future after sending it: a response taken by
-    # a concurrently spinning executor before that is dropped and the future never completes
-    # (ros2/rclpy#1123). Requests are therefore sent only while the executor does not spin.
-    spin_lock = threading.Lock()
-
-    def spin():
-        while not stop.is_set():
-            with spin_lock:
-                executor.spin_once(timeout_sec=0.05)
-
-    robot_time = [None]         # stamp of the newest monitored state (s): sim time per wall time
-    node.create_subscription(RobotState, STATE_MONITOR_TOPIC, lambda m: robot_time.__setitem__(
-        0, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9), slow_qos())
-    thread = threading.Thread(target=spin, daemon=True)
-    thread.start()
-    client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
+    goals = GoalClient()
     try:
-        end = time.monotonic() + 60
-        needed = 2 if recorder_needed else 1      # controller (+ recorder)
-        while time.monotonic() < end:
-            if procs.dead():
-                raise RuntimeError('a node died during start-up: ' + ', '.join(procs.dead()))
-            if (node.count_publishers(STATE_TOPIC) >= 1
-                    and node.count_subscribers(STATE_TOPIC) >= needed
-                    and node.count_subscribers(STATE_MONITOR_TOPIC) >= 1   # trajectory
-                    and client.server_is_ready()):
-                break
-            time.sleep(0.1)
-        else:
-            raise RuntimeError('nodes did not connect within 60 s')
+        goals.wait_for_graph(procs, recorder_needed)
         time.sleep(1.0)     # let the recorder subscribe to every topic
-        cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), robot_time[0]
+        cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
+
+        def progress(fb):
+            print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip '
+                  f'error {fb.feedback.tracking_error_mm:8.4f} mm', flush=True)
+
         results = []
         for run in range(repeat):
             print(f'experiment: connected; sending goal {path} ({controller_law})'
                   + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
-            with spin_lock:
-                goal_future = client.send_goal_async(
-                    FollowPath.Goal(path_name=path), feedback_callback=(
-                        lambda fb: print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip '
-                                         f'error {fb.feedback.tracking_error_mm:8.4f} mm',
-                                         flush=True)))
-            handle = _wait(goal_future, 60, procs)
-            if not handle.accepted:
-                raise RuntimeError('goal rejected by the trajectory node')
-            with spin_lock:
-                result_future = handle.get_result_async()
-            result = _wait(result_future, timeout, procs).result
-            results.append({k: getattr(result, k) for k in (
-                'success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
-                'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
+            results.append(goals.follow(path, timeout, procs, progress))
         cpu1, wall = procs.cpu_seconds(), time.monotonic() - wall0
-        robot_s = robot_time[0] - robot0 if robot0 is not None else None
+        robot_s = goals.robot_time - robot0 if robot0 is not None else None
         return dict(results[-1], all=results, goals_wall_s=wall, goals_robot_s=robot_s,
                     realtime_factor=robot_s / wall if robot_s else None,
                     cpu_percent={n: 100.0 * (cpu1[n] - cpu0[n]) / wall for n in cpu1})
     finally:
-        stop.set()
-        thread.join(2)
-        client.destroy()        # destroy_node leaves action clients (and the participant) alive
-        node.destroy_node()
-        end_ros()
+        goals.close()
+
+
+def _raise_if_dead(procs: NodeProcesses, when: str) -> None:
+    dead = procs.dead()
+    if dead:
+        name = dead[0].split(' ')[0]
+        raise RuntimeError(f'a node died {when}: {", ".join(dead)}; last lines of its log:\n'
+                           + procs.log_tail(name))
 
 
 def _wait(future, timeout, procs):
     end = time.monotonic() + timeout
     while not future.done():
-        if procs.dead():
-            raise RuntimeError('a node died: ' + ', '.join(procs.dead()))
+        _raise_if_dead(procs, 'while the goal ran')
         if time.monotonic() > end:
             raise RuntimeError(f'no answer within {timeout} s')
         time.sleep(0.05)
     return future.result()
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
     parser.add_argument('--path', default='eight', help='path name (line, eight)')
     parser.add_argument('--controller', default='r-nlc',
@@ -197,53 +172,102 @@ def main(argv=None) -> int:
                              'starts away from the tip)')
     parser.add_argument('--composed', action='store_true',
                         help='simulator and controller in one process sharing one executor')
-    args = parser.parse_args(argv)
-    params = args.params or default_params_file()
-    if not params.exists():
-        print(f'experiment: parameter file {params} not found', file=sys.stderr)
-        return 2
+    return parser.parse_args(argv)
+
+
+def validate(args, parser_error) -> None:
+    """Refuse unknown path or controller names before anything starts."""
+    from lambda_control.control_laws import LAWS
+    from lambda_control.paths import PathError, load_path_config
+    try:
+        known = sorted(load_path_config()['paths'])
+    except PathError as error:
+        parser_error(str(error))
+    if args.path not in known:
+        parser_error(f"unknown path '{args.path}' (known: {', '.join(known)})")
+    if args.controller not in LAWS:
+        parser_error(f"unknown controller '{args.controller}' (known: {', '.join(LAWS)})")
+    if args.repeat < 1:
+        parser_error('--repeat must be at least 1')
+
+
+def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
+    """The recording's path (made absolute, earlier files of the same name removed) and its
+    log folder."""
     stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-    record = args.record or pathlib.Path('results/runs') / f'{args.path}_{args.controller}_{stamp}.mcap'
-    record = record.resolve()
+    record = (record or pathlib.Path('results/runs')
+              / f'{args.path}_{args.controller}_{stamp}.mcap').resolve()
     record.parent.mkdir(parents=True, exist_ok=True)
     for stale in (record, record.with_name(record.name + '.tmp')):
         stale.unlink(missing_ok=True)       # never analyse the file of an earlier run
     log_dir = record.with_suffix('.logs')
     log_dir.mkdir(parents=True, exist_ok=True)
+    for old in log_dir.glob('*.log'):
+        old.unlink()
+    return record
+
+
+def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path, args) -> None:
+    """Recorder, simulator and controller (or both composed), trajectory node."""
     common = ['--params-file', str(params)]
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
-    procs = Processes(log_dir)
+    procs.start('recorder', 'lambda_recording', 'record',
+                common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
+    # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
+    # command), so the controller's wall-clock stale-state deadline must be much longer
+    sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
+    ctl_args = [f'control_law:={args.controller}'] + \
+        (['state_timeout:=1.0'] if args.lockstep else [])
+    if args.composed:       # one process: parameters addressed to their node by name
+        # the simulator makes the clock: sim time is for the controller only
+        procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
+            a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
+            a for v in sim_args for a in ('-p', f'simulator:{v}')] + [
+            a for v in ctl_args for a in ('-p', f'controller:{v}')])
+    else:
+        procs.start('simulator', 'lambda_robot_sim', 'simulator',
+                    common + [a for v in sim_args for a in ('-p', v)])
+        procs.start('controller', 'lambda_controller', 'controller',
+                    common + sim_time + [a for v in ctl_args for a in ('-p', v)])
+    # on simulated time the trajectory node runs its action server on the
+    # SingleThreadedExecutor: with the EventsExecutor its action server left goal requests
+    # unanswered in lockstep (cause not found; never in real time)
+    procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + (
+        ['-p', 'executor:=single'] if args.lockstep else []))
+
+
+def write_report(record: pathlib.Path, result: dict, args) -> int:
+    """Metrics from the recording, CPU and action result; <name>.metrics.json and plots."""
+    from lambda_recording.run_analysis import analyse_recording
+    report = analyse_recording(record, args.path, args.controller)
+    report['cpu_percent'] = result.pop('cpu_percent')
+    report['action_result'] = result
+    report['lockstep'] = args.lockstep
+    report['deployment'] = 'composed' if args.composed else 'separate'
+    metrics_file = record.with_suffix('.metrics.json')
+    metrics_file.write_text(json.dumps(report, indent=1) + '\n')
+    print(json.dumps({k: report[k] for k in report if k not in ('topics',)}, indent=1))
+    print(f'experiment: recording {record}\n            metrics {metrics_file}\n'
+          f'            plots {", ".join(report.get("plots", []))}')
+    return 0 if result['success'] else 1
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    validate(args, _refuse)
+    params = args.params or default_params_file()
+    if not params.exists():
+        print(f'experiment: parameter file {params} not found', file=sys.stderr)
+        return 2
+    record = prepare_output(args.record, args)
+    procs = NodeProcesses(record.with_suffix('.logs'))
     interrupted = []
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
     result, error = None, ''
     try:
-        procs.start('recorder', 'lambda_bringup', 'record',
-                    common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
-        # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
-        # command), so the controller's wall-clock stale-state deadline must be much longer
-        sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
-        ctl_args = [f'control_law:={args.controller}'] + \
-            (['state_timeout:=1.0'] if args.lockstep else [])
-        if args.composed:       # one process: parameters addressed to their node by name
-            # the simulator makes the clock: sim time is for the controller only
-            procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
-                a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
-                a for v in sim_args for a in ('-p', f'simulator:{v}')] + [
-                a for v in ctl_args for a in ('-p', f'controller:{v}')])
-        else:
-            procs.start('simulator', 'lambda_robot_sim', 'simulator',
-                        common + [a for v in sim_args for a in ('-p', v)])
-            procs.start('controller', 'lambda_controller', 'controller',
-                        common + sim_time + [a for v in ctl_args for a in ('-p', v)])
-        # on simulated time the trajectory node runs its action server on the
-        # SingleThreadedExecutor: with the EventsExecutor, 2 of 4 composed lockstep runs in the
-        # full test suite never answered the goal request (cause not found; never seen in
-        # real time). The MultiThreadedExecutor took 44 % of a core here, this one 18 %
-        procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + (
-            ['-p', 'executor:=single'] if args.lockstep else []))
+        start_stack(procs, params, record, args)
         signal.signal(signal.SIGINT, previous)
-        result = run_goal(args.path, args.controller, args.timeout, procs,
-                          repeat=max(1, args.repeat))
+        result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat)
     except KeyboardInterrupt:
         error = 'interrupted'
     except RuntimeError as exc:
@@ -253,7 +277,7 @@ def main(argv=None) -> int:
         codes = procs.stop([n for n in reversed(procs.children) if n != 'recorder'])
         codes.update(procs.stop(['recorder']))
         signal.signal(signal.SIGINT, previous)
-    print(f'experiment: stopped all nodes (exit codes {codes}); logs in {log_dir}')
+    print(f'experiment: stopped all nodes (exit codes {codes}); logs in {procs.log_dir}')
     if error or interrupted:
         print(f'experiment failed: {error or "interrupted"}', file=sys.stderr)
         return 1
@@ -262,19 +286,12 @@ def main(argv=None) -> int:
               f"{codes.get('recorder')}); what it flushed is in "
               f"{record.with_name(record.name + '.tmp')}", file=sys.stderr)
         return 1
-    from .analysis import analyse_recording
-    report = analyse_recording(record, args.path, args.controller)
-    report['cpu_percent'] = result.pop('cpu_percent') if result else {}
-    report['action_result'] = result
-    report['lockstep'] = args.lockstep
-    report['deployment'] = 'composed' if args.composed else 'separate'
+    return write_report(record, result, args)
 
-    metrics_file = record.with_suffix('.metrics.json')
-    metrics_file.write_text(json.dumps(report, indent=1) + '\n')
-    print(json.dumps({k: report[k] for k in report if k not in ('topics',)}, indent=1))
-    print(f'experiment: recording {record}\n            metrics {metrics_file}\n'
-          f'            plots {", ".join(report.get("plots", []))}')
-    return 0 if result and result['success'] else 1
+
+def _refuse(text: str):
+    print(f'experiment: error: {text}', file=sys.stderr)
+    raise SystemExit(2)
 
 
 if __name__ == '__main__':

@@ -1,1 +1,1 @@
-"""Feedforward by model inversion, control laws (ROS-free) and the controller/trajectory nodes."""
+"""Controller and trajectory nodes: thin ROS wrappers of lambda_control."""

@@ -2,10 +2,11 @@
 
 The command is computed in the state callback (no timer latency) and echoes the sample counter.
 Reference chunks (/lambda/reference) are buffered and interpolated by stamp: desired state at the
-state's stamp, feedforward terms at stamp + feedforward_lead (the middle of the step the command
-acts on, one sample later). Without an active reference the controller holds the sled positions
-it had when the reference ended. A deadline on the state subscription detects a stale state
-stream; the controller then stops commanding until states return.
+state's stamp, feedforward terms at stamp + the robot's feedforward_lead (the middle of the
+period the command acts over, one sample later). Without an active reference the controller
+holds the sled positions it had when the reference ended. A deadline on the state
+subscription detects a stale state stream; the controller then stops commanding until states
+return.
 """
 from __future__ import annotations
 
@@ -13,31 +14,35 @@ import math
 import time
 
 import numpy as np
-from lambda_interfaces import (COMMAND_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_RELIABILITY,
-                               REFERENCE_TOPIC, STATE_TOPIC, loop_qos, reference_qos)
-from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
-    run_node
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
 
-from lambda_dynamics.analysis import modal_projection
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.stamps import to_seconds
+from lambda_common.topics import (
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    LOOP_RELIABILITY,
+    REFERENCE_TOPIC,
+    STATE_TOPIC,
+    loop_qos,
+    reference_qos,
+)
+from lambda_control.control_laws import LAWS, ControlLaw, Reference
+from lambda_control.gain_design import design_gains
+from lambda_control.reference import ReferenceBuffer
+from lambda_control.settings import load_controller_config
+from lambda_dynamics.linear_analysis import modal_projection
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ModelConfig, ParameterError as RobotParameterError, \
-    load_parameters
+from lambda_dynamics.parameters import ModelConfig, load_parameters
+from lambda_dynamics.parameters import ParameterError as RobotParameterError
+from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 
-from .control_laws import LAWS, ControlLaw, Reference
-from .gain_design import design_gains
-from .reference import ReferenceBuffer
-from .settings import load_controller_config
-
-PARAMS = COMMON_PARAMS + (
+PARAMS = (
     Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
           'the package default'),
-    Param('feedforward_lead', 0.0015, 's ahead of the state stamp for the feedforward terms',
-          0.0, 0.1),
     Param('state_timeout', 0.05, 's without a state sample before the stream counts as stale',
           0.002, 10.0),
     Param('state_queue_depth', 0, 'state subscription depth; 0: automatic (1 in real time, '
@@ -53,15 +58,10 @@ PARAMS = COMMON_PARAMS + (
 )
 
 
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-class ControllerNode(Node):
+class ControllerNode(LambdaNode):
     def __init__(self, **kwargs):
-        super().__init__('controller', **kwargs)
-        v = declare_all(self, PARAMS)
-        self.process_options = v
+        super().__init__('controller', PARAMS, **kwargs)
+        v = self.parameters
         try:
             params = load_parameters(v['robot_parameters'] or None)
             settings = load_controller_config(v['controller_settings'] or None)
@@ -71,7 +71,7 @@ class ControllerNode(Node):
         self.reduced = LambdaModel(params, 'reduced')
         gains = design_gains(self.reduced, settings)
         self.law = ControlLaw(v['control_law'], self.reduced, gains, params.force_limit)
-        self.lead = v['feedforward_lead']
+        self.lead = params.feedforward_lead      # s: the middle of the period a command acts over
         self.state_timeout = v['state_timeout']
         self.max_ahead = v['max_reference_ahead']
         self.n = self.reduced.n_independent
@@ -86,7 +86,6 @@ class ControllerNode(Node):
         self.goal_id = None
         self.last_counter = -1
         self.rejected_states = 0
-        self.last_warning = 0.0
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
@@ -130,7 +129,7 @@ class ControllerNode(Node):
         if self.stale:
             self.stale = False
             self.get_logger().info('state stream active')
-        t = stamp_seconds(msg.header.stamp)
+        t = to_seconds(msg.header.stamp)
         if msg.counter < self.last_counter:       # the robot was reset: forget hold and goal
             self.hold = None
             self.refs.clear()
@@ -183,7 +182,7 @@ class ControllerNode(Node):
         self.status_pub.publish(st)
 
     def on_reference(self, msg: ReferenceChunk) -> None:
-        t0 = stamp_seconds(msg.header.stamp)
+        t0 = to_seconds(msg.header.stamp)
         N, n = len(msg.time_offset), self.n
         newest = self.refs.end_time if msg.goal_id == self.goal_id else -math.inf
         ok = (N > 0 and msg.n_coordinates == n and len(msg.phase) == N
@@ -227,10 +226,7 @@ class ControllerNode(Node):
         self.get_logger().warning('state stream stale: no commands until it returns')
 
     def warn(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self.last_warning > 1.0:
-            self.get_logger().warning(text)
-            self.last_warning = now
+        self.get_logger().warning(text, throttle_duration_sec=1.0)
 
 
 def main(argv=None) -> int:

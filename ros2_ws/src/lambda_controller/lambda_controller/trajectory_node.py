@@ -2,9 +2,10 @@
 
 On a goal it computes (or loads from the cache) the feedforward of the path, refuses an
 infeasible path before anything moves, then streams the reference samples on /lambda/reference
-ahead of time in chunks (each sample with the time it applies to), sends feedback, and returns the run's
-tracking metrics (from the decimated state monitor). Cancelling brings the robot to rest smoothly (a stop profile of the sleds and
-the elastic coordinate). The action aborts when the state stream is lost.
+ahead of time in chunks (each sample with the time it applies to), sends feedback, and
+returns the run's tracking metrics (from the decimated state monitor). Cancelling brings the
+robot to rest smoothly (lambda_control.stop: the sleds and the elastic coordinate). The
+action aborts when the state stream is lost.
 """
 from __future__ import annotations
 
@@ -13,27 +14,32 @@ import threading
 import time
 
 import numpy as np
-from lambda_interfaces import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_MONITOR_TOPIC, \
-    reference_qos, slow_qos
-from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
-    run_node
-from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ReferenceChunk, RobotState
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
-from rclpy.time import Time
 
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.stamps import to_seconds, to_stamp
+from lambda_common.topics import (
+    FOLLOW_PATH_ACTION,
+    REFERENCE_TOPIC,
+    STATE_MONITOR_TOPIC,
+    reference_qos,
+    slow_qos,
+)
+from lambda_control.inversion import InfeasiblePathError, compute_feedforward
+from lambda_control.metrics import run_metrics
+from lambda_control.paths import PathError, load_path_config, make_path
+from lambda_control.stop import plan_stop
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ParameterError as RobotParameterError, load_parameters
+from lambda_dynamics.parameters import ParameterError as RobotParameterError
+from lambda_dynamics.parameters import load_parameters
+from lambda_msgs.action import FollowPath
+from lambda_msgs.msg import ReferenceChunk, RobotState
 
-from .inversion import InfeasiblePathError, compute_feedforward
-from .metrics import tracking_metrics
-from .paths import PathError, blend, blend_integral, load_path_config, make_path
-
-PARAMS = COMMON_PARAMS + (
+PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
     Param('feedforward', 'stable', "'stable' inversion or the naive 'rigid' feedforward",
@@ -57,15 +63,10 @@ PARAMS = COMMON_PARAMS + (
 )
 
 
-def _time_msg(t: float):
-    return Time(nanoseconds=int(round(t * 1e9))).to_msg()
-
-
-class TrajectoryNode(Node):
+class TrajectoryNode(LambdaNode):
     def __init__(self, **kwargs):
-        super().__init__('trajectory', **kwargs)
-        v = declare_all(self, PARAMS)
-        self.process_options = v
+        super().__init__('trajectory', PARAMS, **kwargs)
+        v = self.parameters
         try:
             self.params = load_parameters(v['robot_parameters'] or None)
             self.path_config = load_path_config(v['paths_file'] or None)
@@ -105,14 +106,13 @@ class TrajectoryNode(Node):
     def last_state_time(self):
         if self.last_state is None:
             return None
-        st = self.state(self.last_state).header.stamp
-        return st.sec + st.nanosec * 1e-9
+        return to_seconds(self.state(self.last_state).header.stamp)
 
     # --- action -----------------------------------------------------------------------------
 
     def destroy_node(self) -> None:
         # rclpy's destroy_node leaves action servers alive, and with them the DDS participant
-        # (see lambda_interfaces.node_tools.end_ros)
+        # (see lambda_common.process.end_ros)
         self.server.destroy()
         super().destroy_node()
 
@@ -154,54 +154,75 @@ class TrajectoryNode(Node):
         return FollowPath.Result(success=False, message=message)
 
     def _execute(self, goal_handle):
-        goal = goal_handle.request
+        """Plan the goal, refuse it if it cannot start, stream it, return its metrics."""
+        planned = self._plan(goal_handle.request)
+        if isinstance(planned, str):
+            return self._abort(goal_handle, planned)
+        path, traj = planned
+        self.goal_counter += 1
+        goal_id = self.goal_counter
+        dt = float(traj.t[1] - traj.t[0])
+        latest = self.last_state_time()
+        # on the sample grid of the robot's time base, so samples meet states exactly
+        t_start = latest + dt * math.ceil((self.now() + self.v['start_delay'] - latest) / dt)
+        self.samples = []
+        self.collecting = True
+        self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
+                               f"{traj.meta['method']}")
+        failure = self._stream(goal_handle, goal_id, traj, t_start)
+        if failure is not None:
+            return failure
+        self.collecting = False
+        result = self._metrics(traj, t_start)
+        goal_handle.succeed()
+        self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
+                               f'max {result.max_error_mm:.4f} mm')
+        return result
+
+    def _plan(self, goal):
+        """(path, feedforward) of a goal, or the reason (str) it is refused."""
         if len(goal.parameter_names) != len(goal.parameter_values):
-            return self._abort(goal_handle, 'parameter_names and parameter_values differ in '
-                                            'length')
+            return 'parameter_names and parameter_values differ in length'
         overrides = dict(zip(goal.parameter_names, goal.parameter_values))
         try:
-            path = make_path(goal.path_name, self.home_tip, overrides, self.path_config)
+            path = make_path(goal.path_name, self.home_tip, overrides, self.path_config,
+                             sample_rate=self.params.control_rate)
             traj = compute_feedforward(self.reduced, path, self.v['feedforward'],
                                        cache_dir=self.v['cache_dir'] or None)
         except (PathError, InfeasiblePathError, ValueError) as error:
-            return self._abort(goal_handle, f'refused: {error}')
-        latest = self.last_state_time()
-        if latest is None or time.monotonic() - self.last_state_wall > self.v['state_timeout']:
-            return self._abort(goal_handle, 'no state stream from the robot')
+            return f'refused: {error}'
+        if self.last_state_time() is None \
+                or time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+            return 'no state stream from the robot'
         tip = self.state(self.last_state).tip_position
         offset = math.hypot(tip.x - traj.tip[0, 0], tip.y - traj.tip[0, 1])
         if offset > self.v['start_tolerance']:
             # the reference would jump: saturated forces and a violent start
-            return self._abort(goal_handle, f'refused: the tip is {1e3 * offset:.1f} mm from '
-                                            f"the start of path '{path.name}' (tolerance "
-                                            f"{1e3 * self.v['start_tolerance']:.1f} mm); reset "
-                                            'the robot or choose a path that starts there')
-        self.goal_counter += 1
-        goal_id = self.goal_counter
-        dt = float(traj.t[1] - traj.t[0])
-        # on the sample grid of the robot's time base, so samples meet states exactly
-        t_start = latest + dt * math.ceil((self.now() + self.v['start_delay'] - latest) / dt)
+            return (f'refused: the tip is {1e3 * offset:.1f} mm from the start of path '
+                    f"'{path.name}' (tolerance {1e3 * self.v['start_tolerance']:.1f} mm); reset "
+                    'the robot or choose a path that starts there')
+        return path, traj
+
+    def _stream(self, goal_handle, goal_id, traj, t_start):
+        """Stream the references ahead of the robot until it reaches the end of the horizon,
+        with feedback; the goal's final result if it was cancelled or lost, else None."""
         t_end = t_start + traj.t[-1]
-        self.samples = []
-        self.collecting = True
+        dt = float(traj.t[1] - traj.t[0])
         sent = 0
         chunk = max(1, int(round(self.v['chunk_duration'] / dt)))
         lookahead = self.v['lookahead_simulated_time' if self.get_parameter('use_sim_time').value
                            else 'lookahead']
         feedback = FollowPath.Feedback()
         last_feedback = 0.0
-        self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
-                               f"{traj.meta['method']}")
         while True:
             now = self.now()
             while sent < len(traj) and t_start + traj.t[sent] <= now + lookahead:
-                end = min(len(traj), sent + chunk)
-                rows = slice(sent, end)
+                rows = slice(sent, min(len(traj), sent + chunk))
                 self.publish_chunk(goal_id, t_start + traj.t[rows], traj.phase[rows],
                                    traj.q_i[rows], traj.qd_i[rows], traj.qdd_i[rows],
                                    traj.beta[rows], traj.force[rows], traj.tip[rows],
                                    traj.tip_velocity[rows])
-                sent = end
+                sent = rows.stop
             if goal_handle.is_cancel_requested:
                 # a new goal id: the controller drops the references already streamed ahead
                 self.goal_counter += 1
@@ -213,9 +234,9 @@ class TrajectoryNode(Node):
                                                 f"{self.v['state_timeout']} s")
             if time.monotonic() - last_feedback > 0.1:
                 state = self.state(self.last_state)
-                t_state = state.header.stamp.sec + state.header.stamp.nanosec * 1e-9
+                t_state = to_seconds(state.header.stamp)
                 if t_state >= t_end:
-                    break
+                    return None
                 feedback.time_s = max(0.0, t_state - t_start)
                 feedback.progress = min(1.0, feedback.time_s / traj.t[-1])
                 k = min(len(traj) - 1, int(round(feedback.time_s / dt)))
@@ -224,12 +245,6 @@ class TrajectoryNode(Node):
                 goal_handle.publish_feedback(feedback)
                 last_feedback = time.monotonic()
             time.sleep(0.005)
-        self.collecting = False
-        result = self._metrics(traj, t_start)
-        goal_handle.succeed()
-        self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
-                               f'max {result.max_error_mm:.4f} mm')
-        return result
 
     def publish_chunk(self, goal_id, times, phase, q, qd, qdd, beta, force, tip,
                       tip_velocity) -> None:
@@ -237,7 +252,7 @@ class TrajectoryNode(Node):
         beta, force, tip, tip_velocity (N, 2)."""
         msg = ReferenceChunk(goal_id=goal_id, n_coordinates=int(np.shape(q)[1]))
         msg.header.frame_id = 'rail'
-        msg.header.stamp = _time_msg(float(times[0]))
+        msg.header.stamp = to_stamp(float(times[0]))
         msg.time_offset = (np.asarray(times, dtype=float) - float(times[0])).tolist()
         msg.phase = np.asarray(phase, dtype=np.uint8).tolist()
         for name, rows in (('q', q), ('qd', qd), ('qdd', qdd), ('joint_angle', beta),
@@ -247,85 +262,42 @@ class TrajectoryNode(Node):
         self.ref_pub.publish(msg)
 
     def _stream_stop(self, goal_id, traj, t_rel, t0):
-        """Decelerate from the desired state at t_rel to rest (C^4 velocity profile), starting at
-        t0. The stop lasts stop_time, longer if its feedforward would need more than 80 % of
-        the force limit (stopping from full speed in 0.5 s can need more than the motors have).
-        """
+        """Bring the robot to rest from the desired state at t_rel, starting at t0 (see
+        lambda_control.stop); the whole stop is sent at once (the robot must stop even if this
+        node dies), in chunks of at most 100 samples so that no message blocks the controller
+        for long."""
         dt = traj.t[1] - traj.t[0]
         k = min(int(round(t_rel / dt)), len(traj) - 1)
-        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
-        T = self.v['stop_time']
-        for _ in range(8):
-            samples = self._stop_profile(q0, v0, T, dt)
-            if max(abs(f) for *_, force, _, _ in samples for f in force) \
-                    <= 0.8 * self.params.force_limit:
-                break
-            T *= 1.5
-        columns = [np.array(c) for c in zip(*samples)]
-        times = t0 + columns[0] * T
-        # the whole stop at once (the robot must stop even if this node dies), in chunks of
-        # at most 100 samples so that no single message blocks the controller for long
+        stop = plan_stop(self.reduced, traj.q_i[k], traj.qd_i[k], self.v['stop_time'], dt,
+                         0.8 * self.params.force_limit)
+        times = t0 + stop.t
         for k in range(0, len(times), 100):
             rows = slice(k, k + 100)
-            self.publish_chunk(goal_id, times[rows],
-                               np.full(len(times[rows]), ReferenceChunk.PHASE_STOP),
-                               *(c[rows] for c in columns[1:]))
-        self.get_logger().info(f'cancelled: stopping in {T:.2f} s')
-
-    def _stop_profile(self, q0, v0, T, dt, settle: float = 1.5):
-        """Samples (tau, q, qd, qdd, beta, u_ff, tip, tip velocity) of the stop, tau = time / T.
-
-        Sleds: velocity v0 (1 - sigma(t / T)), i.e. position q0 + v0 T (tau - int sigma), then at
-        rest for ``settle`` s. The elastic coordinates are not prescribed freely (they are the
-        internal dynamics): they follow the reduced model's elastic rows driven by that sled
-        motion, integrated from the desired state at the cancel (semi-implicit Euler at dt), so
-        the feedforward of the sled rows is consistent with them.
-        """
-        n_stop = int(round(T / dt))
-        n = n_stop + int(round(settle / dt))
-        e, ed = q0[2:].copy(), v0[2:].copy()
-        out = []
-        for j in range(1, n + 1):
-            x = min(j / n_stop, 1.0)
-            q, qd, qdd = q0.copy(), v0.copy(), np.zeros_like(q0)
-            q[:2] = q0[:2] + v0[:2] * T * (x - blend_integral(np.array([x]))[0])
-            qd[:2] = v0[:2] * (1 - blend(np.array([x]))[0])
-            qdd[:2] = -v0[:2] * blend(np.array([x]), 1)[0] / T
-            q[2:], qd[2:] = e, ed
-            full, full_d = self.reduced.complete(q, qd)
-            d = self.reduced.loop_free(q, qd, full[2:4])
-            # elastic rows: Mbar_es s'' + Mbar_ee e'' = fbar_e
-            qdd[2:] = np.linalg.solve(d.mass[2:, 2:], d.force[2:] - d.mass[2:, :2] @ qdd[:2])
-            force = (d.mass @ qdd - d.force)[:2]
-            out.append((j / n_stop, q, qd, qdd, full[2:4], force,
-                        self.reduced.tip_position(full), self.reduced.tip_velocity(full, full_d)))
-            ed = ed + dt * qdd[2:]
-            e = e + dt * ed
-        return out
+            self.publish_chunk(goal_id, times[rows], stop.phase[rows],
+                               stop.q_i[rows], stop.qd_i[rows], stop.qdd_i[rows],
+                               stop.beta[rows], stop.force[rows], stop.tip[rows],
+                               stop.tip_velocity[rows])
+        self.get_logger().info(f"cancelled: stopping in {stop.meta['duration_s']:.2f} s")
 
     def _metrics(self, traj, t_start) -> FollowPath.Result:
+        """The goal's metrics from the decimated states collected while it ran."""
         rows = []
         for raw in list(self.samples):
             m = self.state(raw)
-            rows.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.tip_position.x,
-                         m.tip_position.y, m.sled_position[0], m.joint_angle[0],
-                         m.applied_force[0], m.applied_force[1]))
+            rows.append((to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y,
+                         *m.sled_position, *m.joint_angle, *m.applied_force))
         data = np.array(rows)
         inside = (data[:, 0] >= t_start) & (data[:, 0] <= t_start + traj.t[-1] + 1e-9)
         data = data[inside]
         t_rel = data[:, 0] - t_start
-        tip_d = np.column_stack([np.interp(t_rel, traj.t, traj.tip[:, i]) for i in range(2)])
-        L = self.params.arm1_length
-        beta_d = np.interp(t_rel, traj.t, traj.beta[:, 0])
-        s_d = np.interp(t_rel, traj.t, traj.q_i[:, 0])
-        rigid_d = np.column_stack([s_d + L * np.cos(beta_d), L * np.sin(beta_d)])
-        tip = data[:, 1:3]
-        rigid = np.column_stack([data[:, 3] + L * np.cos(data[:, 4]), L * np.sin(data[:, 4])])
-        force = data[:, 5:7]
-        saturated = np.any(np.abs(force) >= self.params.force_limit * (1 - 1e-9), axis=1)
+
+        def desired(values):
+            return np.column_stack([np.interp(t_rel, traj.t, v) for v in np.asarray(values).T])
+
+        pose_d = desired(np.column_stack([traj.q_i[:, :2], traj.beta]))
         phase = np.interp(t_rel, traj.t, traj.phase).round()
-        m = tracking_metrics(t_rel, tip, tip_d, tip - rigid, tip_d - rigid_d, force, saturated,
-                             phase)
+        m = run_metrics(self.reduced, t_rel, data[:, 1:3], desired(traj.tip), data[:, 3:7],
+                        pose_d, data[:, 7:9], phase)
         return FollowPath.Result(success=True, message='', **{
             k: m[k] for k in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
                               'residual_vibration_mm', 'peak_force_n', 'saturated_s')})

@@ -8,8 +8,12 @@ Typical use::
     sim = FixedStepIntegrator(plant)
     sim.advance([F1, F2], 0.001)
 """
-from .model import (LambdaModel, LoopClosureError, LoopFreeDynamics,  # noqa: F401
-                    SingularConfigurationError)
-from .parameters import (ModelConfig, ParameterError, RobotParameters,  # noqa: F401
-                         default_parameters, load_parameters)
+from .model import LambdaModel, LoopClosureError, LoopFreeDynamics, SingularConfigurationError  # noqa: F401
+from .parameters import (  # noqa: F401
+                    ModelConfig,
+                    ParameterError,
+                    RobotParameters,
+                    default_parameters,
+                    load_parameters,
+)
 from .simulation import FixedStepIntegrator, PlantFault, simulate_reference  # noqa: F401

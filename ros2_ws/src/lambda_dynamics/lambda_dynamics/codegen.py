@@ -9,7 +9,7 @@ the generated functions against the model's M, k, g, J_c and b'' to round-off.
 
 Three functions are generated (on Python floats, q_i and qd_i sequences of length n_i):
 
-``blocks(q_i, qd_i, b1, b2) -> (a00, a01, a11, row0, row1, fs0, fs1, fe, b1, b2, w1, w2)``
+``blocks(q_i, qd_i, b1, b2) -> LoopFreeBlocks``
     Mbar = [[a00, a01, row0], [a01, a11, row1], [row0^T, row1^T, diag(mu)]], fbar = [fs0, fs1, fe],
     the solved dependent coordinates (b1, b2) and their rates (w1, w2).
 ``accelerations(q_i, qd_i, u0, u1, b1, b2) -> (qdd, b1, b2)``
@@ -23,10 +23,48 @@ Three functions are generated (on Python floats, q_i and qd_i sequences of lengt
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
-from .model import NEWTON_TOLERANCE, SINGULAR_SIN, LoopClosureError, SingularConfigurationError
+from .invariants import ModelInvariants
+from .loop_closure import (
+    NEWTON_TOLERANCE,
+    SINGULAR_SIN,
+    LoopClosureError,
+    SingularConfigurationError,
+)
+
+
+class LoopFreeBlocks(NamedTuple):
+    """Blocks of the loop-free form at one state (Python floats; lists over elastic coordinates).
+
+    Mbar = [[a00, a01, row0], [a01, a11, row1], [row0^T, row1^T, diag(mu)]] (kg, kg m),
+    fbar = [fs0, fs1, fe] (N), the solved chord angles b1, b2 (rad) and their rates w1, w2
+    (rad/s).
+    """
+
+    a00: float
+    a01: float
+    a11: float
+    row0: list
+    row1: list
+    fs0: float
+    fs1: float
+    fe: list
+    b1: float
+    b2: float
+    w1: float
+    w2: float
+
+
+class FastPath(NamedTuple):
+    """The compiled functions of one configuration (see the module docstring)."""
+
+    blocks: Callable
+    accelerations: Callable
+    blocks_at: Callable
 
 
 def _lit(x: float) -> str:
@@ -50,31 +88,48 @@ def _newton_lines(a: float, l2: float) -> list[str]:
         f'    b1 -= ({_lit(-l2)} * c2 * res1 - {_lit(l2)} * n2 * res2) / det',
         f'    b2 -= ({_lit(-a)} * c1 * res1 - {_lit(a)} * n1 * res2) / det',
         'else:',
-        '    raise LoopClosureError(f"Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m")',
+        '    raise LoopClosureError(f"Newton did not close the loop at s = [{s1:.6g}, '
+        '{s2:.6g}] m")',
     ]
 
 
-def _body_lines(model, solve_loop: bool = True) -> list[str]:
+# names of the per-arm quantities in the generated code: cos, sin of beta_k, its rate, the entry
+# of G and of b'' that belong to arm k
+_COS, _SIN, _RATE, _G, _BB = ('c1', 'c2'), ('n1', 'n2'), ('w1', 'w2'), ('g0', 'g1'), ('bb0', 'bb1')
+
+
+def _total(terms) -> str:
+    return ' + '.join(terms) if terms else '0.0'
+
+
+def _body_lines(inv: ModelInvariants, solve_loop: bool = True) -> list[str]:
     """Statements computing the blocks; names as in the module docstring.
 
     solve_loop=False: (b1, b2) are taken as given (consistent with q_i) and no Newton iteration
     runs, so the statements are pure arithmetic and work element-wise on numpy arrays.
     """
-    a, l2 = model.a1, model.l2
-    gx, gy = model._gravity_xy
-    els = model._elements
-    n_e = len(els)
-    L = [
+    n_e = len(inv.elastic)
+    lines = [
         's1 = q_i[0]', 's2 = q_i[1]', 'sd1 = qd_i[0]', 'sd2 = qd_i[1]',
         *[f'e{j} = q_i[{2 + j}]' for j in range(n_e)],
         *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
     ]
     if solve_loop:
-        L += _newton_lines(a, l2)
+        lines += _newton_lines(inv.joint_position, inv.arm2_length)
     else:
-        L.append('c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)')
-    L += [
-        # partition: G = [[g0, -g0], [g1, -g1]], rates, b''
+        lines.append('c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)')
+    lines += _partition_lines(inv.joint_position, inv.arm2_length)
+    for k in range(2):
+        lines += _arm_lines(inv, k)
+    lines += _sled_row_lines(inv)
+    for j in range(n_e):
+        lines += _elastic_row_lines(inv, j)
+    return lines
+
+
+def _partition_lines(a: float, l2: float) -> list[str]:
+    """G = [[g0, -g0], [g1, -g1]] (beta' = G s'), the rates w1, w2 and b'' (bb0, bb1)."""
+    return [
         f'det = {_lit(a * l2)} * (n1 * c2 - c1 * n2)',
         f'g0 = {_lit(l2)} * c2 / det',
         f'g1 = {_lit(a)} * c1 / det',
@@ -84,113 +139,118 @@ def _body_lines(model, solve_loop: bool = True) -> list[str]:
         f'bb0 = {_lit(l2)} * (c2 * gam1 + n2 * gam2) / det',
         f'bb1 = {_lit(a)} * (c1 * gam1 + n1 * gam2) / det',
     ]
-    cos_k, sin_k, w_k, g_k, bb_k = ('c1', 'c2'), ('n1', 'n2'), ('w1', 'w2'), ('g0', 'g1'), \
-        ('bb0', 'bb1')
 
-    def total(terms):
-        return ' + '.join(terms) if terms else '0.0'
 
-    gravity = bool(gx or gy)
-    for k, (mass, s0x, j0) in enumerate(model._arm_constants):
-        mine = [(j, el) for j, el in enumerate(els) if el[0] == k]
-        c, s, w = cos_k[k], sin_k[k], w_k[k]
-        if mine:
-            L += [
-                f'se{k} = {total([f"{_lit(el[1])} * e{j}" for j, el in mine])}',
-                f'sed{k} = {total([f"{_lit(el[1])} * ed{j}" for j, el in mine])}',
-                f'mee{k} = {total([f"{_lit(el[2])} * e{j} * e{j}" for j, el in mine])}',
-                f'meed{k} = {total([f"{_lit(el[2])} * e{j} * ed{j}" for j, el in mine])}',
-                f'msb{k} = {_lit(-s0x)} * {s} - {c} * se{k}',
-                f'mbb{k} = {_lit(j0)} + mee{k}',
-                f'ks{k} = -{w} * {w} * ({_lit(s0x)} * {c} - {s} * se{k})'
-                f' - 2.0 * {w} * {c} * sed{k}',
-                f'kb{k} = 2.0 * {w} * meed{k}',
-            ]
-        else:  # rigid arm
-            L += [f'se{k} = 0.0', f'msb{k} = {_lit(-s0x)} * {s}', f'mbb{k} = {_lit(j0)}',
-                  f'ks{k} = -{w} * {w} * {_lit(s0x)} * {c}', f'kb{k} = 0.0']
-        if gravity:
-            L += [f'gs{k} = {_lit(model._sled_arm_mass[k] * gx)}',
+def _arm_lines(inv: ModelInvariants, k: int) -> list[str]:
+    """Arm k's entries of M (msb, mbb), k (ks, kb) and g (gs, gb), see LambdaModel."""
+    arm = inv.arms[k]
+    gx, gy = inv.gravity
+    s0x, j0 = arm.first_moment_x, arm.inertia
+    mine = [(j, el) for j, el in enumerate(inv.elastic) if el.arm == k]
+    c, s, w = _COS[k], _SIN[k], _RATE[k]
+    if mine:
+        lines = [
+            f'se{k} = {_total([f"{_lit(el.sigma)} * e{j}" for j, el in mine])}',
+            f'sed{k} = {_total([f"{_lit(el.sigma)} * ed{j}" for j, el in mine])}',
+            f'mee{k} = {_total([f"{_lit(el.modal_mass)} * e{j} * e{j}" for j, el in mine])}',
+            f'meed{k} = {_total([f"{_lit(el.modal_mass)} * e{j} * ed{j}" for j, el in mine])}',
+            f'msb{k} = {_lit(-s0x)} * {s} - {c} * se{k}',
+            f'mbb{k} = {_lit(j0)} + mee{k}',
+            f'ks{k} = -{w} * {w} * ({_lit(s0x)} * {c} - {s} * se{k})'
+            f' - 2.0 * {w} * {c} * sed{k}',
+            f'kb{k} = 2.0 * {w} * meed{k}',
+        ]
+    else:  # rigid arm
+        lines = [f'se{k} = 0.0', f'msb{k} = {_lit(-s0x)} * {s}', f'mbb{k} = {_lit(j0)}',
+                 f'ks{k} = -{w} * {w} * {_lit(s0x)} * {c}', f'kb{k} = 0.0']
+    if gx or gy:
+        lines += [f'gs{k} = {_lit(arm.sled_arm_mass * gx)}',
                   f'gb{k} = ({_lit(-s0x)} * {s} - {c} * se{k}) * {_lit(gx)}'
                   f' + ({_lit(s0x)} * {c} - {s} * se{k}) * {_lit(gy)}']
-        else:
-            L += [f'gs{k} = 0.0', f'gb{k} = 0.0']
-        if model.friction_on:
-            f = model.params.friction
-            v = ('sd1', 'sd2')[k]
-            L.append(f'gs{k} -= {_lit(f["viscous"])} * {v} + {_lit(f["coulomb"])} * '
-                     f'tanh({v} / {_lit(f["smoothing_velocity"])})')
-    L += [
+    else:
+        lines += [f'gs{k} = 0.0', f'gb{k} = 0.0']
+    if inv.friction is not None:
+        f = inv.friction
+        v = ('sd1', 'sd2')[k]
+        lines.append(f'gs{k} -= {_lit(f.viscous)} * {v} + {_lit(f.coulomb)} * '
+                     f'tanh({v} / {_lit(f.smoothing_velocity)})')
+    return lines
+
+
+def _sled_row_lines(inv: ModelInvariants) -> list[str]:
+    """The sled rows of Mbar (a00, a01, a11) and fbar (fs0, fs1)."""
+    return [
         'fb0 = gb0 - kb0 - mbb0 * bb0', 'fb1 = gb1 - kb1 - mbb1 * bb1',
         'fs0 = gs0 - ks0 - msb0 * bb0 + g0 * fb0 + g1 * fb1',
         'fs1 = gs1 - ks1 - msb1 * bb1 - g0 * fb0 - g1 * fb1',
         'gbg = g0 * g0 * mbb0 + g1 * g1 * mbb1',
-        f'a00 = {_lit(model._sled_arm_mass[0])} + 2.0 * msb0 * g0 + gbg',
+        f'a00 = {_lit(inv.arms[0].sled_arm_mass)} + 2.0 * msb0 * g0 + gbg',
         'a01 = -msb0 * g0 + msb1 * g1 - gbg',
-        f'a11 = {_lit(model._sled_arm_mass[1])} - 2.0 * msb1 * g1 + gbg',
+        f'a11 = {_lit(inv.arms[1].sled_arm_mass)} - 2.0 * msb1 * g1 + gbg',
     ]
-    for j, (k, sig, mu, kap, dlt, som) in enumerate(els):
-        s, c, w, g, bb = sin_k[k], cos_k[k], w_k[k], g_k[k], bb_k[k]
-        m_se = f'{_lit(-sig)} * {s}'
-        grav = f' + {_lit(sig)} * ({c} * {_lit(gy)} - {s} * {_lit(gx)})' if gravity else ''
-        L += [
-            f'pa{j} = {m_se + " + " if k == 0 else ""}{g} * {_lit(som)}',
-            f'pb{j} = {m_se + " - " if k == 1 else "-"}{g} * {_lit(som)}',
-            f'fe{j} = {_lit(-kap)} * e{j} - {_lit(dlt)} * ed{j}{grav}'
-            f' + {w} * {w} * {_lit(mu)} * e{j} - {_lit(som)} * {bb}',
-        ]
-    return L
 
 
-def _schur_lines(model) -> list[str]:
+def _elastic_row_lines(inv: ModelInvariants, j: int) -> list[str]:
+    """Elastic coordinate j's row of Mbar (pa, pb against the sleds) and of fbar (fe)."""
+    el = inv.elastic[j]
+    gx, gy = inv.gravity
+    k = el.arm
+    s, c, w, g, bb = _SIN[k], _COS[k], _RATE[k], _G[k], _BB[k]
+    m_se = f'{_lit(-el.sigma)} * {s}'
+    grav = f' + {_lit(el.sigma)} * ({c} * {_lit(gy)} - {s} * {_lit(gx)})' if gx or gy else ''
+    return [
+        f'pa{j} = {m_se + " + " if k == 0 else ""}{g} * {_lit(el.s_omega)}',
+        f'pb{j} = {m_se + " - " if k == 1 else "-"}{g} * {_lit(el.s_omega)}',
+        f'fe{j} = {_lit(-el.modal_stiffness)} * e{j} - {_lit(el.modal_damping)} * ed{j}{grav}'
+        f' + {w} * {w} * {_lit(el.modal_mass)} * e{j} - {_lit(el.s_omega)} * {bb}',
+    ]
+
+
+def _schur_lines(inv: ModelInvariants) -> list[str]:
     L = ['rhs0 = fs0 + u0', 'rhs1 = fs1 + u1']
-    for j, el in enumerate(model._elements):
-        inv = _lit(1.0 / el[2])
-        L += [f'x = pa{j} * {inv}', f'y = pb{j} * {inv}',
+    for j, el in enumerate(inv.elastic):
+        inv_mu = _lit(1.0 / el.modal_mass)
+        L += [f'x = pa{j} * {inv_mu}', f'y = pb{j} * {inv_mu}',
               f'a00 -= x * pa{j}', f'a01 -= x * pb{j}', f'a11 -= y * pb{j}',
               f'rhs0 -= x * fe{j}', f'rhs1 -= y * fe{j}']
     L += ['det = a00 * a11 - a01 * a01',
           'sdd0 = (a11 * rhs0 - a01 * rhs1) / det',
           'sdd1 = (a00 * rhs1 - a01 * rhs0) / det']
-    elastic = [f'(fe{j} - pa{j} * sdd0 - pb{j} * sdd1) * {_lit(1.0 / el[2])}'
-               for j, el in enumerate(model._elements)]
+    elastic = [f'(fe{j} - pa{j} * sdd0 - pb{j} * sdd1) * {_lit(1.0 / el.modal_mass)}'
+               for j, el in enumerate(inv.elastic)]
     L.append(f'return [sdd0, sdd1{"".join(", " + e for e in elastic)}], b1, b2')
     return L
 
 
-def generate_source(model) -> str:
-    """Source text of the two functions for this model (for inspection and for compile)."""
-    n_e = len(model._elements)
-    body = _body_lines(model)
+def generate_source(inv: ModelInvariants) -> str:
+    """Source text of the three functions for one configuration (for inspection and compile)."""
+    n_e = len(inv.elastic)
+    body = _body_lines(inv)
     ind = '    '
     rows = ', '.join(f'pa{j}' for j in range(n_e))
     rows1 = ', '.join(f'pb{j}' for j in range(n_e))
     forces = ', '.join(f'fe{j}' for j in range(n_e))
     blocks = (['def blocks(q_i, qd_i, b1, b2):'] + [ind + line for line in body]
-              + [ind + f'return (a00, a01, a11, [{rows}], [{rows1}], fs0, fs1, [{forces}], '
-                 'b1, b2, w1, w2)'])
+              + [ind + f'return LoopFreeBlocks(a00, a01, a11, [{rows}], [{rows1}], fs0, fs1, '
+                 f'[{forces}], b1, b2, w1, w2)'])
     acc = (['def accelerations(q_i, qd_i, u0, u1, b1, b2):'] + [ind + line for line in body]
-           + [ind + line for line in _schur_lines(model)])
+           + [ind + line for line in _schur_lines(inv)])
     names = ['a00', 'a01', 'a11', 'fs0', 'fs1', 'w1', 'w2', 'g0', 'g1', 'bb0', 'bb1']
     given = (['def blocks_at(q_i, qd_i, b1, b2):']
-             + [ind + line for line in _body_lines(model, solve_loop=False)]
+             + [ind + line for line in _body_lines(inv, solve_loop=False)]
              + [ind + 'return {' + ', '.join(f"'{k}': {k}" for k in names)
                 + f", 'pa': [{rows}], 'pb': [{rows1}], 'fe': [{forces}]" + '}'])
     return '\n\n\n'.join('\n'.join(f) for f in (blocks, acc, given)) + '\n'
 
 
-def compile_fast_path(model):
-    """Compile the generated functions.
-
-    Returns (blocks, accelerations, blocks_at): the first two on Python floats; blocks_at (no
-    position solve, (b1, b2) given) element-wise on numpy arrays of any shape.
-    """
-    code = compile(generate_source(model), f'<lambda_dynamics generated: {model.config.name}>',
-                   'exec')
+def compile_fast_path(inv: ModelInvariants) -> FastPath:
+    """Compile the generated functions: blocks and accelerations on Python floats; blocks_at
+    (no position solve, (b1, b2) given) element-wise on numpy arrays of any shape."""
+    code = compile(generate_source(inv), f'<lambda_dynamics generated: {inv.name}>', 'exec')
     scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh,
-              'LoopClosureError': LoopClosureError,
+              'LoopFreeBlocks': LoopFreeBlocks, 'LoopClosureError': LoopClosureError,
               'SingularConfigurationError': SingularConfigurationError}
     vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh)
     exec(code, scalar)  # noqa: S102 - source generated above from numbers only
     exec(code, vector)  # noqa: S102
-    return scalar['blocks'], scalar['accelerations'], vector['blocks_at']
+    return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'])

@@ -50,7 +50,7 @@ def element_stiffness(length: float, ea: float, ei: float) -> np.ndarray:
     a = ea / length
     k[np.ix_([0, 3], [0, 3])] = a * np.array([[1.0, -1.0], [-1.0, 1.0]])
     b = ei / length**3
-    l = length
+    l = length  # noqa: E741 - the element length of the textbook matrix
     k[np.ix_([1, 2, 4, 5], [1, 2, 4, 5])] = b * np.array([
         [12.0, 6 * l, -12.0, 6 * l],
         [6 * l, 4 * l * l, -6 * l, 2 * l * l],

@@ -28,21 +28,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .codegen import FastPath, LoopFreeBlocks, compile_fast_path
 from .fe_beam import BeamProperties
 from .flexible_body import FlexibleBody, reduce_arm
+from .invariants import ArmInvariants, ElasticCoordinate, Friction, ModelInvariants
+from .loop_closure import (
+    NEWTON_TOLERANCE,
+    SINGULAR_SIN,
+    LoopClosureError,
+    SingularConfigurationError,
+)
 from .parameters import ModelConfig, RobotParameters, default_parameters
 
-# |sin(beta1 - beta2)| below this: the arms are aligned and C_d is singular.
-SINGULAR_SIN = 1e-6
-NEWTON_TOLERANCE = 1e-13   # m, loop-closure residual accepted by the position solve
-
-
-class LoopClosureError(ValueError):
-    """The loop cannot close for the given sled positions."""
-
-
-class SingularConfigurationError(ValueError):
-    """C_d is singular (the two arms are aligned): dependent coordinates are not defined."""
+__all__ = ['LambdaModel', 'LoopClosureError', 'LoopFreeBlocks', 'LoopFreeDynamics',
+           'SingularConfigurationError']
 
 
 @dataclass(frozen=True)
@@ -71,7 +70,8 @@ class LambdaModel:
 
     def __init__(self, params: RobotParameters | None = None, config: ModelConfig | str = 'plant'):
         self.params = params if params is not None else default_parameters()
-        self.config = config if isinstance(config, ModelConfig) else self.params.model_config(config)
+        self.config = config if isinstance(config, ModelConfig) \
+            else self.params.model_config(config)
         p = self.params
         damping = p.damping_ratio if self.config.damping else 0.0
         self.arm1: FlexibleBody = reduce_arm(
@@ -100,22 +100,26 @@ class LambdaModel:
         arms = (self.arm1, self.arm2)
         for arm in arms:
             _check_basis(arm)
-        self._gravity_xy = (float(self.gravity[0]), float(self.gravity[1]))
-        self._arm_constants = [(arm.mass, float(arm.first_moment[0]), arm.inertia) for arm in arms]
-        self._mu = np.concatenate([np.diag(arm.modal_mass) for arm in arms])
-        self._kappa = np.concatenate([np.diag(arm.modal_stiffness) for arm in arms])
-        self._delta = np.concatenate([np.diag(arm.modal_damping) for arm in arms])
-        self._s_omega = np.concatenate([arm.s_omega for arm in arms])
-        sigma = np.concatenate([arm.s_bar[1] for arm in arms])
-        arm_of = [k for k, arm in enumerate(arms) for _ in range(arm.n_modes)]
-        # per elastic coordinate: (arm index, sigma, mu, kappa, delta, s_omega), Python floats
-        self._elements = list(zip(arm_of, sigma.tolist(), self._mu.tolist(),
-                                  self._kappa.tolist(), self._delta.tolist(),
-                                  self._s_omega.tolist()))
-        self._mu_list = self._mu.tolist()
-        self._sled_arm_mass = tuple(p.sled_mass + arm.mass for arm in arms)
-        from .codegen import compile_fast_path  # generated from the numbers above
-        self._blocks, self._accelerations, self.blocks_at = compile_fast_path(self)
+        #: modal masses mu (kg), stiffnesses kappa (N/m) of the elastic coordinates, in q order
+        self.modal_masses = np.concatenate([np.diag(arm.modal_mass) for arm in arms])
+        self.modal_stiffnesses = np.concatenate([np.diag(arm.modal_stiffness) for arm in arms])
+        self.invariants = ModelInvariants(
+            name=self.config.name, joint_position=self.a1, arm2_length=self.l2,
+            gravity=(float(self.gravity[0]), float(self.gravity[1])),
+            arms=tuple(ArmInvariants(arm.mass, float(arm.first_moment[0]), arm.inertia,
+                                     p.sled_mass + arm.mass) for arm in arms),
+            elastic=tuple(
+                ElasticCoordinate(k, float(arm.s_bar[1][j]), float(arm.modal_mass[j, j]),
+                                  float(arm.modal_stiffness[j, j]),
+                                  float(arm.modal_damping[j, j]), float(arm.s_omega[j]))
+                for k, arm in enumerate(arms) for j in range(arm.n_modes)),
+            friction=Friction(float(p.friction['viscous']), float(p.friction['coulomb']),
+                              float(p.friction['smoothing_velocity']))
+            if self.friction_on else None)
+        self._mu_list = self.modal_masses.tolist()
+        #: the generated hot path (codegen): blocks, accelerations (floats), blocks_at (arrays)
+        self.fast: FastPath = compile_fast_path(self.invariants)
+        self.blocks_at = self.fast.blocks_at
 
     # --- coordinates ----------------------------------------------------------------------
 
@@ -151,10 +155,12 @@ class LambdaModel:
         """
         if beta_guess is None:
             beta_guess = self.branch_angles(s)
-        return np.array(self._newton(float(s[0]), float(s[1]),
-                                     float(beta_guess[0]), float(beta_guess[1])))
+        return np.array(self.solve_loop(float(s[0]), float(s[1]),
+                                        float(beta_guess[0]), float(beta_guess[1])))
 
-    def _newton(self, s1: float, s2: float, b1: float, b2: float) -> tuple[float, float]:
+    def solve_loop(self, s1: float, s2: float, b1: float, b2: float) -> tuple[float, float]:
+        """solve_dependent on Python floats (the integrator's per-step call): (beta1, beta2)
+        from sled positions s1, s2 (m), warm-started at (b1, b2) (rad)."""
         a, l2 = self.a1, self.l2
         for _ in range(30):
             c1, n1, c2, n2 = math.cos(b1), math.sin(b1), math.cos(b2), math.sin(b2)
@@ -179,8 +185,9 @@ class LambdaModel:
         sin_rel = np.sin(b1 - b2)
         return np.cos(b2) / (self.a1 * sin_rel), np.cos(b1) / (self.l2 * sin_rel)
 
-    def _dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
-        """[beta1', beta2'] = G s' with G = -C_d^-1 C_s (on floats)."""
+    def dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
+        """[beta1', beta2'] = G s' (rad/s) with G = -C_d^-1 C_s, on Python floats: chord angles
+        b1, b2 (rad), sled velocities sd1, sd2 (m/s)."""
         g0, g1 = self.rate_gains(b1, b2)
         rel = sd1 - sd2
         return float(g0 * rel), float(g1 * rel)
@@ -247,8 +254,10 @@ class LambdaModel:
 
     def _body_terms(self, q, qd):
         """Per-arm and per-coordinate terms of M, k and g at (q, qd) (sequences of floats)."""
-        gx, gy = self._gravity_xy
-        elements = self._elements
+        inv = self.invariants
+        gx, gy = inv.gravity
+        elements = [(e.arm, e.sigma, e.modal_mass, e.modal_stiffness, e.modal_damping, e.s_omega)
+                    for e in inv.elastic]
         cb = (math.cos(q[2]), math.cos(q[3]))
         sb = (math.sin(q[2]), math.sin(q[3]))
         w = (qd[2], qd[3])
@@ -265,20 +274,21 @@ class LambdaModel:
         g_e = [-kap * e - dlt * ed + sig * (cb[k] * gy - sb[k] * gx)
                for (k, sig, _, kap, dlt, _), e, ed in zip(elements, eta, etad)]
         m_sb, m_bb, k_s, k_b, g_s, g_b = [], [], [], [], [], []
-        for k, (mass, s0x, j0) in enumerate(self._arm_constants):
+        for k, arm in enumerate(inv.arms):
+            s0x, j0 = arm.first_moment_x, arm.inertia
             c, s, wk = cb[k], sb[k], w[k]
             sig_e, sig_ed, mu_ee, mu_eed = sums[k]
             m_sb.append(-s * s0x - c * sig_e)
             m_bb.append(j0 + mu_ee)
             k_s.append(-wk * wk * (c * s0x - s * sig_e) - 2.0 * wk * c * sig_ed)
             k_b.append(2.0 * wk * mu_eed)
-            g_s.append(self._sled_arm_mass[k] * gx)
+            g_s.append(arm.sled_arm_mass * gx)
             g_b.append((-s * s0x - c * sig_e) * gx + (c * s0x - s * sig_e) * gy)
-        if self.friction_on:
-            f = self.params.friction
+        if inv.friction is not None:
+            f = inv.friction
             for k in range(2):
                 v = qd[k]
-                g_s[k] -= f['viscous'] * v + f['coulomb'] * math.tanh(v / f['smoothing_velocity'])
+                g_s[k] -= f.viscous * v + f.coulomb * math.tanh(v / f.smoothing_velocity)
         return m_sb, m_bb, m_se, k_s, k_b, k_e, g_s, g_b, g_e
 
     def mass_matrix(self, q) -> np.ndarray:
@@ -286,13 +296,14 @@ class LambdaModel:
         q = np.asarray(q, dtype=float)
         m_sb, m_bb, m_se, *_ = self._body_terms(q.tolist(), [0.0] * self.n)
         M = np.zeros((self.n, self.n))
-        M[4:, 4:] = np.diag(self._mu)
+        M[4:, 4:] = np.diag(self.modal_masses)
+        s_omega = [e.s_omega for e in self.invariants.elastic]
         for k, sl in enumerate((self.eta1, self.eta2)):
-            M[k, k] = self._sled_arm_mass[k]
+            M[k, k] = self.invariants.arms[k].sled_arm_mass
             M[k, 2 + k] = M[2 + k, k] = m_sb[k]
             M[2 + k, 2 + k] = m_bb[k]
             M[k, sl] = M[sl, k] = m_se[sl.start - 4:sl.stop - 4]
-            M[2 + k, sl] = M[sl, 2 + k] = self._s_omega[sl.start - 4:sl.stop - 4]
+            M[2 + k, sl] = M[sl, 2 + k] = s_omega[sl.start - 4:sl.stop - 4]
         return M
 
     def quadratic_velocity(self, q, qd) -> np.ndarray:
@@ -313,7 +324,7 @@ class LambdaModel:
         """Mbar, fbar, Bbar of the loop-free form at independent state (q_i, qd_i)."""
         q_i, qd_i = _floats(q_i), _floats(qd_i)
         b1, b2 = self.branch_angles(q_i) if beta_guess is None else beta_guess
-        a00, a01, a11, row0, row1, fs0, fs1, fe, b1, b2, w1, w2 = self._blocks(
+        a00, a01, a11, row0, row1, fs0, fs1, fe, b1, b2, w1, w2 = self.fast.blocks(
             q_i, qd_i, float(b1), float(b2))
         rows = [[a00, a01] + row0, [a01, a11] + row1]
         for j, m in enumerate(self._mu_list):
@@ -333,8 +344,8 @@ class LambdaModel:
         """
         q_i, qd_i = _floats(q_i), _floats(qd_i)
         b1, b2 = self.branch_angles(q_i) if beta_guess is None else beta_guess
-        qdd, b1, b2 = self._accelerations(q_i, qd_i, float(u[0]), float(u[1]),
-                                          float(b1), float(b2))
+        qdd, b1, b2 = self.fast.accelerations(q_i, qd_i, float(u[0]), float(u[1]),
+                                              float(b1), float(b2))
         return np.array(qdd), np.array([b1, b2])
 
     # --- output and energy ----------------------------------------------------------------
@@ -346,9 +357,15 @@ class LambdaModel:
         return np.array([q[0] + c * local[0] - s * local[1], s * local[0] + c * local[1]])
 
     def rigid_tip_position(self, q) -> np.ndarray:
-        """Tip position (2,) of the undeformed arm 1 in the same pose (q's chord angle)."""
+        """Tip position of the undeformed arm 1 in the same pose (q's chord angle), in m.
+
+        q: (n,) coordinates, or (N, k) rows of them (k >= 3: only s1 = q[0] and beta1 = q[2]
+        are read); returns (2,) or (N, 2).
+        """
+        q = np.asarray(q, dtype=float)
         L = self.params.arm1_length
-        return np.array([q[0] + L * math.cos(q[2]), L * math.sin(q[2])])
+        s1, beta1 = q[..., 0], q[..., 2]
+        return np.stack([s1 + L * np.cos(beta1), L * np.sin(beta1)], axis=-1)
 
     def tip_jacobian_full(self, q) -> np.ndarray:
         """d(tip)/dq (2, n)."""
@@ -382,15 +399,16 @@ class LambdaModel:
 
     def energy(self, q, qd) -> float:
         """Kinetic + elastic + gravitational potential energy (J)."""
-        e = 0.5 * qd @ self.mass_matrix(q) @ qd + 0.5 * self._kappa @ q[4:] ** 2
-        gx, gy = self._gravity_xy
+        e = 0.5 * qd @ self.mass_matrix(q) @ qd + 0.5 * self.modal_stiffnesses @ q[4:] ** 2
+        gx, gy = self.invariants.gravity
         if gx or gy:
-            for k, (mass, s0x, _) in enumerate(self._arm_constants):
-                sig_e = sum(sig * q[4 + j] for j, (arm, sig, *_) in enumerate(self._elements)
-                            if arm == k)
+            for k, arm in enumerate(self.invariants.arms):
+                s0x = arm.first_moment_x
+                sig_e = sum(el.sigma * q[4 + j] for j, el in enumerate(self.invariants.elastic)
+                            if el.arm == k)
                 c, s = math.cos(q[2 + k]), math.sin(q[2 + k])
                 # -g . (first moment of sled + arm about the origin)
-                e -= gx * (self._sled_arm_mass[k] * q[k] + c * s0x - s * sig_e) \
+                e -= gx * (arm.sled_arm_mass * q[k] + c * s0x - s * sig_e) \
                     + gy * (s * s0x + c * sig_e)
         return float(e)
 
@@ -402,7 +420,8 @@ def _check_basis(arm: FlexibleBody, tol: float = 1e-9) -> None:
     scale = max(float(np.max(np.abs(arm.modal_mass))), 1e-300)
     offdiag = lambda a: a - np.diag(np.diag(a))  # noqa: E731
     problems = {
-        'axial part of S_bar': np.max(np.abs(arm.s_bar[0])) / max(np.max(np.abs(arm.s_bar)), 1e-300),
+        'axial part of S_bar': np.max(np.abs(arm.s_bar[0]))
+        / max(np.max(np.abs(arm.s_bar)), 1e-300),
         's_x': np.max(np.abs(arm.s_x)) / max(arm.mass * arm.length, 1e-300),
         'S_tilde': np.max(np.abs(arm.s_tilde)) / scale,
         'off-diagonal modal mass': np.max(np.abs(offdiag(arm.modal_mass))) / scale,
@@ -416,7 +435,8 @@ def _check_basis(arm: FlexibleBody, tol: float = 1e-9) -> None:
 
 
 def _floats(values) -> list:
-    """A list of Python floats (arithmetic on them is several times faster than on numpy scalars)."""
+    """A list of Python floats (arithmetic on them is several times faster than on numpy
+    scalars)."""
     if isinstance(values, np.ndarray):
         return values.astype(float, copy=False).tolist()
     return [float(v) for v in values]

@@ -11,8 +11,9 @@ import hashlib
 import json
 import math
 import pathlib
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -60,6 +61,19 @@ class RobotParameters:
         self.n_elements = int(d['fe']['n_elements'])
         self.gravity = tuple(float(v) for v in d['gravity'])
         self.step = float(d['simulation']['step'])
+        self.control_period = float(d['control']['period'])
+        self.command_delay_samples = int(d['control']['command_delay_samples'])
+
+    @property
+    def control_rate(self) -> float:
+        """Samples (and commands) per second, 1 / control_period (Hz)."""
+        return 1.0 / self.control_period
+
+    @property
+    def feedforward_lead(self) -> float:
+        """s from a state's stamp to the middle of the period its command acts over:
+        (command_delay_samples + 1/2) periods. Feedforward terms are taken there."""
+        return (self.command_delay_samples + 0.5) * self.control_period
 
     def model_config(self, name: str) -> ModelConfig:
         models = self.data['models']
@@ -68,7 +82,7 @@ class RobotParameters:
                                  f"(known: {', '.join(sorted(models))})")
         return ModelConfig(name=name, **models[name])
 
-    def with_overrides(self, overrides: Mapping[str, Any]) -> 'RobotParameters':
+    def with_overrides(self, overrides: Mapping[str, Any]) -> RobotParameters:
         """A new parameter set with dotted keys replaced, e.g. {'arm1.tip_mass': 0.12}."""
         data = copy.deepcopy(self.data)
         for dotted, value in overrides.items():
@@ -165,7 +179,7 @@ def _validate(d):
 
     for name in ('sleds.mass', 'sleds.force_limit', 'arm1.length', 'arm1.joint_position',
                  'arm2.length', 'section.youngs_modulus', 'section.density', 'section.width',
-                 'section.thickness', 'fe.n_elements', 'simulation.step'):
+                 'section.thickness', 'fe.n_elements', 'simulation.step', 'control.period'):
         section, key = name.split('.')
         positive(name, d[section][key])
     for name in ('arm1.tip_mass', 'section.damping_ratio', 'sleds.friction.viscous',
@@ -177,6 +191,12 @@ def _validate(d):
         if node[key] < 0:
             raise ParameterError(f'{name}: must not be negative, got {node[key]!r}')
     positive('sleds.friction.smoothing_velocity', d['sleds']['friction']['smoothing_velocity'])
+    if d['control']['command_delay_samples'] < 0:
+        raise ParameterError('control.command_delay_samples: must not be negative')
+    steps = d['control']['period'] / d['simulation']['step']
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        raise ParameterError(f"simulation.step: {d['simulation']['step']} s does not divide "
+                             f"control.period {d['control']['period']} s")
     lo, hi = d['rail']['travel']
     if not lo < hi:
         raise ParameterError(f'rail.travel: lower end {lo} must be below upper end {hi}')

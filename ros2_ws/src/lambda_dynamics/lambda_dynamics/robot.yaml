@@ -38,5 +38,8 @@ models:                        # one builder, two configurations (never two hand
     arm2_modes: 0
     damping: true
     friction: false
+control:                      # the sampled loop of the drives; every node and study derives from it
+  period: 0.001                # s, one state sample and one command per period
+  command_delay_samples: 1     # the command answering sample k acts over [t_(k+1), t_(k+2)]
 simulation:
-  step: 0.0005                 # fixed integration step, s (two steps per 1 ms control period)
+  step: 0.0005                 # fixed integration step, s (a whole number of steps per period)

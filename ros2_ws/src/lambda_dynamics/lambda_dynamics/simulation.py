@@ -13,8 +13,8 @@ the input is held constant over each call of :meth:`advance`, i.e. zero-order ho
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -79,8 +79,7 @@ class FixedStepIntegrator:
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise ValueError(f'input must be finite, got [{u0}, {u1}] N')
         m = self.model
-        n = m.n_independent
-        acc = m._accelerations
+        acc = m.fast.accelerations
         h, hh, h6 = self.step, 0.5 * self.step, self.step / 6.0
         # Lists of floats: for 2 * n_i <= ~20 numbers, list arithmetic beats numpy's per-call cost.
         q, v = self.q_i.tolist(), self.qd_i.tolist()
@@ -107,8 +106,8 @@ class FixedStepIntegrator:
                         and max(map(abs, q)) < _DIVERGENCE_POSITION
                         and max(map(abs, v)) < _DIVERGENCE_VELOCITY):
                     raise PlantFault(f'integration diverged at t = {time:.6f} s')
-                b1, b2 = m._newton(q[0], q[1], b1, b2)
-            w1, w2 = m._dependent_rates(b1, b2, v[0], v[1])
+                b1, b2 = m.solve_loop(q[0], q[1], b1, b2)
+            w1, w2 = m.dependent_rates(b1, b2, v[0], v[1])
             q_full = np.array(q[:2] + [b1, b2] + q[2:])
             qd_full = np.array(v[:2] + [w1, w2] + v[2:])
         except (LoopClosureError, SingularConfigurationError, ZeroDivisionError) as error:

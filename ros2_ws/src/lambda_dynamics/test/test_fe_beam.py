@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from lambda_dynamics.fe_beam import THETA, U, W, BeamFE, BeamProperties, element_mass
+from lambda_dynamics.fe_beam import THETA, BeamFE, BeamProperties, U, W, element_mass
 from lambda_dynamics.parameters import default_parameters
 
 BETA_L = np.array([1.8751040687, 4.6940911330, 7.8547574382])  # clamped-free roots

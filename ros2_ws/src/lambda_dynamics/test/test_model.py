@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from lambda_dynamics.analysis import natural_frequencies
+from lambda_dynamics.linear_analysis import natural_frequencies
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 from lambda_dynamics.parameters import ModelConfig, default_parameters
 
@@ -188,7 +188,7 @@ def test_mechanism_frequencies_converge_with_shape_functions():
 
 def test_first_mode_of_the_clamped_free_shape_would_be_far_off():
     """Why the chord-frame basis: the clamped-base shape overestimates the frequency by ~57 %."""
-    from lambda_dynamics.fe_beam import THETA, U, W, BeamFE, BeamProperties
+    from lambda_dynamics.fe_beam import THETA, BeamFE, BeamProperties, U, W
     p = default_parameters()
     fe = BeamFE(BeamProperties(p.arm1_length, p.axial_stiffness, p.bending_stiffness,
                                p.mass_per_length), p.n_elements, [p.joint_position],

@@ -2,7 +2,12 @@
 import pytest
 import yaml
 
-from lambda_dynamics.parameters import DEFAULT_PATH, ParameterError, default_parameters, load_parameters
+from lambda_dynamics.parameters import (
+    DEFAULT_PATH,
+    ParameterError,
+    default_parameters,
+    load_parameters,
+)
 
 
 @pytest.mark.parametrize('override, key', [

@@ -1,1 +1,1 @@
-"""Simulator node of the lambda robot (hardware stand-in); physics in lambda_dynamics."""
+"""The simulator node: the simulated robot of lambda_hardware over ROS (the hardware stand-in)."""

@@ -21,36 +21,45 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import math
 import threading
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
-from lambda_interfaces import (CLOCK_TOPIC, COMMAND_TOPIC, DIAGNOSTICS_TOPIC, JOINT_NAMES,
-                               JOINT_STATES_TOPIC, LOOP_RELIABILITY, LOOP_STATISTICS_TOPIC,
-                               MARKERS_TOPIC, RESET_SERVICE, STATE_MONITOR_TOPIC, STATE_TOPIC,
-                               clock_qos, loop_qos, slow_qos)
-from lambda_interfaces.node_tools import COMMON_PARAMS, Param, ParameterError, declare_all, \
-    run_node
-from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
-from lambda_msgs.srv import ResetSimulator
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from lambda_dynamics.parameters import ParameterError as RobotParameterError, load_parameters
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.stamps import to_stamp
+from lambda_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    JOINT_NAMES,
+    JOINT_STATES_TOPIC,
+    LOOP_RELIABILITY,
+    LOOP_STATISTICS_TOPIC,
+    MARKERS_TOPIC,
+    RESET_SERVICE,
+    STATE_MONITOR_TOPIC,
+    STATE_TOPIC,
+    clock_qos,
+    loop_qos,
+    slow_qos,
+)
+from lambda_dynamics.parameters import ParameterError as RobotParameterError
+from lambda_dynamics.parameters import load_parameters
+from lambda_hardware.driver import PlantFault, SimulatedRobot
+from lambda_hardware.loop_monitor import LoopMonitor
+from lambda_hardware.supervisor import CommandSupervisor
+from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
+from lambda_msgs.srv import ResetSimulator
 
-from .driver import PlantFault, SimulatedRobot
-from .loop_monitor import LoopMonitor
-from .supervisor import CommandSupervisor
-
-PARAMS = COMMON_PARAMS + (
+PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
-    Param('rate_hz', 1000.0, 'step and state publication rate', 10.0, 5000.0),
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
     Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time (every node on '
@@ -73,24 +82,114 @@ PARAMS = COMMON_PARAMS + (
 )
 
 
-def _stamp(t: float) -> Time:
-    sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1000000000)
+class RealTimeClock:
+    """The real-time mode: a wall-clock timer ticks at every sampling instant t_k; the tick
+    publishes sample k and latches the command answering sample k-1 for [t_k, t_(k+1)]. That
+    period is integrated as soon as the command answering k arrives, or at the next tick.
+
+    The timer runs in the node's executor: steps and command callbacks share one thread, so a
+    command never waits for the GIL behind a spinning loop thread.
+    """
+
+    name = 'realtime'
+
+    def __init__(self, sim: SimulatorNode):
+        from rclpy.clock import Clock as RclClock
+        from rclpy.clock import ClockType
+        self.sim = sim
+        self.last_tick = None
+        self.latched = (0.0, 0.0)       # force for the period after the current sample
+        sim.create_timer(sim.period, self.tick, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+
+    def time_base(self) -> float:
+        return time.time()
+
+    def tick(self) -> None:
+        """Sampling instant t_k: publish sample k, latch the command answering sample k-1."""
+        sim, now = self.sim, time.monotonic()
+        if self.last_tick is not None:
+            missed = int((now - self.last_tick) / sim.period + 0.5) - 1
+            if missed > 0:
+                sim.monitor.overrun(missed)
+        self.last_tick = now
+        if not sim.next_ready:
+            sim.integrate(self.latched)
+        with sim.lock:
+            answered = sim.supervisor.last_counter
+        sim.monitor.deadline_check(answered, sim.counter)
+        sim.publish_next()
+        self.latched, _ = sim.supervised_force()
+
+    def command_accepted(self, counter: int) -> None:
+        sim = self.sim
+        if counter == sim.counter and not sim.next_ready:
+            sim.integrate(self.latched)
+
+    def reset(self) -> None:
+        self.sim.time_base = self.time_base()
+        self.latched = (0.0, 0.0)
 
 
-class SimulatorNode(Node):
+class LockstepClock:
+    """The lockstep mode: after the first command the plant advances one period whenever the
+    command answering the previous sample is there (or after ``lockstep_timeout`` of wall time,
+    a deadline miss). Time starts at 0 and /clock is published from the samples' stamps."""
+
+    name = 'lockstep'
+
+    def __init__(self, sim: SimulatorNode, timeout: float):
+        self.sim = sim
+        self.timeout = timeout
+        self.started = False            # waits for the first command
+        self.wait_since = time.monotonic()
+        sim.create_timer(0.001, self.watch)   # polls for a late command (wall time)
+
+    def time_base(self) -> float:
+        return 0.0
+
+    def watch(self) -> None:
+        """Step on timeout when the awaited command does not come."""
+        sim = self.sim
+        if not self.started:
+            if time.monotonic() - self.wait_since > 0.2:   # re-announce state 0 until answered
+                sim.publish_state()
+                self.wait_since = time.monotonic()
+            return
+        if time.monotonic() - self.wait_since > self.timeout:
+            force, answered = sim.supervised_force()
+            sim.monitor.deadline_check(answered, sim.counter - 1)
+            self.advance(force)
+
+    def advance(self, force) -> None:
+        self.sim.step(force)
+        self.wait_since = time.monotonic()
+
+    def command_accepted(self, counter: int) -> None:
+        sim = self.sim
+        if not self.started:
+            # step 0 has no command answering a previous state: it runs with zero force
+            self.started = True
+            self.advance((0.0, 0.0))
+        # the step from state k uses the command answering state k - 1
+        if counter == sim.counter - 1:
+            self.advance(sim.supervised_force()[0])
+
+    def reset(self) -> None:
+        self.started = False
+
+
+class SimulatorNode(LambdaNode):
     def __init__(self, **kwargs):
-        super().__init__('simulator', **kwargs)
-        v = declare_all(self, PARAMS)
-        self.process_options = v
+        super().__init__('simulator', PARAMS, **kwargs)
+        v = self.parameters
         try:
             self.robot_params = load_parameters(v['robot_parameters'] or None)
         except RobotParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
         self.robot = SimulatedRobot(self.robot_params)
-        self.period = 1.0 / v['rate_hz']
-        self.lockstep = v['clock_mode'] == 'lockstep'
-        self.lockstep_timeout = v['lockstep_timeout']
+        self.period = self.robot_params.control_period
+        rate = self.robot_params.control_rate
+        lockstep = v['clock_mode'] == 'lockstep'
         self.supervisor = CommandSupervisor(self.robot_params.force_limit, v['watchdog_timeout'],
                                             v['watchdog_ramp_time'],
                                             max_age=max(1, int(v['watchdog_timeout'] /
@@ -101,13 +200,11 @@ class SimulatorNode(Node):
         self.monitor = LoopMonitor()
         self.max_step_time = 0.0
         self.rejected_reported = 0
-        self.rejected_log_time = 0.0
-        self.joint_every = max(1, round(v['rate_hz'] / v['joint_states_rate_hz']))
-        self.monitor_every = max(1, round(v['rate_hz'] / v['monitor_rate_hz']))
-        self.clock_every = max(1, round(v['rate_hz'] / v['clock_rate_hz']))
-        self.marker_every = max(1, round(v['rate_hz'] / v['markers_rate_hz']))
-        self.diag_every = max(1, round(v['rate_hz'] / v['diagnostics_rate_hz']))
-        self.time_base = 0.0 if self.lockstep else time.time()
+        self.joint_every = max(1, round(rate / v['joint_states_rate_hz']))
+        self.monitor_every = max(1, round(rate / v['monitor_rate_hz']))
+        self.clock_every = max(1, round(rate / v['clock_rate_hz']))
+        self.marker_every = max(1, round(rate / v['markers_rate_hz']))
+        self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
         # offers a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
         self.state_pub = self.create_publisher(RobotState, STATE_TOPIC,
@@ -118,40 +215,30 @@ class SimulatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
         self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
-            if self.lockstep else None
+            if lockstep else None
         self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
                                  loop_qos(reliability=v['loop_reliability'],
-                                          simulated_time=self.lockstep))
+                                          simulated_time=lockstep))
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
         self.state_msg = RobotState()
         self.state_msg.header.frame_id = 'rail'
         self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
         self.sample = self.robot.sample()
-        self.started = False             # lockstep: waits for the first command
         self.next_ready = False          # the sample after the newest published one is ready
         self.integration_time = 0.0
-        self.pending = None              # lockstep: (counter) of the command we wait for
-        self.wait_since = time.monotonic()
+        self.clock = LockstepClock(self, v['lockstep_timeout']) if lockstep \
+            else RealTimeClock(self)
+        self.time_base = self.clock.time_base()
         self.publish_state()
-        if self.lockstep:
-            self.create_timer(0.001, self.lockstep_watch)
-        else:
-            # a wall-clock timer in the node's executor: steps and command callbacks run in
-            # one thread, so a command never waits for the GIL behind a spinning loop thread
-            self.last_tick = None
-            self.latched = (0.0, 0.0)    # force for the interval after the current sample
-            self.create_timer(self.period, self.realtime_tick, clock=self._wall_clock())
         self.get_logger().info(
-            f"simulator: {v['clock_mode']} at {v['rate_hz']:.0f} Hz, plant with "
+            f"simulator: {v['clock_mode']} at {rate:.0f} Hz, plant with "
             f'{self.robot.model.n} coordinates, parameter set {self.robot_params.hash}')
-
-    # --- time -----------------------------------------------------------------------------
 
     @property
     def sim_time(self) -> float:
         return self.counter * self.period
 
-    # --- stepping -------------------------------------------------------------------------
+    # --- stepping (shared by both clock modes) -----------------------------------------------
 
     def supervised_force(self) -> tuple[tuple, int]:
         """Force of the held command (or watchdog ramp) from now on, and the newest sample a
@@ -174,7 +261,7 @@ class SimulatorNode(Node):
         self.integration_time = time.perf_counter() - t0
 
     def step(self, force) -> None:
-        """Lockstep: advance one period with ``force`` held and publish the new sample."""
+        """Advance one period with ``force`` held and publish the new sample."""
         self.integrate(force)
         self.publish_next()
 
@@ -194,42 +281,6 @@ class SimulatorNode(Node):
         if self.counter % self.diag_every == 0:
             self.publish_diagnostics()
 
-    def _wall_clock(self):
-        from rclpy.clock import Clock, ClockType
-        return Clock(clock_type=ClockType.STEADY_TIME)
-
-    def realtime_tick(self) -> None:
-        """Sampling instant t_k: publish sample k, latch the command answering sample k-1."""
-        now = time.monotonic()
-        if self.last_tick is not None:
-            missed = int((now - self.last_tick) / self.period + 0.5) - 1
-            if missed > 0:
-                self.monitor.overrun(missed)
-        self.last_tick = now
-        if not self.next_ready:
-            self.integrate(self.latched)
-        with self.lock:
-            answered = self.supervisor.last_counter
-        self.monitor.deadline_check(answered, self.counter)
-        self.publish_next()
-        self.latched, _ = self.supervised_force()
-
-    def lockstep_watch(self) -> None:
-        """Lockstep: step on timeout when the awaited command does not come."""
-        if not self.started:
-            if time.monotonic() - self.wait_since > 0.2:   # re-announce state 0 until answered
-                self.publish_state()
-                self.wait_since = time.monotonic()
-            return
-        if time.monotonic() - self.wait_since > self.lockstep_timeout:
-            force, answered = self.supervised_force()
-            self.monitor.deadline_check(answered, self.counter - 1)
-            self.lockstep_advance(force)
-
-    def lockstep_advance(self, force) -> None:
-        self.step(force)
-        self.wait_since = time.monotonic()
-
     # --- ROS callbacks --------------------------------------------------------------------
 
     def on_command(self, msg: ActuatorCommand) -> None:
@@ -237,26 +288,13 @@ class SimulatorNode(Node):
         with self.lock:
             reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
                                            self.sim_time)
-        if not reason:
-            self.monitor.command_received(msg.state_counter, received)
         if reason:
-            now = time.monotonic()
-            if now - self.rejected_log_time > 1.0:
-                self.get_logger().warning(f'command rejected: {reason} (total rejected '
-                                          f'{self.supervisor.counts.rejected})')
-                self.rejected_log_time = now
+            self.get_logger().warning(f'command rejected: {reason} (total rejected '
+                                      f'{self.supervisor.counts.rejected})',
+                                      throttle_duration_sec=1.0)
             return
-        if not self.lockstep:
-            if msg.state_counter == self.counter and not self.next_ready:
-                self.integrate(self.latched)
-            return
-        if not self.started:
-            # step 0 has no command answering a previous state: it runs with zero force
-            self.started = True
-            self.lockstep_advance(force=(0.0, 0.0))
-        # the step from state k uses the command answering state k - 1
-        if msg.state_counter == self.counter - 1:
-            self.lockstep_advance(self.supervised_force()[0])
+        self.monitor.command_received(msg.state_counter, received)
+        self.clock.command_accepted(msg.state_counter)
 
     def on_reset(self, request, response):
         try:
@@ -266,11 +304,8 @@ class SimulatorNode(Node):
                 self.supervisor.reset(0.0)
                 self.counter = 0
                 self.fault = ''
-                self.started = False
                 self.monitor.reset()
-                if not self.lockstep:
-                    self.time_base = time.time()
-                    self.latched = (0.0, 0.0)
+                self.clock.reset()
                 self.next_ready = False
         except ValueError as error:
             response.success, response.message = False, str(error)
@@ -284,7 +319,7 @@ class SimulatorNode(Node):
     def publish_state(self) -> None:
         s, m = self.sample, self.state_msg
         t = self.time_base + self.sim_time
-        m.header.stamp = _stamp(t)
+        m.header.stamp = to_stamp(t)
         m.counter = self.counter
         q, qd = s.q, s.qd
         m.sled_position = q[0:2]
@@ -340,7 +375,7 @@ class SimulatorNode(Node):
         """Loop statistics of the window since the last report, and the diagnostics summary."""
         window = self.monitor.take_window()
         c = self.supervisor.counts
-        stats = LoopStatistics(clock_mode='lockstep' if self.lockstep else 'realtime',
+        stats = LoopStatistics(clock_mode=self.clock.name,
                                first_counter=max(0, window.first_counter),
                                last_counter=max(0, window.last_counter),
                                overruns=window.overruns, deadline_misses=window.deadline_misses,
@@ -378,7 +413,8 @@ class SimulatorNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.state_msg.header.stamp
         self.diag_pub.publish(msg)
-        gc.collect(1)   # young generations only, off the step (see node_tools.configure_process)
+        gc.collect(1)   # young generations only, off the step (lambda_common.process)
+
 
 def main(argv=None) -> int:
     return run_node(SimulatorNode, argv)

@@ -1,0 +1,204 @@
+"""`ros2 run lambda_bringup compare` (also `make compare`): the offline controller comparison.
+
+{nlc, r-nlc, r-nlc-lqr, pd} x {line, eight} on the plant model (no ROS transport, deterministic),
+plus pd with the naive rigid feedforward as a baseline, for every robustness case in
+config/compare.yaml. Prints a table, writes results/compare.json, a figure like the paper's
+Figure 2 and time plots. ROS-free inside.
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import functools
+import json
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+import yaml
+
+from lambda_control.closed_loop import MeasurementNoise, run_closed_loop
+from lambda_control.control_laws import ControlLaw
+from lambda_control.gain_design import design_gains, stability_along
+from lambda_control.inversion import compute_feedforward
+from lambda_control.paths import make_path
+from lambda_control.settings import load_controller_config
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+
+DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent / 'compare.yaml'
+TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
+              'peak_force_n', 'saturated_s')
+
+
+def case_parameters(case: dict):
+    params = default_parameters()
+    overrides = {}
+    for dotted, factor in case.get('plant_scale', {}).items():
+        node = params.data
+        for key in dotted.split('.'):
+            node = node[key]
+        overrides[dotted] = node * factor
+    overrides.update(case.get('plant_set', {}))
+    return params.with_overrides(overrides) if overrides else params
+
+
+@functools.cache
+def _setup():
+    """Models, gains and feedforward, once per process (workers rebuild them)."""
+    cfg = load_controller_config()
+    reduced = LambdaModel(default_parameters(), 'reduced')
+    gains = design_gains(reduced, cfg)
+    tip = reduced.tip_position(reduced.home()[0])
+    ff = {}
+    for name in ('line', 'eight'):
+        path = make_path(name, tip, sample_rate=reduced.params.control_rate)
+        ff[name] = {m: compute_feedforward(reduced, path, m) for m in ('stable', 'rigid')}
+    return cfg, reduced, gains, ff
+
+
+def run_one(spec: dict) -> dict:
+    """One closed-loop run: spec = {case, case_spec, path, controller, feedforward}."""
+    cfg, reduced, gains, ff = _setup()
+    plant = LambdaModel(case_parameters(spec['case_spec']), 'plant')
+    noise = spec['case_spec'].get('noise')
+    law = ControlLaw(spec['controller'], reduced, gains, reduced.params.force_limit)
+    run = run_closed_loop(plant, reduced, law, ff[spec['path']][spec['feedforward']],
+                          noise=MeasurementNoise(**noise) if noise else None,
+                          path_name=spec['path'])
+    result = {'case': spec['case'], 'controller': spec['controller'], 'path': spec['path'],
+              'feedforward': spec['feedforward'], **run.metrics, 'fallbacks': run.fallbacks,
+              'controller_step_us_p50': float(np.median(run.compute_time_us))}
+    if spec.get('keep_series'):
+        result['series'] = {k: getattr(run, k).tolist() for k in
+                            ('t', 'tip', 'tip_desired', 'force', 'elastic', 'elastic_desired')}
+    return result
+
+
+def format_table(rows: list) -> str:
+    head = f'{"case":<24}{"path":<7}{"controller":<16}' + ''.join(f'{k:>24}' for k in TABLE_KEYS)
+    lines = [head]
+    for r in rows:
+        name = r['controller'] + (' (rigid ff)' if r['feedforward'] == 'rigid' else '')
+        lines.append(f'{r["case"]:<24}{r["path"]:<7}{name:<16}'
+                     + ''.join(f'{r[k]:>24.4f}' for k in TABLE_KEYS))
+    return '\n'.join(lines)
+
+
+def plot(rows: list, out_dir: pathlib.Path) -> list:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    files = []
+    nominal = [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'stable']
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    metrics = [('rms_error_mm', 'RMS tip error (mm)'), ('max_error_mm', 'max tip error (mm)'),
+               ('max_oscillation_mm', 'max oscillation (mm)')]
+    for ax, (key, label) in zip(axes, metrics):
+        for i, ctrl in enumerate(('nlc', 'r-nlc')):
+            vals = [next(r[key] for r in nominal if r['path'] == p and r['controller'] == ctrl)
+                    for p in ('line', 'eight')]
+            ax.bar(np.arange(2) + (i - 0.5) * 0.35, vals, 0.35, label=ctrl)
+        ax.set_xticks(range(2), ['line', 'eight'])
+        ax.set_title(label)
+    axes[0].legend()
+    fig.suptitle('nlc vs r-nlc on the plant model (nominal), cf. the paper\'s Figure 2')
+    fig.tight_layout()
+    files.append(out_dir / 'compare_figure2.png')
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    for path in ('line', 'eight'):
+        series = [r for r in nominal if r['path'] == path and 'series' in r]
+        if not series:
+            continue
+        fig, axes = plt.subplots(2, 2, figsize=(12, 7))
+        s0 = series[0]['series']
+        tipd = np.array(s0['tip_desired'])
+        axes[0, 0].plot(tipd[:, 0], tipd[:, 1], 'k--', label='desired')
+        for r in series:
+            s = r['series']
+            t, tip = np.array(s['t']), np.array(s['tip'])
+            axes[0, 0].plot(tip[:, 0], tip[:, 1], label=r['controller'])
+            axes[0, 1].semilogy(t, 1e3 * np.linalg.norm(tip - np.array(s['tip_desired']), axis=1)
+                                + 1e-9, label=r['controller'])
+            axes[1, 0].plot(t, np.array(s['force'])[:, 0], label=f'{r["controller"]} F1')
+            axes[1, 1].plot(t, 1e3 * np.array(s['elastic'])[:, 0], label=r['controller'])
+        axes[1, 1].plot(np.array(s0['t']), 1e3 * np.array(s0['elastic_desired'])[:, 0], 'k--',
+                        label='desired')
+        for ax, title in zip(axes.flat, ('tip path (m)', 'tip error (mm)', 'sled 1 force (N)',
+                                         'elastic coordinate e1 (mm)')):
+            ax.set_title(title)
+            ax.legend(fontsize=7)
+        axes[0, 0].set_aspect('equal')
+        fig.tight_layout()
+        files.append(out_dir / f'compare_{path}_timeseries.png')
+        fig.savefig(files[-1], dpi=100)
+        plt.close(fig)
+    return files
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog='compare', description=__doc__.splitlines()[2])
+    parser.add_argument('--config', type=pathlib.Path, default=DEFAULT_CONFIG)
+    parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('results'))
+    parser.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument('--cases', nargs='*', help='run only these robustness cases')
+    args = parser.parse_args(argv)
+    cfg = yaml.safe_load(args.config.read_text())
+    cases = {k: v or {} for k, v in cfg['cases'].items()
+             if not args.cases or k in args.cases}
+    started = time.perf_counter()
+    _, reduced, gains, ff = _setup()          # also fills the feedforward cache for workers
+    specs = []
+    for case, case_spec in cases.items():
+        for path in cfg['paths']:
+            for ctrl in cfg['controllers']:
+                specs.append(dict(case=case, case_spec=case_spec, path=path, controller=ctrl,
+                                  feedforward='stable', keep_series=case == 'nominal'))
+            specs.append(dict(case=case, case_spec=case_spec, path=path, controller='pd',
+                              feedforward='rigid', keep_series=False))
+    rows = []
+    with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        for i, row in enumerate(pool.map(run_one, specs), 1):
+            rows.append(row)
+            print(f'[{i:>2}/{len(specs)}] {row["case"]:<22} {row["path"]:<6} '
+                  f'{row["controller"]:<10} {row["feedforward"]:<7} '
+                  f'rms {row["rms_error_mm"]:.4f} mm  max {row["max_error_mm"]:.4f} mm  '
+                  f'({time.perf_counter() - started:.1f} s)', flush=True)
+    poses = [t.q_i[k] for p in ff.values() for t in (p['stable'],) for k in range(0, len(t), 200)]
+    plant = LambdaModel(default_parameters(), 'plant')
+    stability = {law: stability_along(plant, reduced, ControlLaw(law, reduced, gains,
+                                                                 plant.params.force_limit), poses)
+                 for law in cfg['controllers']}
+    args.out.mkdir(parents=True, exist_ok=True)
+    files = plot(rows, args.out)
+    for r in rows:
+        r.pop('series', None)
+    nominal = [dict(r, gains=gains.as_dict()) for r in rows
+               if r['case'] == 'nominal' and r['feedforward'] == 'stable']
+    report = {
+        'runs': nominal,
+        'baselines': [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'rigid'],
+        'robustness': [r for r in rows if r['case'] != 'nominal'],
+        'gains': gains.as_dict(), 'gain_design': gains.meta,
+        'stability': stability,
+        'feedforward': {p: {'method': v['stable'].meta['method'],
+                            'internal_eigenvalues': v['stable'].meta['internal_eigenvalues']}
+                        for p, v in ff.items()},
+        'wall_time_s': time.perf_counter() - started,
+    }
+    (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
+    print(format_table(rows))
+    print('stability along both paths (plant, 1 kHz, one sample delay):')
+    for law, s in stability.items():
+        print(f'  {law:<10} stable {s["stable"]}  worst damping {s["worst_damping"]:.4f}  '
+              f'first mode {s["worst_first_mode_damping"]:.4f}')
+    print(f'wrote {args.out / "compare.json"} and ' + ', '.join(map(str, files)))
+    print(f'finished in {time.perf_counter() - started:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

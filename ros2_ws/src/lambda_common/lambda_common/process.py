@@ -1,0 +1,145 @@
+"""Process-level runtime of every node: executor choice, process options (CPU affinity,
+niceness, real-time priority, garbage collector), a common main() and a clean end of ROS."""
+from __future__ import annotations
+
+import gc
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from .node import ParameterError
+
+
+def make_executor(kind: str, context=None):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'multi':
+        return MultiThreadedExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def _threads() -> list[int]:
+    """Thread ids of this process (Linux): scheduling attributes are per thread, and the
+    middleware's threads (Fast DDS receive, timers) exist before the parameters are known."""
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
+def configure_process(values: dict, logger=None) -> None:
+    """Apply cpu_affinity, nice, realtime_priority (to every thread) and gc_mode (call after
+    start-up, before spinning). A setting the process may not apply is logged, not fatal."""
+    def warn(text):
+        if logger:
+            logger.warning(text)
+    cpus = [c for c in values.get('cpu_affinity', [-1]) if c >= 0]
+    nice = values.get('nice', 0)
+    priority = values.get('realtime_priority', 0)
+    for tid in _threads():
+        try:
+            if cpus:
+                os.sched_setaffinity(tid, cpus)
+            if nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            if priority:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:       # the thread ended meanwhile
+            continue
+        except PermissionError:
+            warn(f'cannot apply nice {nice} / realtime priority {priority}: no permission')
+            break
+        except (OSError, ValueError) as error:
+            warn(f'cannot apply CPU affinity {cpus} / priority: {error}')
+            break
+    if values.get('gc_mode', 'freeze') == 'freeze':
+        # A full collection stalls 14-17 ms here; young collections run from a slow timer.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+
+
+def end_ros(context: rclpy.Context | None = None) -> None:
+    """Shut down and destroy ``context`` (default: the global one; a fresh default replaces it,
+    so rclpy.init works again). Call it after the nodes are destroyed.
+
+    Destroying the context deletes the DDS participant now, while the process runs normally.
+    Left alive, Fast DDS deletes it in its factory's exit-time destructor, which can deadlock
+    with its own receive threads: a node then hangs after SIGINT (seen in the two-hosts test,
+    about 1 run in 20).
+    """
+    ctx = context if context is not None else rclpy.get_default_context()
+    rclpy.try_shutdown(context=context)
+    ctx.destroy()
+
+
+def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None) -> int:
+    """Create the node(s) (refusing bad parameters with exit code 2) and spin them with one
+    executor until SIGINT or SIGTERM, then shut down cleanly (exit code 0, or the largest
+    ``exit_code`` a node set when it ended the process itself, e.g. on a failed write).
+
+    Several factories compose their nodes in one process sharing one executor (ROS 2's
+    composition); the first node's executor and process options apply to the process.
+    """
+    factories = list(factory) if isinstance(factory, (list, tuple)) else [factory]
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        rclpy.init(args=argv if argv is not None else sys.argv,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as error:        # e.g. a missing or malformed --params-file
+        print(f'error: {error}', file=sys.stderr)
+        end_ros()
+        return 2
+    nodes = []
+    try:
+        for make in factories:
+            nodes.append(make())
+    except ParameterError as error:
+        print(f'error: {error}', file=sys.stderr)
+        for node in nodes:
+            node.destroy_node()
+        end_ros()
+        return 2
+    options = dict(nodes[0].process_options)
+    if options.get('realtime_priority') and any(
+            n.get_parameter('use_sim_time').value
+            or n.process_options.get('clock_mode') == 'lockstep' for n in nodes):
+        # on simulated time the loop runs flat out: SCHED_FIFO would starve every other process
+        nodes[0].get_logger().warning('realtime_priority ignored: the process runs on '
+                                      'simulated time (lockstep)')
+        options['realtime_priority'] = 0
+    executor = make_executor(options.get('executor', 'events'))
+    for node in nodes:
+        executor.add_node(node)
+    configure_process(options, nodes[0].get_logger())
+    never = Future()
+    try:
+        # spin in slices of 0.1 s: the signal handlers run and the loop sees ``stop`` (a
+        # blocking spin would hold them off, and waking a spinning EventsExecutor from another
+        # thread can deadlock on shutdown); spin_once would cost an rclpy.ok() per event
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.shutdown_hook()
+        executor.shutdown(timeout_sec=1.0)
+        for node in nodes:
+            node.destroy_node()
+        end_ros()
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    return max(node.exit_code for node in nodes)

@@ -1,0 +1,168 @@
+"""Feedback control laws for the lambda robot, on the reduced model (ROS-free).
+
+Every law takes the measured state in the reduced model's independent coordinates
+q_i = [s1, s2, e1] (m) and rates, and a reference sample (desired q_i, q_i', q_i'' and the
+feedforward force u_ff), and returns the sled forces [F1, F2] in N.
+
+Sign convention: the tracking error is e = q_i - q_id (measured minus desired), so the feedback
+terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0.
+
+r-nlc (the paper's eq. 6), feedback linearization of Mbar q_i'' = fbar + Bbar u with the
+least-squares left inverse Bbar^+ = (Bbar^T Bbar)^-1 Bbar^T (Bbar is 3x2)::
+
+    u = Bbar^+ ( Mbar (q_id'' - K_P e - K_D e') - fbar )
+
+The printed formula omits q_id'' and writes +K_P e; with q_id'' it reduces to the feedforward
+u_ff = Bbar^+ (Mbar q_id'' - fbar) on the trajectory, and with -K_P e positive gains restore.
+Two inputs cannot assign three accelerations: with Bbar = [I2; 0] the law sets the sled rows
+exactly and the elastic gains act only through the inertial coupling Mbar_se, with a sign
+opposite to intuition (see gain_design).
+
+nlc: collocated partial feedback linearization on the sleds; the elastic coordinate follows its
+own dynamics driven by the sleds: u = Mt (s_d'' - K_P e_s - K_D e_s') - ft, with
+Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e.
+pd: u = u_ff - K_P e_s - K_D e_s' (gains in N/m, N s/m).
+r-nlc-lqr: r-nlc plus u_ad = -K_ad [e_e; e_e'] (LQR-designed active damping of the first mode).
+
+All laws saturate at the force limit (``saturated``), never return NaN (on a model failure or
+non-finite result they fall back to the safe command, a PD hold towards the reference sleds, or
+zero force when the state itself is not finite, and ``fallback_reason`` says why).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
+
+LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'pd')
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains of all laws. kp, kd: (n_i,) for r-nlc/nlc (1/s^2, 1/s); pd_kp, pd_kd: (2,) N/m,
+    N s/m; active_damping: (2, 2 n_e) on [e, e'] (N/m, N s/m)."""
+
+    kp: tuple
+    kd: tuple
+    pd_kp: tuple
+    pd_kd: tuple
+    active_damping: tuple = ()
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def as_dict(self) -> dict:
+        return {'kp': list(self.kp), 'kd': list(self.kd), 'pd_kp': list(self.pd_kp),
+                'pd_kd': list(self.pd_kd),
+                'active_damping': [list(r) for r in self.active_damping]}
+
+
+@dataclass(frozen=True)
+class Reference:
+    """One reference sample in reduced coordinates: q, qd, qdd (n_i,), force_ff (2,) N."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    force_ff: np.ndarray
+
+
+@dataclass
+class ControlOutput:
+    force: tuple            # (F1, F2) N, saturated
+    saturated: bool
+    fallback_reason: str    # '' when the law itself produced the command
+    beta: tuple             # dependent coordinates solved (warm start for the next call)
+
+
+class ControlLaw:
+    """One of LAWS bound to the reduced model, its gains and the force limit."""
+
+    def __init__(self, name: str, model: LambdaModel, gains: Gains, force_limit: float):
+        if name not in LAWS:
+            raise ValueError(f"unknown control law '{name}' (known: {', '.join(LAWS)})")
+        self.name = name
+        self.model = model
+        self.gains = gains
+        self.force_limit = float(force_limit)
+        self.n = model.n_independent
+        expected = np.vstack([np.eye(2), np.zeros((self.n - 2, 2))])
+        if not np.array_equal(model.input_matrix_independent, expected):
+            raise ValueError('the laws assume Bbar = [I2; 0] (forces act on the sleds)')
+        self._kp = [float(v) for v in gains.kp]
+        self._kd = [float(v) for v in gains.kd]
+        self._pd = ([float(v) for v in gains.pd_kp], [float(v) for v in gains.pd_kd])
+        self._ad = [[float(v) for v in row] for row in gains.active_damping] \
+            if name == 'r-nlc-lqr' else None
+        self._mu = model.modal_masses.tolist()
+        self._beta = tuple(float(b) for b in model.home()[0][2:4])
+
+    def compute(self, q_i, qd_i, ref: Reference) -> ControlOutput:
+        """Command for measured (q_i, qd_i) (n_i,) and the reference sample."""
+        q = [float(v) for v in q_i]
+        qd = [float(v) for v in qd_i]
+        r, rd, rdd = (list(map(float, ref.q)), list(map(float, ref.qd)),
+                      list(map(float, ref.qdd)))
+        uff = (float(ref.force_ff[0]), float(ref.force_ff[1]))
+        reason = ''
+        beta = self._beta
+        try:
+            if self.name == 'pd':
+                u = self._pd_law(q, qd, r, rd, uff)
+            else:
+                u, beta = self._model_law(q, qd, r, rd, rdd, uff)
+            if not (math.isfinite(u[0]) and math.isfinite(u[1])):
+                reason = 'non-finite control law output'
+        except (LoopClosureError, SingularConfigurationError, ZeroDivisionError,
+                OverflowError, ValueError) as error:
+            reason = f'model evaluation failed: {error}'
+        if reason:
+            u = self.safe_command(q, qd, r, rd)
+        else:
+            self._beta = beta
+        lim = self.force_limit
+        sat = (max(-lim, min(lim, u[0])), max(-lim, min(lim, u[1])))
+        return ControlOutput(force=sat, saturated=sat != tuple(u), fallback_reason=reason,
+                             beta=self._beta)
+
+    def safe_command(self, q, qd, r, rd) -> tuple:
+        """PD hold of the sleds towards the reference (no model), or zero if anything is NaN."""
+        try:
+            u = self._pd_law(q, qd, r, rd, (0.0, 0.0))
+        except (TypeError, ValueError):
+            return (0.0, 0.0)
+        return u if all(math.isfinite(v) for v in u) else (0.0, 0.0)
+
+    def _pd_law(self, q, qd, r, rd, uff):
+        kp, kd = self._pd
+        return (uff[0] - kp[0] * (q[0] - r[0]) - kd[0] * (qd[0] - rd[0]),
+                uff[1] - kp[1] * (q[1] - r[1]) - kd[1] * (qd[1] - rd[1]))
+
+    def _model_law(self, q, qd, r, rd, rdd, uff):
+        a00, a01, a11, pa, pb, fs0, fs1, fe, b1, b2, _, _ = self.model.fast.blocks(
+            q, qd, self._beta[0], self._beta[1])
+        kp, kd = self._kp, self._kd
+        v = [rdd[j] - kp[j] * (q[j] - r[j]) - kd[j] * (qd[j] - rd[j]) for j in range(self.n)]
+        if self.name == 'nlc':
+            m00, m01, m11, f0, f1 = a00, a01, a11, fs0, fs1
+            for j, mu in enumerate(self._mu):
+                m00 -= pa[j] * pa[j] / mu
+                m01 -= pa[j] * pb[j] / mu
+                m11 -= pb[j] * pb[j] / mu
+                f0 -= pa[j] * fe[j] / mu
+                f1 -= pb[j] * fe[j] / mu
+            return (m00 * v[0] + m01 * v[1] - f0, m01 * v[0] + m11 * v[1] - f1), (b1, b2)
+        # r-nlc: Bbar^+ = [I2 0] for Bbar = [I2; 0]: the sled rows of Mbar v - fbar
+        u0 = a00 * v[0] + a01 * v[1] - fs0
+        u1 = a01 * v[0] + a11 * v[1] - fs1
+        for j in range(len(fe)):
+            u0 += pa[j] * v[2 + j]
+            u1 += pb[j] * v[2 + j]
+        if self._ad is not None:
+            n_e = self.n - 2
+            err = [q[2 + j] - r[2 + j] for j in range(n_e)] + \
+                  [qd[2 + j] - rd[2 + j] for j in range(n_e)]
+            u0 -= sum(k * x for k, x in zip(self._ad[0], err))
+            u1 -= sum(k * x for k, x in zip(self._ad[1], err))
+        return (u0, u1), (b1, b2)

@@ -1,0 +1,257 @@
+"""Gain design for the control laws and the linear analysis of the sampled closed loop.
+
+LQR on the error dynamics (scipy.linalg.solve_continuous_are), one method for every law:
+
+* sleds: r-nlc and nlc make each sled error a double integrator e'' = v, so K_P, K_D follow from
+  LQR on it; pd gets the same acceleration gains scaled by the effective sled masses (N/m).
+* elastic coordinate (r-nlc): with Bbar = [I2; 0] the law cannot set e1'' directly. Linearized
+  at rest, the sled rows give s'' = v_s + M_ss^-1 M_se (v_e - e''), and the elastic rows
+  (M_ee - X) e'' + D e' + K e = -X v_e - M_es v_s with X = M_es M_ss^-1 M_se > 0. Read alone
+  this says k_d < 0 damps; but the sled loop answers the disturbance M_ss^-1 M_se v_e, and
+  through that (the mode lies well below the sled bandwidth) the net effect has the opposite
+  sign: k_d > 0 damps, and too much of it destabilizes the sled loop at the 1 kHz sampling
+  with one sample of delay. So the elastic gains come from the LQR cost of the whole linearized
+  loop, minimized over the diagonal gains r-nlc allows, subject to a stable sampled loop.
+* r-nlc-lqr: the r-nlc closed loop is linearized (numerically, from the law itself) with an
+  extra force input, LQR on that, and the columns on [e, e'] are the active damping gains.
+
+``sampled_closed_loop`` checks a law on the *plant* (more shape functions, measured through the
+modal projection) with zero-order hold at the sample period and the command delay, at given
+poses; it returns the discrete poles and their damping ratios.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from lambda_dynamics.linear_analysis import linearize, modal_projection
+from lambda_dynamics.model import LambdaModel
+
+from .control_laws import ControlLaw, Gains, Reference
+
+
+def lqr(A, B, Q, R) -> np.ndarray:
+    """Continuous LQR gain K (u = -K x)."""
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    return np.linalg.solve(R, B.T @ P)
+
+
+def double_integrator_gains(position_weight: float, velocity_weight: float,
+                            input_weight: float) -> tuple[float, float]:
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K = lqr(A, B, np.diag([position_weight, velocity_weight]), np.array([[input_weight]]))
+    return float(K[0, 0]), float(K[0, 1])
+
+
+def _blocks_at_rest(model: LambdaModel, q_i):  # Mbar blocks (ss, se, ee) at rest
+    d = model.loop_free(q_i, np.zeros(model.n_independent))
+    n = model.n_independent
+    return d.mass[:2, :2], d.mass[:2, 2:], d.mass[2:, 2:], n
+
+
+def closed_loop_linearization(model: LambdaModel, law: ControlLaw, q_i, eps: float = 1e-7):
+    """Continuous linearization at rest at q_i of x' = f(x, du) with u = law(x) + du.
+
+    x = [q_i, q_i'] (2 n_i). Returns (A, B) with B for the extra force du (2).
+    """
+    n = model.n_independent
+    q_i = np.asarray(q_i, dtype=float)
+    zero = np.zeros(n)
+    ref = Reference(q=q_i, qd=zero, qdd=zero, force_ff=np.zeros(2))
+
+    def f(x, du):
+        u = np.array(law.compute(x[:n], x[n:], ref).force) + du
+        qdd, _ = model.accelerations(x[:n], x[n:], u)
+        return np.concatenate([x[n:], qdd])
+
+    x0 = np.concatenate([q_i, zero])
+    A = np.column_stack([(f(x0 + eps * e, 0) - f(x0 - eps * e, 0)) / (2 * eps)
+                         for e in np.eye(2 * n)])
+    B = np.column_stack([(f(x0, eps * e) - f(x0, -eps * e)) / (2 * eps) for e in np.eye(2)])
+    return A, B
+
+
+def active_damping_gains(model: LambdaModel, rnlc: ControlLaw, q_i, elastic_weight,
+                         elastic_rate_weight, sled_weight, input_weight) -> np.ndarray:
+    """(2, 2 n_e) gain on [e, e'] from LQR on the linearized r-nlc loop with force input."""
+    A, B = closed_loop_linearization(model, rnlc, q_i)
+    n = model.n_independent
+    n_e = n - 2
+    q = [sled_weight] * 2 + [elastic_weight] * n_e + [0.0] * 2 + [elastic_rate_weight] * n_e
+    K = lqr(A, B, np.diag(q) + 1e-9 * np.eye(2 * n), input_weight * np.eye(2))
+    cols = list(range(2, n)) + list(range(n + 2, 2 * n))
+    return K[:, cols]
+
+
+def elastic_gains(model: LambdaModel, q_i, kp_s: float, kd_s: float, weights: dict,
+                  period: float, delay_samples: int) -> tuple[float, float, float]:
+    """r-nlc's elastic gains (k_p, k_d) by LQR with the structure r-nlc imposes.
+
+    The cost is the LQR cost of the linearized r-nlc closed loop (reduced model, sled gains
+    fixed), J = trace(P) with A_cl^T P + P A_cl + Q + K^T R K = 0, where Q weighs
+    [s, e, s', e'] and R the commanded accelerations v; it is minimized over the diagonal
+    elastic gains, and gain pairs whose *sampled* loop (zero-order hold, command delay) is
+    unstable are rejected. Returns (k_p, k_d, J).
+    """
+    n = model.n_independent
+    if n != 3:
+        raise ValueError('the structured elastic design handles one elastic coordinate')
+    sled, el = weights['sled'], weights['elastic']
+    Q = np.diag([sled['position_weight']] * 2 + [el['position_weight']]
+                + [sled['velocity_weight']] * 2 + [el['velocity_weight']])
+    R = np.diag([sled['input_weight']] * 2 + [el['input_weight']])
+
+    def law_for(theta):
+        g = Gains(kp=(kp_s, kp_s, theta[0]), kd=(kd_s, kd_s, theta[1]), pd_kp=(0, 0),
+                  pd_kd=(0, 0), active_damping=((0, 0), (0, 0)))
+        return ControlLaw('r-nlc', model, g, force_limit=np.inf), g
+
+    def cost(theta):
+        law, g = law_for(theta)
+        A, _ = closed_loop_linearization(model, law, q_i)
+        if np.linalg.eigvals(A).real.max() >= 0:
+            return 1e30
+        if sampled_closed_loop(model, model, law, q_i, period, delay_samples).spectral_radius >= 1:
+            return 1e30
+        K = np.hstack([np.diag(g.kp), np.diag(g.kd)])
+        P = scipy.linalg.solve_continuous_lyapunov(A.T, -(Q + K.T @ R @ K))
+        return float(np.trace(P))
+
+    best = scipy.optimize.minimize(cost, x0=np.zeros(2), method='Nelder-Mead',
+                                   options={'initial_simplex': [[0, 0], [100, 0], [0, 100]],
+                                            'xatol': 1e-2, 'fatol': 1e-9, 'maxiter': 400})
+    return float(best.x[0]), float(best.x[1]), float(best.fun)
+
+
+def design_gains(model: LambdaModel, config: dict, q_i=None) -> Gains:
+    """Gains of every law from the controllers config (see controllers.yaml), at pose q_i."""
+    if q_i is None:
+        q_i = model.home()[0][model.independent]
+    n_e = model.n_independent - 2
+    if config['gain_design'] == 'manual':
+        m = config['manual']
+        return Gains(kp=tuple(m['kp']), kd=tuple(m['kd']), pd_kp=tuple(m['pd_kp']),
+                     pd_kd=tuple(m['pd_kd']),
+                     active_damping=tuple(tuple(r) for r in m['active_damping']),
+                     meta={'method': 'manual'})
+    if config['gain_design'] != 'lqr':
+        raise ValueError(f"gain_design must be 'lqr' or 'manual', got {config['gain_design']!r}")
+    w = config['lqr']
+    kp_s, kd_s = double_integrator_gains(w['sled']['position_weight'],
+                                         w['sled']['velocity_weight'],
+                                         w['sled']['input_weight'])
+    kp_e, kd_e, _ = elastic_gains(model, q_i, kp_s, kd_s, w, model.params.control_period,
+                                  model.params.command_delay_samples)
+    Mss, Mse, Mee, _ = _blocks_at_rest(model, q_i)
+    m_eff = np.diag(Mss - Mse @ np.linalg.solve(Mee, Mse.T))     # effective sled masses
+    base = Gains(kp=(kp_s, kp_s, kp_e), kd=(kd_s, kd_s, kd_e),
+                 pd_kp=tuple(m_eff * kp_s), pd_kd=tuple(m_eff * kd_s),
+                 active_damping=tuple(tuple(r) for r in np.zeros((2, 2 * n_e))))
+    rnlc = ControlLaw('r-nlc', model, base, force_limit=np.inf)
+    ad = w['active_damping']
+    K_ad = active_damping_gains(model, rnlc, q_i, ad['elastic_weight'],
+                                ad['elastic_rate_weight'], ad['sled_weight'],
+                                ad['input_weight'])
+    return Gains(kp=base.kp, kd=base.kd, pd_kp=base.pd_kp, pd_kd=base.pd_kd,
+                 active_damping=tuple(tuple(float(v) for v in r) for r in K_ad),
+                 meta={'method': 'lqr', 'weights': w, 'design_pose_q_i': list(map(float, q_i))})
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """Discrete closed-loop poles at one pose and their damping ratios."""
+
+    poles: np.ndarray
+    damping: np.ndarray
+    spectral_radius: float
+
+    @property
+    def worst_damping(self) -> float:
+        return float(self.damping.min())
+
+
+def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, q_i,
+                        period: float | None = None,
+                        delay_samples: int | None = None) -> SampledLoop:
+    """Linear analysis of law + plant at rest at the reduced pose q_i (sleds, e1 = 0).
+
+    The plant state is measured through the modal projection; the command computed from sample
+    k acts from step k + delay_samples on, held over each period (zero-order hold). period (s)
+    and delay_samples default to the plant's (robot.yaml, control:).
+    """
+    period = plant.params.control_period if period is None else period
+    if delay_samples is None:
+        delay_samples = plant.params.command_delay_samples
+    n_p, n_r = plant.n_independent, reduced.n_independent
+    q_p = np.zeros(n_p)
+    q_p[:2] = q_i[:2]
+    lin = linearize(plant, q_p)
+    Minv = np.linalg.inv(lin.mass)
+    A = np.block([[np.zeros((n_p, n_p)), np.eye(n_p)],
+                  [-Minv @ lin.stiffness, -Minv @ lin.damping]])
+    B = np.vstack([np.zeros((n_p, 2)), Minv @ lin.input_matrix])
+    # zero-order-hold discretization via the augmented matrix exponential
+    aug = np.zeros((2 * n_p + 2, 2 * n_p + 2))
+    aug[:2 * n_p, :2 * n_p] = A * period
+    aug[:2 * n_p, 2 * n_p:] = B * period
+    E = scipy.linalg.expm(aug)
+    Phi, Gam = E[:2 * n_p, :2 * n_p], E[:2 * n_p, 2 * n_p:]
+    # measurement: reduced state from plant state
+    P = modal_projection(plant, reduced)
+    T = np.zeros((2 * n_r, 2 * n_p))
+    for off_r, off_p in ((0, 0), (n_r, n_p)):
+        T[off_r:off_r + 2, off_p:off_p + 2] = np.eye(2)
+        T[off_r + 2:off_r + n_r, off_p + 2:off_p + n_p] = P
+    # controller linearization (numerical, from the law itself)
+    q_r = np.zeros(n_r)
+    q_r[:2] = q_i[:2]
+    zero = np.zeros(n_r)
+    ref = Reference(q=q_r, qd=zero, qdd=zero, force_ff=np.zeros(2))
+    eps = 1e-7
+    x0 = np.concatenate([q_r, zero])
+    K = -np.column_stack([
+        (np.array(law.compute((x0 + eps * e)[:n_r], (x0 + eps * e)[n_r:], ref).force)
+         - np.array(law.compute((x0 - eps * e)[:n_r], (x0 - eps * e)[n_r:], ref).force))
+        / (2 * eps) for e in np.eye(2 * n_r)])
+    # closed loop with delay: z = [x_k, u_{k-1}, ..., u_{k-d}]
+    nx, d = 2 * n_p, max(int(delay_samples), 0)
+    if d == 0:
+        F = Phi - Gam @ K @ T
+    else:
+        F = np.zeros((nx + 2 * d, nx + 2 * d))
+        F[:nx, :nx] = Phi
+        F[:nx, nx + 2 * (d - 1):] = Gam               # the oldest command acts now
+        F[nx:nx + 2, :nx] = -K @ T                      # newest command from this sample
+        for j in range(1, d):
+            F[nx + 2 * j:nx + 2 * j + 2, nx + 2 * (j - 1):nx + 2 * j] = np.eye(2)
+    poles = np.linalg.eigvals(F)
+    s = np.log(poles.astype(complex)) / period
+    mag = np.abs(s)
+    damping = np.where(mag > 1e-9, -s.real / np.maximum(mag, 1e-300), 1.0)
+    return SampledLoop(poles=poles, damping=damping, spectral_radius=float(np.abs(poles).max()))
+
+
+def first_mode_damping(loop: SampledLoop, period: float, band_hz=(0.5, 5.0)) -> float:
+    """Smallest damping ratio among the poles in band_hz (the first elastic mode's band)."""
+    s = np.log(loop.poles.astype(complex)) / period
+    f = np.abs(s) / (2 * np.pi)
+    sel = (f > band_hz[0]) & (f < band_hz[1])
+    return float(loop.damping[sel].min()) if sel.any() else float('nan')
+
+
+def stability_along(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, poses) -> dict:
+    """Sampled-loop analysis at each pose (reduced q_i) at the plant's control period and
+    command delay; the worst figures over all poses."""
+    period = plant.params.control_period
+    loops = [sampled_closed_loop(plant, reduced, law, q) for q in poses]
+    return {
+        'poses': len(loops),
+        'max_spectral_radius': max(lp.spectral_radius for lp in loops),
+        'stable': all(lp.spectral_radius < 1.0 for lp in loops),
+        'worst_damping': min(lp.worst_damping for lp in loops),
+        'worst_first_mode_damping': min(first_mode_damping(lp, period) for lp in loops),
+    }

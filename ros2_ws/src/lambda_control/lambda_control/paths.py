@@ -1,0 +1,169 @@
+"""End-effector paths with smooth rest-to-rest time laws.
+
+Conventions: positions in m in the rail frame, time in s from the start of the pre-actuation
+phase. ``EndEffectorPath.evaluate(t)`` returns y_d, its first and second derivatives, each (2, N).
+The time law is the 9th-order polynomial blend sigma(tau) = 126 tau^5 - 420 tau^6 + 540 tau^7
+- 315 tau^8 + 70 tau^9, whose derivatives up to the fourth vanish at both ends: the desired output
+is C^4, as the inversion needs (a 7th-order law's jump in the fourth derivative shows up in the
+feedforward forces).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import pathlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import yaml
+
+DEFAULT_PATHS_FILE = pathlib.Path(__file__).with_name('paths.yaml')
+# phase codes of the samples, as lambda_msgs/ReferenceChunk's PHASE_* constants
+PHASE_PRE, PHASE_MOTION, PHASE_POST, PHASE_STOP = 0, 1, 2, 3
+
+_BLEND = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_BLEND_D = [_BLEND.deriv(k) for k in range(5)]
+_BLEND_INTEGRAL = _BLEND.integ()
+_PATH_KEYS = {'line': {'type', 'length', 'direction_deg', 'duration'},
+              'eight': {'type', 'width', 'height', 'duration'}}
+
+
+class PathError(ValueError):
+    """A path request that cannot be honoured (unknown name, bad parameter)."""
+
+
+def blend(tau: np.ndarray, order: int = 0) -> np.ndarray:
+    """sigma^(order)(tau) with respect to tau, clamped: 0 before tau = 0, 1 after tau = 1."""
+    tau = np.asarray(tau, dtype=float)
+    inside = (tau > 0) & (tau < 1)
+    out = np.where(tau >= 1, 1.0 if order == 0 else 0.0, 0.0)
+    return np.where(inside, _BLEND_D[order](np.clip(tau, 0, 1)), out)
+
+
+def blend_integral(tau: np.ndarray) -> np.ndarray:
+    """Integral of sigma from 0 to tau, for tau in [0, 1]."""
+    return _BLEND_INTEGRAL(np.clip(np.asarray(tau, dtype=float), 0, 1))
+
+
+@dataclass(frozen=True)
+class EndEffectorPath:
+    """A path of the tip: kind ('line' or 'eight'), its parameters and the phase durations."""
+
+    name: str
+    kind: str
+    params: Mapping[str, float]
+    start: tuple[float, float]
+    pre_actuation: float
+    post_actuation: float
+    sample_rate: float
+    settings: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return float(self.params['duration'])
+
+    @property
+    def horizon(self) -> float:
+        """Total time: pre-actuation + motion + post-actuation (s)."""
+        return self.pre_actuation + self.duration + self.post_actuation
+
+    def sample_times(self) -> np.ndarray:
+        n = int(round(self.horizon * self.sample_rate))
+        return np.arange(n + 1) / self.sample_rate
+
+    def phase(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        return np.where(t < self.pre_actuation, PHASE_PRE,
+                        np.where(t <= self.pre_actuation + self.duration, PHASE_MOTION,
+                                 PHASE_POST)).astype(np.uint8)
+
+    def evaluate(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """y_d, y_d', y_d'' at times t (s): each (2, N)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        T = self.duration
+        tau = (t - self.pre_actuation) / T
+        s0, s1, s2 = blend(tau), blend(tau, 1) / T, blend(tau, 2) / T**2
+        y0 = np.array(self.start)[:, None]
+        if self.kind == 'line':
+            angle = math.radians(self.params['direction_deg'])
+            d = self.params['length'] * np.array([[math.cos(angle)], [math.sin(angle)]])
+            return y0 + d * s0, d * s1, d * s2
+        # eight: theta = 2 pi sigma; x = W/2 sin(theta), y = H/2 sin(2 theta)
+        a, b = self.params['width'] / 2, self.params['height'] / 2
+        th, thd, thdd = 2 * np.pi * s0, 2 * np.pi * s1, 2 * np.pi * s2
+        y = y0 + np.array([a * np.sin(th), b * np.sin(2 * th)])
+        yd = np.array([a * np.cos(th) * thd, 2 * b * np.cos(2 * th) * thd])
+        ydd = np.array([a * (np.cos(th) * thdd - np.sin(th) * thd**2),
+                        2 * b * (np.cos(2 * th) * thdd - 2 * np.sin(2 * th) * thd**2)])
+        return y, yd, ydd
+
+    def describe(self) -> dict:
+        """Everything that defines the path (for hashing and for saved trajectories)."""
+        return {'name': self.name, 'kind': self.kind, 'params': dict(self.params),
+                'start': list(self.start), 'pre_actuation': self.pre_actuation,
+                'post_actuation': self.post_actuation, 'sample_rate': self.sample_rate,
+                'settings': dict(self.settings)}
+
+
+def load_path_config(path=None) -> dict:
+    path = pathlib.Path(path) if path is not None else DEFAULT_PATHS_FILE
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise PathError(f'{path}: cannot read path file: {error}') from None
+    if not isinstance(data, dict) or not isinstance(data.get('paths'), dict):
+        raise PathError(f'{path}: expected a mapping with a "paths" section')
+    return data
+
+
+def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
+              config: Mapping[str, Any] | None = None, *,
+              sample_rate: float) -> EndEffectorPath:
+    """The named path from the path configuration, starting at tip position ``start`` (m),
+    sampled at ``sample_rate`` (Hz: the robot's control rate, ``RobotParameters.control_rate``).
+
+    overrides: {parameter: value} replacing that path's parameters (names must exist), or the
+    phase settings 'pre_actuation' / 'post_actuation'.
+    """
+    config = copy.deepcopy(dict(config if config is not None else load_path_config()))
+    config['sample_rate'] = sample_rate
+    paths = config['paths']
+    if name not in paths:
+        raise PathError(f"unknown path '{name}' (known: {', '.join(sorted(paths))})")
+    spec = dict(paths[name])
+    kind = spec.get('type')
+    if kind not in _PATH_KEYS:
+        raise PathError(f"path '{name}': unknown type {kind!r} (known: line, eight)")
+    if set(spec) != _PATH_KEYS[kind]:
+        raise PathError(f"path '{name}': expected keys {sorted(_PATH_KEYS[kind])}, "
+                        f'got {sorted(spec)}')
+    for key, value in (overrides or {}).items():
+        if key in ('pre_actuation', 'post_actuation'):
+            config[key] = value
+        elif key in spec and key != 'type':
+            spec[key] = value
+        else:
+            raise PathError(f"path '{name}': unknown parameter '{key}'")
+    params = {k: v for k, v in spec.items() if k != 'type'}
+    for key, value in list(params.items()) + [(k, config[k]) for k in
+                                              ('pre_actuation', 'post_actuation', 'sample_rate')]:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise PathError(f"path '{name}': {key} must be a finite number, got {value!r}")
+    for key in ('duration', 'length', 'width', 'height'):
+        if key in params and not params[key] > 0:
+            raise PathError(f"path '{name}': {key} must be positive, got {params[key]!r}")
+    for key in ('pre_actuation', 'post_actuation'):
+        if not config[key] >= 0:
+            raise PathError(f'{key} must not be negative, got {config[key]!r}')
+    if not config['sample_rate'] > 0:
+        raise PathError(f"sample_rate must be positive, got {config['sample_rate']!r}")
+    settings = {k: float(config[k]) for k in ('bvp_tolerance', 'min_singularity_sin',
+                                              'min_output_gain')}
+    return EndEffectorPath(name=name, kind=kind, params={k: float(v) for k, v in params.items()},
+                           start=(float(start[0]), float(start[1])),
+                           pre_actuation=float(config['pre_actuation']),
+                           post_actuation=float(config['post_actuation']),
+                           sample_rate=float(config['sample_rate']), settings=settings)

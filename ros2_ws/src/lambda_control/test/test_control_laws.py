@@ -1,0 +1,134 @@
+"""Control laws: zero feedback on the reference, closed loop against the plant, saturation,
+fallbacks, determinism, stability of the designed gains along both paths."""
+import numpy as np
+import pytest
+
+from lambda_control.closed_loop import MeasurementNoise, run_closed_loop
+from lambda_control.control_laws import LAWS, ControlLaw, Gains, Reference
+from lambda_control.gain_design import design_gains, stability_along
+from lambda_control.inversion import rigid_feedforward, stable_inversion
+from lambda_control.paths import make_path
+from lambda_control.settings import load_controller_config
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+
+CONFIG = load_controller_config()
+FORCE_LIMIT = default_parameters().force_limit   # N
+
+
+@pytest.fixture(scope='module')
+def models():
+    p = default_parameters()
+    return LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
+
+
+@pytest.fixture(scope='module')
+def gains(models):
+    return design_gains(models[1], CONFIG)
+
+
+@pytest.fixture(scope='module')
+def trajectories(models):
+    reduced = models[1]
+    tip = reduced.tip_position(reduced.home()[0])
+    out = {}
+    for name in ('line', 'eight'):
+        path = make_path(name, tip, sample_rate=reduced.params.control_rate)
+        out[name] = (stable_inversion(reduced, path), rigid_feedforward(reduced, path))
+    return out
+
+
+@pytest.mark.parametrize('law', LAWS)
+def test_zero_error_gives_the_feedforward(law, models, gains, trajectories):
+    reduced = models[1]
+    controller = ControlLaw(law, reduced, gains, force_limit=1e9)
+    traj = trajectories['eight'][0]
+    for k in range(0, len(traj), 97):
+        ref = Reference(q=traj.q_i[k], qd=traj.qd_i[k], qdd=traj.qdd_i[k],
+                        force_ff=traj.force[k])
+        out = controller.compute(traj.q_i[k], traj.qd_i[k], ref)
+        np.testing.assert_allclose(out.force, traj.force[k], atol=1e-9)
+        assert not out.saturated and out.fallback_reason == ''
+
+
+def test_feedback_acts_against_the_error(models, gains):
+    reduced = models[1]
+    q = reduced.home()[0][reduced.independent]
+    zero = np.zeros(3)
+    ref = Reference(q=q, qd=zero, qdd=zero, force_ff=np.zeros(2))
+    for law in LAWS:
+        out = ControlLaw(law, reduced, gains, FORCE_LIMIT).compute(q + [0.001, 0, 0], zero, ref)
+        assert out.force[0] < 0, law        # sled 1 too far in +x: pushed back
+
+
+def test_saturation_and_fallbacks_are_reported(models, gains):
+    reduced = models[1]
+    q = reduced.home()[0][reduced.independent]
+    zero = np.zeros(3)
+    ref = Reference(q=q, qd=zero, qdd=zero, force_ff=np.zeros(2))
+    law = ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT)
+    big = law.compute(q + [0.2, 0, 0], zero, ref)
+    assert big.saturated and max(map(abs, big.force)) == FORCE_LIMIT
+    nan = law.compute(q + [np.nan, 0, 0], zero, ref)
+    assert nan.force == (0.0, 0.0) and nan.fallback_reason != ''
+    # a pose where the loop cannot close: the model fails, the PD hold takes over
+    broken = law.compute(np.array([0.0, 0.95, 0.0]), zero, ref)
+    assert 'loop' in broken.fallback_reason and all(np.isfinite(broken.force))
+
+
+def test_designed_gains_are_stable_along_both_paths(models, gains, trajectories):
+    plant, reduced = models
+    poses = [traj.q_i[k] for traj, _ in trajectories.values() for k in range(0, len(traj), 400)]
+    for law in LAWS:
+        result = stability_along(plant, reduced, ControlLaw(law, reduced, gains, FORCE_LIMIT),
+                                 poses)
+        assert result['stable'], (law, result)
+    rnlc = stability_along(plant, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
+                           poses)
+    lqr = stability_along(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT),
+                          poses)
+    # the elastic gains of r-nlc add damping to the first mode, active damping adds more
+    assert rnlc['worst_first_mode_damping'] > 0.02
+    assert lqr['worst_first_mode_damping'] > rnlc['worst_first_mode_damping']
+
+
+def test_equal_positive_gains_do_not_damp_the_first_mode(models):
+    """The naive choice the docs warn about: K_P, K_D equal on all three coordinates."""
+    plant, reduced = models
+    naive = Gains(kp=(1600.0,) * 3, kd=(72.0,) * 3, pd_kp=(0, 0), pd_kd=(0, 0),
+                  active_damping=((0, 0), (0, 0)))
+    q = reduced.home()[0][reduced.independent]
+    result = stability_along(plant, reduced, ControlLaw('r-nlc', reduced, naive, FORCE_LIMIT),
+                             [q])
+    assert result['worst_first_mode_damping'] < 0.02
+
+
+@pytest.mark.parametrize('path', ['line', 'eight'])
+def test_closed_loop_on_the_plant(path, models, gains, trajectories):
+    plant, reduced = models
+    flexible, naive = trajectories[path]
+    rnlc = run_closed_loop(plant, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
+                           flexible)
+    pd_naive = run_closed_loop(plant, reduced, ControlLaw('pd', reduced, gains, FORCE_LIMIT), naive)
+    assert rnlc.metrics['rms_error_mm'] * 3 < pd_naive.metrics['rms_error_mm']
+    for run in (rnlc, pd_naive):
+        assert np.all(np.isfinite(run.force)) and np.all(np.isfinite(run.tip))
+        assert np.abs(run.force).max() <= FORCE_LIMIT
+        assert run.metrics['saturated_s'] == 0.0 or run.saturated.any()
+
+
+def test_runs_are_deterministic_with_noise(models, gains, trajectories):
+    plant, reduced = models
+    traj = trajectories['line'][0]
+    noise = MeasurementNoise(1e-5, 1e-3, 1e-4, 1e-2, seed=7)
+    a = run_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj,
+                        noise=noise)
+    b = run_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj,
+                        noise=noise)
+    assert a.metrics == b.metrics
+    np.testing.assert_array_equal(a.force, b.force)
+
+
+def test_unknown_law_is_refused(models, gains):
+    with pytest.raises(ValueError, match='unknown control law'):
+        ControlLaw('mpc', models[1], gains, FORCE_LIMIT)

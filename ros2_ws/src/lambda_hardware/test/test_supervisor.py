@@ -1,0 +1,72 @@
+"""CommandSupervisor: validation, saturation, zero-order hold, watchdog ramp and recovery."""
+import math
+
+import pytest
+
+from lambda_hardware.supervisor import CommandSupervisor
+
+LIMIT = 60.0            # N
+TIMEOUT = 0.005         # s
+RAMP = 0.02             # s
+
+
+@pytest.fixture
+def sup():
+    return CommandSupervisor(LIMIT, TIMEOUT, RAMP, max_age=5)
+
+
+def test_valid_command_is_held_and_saturated(sup):
+    assert sup.offer(0, (10.0, -200.0), newest_published=0, now=0.0) == ''
+    assert sup.force_for_step(0.001) == (10.0, -LIMIT)
+    assert sup.force_for_step(TIMEOUT) == (10.0, -LIMIT)     # the timeout itself still holds
+    assert sup.counts.accepted == 1 and sup.counts.rejected == 0
+    assert sup.last_counter == 0 and not sup.watchdog_active
+
+
+@pytest.mark.parametrize('counter, force, field', [
+    (0, (1.0,), 'rejected_length'),
+    (0, (1.0, 2.0, 3.0), 'rejected_length'),
+    (0, (math.nan, 0.0), 'rejected_non_finite'),
+    (0, (0.0, math.inf), 'rejected_non_finite'),
+    (11, (0.0, 0.0), 'rejected_future'),        # answers a state not yet published
+    (4, (0.0, 0.0), 'rejected_stale'),          # older than max_age behind the newest
+])
+def test_bad_commands_are_rejected_and_counted(sup, counter, force, field):
+    sup.offer(9, (5.0, 5.0), newest_published=10, now=0.0)
+    reason = sup.offer(counter, force, newest_published=10, now=0.001)
+    assert reason
+    assert getattr(sup.counts, field) == 1 and sup.counts.rejected == 1
+    assert sup.held == (5.0, 5.0)               # a rejected command changes nothing
+
+
+def test_a_repeated_or_older_counter_is_stale(sup):
+    assert sup.offer(3, (1.0, 1.0), 3, 0.0) == ''
+    assert 'stale' in sup.offer(3, (2.0, 2.0), 3, 0.0)
+    assert 'stale' in sup.offer(2, (2.0, 2.0), 3, 0.0)
+    assert sup.held == (1.0, 1.0)
+
+
+def test_watchdog_ramps_to_zero_then_recovers(sup):
+    sup.offer(0, (30.0, -12.0), 0, now=0.0)
+    t_engage = TIMEOUT + 0.001
+    assert sup.force_for_step(t_engage) == (30.0, -12.0)   # ramp starts at the held force
+    assert sup.watchdog_active
+    half = sup.force_for_step(t_engage + RAMP / 2)
+    assert half == pytest.approx((15.0, -6.0))
+    assert sup.force_for_step(t_engage + RAMP) == pytest.approx((0.0, 0.0))
+    assert sup.force_for_step(t_engage + 10 * RAMP) == (0.0, 0.0)    # never negative
+    assert sup.offer(1, (4.0, 4.0), 1, now=1.0) == ''
+    assert not sup.watchdog_active and sup.force_for_step(1.001) == (4.0, 4.0)
+
+
+def test_zero_ramp_time_cuts_at_once():
+    sup = CommandSupervisor(LIMIT, TIMEOUT, 0.0)
+    sup.offer(0, (30.0, 30.0), 0, now=0.0)
+    assert sup.force_for_step(2 * TIMEOUT) == (0.0, 0.0)
+
+
+def test_reset_forgets_the_command(sup):
+    sup.offer(0, (30.0, 30.0), 0, now=0.0)
+    sup.reset(0.0)
+    assert sup.held == (0.0, 0.0) and sup.last_counter == -1
+    assert sup.offer(0, (1.0, 1.0), 0, now=0.0) == ''     # counter 0 is new again

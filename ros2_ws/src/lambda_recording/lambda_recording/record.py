@@ -1,0 +1,169 @@
+"""`ros2 run lambda_recording record`: records topics to an MCAP file rosbag2 can read.
+
+Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
+graph. A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
+SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
+<output>.tmp to <output>. The messages received per topic go into the file's rosbag2 metadata
+(custom_data "messages_received") and are printed at the end. The default topics include
+/lambda/loop_statistics, so every recording carries the timing of its own run.
+
+With count_lost_messages, the messages the middleware reports lost (a publisher's history
+overwrote a sample before the recorder had it, or a best-effort gap) are counted per topic, as
+rosbag2 does with the same QoS event (custom_data "messages_lost"). It is off by default:
+rmw_fastrtps 8.4.3 (Jazzy) takes that event and reports a lost sample under two mutexes in
+opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so when samples were lost (lossy
+link, or lockstep with a slow recorder) the recorder deadlocked and its file was lost (caught
+twice in 16 runs of the two-hosts tests). Loss is then seen, exactly, in the gaps of the state
+counter (lambda_recording.run_analysis).
+"""
+from __future__ import annotations
+
+import importlib
+import json
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    JOINT_STATES_TOPIC,
+    LOOP_STATISTICS_TOPIC,
+    MARKERS_TOPIC,
+    REFERENCE_TOPIC,
+    STATE_TOPIC,
+)
+
+from .mcap_writer import McapRecordingWriter, qos_yaml
+
+DEFAULT_TOPICS = [STATE_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC,
+                  LOOP_STATISTICS_TOPIC, JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC,
+                  CLOCK_TOPIC]
+
+PARAMS = (
+    Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),
+    Param('topics', DEFAULT_TOPICS, 'topics to record (each as soon as it appears)'),
+    Param('flush_period', 0.2, 's: a chunk is closed and written at least this often',
+          0.01, 10.0),
+    Param('chunk_size', 65536, 'bytes: chunk size (small chunks keep writes short)',
+          1024, 16777216),
+    Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
+    Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
+          '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
+)
+
+
+class RecorderNode(LambdaNode):
+    def __init__(self, **kwargs):
+        super().__init__('recorder', PARAMS, **kwargs)
+        v = self.parameters
+        try:
+            self.out = McapRecordingWriter(v['output'], v['chunk_size'], v['compression'])
+        except OSError as error:
+            raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
+        self.wanted = list(v['topics'])
+        self.subs = {}
+        self.lost: dict[str, int] | None = {} if v['count_lost_messages'] else None
+        self.closed = False
+        self.error = ''
+        self.create_timer(0.2, self.discover)
+        self.create_timer(v['flush_period'], self.flush)
+        self.discover()
+        self.get_logger().info(f"recording {', '.join(self.wanted)} to {v['output']}")
+
+    def discover(self) -> None:
+        types = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic not in types:
+                continue
+            type_name = types[topic][0]
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                           for i in infos)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT)
+            try:
+                self.out.add_topic(topic, type_name, qos_yaml([i.qos_profile for i in infos]))
+            except (OSError, ValueError, LookupError) as error:
+                self.get_logger().warning(f'not recording {topic} ({type_name}): {error}')
+                self.wanted.remove(topic)
+                continue
+            events = None
+            if self.lost is not None:
+                self.lost[topic] = 0
+                events = SubscriptionEventCallbacks(message_lost=self._loss_counter_for(topic))
+            self.subs[topic] = self.create_subscription(
+                message_class(type_name), topic, self._writer_for(topic), qos, raw=True,
+                event_callbacks=events)
+
+    def _loss_counter_for(self, topic):
+        def callback(event) -> None:
+            self.lost[topic] = event.total_count
+        return callback
+
+    def _writer_for(self, topic):
+        clock = self.get_clock()
+
+        def callback(data: bytes) -> None:
+            if self.closed:
+                return
+            try:
+                self.out.write(topic, data, clock.now().nanoseconds)
+            except OSError as error:          # disk full: stop cleanly, keep what is written
+                self.fail(f'write failed: {error}')
+        return callback
+
+    def flush(self) -> None:
+        if self.closed:
+            return
+        try:
+            self.out.flush()
+        except OSError as error:
+            self.fail(f'flush failed: {error}')
+
+    def fail(self, reason: str) -> None:
+        """A write failed (disk full, file gone): close what can be closed and end the
+        process with exit code 1 instead of recording nothing silently."""
+        self.error = reason
+        self.exit_code = 1
+        self.get_logger().error(f'recorder stopping: {reason}')
+        self.shutdown_hook()
+        self.context.try_shutdown()
+
+    def shutdown_hook(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        custom = {'messages_received': json.dumps(self.out.counts)}
+        if self.lost is not None:
+            custom['messages_lost'] = json.dumps(self.lost)
+        try:
+            path = self.out.close(custom_data=custom)
+            where = f'wrote {path}'
+        except OSError as error:
+            where = f'could not finish the file ({error}); partial data in {self.out.tmp}'
+        counts = ', '.join(f'{t}: {n}' for t, n in self.out.counts.items()) or 'nothing'
+        lost = (f'; lost (middleware events): {sum(self.lost.values())}'
+                if self.lost is not None else '')
+        print(f'recorder: {where}; messages received per topic: {counts}{lost}', flush=True)
+
+
+def message_class(type_name: str):
+    """The Python class of 'pkg/msg/Type'."""
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def main(argv=None) -> int:
+    return run_node(RecorderNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

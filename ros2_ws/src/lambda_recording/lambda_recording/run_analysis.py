@@ -1,0 +1,228 @@
+"""Metrics and loop statistics of a recorded run, computed from the MCAP file alone."""
+from __future__ import annotations
+
+import json
+import pathlib
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+
+from lambda_common.stamps import to_seconds
+from lambda_common.topics import (
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    LOOP_STATISTICS_TOPIC,
+    REFERENCE_TOPIC,
+    STATE_TOPIC,
+)
+from lambda_control.metrics import run_metrics
+from lambda_control.reference import ReferenceBuffer
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+from lambda_msgs.msg import (
+    ActuatorCommand,
+    ControllerStatus,
+    LoopStatistics,
+    ReferenceChunk,
+    RobotState,
+)
+
+TYPES = {STATE_TOPIC: RobotState, COMMAND_TOPIC: ActuatorCommand,
+         REFERENCE_TOPIC: ReferenceChunk, CONTROLLER_STATUS_TOPIC: ControllerStatus,
+         LOOP_STATISTICS_TOPIC: LoopStatistics}
+
+
+def read_topics(path, topics=tuple(TYPES) + (DIAGNOSTICS_TOPIC,)) -> dict:
+    """{topic: [(log_time_ns, message)]} for the given topics (deserialized with rclpy)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    types = dict(TYPES, **{DIAGNOSTICS_TOPIC: DiagnosticArray})
+    out = {t: [] for t in topics}
+    with open(path, 'rb') as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
+            out[channel.topic].append((message.log_time,
+                                       deserialize_message(message.data, types[channel.topic])))
+    return out
+
+
+def recorder_statistics(path) -> dict:
+    """The recorder's per-topic counts from the rosbag2 metadata record ({} when absent, e.g.
+    after the recorder was killed): {'messages_received': {...}, 'messages_lost': {...}}."""
+    with open(path, 'rb') as f:
+        try:
+            records = list(make_reader(f).iter_metadata())
+        except Exception:       # noqa: BLE001 - an unindexed (killed) file has no metadata
+            return {}
+    for record in records:
+        if record.name == 'rosbag2':
+            custom = yaml.safe_load(record.metadata['serialized_metadata']).get('custom_data')
+            return {k: json.loads(v) for k, v in (custom or {}).items()
+                    if k in ('messages_received', 'messages_lost')}
+    return {}
+
+
+def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) -> dict:
+    """Loop timing over the LoopStatistics windows that lie in [t_start, t_end] (stamps in s):
+    latency_us {p50, p99, p999, max}, steps, deadline_misses (+ fraction), overruns."""
+    chosen = [m for m in windows if t_start <= to_seconds(m.header.stamp) <= t_end]
+    steps = sum(m.last_counter - m.first_counter + 1 for m in chosen)
+    misses = sum(m.deadline_misses for m in chosen)
+    latency = np.concatenate([np.asarray(m.latency_us, dtype=float) for m in chosen]) \
+        if chosen else np.zeros(0)
+    step_time = np.concatenate([np.asarray(m.step_time_us, dtype=float) for m in chosen]) \
+        if chosen else np.zeros(0)
+    return {'windows': len(chosen), 'steps': int(steps), 'latency_us': percentiles(latency),
+            'commands': int(latency.size), 'deadline_misses': int(misses),
+            'deadline_miss_fraction': misses / steps if steps else None,
+            'overruns': int(sum(m.overruns for m in chosen)),
+            'commands_rejected': int(sum(m.commands_rejected for m in chosen)),
+            'step_time_us': percentiles(step_time)}
+
+
+def percentiles(values) -> dict:
+    """{p50, p99, p999, max} of ``values`` (None each when there are none)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return {'p50': None, 'p99': None, 'p999': None, 'max': None}
+    return {'p50': float(np.percentile(v, 50)), 'p99': float(np.percentile(v, 99)),
+            'p999': float(np.percentile(v, 99.9)), 'max': float(v.max())}
+
+
+def analyse_recording(path, path_name: str = '', controller: str = '', plot: bool = True) -> dict:
+    """Tracking metrics (of the last goal), loop statistics and recorder counts of a recording;
+    with ``plot`` also a figure beside it (<name>.png). ValueError when the file holds no
+    usable reference or no state inside the reference's horizon."""
+    path = pathlib.Path(path)
+    data = read_topics(path)
+    reference = _last_goal_reference(path, [m for _, m in data[REFERENCE_TOPIC]])
+    series = _tracking_series(path, [m for _, m in data[STATE_TOPIC]], reference)
+    metrics = run_metrics(LambdaModel(default_parameters(), 'reduced'),
+                          series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
+                          series[:, 5:9], series[:, 9:12], series[:, 12:14], series[:, 14])
+    report = {
+        'path': path_name, 'controller': controller, **metrics,
+        'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
+        **_loop_report(path, data, reference.goals_time),
+        'topics': {t: len(v) for t, v in data.items()},
+        'recording': str(path),
+    }
+    if plot:
+        report['plots'] = [str(_plot(path, series))]
+    return report
+
+
+@dataclass
+class _GoalReference:
+    buffer: ReferenceBuffer
+    times: np.ndarray           # (M,) s, robot time
+    beta1: np.ndarray           # (M,) rad, desired chord angle of arm 1
+    phases: np.ndarray          # (M,) phase codes
+    goals_time: tuple           # (first, last) reference time of all goals, s
+
+
+def _last_goal_reference(path, chunks) -> _GoalReference:
+    """The reference samples of the last goal (stop profiles excluded)."""
+    if not chunks:
+        raise ValueError(f'{path}: no reference samples recorded')
+    starts = [to_seconds(m.header.stamp) for m in chunks]
+    goals_time = (min(starts),
+                  max(t + m.time_offset[-1] for t, m in zip(starts, chunks) if m.time_offset))
+    goal = chunks[-1].goal_id
+    buf = ReferenceBuffer(chunks[-1].n_coordinates,
+                          capacity=sum(len(m.time_offset) for m in chunks) + 1)
+    beta1, phases, times = [], [], []
+    for t0, m in zip(starts, chunks):
+        if m.goal_id != goal or ReferenceChunk.PHASE_STOP in m.phase:
+            continue
+        chunk_times = t0 + np.asarray(m.time_offset)
+        if buf.extend(chunk_times, m.q, m.qd, m.qdd, m.force_ff, m.tip_position):
+            beta1.extend(np.asarray(m.joint_angle)[0::2])
+            phases.extend(m.phase)
+            times.extend(chunk_times)
+    if not times:
+        raise ValueError(f'{path}: no usable reference chunk of the last goal')
+    return _GoalReference(buf, np.array(times), np.array(beta1), np.array(phases), goals_time)
+
+
+def _tracking_series(path, states, ref: _GoalReference) -> np.ndarray:
+    """Rows per state inside the reference: t, tip (2), desired tip (2), pose [s1, s2, beta1,
+    beta2], desired pose [s1, s2, beta1], applied force (2), phase."""
+    rows = []
+    for m in states:
+        t = to_seconds(m.header.stamp)
+        if not ref.buffer.covers(t):
+            continue
+        r, tip_d = ref.buffer.at(t)
+        k = int(np.clip(np.searchsorted(ref.times, t), 0, len(ref.phases) - 1))
+        rows.append([t, m.tip_position.x, m.tip_position.y, tip_d[0], tip_d[1],
+                     *m.sled_position, *m.joint_angle, r.q[0], r.q[1],
+                     float(np.interp(t, ref.times, ref.beta1)), *m.applied_force,
+                     ref.phases[k]])
+    if not rows:
+        raise ValueError(f'{path}: no state sample inside the reference horizon')
+    return np.array(rows)
+
+
+def _loop_report(path, data, goals_time) -> dict:
+    """'loop' (as the recorder saw it), 'loop_statistics' (the simulator's windows inside the
+    goals) and 'recorder' (its counts and the exact loss of state samples)."""
+    # receive times of state k and of its command
+    state_time = {m.counter: t for t, m in data[STATE_TOPIC]}
+    latency = [(t - state_time[m.state_counter]) / 1e3 for t, m in data[COMMAND_TOPIC]
+               if m.state_counter in state_time]
+    answered = {m.state_counter for _, m in data[COMMAND_TOPIC]}
+    counters = sorted(state_time)
+    missing = sum(1 for c in counters[:-1] if c not in answered)
+    windows = [m for _, m in data[LOOP_STATISTICS_TOPIC]]
+    recorder = recorder_statistics(path)
+    # exact loss check on the one topic with a contiguous sequence: the sample counter
+    recorder['state_counter_gaps'] = int(sum(b - a - 1 for a, b in zip(counters, counters[1:])
+                                             if b > a))
+    compute = [1e6 * m.compute_time for _, m in data[CONTROLLER_STATUS_TOPIC]]
+    diag = {}
+    for _, m in data[DIAGNOSTICS_TOPIC]:
+        for st in m.status:
+            if st.name.startswith('lambda_robot_sim'):
+                diag = {kv.key: kv.value for kv in st.values}
+    return {
+        'loop': {
+            'steps': len(counters),
+            'state_to_command_latency_us_at_recorder': percentiles(latency),
+            'states_without_command': missing,
+            'states_without_command_fraction': missing / max(1, len(counters)),
+            'controller_compute_us': percentiles(compute),
+            'simulator': diag,
+        },
+        # full windows inside the goals (a window reports the second before its stamp)
+        'loop_statistics': loop_statistics(windows, goals_time[0] + 1.0, goals_time[1]),
+        'recorder': recorder,
+    }
+
+
+def _plot(path: pathlib.Path, a: np.ndarray) -> pathlib.Path:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    t = a[:, 0] - a[0, 0]
+    axes[0].plot(a[:, 3], a[:, 4], 'k--', label='desired')
+    axes[0].plot(a[:, 1], a[:, 2], label='measured')
+    axes[0].set_aspect('equal')
+    axes[0].set_title('tip path (m)')
+    axes[0].legend()
+    axes[1].plot(t, 1e3 * np.hypot(a[:, 1] - a[:, 3], a[:, 2] - a[:, 4]))
+    axes[1].set_title('tip error (mm)')
+    axes[2].plot(t, a[:, 12], label='F1')
+    axes[2].plot(t, a[:, 13], label='F2')
+    axes[2].set_title('applied forces (N)')
+    axes[2].legend()
+    for ax in axes[1:]:
+        ax.set_xlabel('time in horizon (s)')
+    fig.tight_layout()
+    out = path.with_suffix('.png')
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
