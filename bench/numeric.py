@@ -89,6 +89,18 @@ def main(argv=None) -> int:
 
     res['plant_step_us'] = stats(timed(plant_step, args.n // 2))
     res['plant_step_us']['integration_step_s'] = sim.step
+    # the exact plant: one period = advance (drives, friction, implicit steps) + its sample
+    from lambda_hardware.driver import ExactRobot
+    exact = ExactRobot(p)
+
+    def exact_step():
+        step_count[0] += 1
+        f = 3.0 * np.cos(0.01 * step_count[0])
+        exact.step((f, -0.5 * f), p.control_period)
+
+    res['plant_step_us']['exact'] = stats(timed(exact_step, args.n // 2, warmup=200))
+    res['plant_step_us']['exact']['elements'] = [exact.plant.n1, exact.plant.n2]
+    exact.close()
     sim = FixedStepIntegrator(plant)
     t0 = time.perf_counter()
     for k in range(10000):
@@ -120,6 +132,8 @@ def main(argv=None) -> int:
     print(f"machine: {res['machine']}")
     for key in ('plant_rhs_us', 'reduced_model_us', 'plant_step_us'):
         print(f'{key:<28} p50 {res[key]["p50"]:8.1f} us   p99 {res[key]["p99"]:8.1f} us')
+    s = res['plant_step_us']['exact']
+    print(f'{"plant_step_us (exact)":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x "
           '(10 s simulated)')
     for law, s in res['controller_step_us'].items():

@@ -16,19 +16,21 @@ from lambda_controller.controller_node import ControllerNode
 from lambda_controller.trajectory_node import TrajectoryNode
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import simulated_robot
 from lambda_msgs.action import FollowPath
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context, spinning, wait_for
 from stack import FORCE_LIMIT
 
 
-def offline_rms(path_name: str, law: str) -> float:
+def offline_rms(path_name: str, law: str, plant_model: str = 'exact') -> float:
     p = default_parameters()
-    plant, reduced = LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
+    reduced = LambdaModel(p, 'reduced')
     traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
                                                  sample_rate=p.control_rate))
     gains = design_gains(reduced, load_controller_config())
-    return run_closed_loop(plant, reduced, ControlLaw(law, reduced, gains, p.force_limit),
+    return run_closed_loop(simulated_robot(p, plant_model), reduced,
+                           ControlLaw(law, reduced, gains, p.force_limit),
                            traj).metrics['rms_error_mm']
 
 
@@ -80,8 +82,10 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
     from lambda_common.topics import RESET_SERVICE
     from lambda_msgs.srv import ResetSimulator
     with ros_context() as ctx:
+        # the ffrf plant: the stop is the trajectory node's and the controller's, and this
+        # test runs 7 s of robot time in one process (the exact plant: the lockstep line test)
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
-                        lockstep_timeout=1.0)
+                        lockstep_timeout=1.0, plant_model='ffrf')
         ctl = make_node(ControllerNode, ctx, control_law='r-nlc', use_sim_time=True,
                         gc_mode='default', state_timeout=2.0)
         trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
@@ -115,7 +119,8 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             assert wait_for(result.done, 60)
             assert 'cancel' in result.result().result.message
             stopped = sim.counter
-            assert wait_for(lambda: sim.counter > stopped + 3000, 120)
+            # (in-process lockstep after a cancel runs at 20-30 steps/s on a small machine)
+            assert wait_for(lambda: sim.counter > stopped + 3000, 300)
             # the sleds decelerate smoothly (stop_time or longer); what still moves them afterwards
             # is the decaying vibration of the arm (the cancel came in full motion), a small
             # fraction of the speed they had (the phase of that vibration varies between runs,

@@ -26,7 +26,9 @@ CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference me
 def running(tmp_path):
     """Simulator, controller and trajectory running and connected; yields (stack, probe)."""
     with running_stack(tmp_path) as (stack, probe):
-        stack.start_node('simulator')
+        # the ffrf plant: an ideal force source, so the forces show the supervisor's timing
+        # exactly (the exact plant's drives add their lag), and fast enough for 1 kHz anywhere
+        stack.start_node('simulator', 'plant_model:=ffrf')
         stack.start_node('controller')
         stack.start_node('trajectory', f'cache_dir:={tmp_path}')
         assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))

@@ -39,6 +39,11 @@ def test_runs_an_executable_with_arguments(tmp_path):
     assert result.returncode == 0, result.stderr
     report = json.loads(out.read_text())
     assert report['reduced']['n_coordinates'] == 5
+    exact = report['exact']                  # the exact plant's section
+    assert len(exact['frequencies_hz']) == 4 and len(exact['frequencies_free_sleds_hz']) == 4
+    assert [row['tip_load_n'] for row in exact['large_deflection']] == [0.1, 0.3, 1.0]
+    dx, dy = exact['large_deflection'][-1]['tip_displacement_m']
+    assert dx < 0 < dy < 0.29                # shortened along the arm, less than linear theory
 
 
 def test_exit_code_of_the_executable_passes_through(tmp_path):

@@ -150,7 +150,9 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
     sim_time = ('use_sim_time:=true',) if lockstep else ()
     in_robot, in_control = in_namespace(robot), in_namespace(control)
     reliability = f'loop_reliability:={loop_reliability}'
-    stack.start_node('simulator', f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
+    # the ffrf plant: the supervisor's timing shows in the forces exactly, 1 kHz holds anywhere
+    stack.start_node('simulator', 'plant_model:=ffrf',
+                     f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
                 reliability, prefix=in_robot)
     stack.start_node('recorder', f'output:={record}', *sim_time, prefix=in_robot)
     stack.start_node('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
@@ -179,10 +181,10 @@ def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
         result = follow_path(control, 'line')
     finally:
         stack.stop()
-    offline = offline_rms('line', 'r-nlc')
+    offline = offline_rms('line', 'r-nlc', 'ffrf')
     report('two hosts lockstep', **result, offline_rms_mm=offline)
     assert result['success'], result['message']
-    assert result['rms_error_mm'] == pytest.approx(offline, rel=0.10, abs=2e-4)
+    assert result['rms_error_mm'] == pytest.approx(offline, rel=0.10)
 
 
 # auto: the loop's subscriptions best effort in real time (the default); reliable: for comparison

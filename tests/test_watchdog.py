@@ -9,6 +9,7 @@ from lambda_common.topics import COMMAND_TOPIC, STATE_TOPIC, loop_qos
 from lambda_msgs.msg import ActuatorCommand, RobotState
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context, spinning, wait_for
+from stack import FORCE_LIMIT
 
 
 class FakeController:
@@ -33,11 +34,19 @@ class FakeController:
         self.pub.publish(ActuatorCommand(state_counter=counter, force=force))
 
 
+# samples the exact plant's drives need to follow a command to within their 0.01 N steps
+# (1 ms lag: from the last ramp step, 0.5 N, to 0.005 N takes ln(100) = 4.6 lags)
+DRIVE_SETTLE = {'ffrf': 0, 'exact': 8}
+
+
 @pytest.mark.slow
-def test_watchdog_ramps_to_zero_and_recovers():
+@pytest.mark.parametrize('plant_model', ['ffrf', 'exact'])
+def test_watchdog_ramps_to_zero_and_recovers(plant_model):
+    settle = DRIVE_SETTLE[plant_model]
     with ros_context() as ctx:
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
-                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default')
+                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default',
+                        plant_model=plant_model)
         fake = FakeController(ctx)
         with spinning(ctx, sim, fake.node):
             assert wait_for(lambda: sim.counter > 100, 30)
@@ -46,8 +55,8 @@ def test_watchdog_ramps_to_zero_and_recovers():
             stopped_at = sim.counter
             # timeout 5 steps + ramp 20 steps, + 5 steps for the command delay and the commands
             # still in flight when the fake controller stopped
-            assert wait_for(lambda: sim.counter > stopped_at + 40, 30)
-            after = [s for s in fake.states if s[0] > stopped_at + 5 + 20 + 5]
+            assert wait_for(lambda: sim.counter > stopped_at + 40 + settle, 30)
+            after = [s for s in fake.states if s[0] > stopped_at + 5 + 20 + 5 + settle]
             assert after and all(f == (0.0, 0.0) for _, f, _, _ in after)
             assert all(st == RobotState.STATUS_WATCHDOG for _, _, st, _ in after)
             ramp = [f[0] for c, f, _, _ in fake.states if stopped_at + 6 < c < stopped_at + 27]
@@ -65,7 +74,7 @@ def test_watchdog_ramps_to_zero_and_recovers():
             # commands return: the watchdog clears and the force is applied again
             fake.active = True
             resumed_at = sim.counter
-            assert wait_for(lambda: sim.counter > resumed_at + 20, 30)
+            assert wait_for(lambda: sim.counter > resumed_at + 20 + settle, 30)
             assert fake.states[-1][1] == (10.0, -5.0)
             assert fake.states[-1][2] == RobotState.STATUS_OK
         fake.node.destroy_node()
@@ -92,7 +101,7 @@ def test_real_controller_stopped_and_restarted(tmp_path):
         # samples, its commands were then refused as stale and the watchdog let go of the robot
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
                         watchdog_ramp_time=0.02, lockstep_timeout=0.05, gc_mode='default',
-                        robot_parameters=str(robot))
+                        robot_parameters=str(robot), plant_model='ffrf')
         seen = []
         probe = rclpy.create_node('probe', context=ctx)
         probe.create_subscription(RobotState, STATE_TOPIC, lambda m: seen.append(
@@ -101,30 +110,34 @@ def test_real_controller_stopped_and_restarted(tmp_path):
             with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,
                                          gc_mode='default', state_timeout=5.0,
                                          robot_parameters=str(robot))):
-                assert wait_for(lambda: sim.counter > 300, 60)
+                # (in-process lockstep through two multi-threaded executors runs at a few
+                # steps per second on a small machine: the waits are generous)
+                assert wait_for(lambda: sim.counter > 300, 180)
                 holding = sim.sample.applied_force
                 assert abs(holding[0]) > 1.0        # pushing against gravity
             stopped_at = sim.counter                # controller gone
-            assert wait_for(lambda: sim.counter > stopped_at + 60, 60)
+            assert wait_for(lambda: sim.counter > stopped_at + 60, 120)
             late = [f for c, f, st in seen if c > stopped_at + 5 + 20 + 5]
             assert late and all(f == (0.0, 0.0) for f in late)
             accepted = sim.supervisor.counts.accepted
             with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,
                                          gc_mode='default', state_timeout=5.0,
                                          robot_parameters=str(robot))):
-                assert wait_for(lambda: sim.supervisor.counts.accepted > accepted + 200, 60)
+                assert wait_for(lambda: sim.supervisor.counts.accepted > accepted + 200, 180)
                 assert wait_for(lambda: seen[-1][2] == RobotState.STATUS_OK, 20)
                 assert abs(sim.sample.applied_force[0]) > 1.0
-                assert max(abs(f) for _, force, _ in seen for f in force) <= 60.0
+                assert max(abs(f) for _, force, _ in seen for f in force) <= FORCE_LIMIT
         probe.destroy_node()
 
 
 @pytest.mark.slow
 def test_numerical_failure_stops_the_plant_safely():
-    """Forces that tear the loop open: the plant stops with the reason, forces zero, no NaN."""
+    """Forces that tear the ffrf plant's loop open: the plant stops with the reason, forces
+    zero, no NaN (the exact plant's beams stretch instead; its solver failure is the same
+    PlantFault path)."""
     with ros_context() as ctx:
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', lockstep_timeout=0.005,
-                        gc_mode='default')
+                        gc_mode='default', plant_model='ffrf')
         fake = FakeController(ctx, force=(-60.0, 60.0))
         with spinning(ctx, sim, fake.node):
             assert wait_for(lambda: sim.fault != '', 60), 'the loop never opened'

@@ -4,6 +4,7 @@
 simulator:
   ros__parameters:
     robot_parameters: ''
+    plant_model: exact            # exact (geometrically exact beams, drives, friction) or ffrf
     clock_mode: realtime          # the experiment runner sets lockstep with --lockstep
     joint_states_rate_hz: 100.0
     markers_rate_hz: 30.0

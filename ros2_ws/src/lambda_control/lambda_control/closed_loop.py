@@ -1,7 +1,7 @@
-"""Offline closed loop: plant model, reduced-model controller, no ROS transport, deterministic.
+"""Offline closed loop: simulated robot, reduced-model controller, no ROS transport, deterministic.
 
-The plant (the simulator's model) is integrated with the fixed-step integrator; the controller
-samples it every ``period`` through the modal projection onto the reduced coordinates, and the
+The robot (the simulator's driver: the exact or the ffrf plant) is stepped period by period;
+the controller samples it through the modal projection onto the reduced coordinates, and the
 command computed from sample k acts from step k + delay on (zero-order hold), as over ROS.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from lambda_dynamics.linear_analysis import modal_projection
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.simulation import FixedStepIntegrator
+from lambda_hardware.driver import RobotDriver
 
 from .control_laws import ControlLaw
 from .inversion import FeedforwardTrajectory
@@ -54,27 +54,21 @@ class ClosedLoopRun:
     metrics: dict = field(default_factory=dict)
 
 
-def deflection_of(model: LambdaModel, q) -> np.ndarray:
-    """Elastic tip deflection: deformed minus rigid tip position of the same pose (m)."""
-    return model.tip_position(q) - model.rigid_tip_position(q)
-
-
-def run_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw,
+def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
                     traj: FeedforwardTrajectory, noise: MeasurementNoise | None = None,
                     path_name: str = '') -> ClosedLoopRun:
-    """Run ``law`` on ``plant`` along ``traj`` over the whole horizon, at the plant's control
-    period and command delay (robot.yaml, control:); the feedforward terms are taken
-    ``feedforward_lead`` ahead, the middle of the interval the command acts on.
+    """Run ``law`` on the simulated ``robot`` (any RobotDriver: the exact or the ffrf plant)
+    along ``traj`` over the whole horizon, at the robot's control period and command delay
+    (robot.yaml, control:); the feedforward terms are taken ``feedforward_lead`` ahead, the
+    middle of the interval the command acts on. The robot starts at rest at the trajectory's
+    first sled positions.
     """
-    period = plant.params.control_period
-    delay_samples = plant.params.command_delay_samples
-    lead = plant.params.feedforward_lead
-    P = modal_projection(plant, reduced)
-    P_inv = np.linalg.pinv(P)
+    params = robot.shape_model.params
+    period, delay_samples = params.control_period, params.command_delay_samples
+    lead = params.feedforward_lead
+    P = modal_projection(robot.shape_model, reduced)
     n_r = reduced.n_independent
-    q0 = np.concatenate([traj.q_i[0, :2], P_inv @ traj.q_i[0, 2:]])
-    qd0 = np.concatenate([traj.qd_i[0, :2], P_inv @ traj.qd_i[0, 2:]])
-    sim = FixedStepIntegrator(plant, q_i=q0, qd_i=qd0)
+    robot.reset(traj.q_i[0, :2])
     refs = ReferenceBuffer.from_trajectory(traj)
     rng = np.random.default_rng(noise.seed) if noise else None
     sigma = None
@@ -82,20 +76,19 @@ def run_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw,
         sigma = np.array([noise.sled_position] * 2 + [noise.elastic_position] * (n_r - 2)
                          + [noise.sled_velocity] * 2 + [noise.elastic_velocity] * (n_r - 2))
     N = len(traj)
-    out = {k: np.zeros((N, 2)) for k in ('tip', 'deflection', 'force', 'force_ff')}
+    out = {k: np.zeros((N, 2)) for k in ('tip', 'force', 'force_ff')}
     saturated = np.zeros(N, dtype=bool)
     elastic = np.zeros((N, n_r - 2))
     compute = np.zeros(N)
-    poses = np.zeros((N, 4))           # [s1, s2, beta1, beta2] of the plant
+    poses = np.zeros((N, 4))           # [s1, s2, beta1, beta2] of the robot
     pending = [tuple(traj.force[0])] * delay_samples
     fallbacks = 0
     for k in range(N):
-        q = sim.q
-        poses[k] = q[:4]
-        out['tip'][k] = plant.tip_position(q)
-        out['deflection'][k] = deflection_of(plant, q)
-        q_r = np.concatenate([sim.q_i[:2], P @ sim.q_i[2:]])
-        qd_r = np.concatenate([sim.qd_i[:2], P @ sim.qd_i[2:]])
+        s = robot.sample()
+        poses[k] = s.q[:4]
+        out['tip'][k] = s.tip
+        q_r = np.concatenate([s.q[:2], P @ s.q[4:]])
+        qd_r = np.concatenate([s.qd[:2], P @ s.qd[4:]])
         if rng is not None:
             x = np.concatenate([q_r, qd_r]) + sigma * rng.standard_normal(2 * n_r)
             q_r, qd_r = x[:n_r], x[n_r:]
@@ -111,15 +104,16 @@ def run_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw,
         out['force_ff'][k] = traj.force[k]
         saturated[k] = cmd.saturated
         if k < N - 1:
-            sim.advance(applied, period)
+            robot.step(applied, period)
     pose_d = np.column_stack([traj.q_i[:, :2], traj.beta])
     run = ClosedLoopRun(law=law.name, path=path_name, t=traj.t, tip=out['tip'],
-                        tip_desired=traj.tip, deflection=out['deflection'],
+                        tip_desired=traj.tip,
+                        deflection=out['tip'] - reduced.rigid_tip_position(poses),
                         deflection_desired=traj.tip - reduced.rigid_tip_position(pose_d),
                         force=out['force'],
                         force_ff=out['force_ff'], saturated=saturated, elastic=elastic,
                         elastic_desired=traj.q_i[:, 2:], phase=traj.phase, fallbacks=fallbacks,
                         compute_time_us=compute)
-    run.metrics = run_metrics(plant, run.t, run.tip, run.tip_desired, poses, pose_d, run.force,
+    run.metrics = run_metrics(reduced, run.t, run.tip, run.tip_desired, poses, pose_d, run.force,
                               run.phase)
     return run

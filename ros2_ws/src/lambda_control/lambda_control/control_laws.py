@@ -23,6 +23,7 @@ own dynamics driven by the sleds: u = Mt (s_d'' - K_P e_s - K_D e_s') - ft, with
 Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e.
 pd: u = u_ff - K_P e_s - K_D e_s' (gains in N/m, N s/m).
 r-nlc-lqr: r-nlc plus u_ad = -K_ad [e_e; e_e'] (LQR-designed active damping of the first mode).
+ff: the feedforward alone, u = u_ff (no feedback at all: the reduced model's own error).
 
 All laws saturate at the force limit (``saturated``), never return NaN (on a model failure or
 non-finite result they fall back to the safe command, a PD hold towards the reference sleds, or
@@ -37,7 +38,8 @@ import numpy as np
 
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 
-LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'pd')
+FEEDBACK_LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'pd')
+LAWS = FEEDBACK_LAWS + ('ff',)          # ff: the feedforward alone, a baseline
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,9 @@ class ControlLaw:
         reason = ''
         beta = self._beta
         try:
-            if self.name == 'pd':
+            if self.name == 'ff':
+                u = uff
+            elif self.name == 'pd':
                 u = self._pd_law(q, qd, r, rd, uff)
             else:
                 u, beta = self._model_law(q, qd, r, rd, rdd, uff)

@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from lambda_control.closed_loop import MeasurementNoise, run_closed_loop
-from lambda_control.control_laws import LAWS, ControlLaw, Gains, Reference
+from lambda_control.control_laws import FEEDBACK_LAWS, LAWS, ControlLaw, Gains, Reference
 from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import SimulatedRobot
 
 CONFIG = load_controller_config()
 FORCE_LIMIT = default_parameters().force_limit   # N
@@ -20,6 +21,11 @@ FORCE_LIMIT = default_parameters().force_limit   # N
 def models():
     p = default_parameters()
     return LambdaModel(p, 'plant'), LambdaModel(p, 'reduced')
+
+
+@pytest.fixture(scope='module')
+def ffrf_robot():
+    return SimulatedRobot(default_parameters())
 
 
 @pytest.fixture(scope='module')
@@ -56,9 +62,11 @@ def test_feedback_acts_against_the_error(models, gains):
     q = reduced.home()[0][reduced.independent]
     zero = np.zeros(3)
     ref = Reference(q=q, qd=zero, qdd=zero, force_ff=np.zeros(2))
-    for law in LAWS:
+    for law in FEEDBACK_LAWS:
         out = ControlLaw(law, reduced, gains, FORCE_LIMIT).compute(q + [0.001, 0, 0], zero, ref)
         assert out.force[0] < 0, law        # sled 1 too far in +x: pushed back
+    ff = ControlLaw('ff', reduced, gains, FORCE_LIMIT)
+    assert ff.compute(q + [0.001, 0, 0], zero, ref).force == (0.0, 0.0)   # no feedback at all
 
 
 def test_saturation_and_fallbacks_are_reported(models, gains):
@@ -79,7 +87,7 @@ def test_saturation_and_fallbacks_are_reported(models, gains):
 def test_designed_gains_are_stable_along_both_paths(models, gains, trajectories):
     plant, reduced = models
     poses = [traj.q_i[k] for traj, _ in trajectories.values() for k in range(0, len(traj), 400)]
-    for law in LAWS:
+    for law in FEEDBACK_LAWS:
         result = stability_along(plant, reduced, ControlLaw(law, reduced, gains, FORCE_LIMIT),
                                  poses)
         assert result['stable'], (law, result)
@@ -104,12 +112,13 @@ def test_equal_positive_gains_do_not_damp_the_first_mode(models):
 
 
 @pytest.mark.parametrize('path', ['line', 'eight'])
-def test_closed_loop_on_the_plant(path, models, gains, trajectories):
+def test_closed_loop_on_the_plant(path, models, gains, trajectories, ffrf_robot):
     plant, reduced = models
     flexible, naive = trajectories[path]
-    rnlc = run_closed_loop(plant, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
+    rnlc = run_closed_loop(ffrf_robot, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
                            flexible)
-    pd_naive = run_closed_loop(plant, reduced, ControlLaw('pd', reduced, gains, FORCE_LIMIT), naive)
+    pd_naive = run_closed_loop(ffrf_robot, reduced, ControlLaw('pd', reduced, gains, FORCE_LIMIT),
+                               naive)
     assert rnlc.metrics['rms_error_mm'] * 3 < pd_naive.metrics['rms_error_mm']
     for run in (rnlc, pd_naive):
         assert np.all(np.isfinite(run.force)) and np.all(np.isfinite(run.tip))
@@ -117,14 +126,14 @@ def test_closed_loop_on_the_plant(path, models, gains, trajectories):
         assert run.metrics['saturated_s'] == 0.0 or run.saturated.any()
 
 
-def test_runs_are_deterministic_with_noise(models, gains, trajectories):
-    plant, reduced = models
+def test_runs_are_deterministic_with_noise(models, gains, trajectories, ffrf_robot):
+    reduced = models[1]
     traj = trajectories['line'][0]
     noise = MeasurementNoise(1e-5, 1e-3, 1e-4, 1e-2, seed=7)
-    a = run_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj,
-                        noise=noise)
-    b = run_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj,
-                        noise=noise)
+    law = ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT)
+    a = run_closed_loop(ffrf_robot, reduced, law, traj, noise=noise)
+    b = run_closed_loop(ffrf_robot, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT),
+                        traj, noise=noise)
     assert a.metrics == b.metrics
     np.testing.assert_array_equal(a.force, b.force)
 

@@ -172,8 +172,10 @@ def _arm_lines(inv: ModelInvariants, k: int) -> list[str]:
     if inv.friction is not None:
         f = inv.friction
         v = ('sd1', 'sd2')[k]
-        lines.append(f'gs{k} -= {_lit(f.viscous)} * {v} + {_lit(f.coulomb)} * '
-                     f'tanh({v} / {_lit(f.smoothing_velocity)})')
+        # the law of lambda_dynamics.friction, written out
+        lines.append(f'gs{k} -= {_lit(f.viscous)} * {v} + ({_lit(f.coulomb)} + '
+                     f'{_lit(f.static - f.coulomb)} * exp(-({v} / {_lit(f.stribeck_velocity)}) '
+                     f'** 2)) * tanh({v} / {_lit(f.smoothing_velocity)})')
     return lines
 
 
@@ -247,10 +249,10 @@ def compile_fast_path(inv: ModelInvariants) -> FastPath:
     """Compile the generated functions: blocks and accelerations on Python floats; blocks_at
     (no position solve, (b1, b2) given) element-wise on numpy arrays of any shape."""
     code = compile(generate_source(inv), f'<lambda_dynamics generated: {inv.name}>', 'exec')
-    scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh,
+    scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh, 'exp': math.exp,
               'LoopFreeBlocks': LoopFreeBlocks, 'LoopClosureError': LoopClosureError,
               'SingularConfigurationError': SingularConfigurationError}
-    vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh)
+    vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh, exp=np.exp)
     exec(code, scalar)  # noqa: S102 - source generated above from numbers only
     exec(code, vector)  # noqa: S102
     return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'])

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .friction import Friction
+
 
 @dataclass(frozen=True)
 class ArmInvariants:
@@ -34,15 +36,6 @@ class ElasticCoordinate:
     modal_stiffness: float
     modal_damping: float
     s_omega: float
-
-
-@dataclass(frozen=True)
-class Friction:
-    """Sled friction of the plant: F = -viscous v - coulomb tanh(v / smoothing_velocity)."""
-
-    viscous: float
-    coulomb: float
-    smoothing_velocity: float
 
 
 @dataclass(frozen=True)

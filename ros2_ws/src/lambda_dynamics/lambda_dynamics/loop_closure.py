@@ -1,5 +1,6 @@
-"""Tolerances and errors of the position solve c(q) = 0 of the kinematic loop (shared by the
-model and its generated hot path)."""
+"""Tolerances, errors and the closed-form branch of the position solve c(q) = 0 of the kinematic
+loop (shared by the model, its generated hot path and the exact plant)."""
+import math
 
 # |sin(beta1 - beta2)| below this: the arms are aligned and C_d is singular.
 SINGULAR_SIN = 1e-6
@@ -12,3 +13,17 @@ class LoopClosureError(ValueError):
 
 class SingularConfigurationError(ValueError):
     """C_d is singular (the two arms are aligned): dependent coordinates are not defined."""
+
+
+def branch_angles(s1: float, s2: float, a1: float, l2: float) -> tuple[float, float]:
+    """Chord angles (beta1, beta2) in rad of the loop closed above the rail: sleds at s1, s2 (m),
+    arm 1's joint at a1 from its base, arm 2 of length l2 (circle intersection). Raises
+    LoopClosureError when the sled distance leaves (|a1 - l2|, a1 + l2)."""
+    d = s2 - s1
+    if not abs(a1 - l2) < abs(d) < a1 + l2:
+        raise LoopClosureError(
+            f'loop cannot close: sled distance {abs(d):.6g} m outside '
+            f'({abs(a1 - l2):.6g}, {a1 + l2:.6g}) m')
+    along = (d * d + a1 * a1 - l2 * l2) / (2.0 * d)
+    height = math.sqrt(max(a1 * a1 - along * along, 0.0))
+    return math.atan2(height, along), math.atan2(height, along - d)

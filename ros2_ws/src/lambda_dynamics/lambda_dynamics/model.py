@@ -31,12 +31,14 @@ import numpy as np
 from .codegen import FastPath, LoopFreeBlocks, compile_fast_path
 from .fe_beam import BeamProperties
 from .flexible_body import FlexibleBody, reduce_arm
-from .invariants import ArmInvariants, ElasticCoordinate, Friction, ModelInvariants
+from .friction import Friction
+from .invariants import ArmInvariants, ElasticCoordinate, ModelInvariants
 from .loop_closure import (
     NEWTON_TOLERANCE,
     SINGULAR_SIN,
     LoopClosureError,
     SingularConfigurationError,
+    branch_angles,
 )
 from .parameters import ModelConfig, RobotParameters, default_parameters
 
@@ -113,9 +115,7 @@ class LambdaModel:
                                   float(arm.modal_stiffness[j, j]),
                                   float(arm.modal_damping[j, j]), float(arm.s_omega[j]))
                 for k, arm in enumerate(arms) for j in range(arm.n_modes)),
-            friction=Friction(float(p.friction['viscous']), float(p.friction['coulomb']),
-                              float(p.friction['smoothing_velocity']))
-            if self.friction_on else None)
+            friction=Friction.from_parameters(p.friction) if self.friction_on else None)
         self._mu_list = self.modal_masses.tolist()
         #: the generated hot path (codegen): blocks, accelerations (floats), blocks_at (arrays)
         self.fast: FastPath = compile_fast_path(self.invariants)
@@ -135,16 +135,7 @@ class LambdaModel:
 
     def branch_angles(self, s) -> np.ndarray:
         """Loop angles [beta1, beta2] from the circle intersection, joint above the rail."""
-        s1, s2 = float(s[0]), float(s[1])
-        d = s2 - s1
-        a, b = self.a1, self.l2
-        if not abs(a - b) < abs(d) < a + b:
-            raise LoopClosureError(
-                f'loop cannot close: sled distance {abs(d):.6g} m outside '
-                f'({abs(a - b):.6g}, {a + b:.6g}) m')
-        along = (d * d + a * a - b * b) / (2.0 * d)
-        height = math.sqrt(max(a * a - along * along, 0.0))
-        return np.array([math.atan2(height, along), math.atan2(height, along - d)])
+        return np.array(branch_angles(float(s[0]), float(s[1]), self.a1, self.l2))
 
     def solve_dependent(self, s, beta_guess=None) -> np.ndarray:
         """Dependent coordinates [beta1, beta2] from c(q) = 0 by Newton's method.
@@ -285,10 +276,8 @@ class LambdaModel:
             g_s.append(arm.sled_arm_mass * gx)
             g_b.append((-s * s0x - c * sig_e) * gx + (c * s0x - s * sig_e) * gy)
         if inv.friction is not None:
-            f = inv.friction
             for k in range(2):
-                v = qd[k]
-                g_s[k] -= f.viscous * v + f.coulomb * math.tanh(v / f.smoothing_velocity)
+                g_s[k] += inv.friction.force(qd[k])
         return m_sb, m_bb, m_se, k_s, k_b, k_e, g_s, g_b, g_e
 
     def mass_matrix(self, q) -> np.ndarray:

@@ -61,6 +61,8 @@ class RobotParameters:
         self.n_elements = int(d['fe']['n_elements'])
         self.gravity = tuple(float(v) for v in d['gravity'])
         self.step = float(d['simulation']['step'])
+        self.drive = dict(d['sleds']['drive'])
+        self.exact = dict(d['exact_plant'])
         self.control_period = float(d['control']['period'])
         self.command_delay_samples = int(d['control']['command_delay_samples'])
 
@@ -183,14 +185,27 @@ def _validate(d):
         section, key = name.split('.')
         positive(name, d[section][key])
     for name in ('arm1.tip_mass', 'section.damping_ratio', 'sleds.friction.viscous',
-                 'sleds.friction.coulomb'):
+                 'sleds.friction.coulomb', 'sleds.drive.time_constant',
+                 'sleds.drive.force_resolution'):
         *path, key = name.split('.')
         node = d
         for p in path:
             node = node[p]
         if node[key] < 0:
             raise ParameterError(f'{name}: must not be negative, got {node[key]!r}')
-    positive('sleds.friction.smoothing_velocity', d['sleds']['friction']['smoothing_velocity'])
+    friction = d['sleds']['friction']
+    positive('sleds.friction.smoothing_velocity', friction['smoothing_velocity'])
+    positive('sleds.friction.stribeck_velocity', friction['stribeck_velocity'])
+    if friction['static'] < friction['coulomb']:
+        raise ParameterError('sleds.friction.static: must be at least sleds.friction.coulomb')
+    exact = d['exact_plant']
+    for key in ('arm1_elements', 'arm2_elements', 'newton_relative_tolerance',
+                'newton_absolute_tolerance'):
+        positive(f'exact_plant.{key}', exact[key])
+    if exact['arm1_elements'] < 2:
+        raise ParameterError('exact_plant.arm1_elements: at least 2 (a node at the joint)')
+    if not 0.0 <= exact['spectral_radius'] <= 1.0:
+        raise ParameterError('exact_plant.spectral_radius: must lie in [0, 1]')
     if d['control']['command_delay_samples'] < 0:
         raise ParameterError('control.command_delay_samples: must not be negative')
     steps = d['control']['period'] / d['simulation']['step']

@@ -7,11 +7,16 @@ sleds:
   mass: 2.0                    # each sled, kg
   force_limit: 60.0            # |F1|, |F2| <= this, N
   home: [0.0, 0.35]            # home positions of sled 1 and sled 2, m
-  friction:                    # plant-only disturbance; controllers never model it
-    enabled: false
-    viscous: 4.0               # N s/m
-    coulomb: 1.5               # N
-    smoothing_velocity: 0.002  # m/s, Coulomb force = coulomb * tanh(v / smoothing_velocity)
+  friction:                    # plants only; controllers never model it (assumed values)
+    enabled: false             # in the ffrf plant (the exact plant: exact_plant.friction)
+    viscous: 5.0               # N s/m
+    coulomb: 1.5               # N, sliding friction
+    static: 2.0                # N, breakaway force (Stribeck peak)
+    stribeck_velocity: 0.01    # m/s, how fast the friction falls from static to coulomb
+    smoothing_velocity: 0.002  # m/s, regularization of the sign: tanh(v / smoothing_velocity)
+  drive:                       # each sled's drive (exact plant): current loop + resolution
+    time_constant: 0.001       # s, first-order lag of the force behind the command
+    force_resolution: 0.01     # N, commands are quantized to this step
 arm1:                          # long arm, hinged to sled 1, end-effector at its tip
   length: 0.70
   joint_position: 0.35         # distance from arm 1's base to the revolute joint with arm 2, m
@@ -38,6 +43,14 @@ models:                        # one builder, two configurations (never two hand
     arm2_modes: 0
     damping: true
     friction: false
+exact_plant:                   # geometrically exact plant (Exudyn, ANCF cable elements)
+  arm1_elements: 16            # elements of arm 1 (a node lands at joint_position)
+  arm2_elements: 8
+  friction: true               # sled friction (sleds.friction) on
+  drives: true                 # sled forces through the drives (sleds.drive)
+  spectral_radius: 0.9         # generalized-alpha rho_inf (1: no numerical damping)
+  newton_relative_tolerance: 1.0e-6   # tighter stalls on these thin strips (EA/EI ~ 5e6)
+  newton_absolute_tolerance: 1.0e-6   # N
 control:                      # the sampled loop of the drives; every node and study derives from it
   period: 0.001                # s, one state sample and one command per period
   command_delay_samples: 1     # the command answering sample k acts over [t_(k+1), t_(k+2)]

@@ -7,7 +7,8 @@ from typing import Protocol
 
 import numpy as np
 
-from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.exact_plant import ExactPlant
+from lambda_dynamics.model import LambdaModel, LoopClosureError
 from lambda_dynamics.parameters import RobotParameters
 from lambda_dynamics.simulation import FixedStepIntegrator, PlantFault
 
@@ -25,20 +26,49 @@ class RobotSample:
 
 
 class RobotDriver(Protocol):
-    elastic_arm: np.ndarray
+    """What the simulator node (and a real robot's driver) offers: the newest sample, one
+    period of motion under a force command, a reset, and the arms' shape for visualization."""
+
+    elastic_arm: np.ndarray          # arm (1 or 2) of each elastic coordinate, in q order
+    shape_model: LambdaModel         # whose shape functions the elastic coordinates refer to
+    description: str                 # one line for the log
 
     def sample(self) -> RobotSample: ...
     def step(self, force, period: float) -> RobotSample: ...
     def reset(self, sled_position=None) -> RobotSample: ...
+    def deformed_arms(self, points: int = 12) -> list[np.ndarray]: ...
+    def close(self) -> None: ...
+
+
+PLANT_MODELS = ('exact', 'ffrf')
+
+
+def simulated_robot(params: RobotParameters, plant_model: str = 'exact') -> RobotDriver:
+    """The simulated robot with the given plant: 'exact' (geometrically exact beams, drives,
+    friction: the hardware stand-in) or 'ffrf' (the floating-frame plant configuration, fast)."""
+    if plant_model == 'exact':
+        return ExactRobot(params)
+    if plant_model == 'ffrf':
+        return SimulatedRobot(params)
+    raise ValueError(f"unknown plant model '{plant_model}' (known: {', '.join(PLANT_MODELS)})")
+
+
+def _check_travel(params: RobotParameters, sled_position) -> tuple:
+    s = tuple(params.home) if sled_position is None else tuple(float(v) for v in sled_position)
+    lo, hi = params.travel
+    if len(s) != 2 or not all(lo <= v <= hi for v in s):
+        raise ValueError(f'sled positions {list(s)} outside the rail travel [{lo}, {hi}]')
+    return s
 
 
 class SimulatedRobot:
-    """The plant model integrated at its fixed step; ``step`` advances one control period."""
+    """The ffrf plant model integrated at its fixed step; ``step`` advances one period."""
 
     def __init__(self, params: RobotParameters, config: str = 'plant'):
-        self.model = LambdaModel(params, config)
+        self.model = self.shape_model = LambdaModel(params, config)
         self.integrator = FixedStepIntegrator(self.model)
         self.elastic_arm = self.model.elastic_arm()
+        self.description = f'ffrf plant, {self.model.n} coordinates'
         self._force = (0.0, 0.0)
         self._arm_lines = None
 
@@ -58,15 +88,12 @@ class SimulatedRobot:
         """Rest at home or at the given sled positions (undeformed; no input, no gravity
         deflection solved here). Raises ValueError if the loop cannot close there."""
         q_i = np.zeros(self.model.n_independent)
-        q_i[:2] = self.model.params.home if sled_position is None else sled_position
-        lo, hi = self.model.params.travel
-        if not all(lo <= s <= hi for s in q_i[:2]):
-            raise ValueError(f'sled positions {list(q_i[:2])} outside the rail travel [{lo}, {hi}]')
+        q_i[:2] = _check_travel(self.model.params, sled_position)
         self.integrator.reset(q_i)
         self._force = (0.0, 0.0)
         return self.sample()
 
-    def deformed_arms(self, q, points: int = 12) -> list[np.ndarray]:
+    def deformed_arms(self, points: int = 12) -> list[np.ndarray]:
         """Deformed centre lines of both arms, each (points, 2), for visualization."""
         if self._arm_lines is None or self._arm_lines[0] != points:
             # the modal interpolation at fixed points is constant: built once (1.5 ms)
@@ -77,6 +104,7 @@ class SimulatedRobot:
                 n_u, n_w = arm.fe.interpolation(x)
                 lines.append((i_s, i_b, sl, x, n_u @ arm.shapes, n_w @ arm.shapes))
             self._arm_lines = (points, lines)
+        q = self.integrator.q
         out = []
         for i_s, i_b, sl, x, shape_u, shape_w in self._arm_lines[1]:
             u = x + shape_u @ q[sl]
@@ -85,4 +113,53 @@ class SimulatedRobot:
             out.append(np.column_stack([q[i_s] + c * u - s * w, s * u + c * w]))
         return out
 
-__all__ = ['RobotDriver', 'RobotSample', 'SimulatedRobot', 'PlantFault']
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class ExactRobot:
+    """The geometrically exact plant (``lambda_dynamics.exact_plant``) with its drives and
+    friction; the sample's elastic coordinates are its deflection on the ffrf plant's shapes."""
+
+    def __init__(self, params: RobotParameters):
+        self.plant = ExactPlant(params)
+        self.shape_model = self.plant.reference
+        self.elastic_arm = self.plant.elastic_arm
+        self.description = (f'exact plant, {self.plant.n1} + {self.plant.n2} beam elements, '
+                            f"drives {'on' if self.plant.drives else 'off'}, friction "
+                            f"{'on' if self.plant.friction else 'off'}")
+        self._sample = self._read()
+
+    def _read(self) -> RobotSample:
+        s = self.plant.state()
+        return RobotSample(time=s.time, q=s.q, qd=s.qd, tip=s.tip, tip_velocity=s.tip_velocity,
+                           applied_force=s.applied_force)
+
+    def sample(self) -> RobotSample:
+        return self._sample
+
+    def step(self, force, period: float) -> RobotSample:
+        """Advance by ``period`` with the force command held at the drives; PlantFault when the
+        solver fails."""
+        self.plant.advance(force, period)
+        self._sample = self._read()
+        return self._sample
+
+    def reset(self, sled_position=None) -> RobotSample:
+        s = _check_travel(self.plant.params, sled_position)
+        try:
+            self.plant.reset(s)
+        except LoopClosureError as error:
+            raise ValueError(str(error)) from None
+        self._sample = self._read()
+        return self._sample
+
+    def deformed_arms(self, points: int = 12) -> list[np.ndarray]:
+        return self.plant.centerlines(points)
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+__all__ = ['PLANT_MODELS', 'ExactRobot', 'PlantFault', 'RobotDriver', 'RobotSample',
+           'SimulatedRobot', 'simulated_robot']

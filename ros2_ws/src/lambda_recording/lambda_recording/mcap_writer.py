@@ -110,7 +110,7 @@ class McapRecordingWriter:
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}[compression]
         self.writer = Writer(self.file, chunk_size=chunk_size, compression=comp)
-        self.writer.start(profile='ros2', library='lambda_bringup recorder')
+        self.writer.start(profile='ros2', library='lambda_recording recorder')
         self.schemas: dict[str, int] = {}
         self.channels: dict[str, int] = {}
         self.topics: dict[str, dict] = {}

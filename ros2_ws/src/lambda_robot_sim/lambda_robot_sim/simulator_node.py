@@ -52,7 +52,7 @@ from lambda_common.topics import (
 )
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
-from lambda_hardware.driver import PlantFault, SimulatedRobot
+from lambda_hardware.driver import PLANT_MODELS, PlantFault, simulated_robot
 from lambda_hardware.loop_monitor import LoopMonitor
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
@@ -60,6 +60,8 @@ from lambda_msgs.srv import ResetSimulator
 
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
+          '(the floating-frame plant: fast)', choices=PLANT_MODELS),
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
     Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time (every node on '
@@ -142,7 +144,9 @@ class LockstepClock:
         self.timeout = timeout
         self.started = False            # waits for the first command
         self.wait_since = time.monotonic()
-        sim.create_timer(0.001, self.watch)   # polls for a late command (wall time)
+        # polls for a late command (wall time) at a tenth of the timeout: a faster poll only
+        # costs executor iterations that the states and commands of the loop need
+        sim.create_timer(max(0.001, timeout / 10.0), self.watch)
 
     def time_base(self) -> float:
         return 0.0
@@ -186,7 +190,7 @@ class SimulatorNode(LambdaNode):
             self.robot_params = load_parameters(v['robot_parameters'] or None)
         except RobotParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
-        self.robot = SimulatedRobot(self.robot_params)
+        self.robot = simulated_robot(self.robot_params, v['plant_model'])
         self.period = self.robot_params.control_period
         rate = self.robot_params.control_rate
         lockstep = v['clock_mode'] == 'lockstep'
@@ -231,8 +235,8 @@ class SimulatorNode(LambdaNode):
         self.time_base = self.clock.time_base()
         self.publish_state()
         self.get_logger().info(
-            f"simulator: {v['clock_mode']} at {rate:.0f} Hz, plant with "
-            f'{self.robot.model.n} coordinates, parameter set {self.robot_params.hash}')
+            f"simulator: {v['clock_mode']} at {rate:.0f} Hz, {self.robot.description}, "
+            f'parameter set {self.robot_params.hash}')
 
     @property
     def sim_time(self) -> float:
@@ -314,6 +318,10 @@ class SimulatorNode(LambdaNode):
         response.success = True
         return response
 
+    def destroy_node(self) -> None:
+        self.robot.close()          # ends the exact plant's solver thread
+        super().destroy_node()
+
     # --- publishing -----------------------------------------------------------------------
 
     def publish_state(self) -> None:
@@ -349,7 +357,7 @@ class SimulatorNode(LambdaNode):
         self.joint_pub.publish(msg)
 
     def publish_markers(self) -> None:
-        arms = self.robot.deformed_arms(self.sample.q)
+        arms = self.robot.deformed_arms()
         out = MarkerArray()
         for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
             mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)

@@ -1,9 +1,10 @@
 """`ros2 run lambda_bringup compare` (also `make compare`): the offline controller comparison.
 
-{nlc, r-nlc, r-nlc-lqr, pd} x {line, eight} on the plant model (no ROS transport, deterministic),
-plus pd with the naive rigid feedforward as a baseline, for every robustness case in
-config/compare.yaml. Prints a table, writes results/compare.json, a figure like the paper's
-Figure 2 and time plots. ROS-free inside.
+{nlc, r-nlc, r-nlc-lqr, pd} x {line, eight} on the simulated robot (the exact plant by
+default, `--plant ffrf` for the floating-frame one; no ROS transport, deterministic), plus two
+baselines: pd with the naive rigid feedforward, and the feedforward alone (ff: no feedback at
+all, the reduced model's own error), for every robustness case in compare.yaml. Prints a table,
+writes results/compare.json, a figure like the paper's Figure 2 and time plots. ROS-free.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 
 DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent / 'compare.yaml'
 TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
@@ -60,15 +62,19 @@ def _setup():
 
 
 def run_one(spec: dict) -> dict:
-    """One closed-loop run: spec = {case, case_spec, path, controller, feedforward}."""
+    """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant}."""
     cfg, reduced, gains, ff = _setup()
-    plant = LambdaModel(case_parameters(spec['case_spec']), 'plant')
+    robot = simulated_robot(case_parameters(spec['case_spec']), spec['plant'])
     noise = spec['case_spec'].get('noise')
     law = ControlLaw(spec['controller'], reduced, gains, reduced.params.force_limit)
-    run = run_closed_loop(plant, reduced, law, ff[spec['path']][spec['feedforward']],
-                          noise=MeasurementNoise(**noise) if noise else None,
-                          path_name=spec['path'])
-    result = {'case': spec['case'], 'controller': spec['controller'], 'path': spec['path'],
+    try:
+        run = run_closed_loop(robot, reduced, law, ff[spec['path']][spec['feedforward']],
+                              noise=MeasurementNoise(**noise) if noise else None,
+                              path_name=spec['path'])
+    finally:
+        robot.close()
+    result = {'case': spec['case'], 'plant': spec['plant'], 'controller': spec['controller'],
+              'path': spec['path'],
               'feedforward': spec['feedforward'], **run.metrics, 'fallbacks': run.fallbacks,
               'controller_step_us_p50': float(np.median(run.compute_time_us))}
     if spec.get('keep_series'):
@@ -92,7 +98,8 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     files = []
-    nominal = [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'stable']
+    nominal = [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'stable'
+               and r['controller'] != 'ff']
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     metrics = [('rms_error_mm', 'RMS tip error (mm)'), ('max_error_mm', 'max tip error (mm)'),
                ('max_oscillation_mm', 'max oscillation (mm)')]
@@ -104,7 +111,8 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
         ax.set_xticks(range(2), ['line', 'eight'])
         ax.set_title(label)
     axes[0].legend()
-    fig.suptitle('nlc vs r-nlc on the plant model (nominal), cf. the paper\'s Figure 2')
+    fig.suptitle(f"nlc vs r-nlc on the {rows[0]['plant']} plant (nominal), cf. the paper's "
+                 'Figure 2')
     fig.tight_layout()
     files.append(out_dir / 'compare_figure2.png')
     fig.savefig(files[-1], dpi=110)
@@ -145,8 +153,11 @@ def main(argv=None) -> int:
     parser.add_argument('--out', type=pathlib.Path, default=pathlib.Path('results'))
     parser.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument('--cases', nargs='*', help='run only these robustness cases')
+    parser.add_argument('--plant', choices=PLANT_MODELS, default=None,
+                        help='simulated plant (default: plant_model of the configuration)')
     args = parser.parse_args(argv)
     cfg = yaml.safe_load(args.config.read_text())
+    plant_model = args.plant or cfg['plant_model']
     cases = {k: v or {} for k, v in cfg['cases'].items()
              if not args.cases or k in args.cases}
     started = time.perf_counter()
@@ -159,6 +170,10 @@ def main(argv=None) -> int:
                                   feedforward='stable', keep_series=case == 'nominal'))
             specs.append(dict(case=case, case_spec=case_spec, path=path, controller='pd',
                               feedforward='rigid', keep_series=False))
+            specs.append(dict(case=case, case_spec=case_spec, path=path, controller='ff',
+                              feedforward='stable', keep_series=False))
+    for spec in specs:
+        spec['plant'] = plant_model
     rows = []
     with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for i, row in enumerate(pool.map(run_one, specs), 1):
@@ -176,11 +191,15 @@ def main(argv=None) -> int:
     files = plot(rows, args.out)
     for r in rows:
         r.pop('series', None)
+    def baseline(r):
+        return r['feedforward'] == 'rigid' or r['controller'] == 'ff'
     nominal = [dict(r, gains=gains.as_dict()) for r in rows
-               if r['case'] == 'nominal' and r['feedforward'] == 'stable']
+               if r['case'] == 'nominal' and not baseline(r)]
     report = {
+        'plant': plant_model,
+        'estimator': 'oracle',
         'runs': nominal,
-        'baselines': [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'rigid'],
+        'baselines': [r for r in rows if r['case'] == 'nominal' and baseline(r)],
         'robustness': [r for r in rows if r['case'] != 'nominal'],
         'gains': gains.as_dict(), 'gain_design': gains.meta,
         'stability': stability,
@@ -191,7 +210,7 @@ def main(argv=None) -> int:
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(rows))
-    print('stability along both paths (plant, 1 kHz, one sample delay):')
+    print('stability along both paths (ffrf plant linearized, 1 kHz, one sample delay):')
     for law, s in stability.items():
         print(f'  {law:<10} stable {s["stable"]}  worst damping {s["worst_damping"]:.4f}  '
               f'first mode {s["worst_first_mode_damping"]:.4f}')
