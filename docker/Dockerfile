@@ -1,14 +1,15 @@
 # The lambda robot stack on the official ROS 2 Jazzy image: the same workspace and `ros2 run`
 # entry points as the README's venv set-up, with ROS from the image's apt packages instead of
-# PyPI wheels. Untested here (no Docker engine on the development machines).
+# PyPI wheels. Checked without a Docker engine only (tests/test_container.py).
 FROM ros:jazzy-ros-base
 
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-pip python3-numpy python3-scipy python3-yaml python3-matplotlib \
         ros-jazzy-diagnostic-msgs ros-jazzy-visualization-msgs ros-jazzy-rosgraph-msgs \
     && rm -rf /var/lib/apt/lists/*
-# mcap and mcap-ros2-support are not packaged for apt; same versions as requirements.txt
-RUN pip3 install --break-system-packages mcap==1.6.0 mcap-ros2-support==0.6.0
+# mcap, mcap-ros2-support and exudyn (the exact plant) are not packaged for apt; same versions
+# as requirements.txt
+RUN pip3 install --break-system-packages mcap==1.6.0 mcap-ros2-support==0.6.0 exudyn==1.13.6
 
 WORKDIR /ws
 COPY ros2_ws/src /ws/src
