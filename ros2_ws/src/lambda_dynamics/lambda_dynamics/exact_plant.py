@@ -169,6 +169,7 @@ class ExactPlant:
         p = self.params
         self.system_container = exu.SystemContainer()
         mbs = self.mbs = self.system_container.AddSystem()
+        self._elements = []
         b1, b2 = branch_angles(s1, s2, p.joint_position, p.arm2_length)
         ground = mbs.AddNode(ii.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
         self._ground_marker = [mbs.AddMarker(ii.MarkerNodeCoordinate(nodeNumber=ground,
@@ -180,8 +181,8 @@ class ExactPlant:
             mbs.AddObject(ii.MassPoint2D(physicsMass=p.sled_mass, nodeNumber=node))
             mx = self._coordinate(node, 0)
             self._constrain(self._coordinate(node, 1), self._ground_marker[1], 0.0)
-            if self.sleds_locked:
-                self._constrain(mx, self._ground_marker[0], -s)
+            if self.sleds_locked:          # (marker coordinates are displacements)
+                self._constrain(mx, self._ground_marker[0], 0.0)
             self.sled_nodes.append(node)
             self._sled_x_markers.append(mx)
         self.arm_nodes = [self._beam((s1, 0.0), b1, p.arm1_length, self.n1),
@@ -219,7 +220,7 @@ class ExactPlant:
     def _beam(self, base, angle: float, length: float, n_elements: int) -> list[int]:
         nodes, elements = add_cable(self.mbs, self.params, base, angle, length, n_elements,
                                     self.stiffness_damping)
-        self._elements = getattr(self, '_elements', []) + elements
+        self._elements += elements
         return nodes
 
     def _gravity(self, gx: float, gy: float) -> None:
@@ -427,8 +428,11 @@ class ExactPlant:
                               if k in ('params', 'n1', 'n2', 'n1_joint', 'sleds_locked',
                                        'stiffness_damping', 'friction', 'drives', 'step')})
         twin._build(*self.params.home)
+        settings = exu.SimulationSettings()
+        settings.solution.file.write = False
+        settings.staticSolver.verboseMode = 0
         solver = exu.MainSolverStatic()
-        solver.InitializeSolver(twin.mbs, exu.SimulationSettings())
+        solver.InitializeSolver(twin.mbs, settings)
         solver.ComputeMassMatrix(twin.mbs)
         n = solver.GetODE2size()
         return np.asarray(solver.GetSystemMassMatrix())[:n, :n].copy()

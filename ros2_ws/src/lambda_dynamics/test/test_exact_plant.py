@@ -165,3 +165,21 @@ def test_a_solver_failure_is_a_plant_fault_and_the_plant_stays_stopped():
     plant.reset()
     plant.advance((0.0, 0.0), 0.001)
     assert plant.time == pytest.approx(0.001)
+
+
+def test_locked_sleds_stay_and_a_reset_rebuilds_the_same_plant():
+    gravity = P.with_overrides({'gravity': [0.0, -9.81]})
+    tips = []
+    for resets in (0, 2):
+        plant = ExactPlant(gravity, friction=False, drives=False, sleds_locked=True)
+        for _ in range(resets):                     # a rebuilt system: no load twice
+            plant.advance((0.0, 0.0), 0.01)
+            plant.reset()
+        for _ in range(100):
+            plant.advance((0.0, 0.0), 0.001)
+        s = plant.state()
+        np.testing.assert_allclose(s.q[:2], P.home, atol=1e-9)      # the sleds are held
+        tips.append(s.tip)
+        plant.close()
+    assert tips[0][1] < P.arm1_length * math.sin(math.radians(60)) - 1e-4   # it sags
+    np.testing.assert_allclose(tips[1], tips[0], atol=1e-12)
