@@ -14,7 +14,7 @@ the exact counter check on /lambda/state; CPU per process over the goals (/proc)
 Deployments: separate (four processes, as `ros2 run` starts them) and composed (simulator and
 controller in one process, one executor: `experiment --composed`); lockstep (sim time) for the
 real-time factor. --effects adds shorter runs with other executor, priority and CPU-affinity
-settings. No assertions: these machines are noisy; compare runs of one batch.
+settings. No assertions: shared VMs are noisy; compare runs of one batch.
 """
 from __future__ import annotations
 

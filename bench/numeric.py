@@ -5,7 +5,7 @@ Measures (each call timed on its own; median and p99 in microseconds unless stat
 plant right-hand side (q_i'' of the plant), reduced model (Mbar, fbar, Bbar), one plant step
 (one 1 ms control period at the default integration step), the real-time factor of simulating
 10 s of the plant, every control law's step, the feedforward solve for both paths (s) and the
-load of a cached feedforward (ms). No assertions: these machines are noisy; compare runs.
+load of a cached feedforward (ms). No assertions: shared VMs are noisy; compare runs.
 """
 from __future__ import annotations
 

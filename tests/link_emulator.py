@@ -1,7 +1,7 @@
 """A lossy, delaying network link between two network namespaces, for the several-hosts test.
 
-`tc netem` would be the usual tool, but the kernel of these machines is built without it
-(CONFIG_NET_SCH_NETEM is not set: "Specified qdisc kind is unknown"). So the link is a TUN device
+`tc netem` would be the usual tool, but a kernel may be built without it (CONFIG_NET_SCH_NETEM
+not set: "Specified qdisc kind is unknown"). So the link is a TUN device
 in each namespace, joined by this process, which forwards every IP packet after a fixed delay and
 drops a seeded random fraction (independently per packet and direction), like
 `netem delay <d> loss <p>`. It runs under SCHED_FIFO above the robot's processes, as the kernel's

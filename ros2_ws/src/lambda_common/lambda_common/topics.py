@@ -29,7 +29,7 @@ LOOP_RELIABILITY = ('auto', 'reliable', 'best_effort')
 def loop_qos(deadline_s: float | None = None, reliability: str = 'reliable',
              simulated_time: bool = False) -> QoSProfile:
     """1 kHz loop topics (state, command, status): depth 10 (depth 1 loses a few % of samples
-    across processes here), volatile; optional deadline for stale-stream detection.
+    across processes), volatile; optional deadline for stale-stream detection.
 
     reliability: 'reliable' (publishers always are, so that the recorder gets every sample),
     'best_effort', or 'auto' for the loop's own subscriptions: best effort in real time (over a

@@ -172,7 +172,7 @@ class ServoInverse:
 
     def accelerations(self, q_i, qd_i, beta, ydd):
         """(qdd_i (n_i, N), blocks) from the servo constraint and the unactuated rows."""
-        blk = self.model.blocks_at(list(q_i), list(qd_i), beta[0], beta[1])
+        blk = self.model.fast.blocks_at(list(q_i), list(qd_i), beta[0], beta[1])
         eta, etad = q_i[2:], qd_i[2:]
         c, s, w, dx, dy = self._tip_terms(beta, eta)
         wd = self.tip_phi @ etad if self.n_e else 0.0 * c

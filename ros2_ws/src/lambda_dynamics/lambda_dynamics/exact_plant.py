@@ -329,10 +329,11 @@ class ExactPlant:
 
     # --- outputs -----------------------------------------------------------------------------
 
-    def _arm_geometry(self, k: int, q: np.ndarray, v: np.ndarray):
-        """Nodal [r_0, r'_0, r_1, r'_1, ...] of arm k per component (2, 2(N+1)), and rates."""
+    def _nodal(self, k: int, q: np.ndarray) -> np.ndarray:
+        """Nodal [r_0, r'_0, r_1, r'_1, ...] of arm k per component (2, 2(N+1)) from the ODE2
+        coordinates q (displacements from the reference)."""
         g = self._arm_gather[k]
-        return self._ref[g] + q[g], v[g]
+        return self._ref[g] + q[g]
 
     def state(self) -> ExactState:
         """The current sample (see ExactState)."""
@@ -342,7 +343,7 @@ class ExactPlant:
         q_out, qd_out = [*(self._ref[si] + q[si])], [*v[si]]
         etas, eta_rates = [], []
         for k, joint in ((0, self.n1_joint), (1, self.n2)):
-            z, zd = self._arm_geometry(k, q, v)
+            z, zd = self._nodal(k, q), v[self._arm_gather[k]]
             r0, v0 = z[:, 0], zd[:, 0]
             chord, chord_rate = z[:, 2 * joint] - r0, zd[:, 2 * joint] - v0
             beta = math.atan2(chord[1], chord[0])
@@ -388,8 +389,7 @@ class ExactPlant:
             self._lines = [_HermiteArm(length, n, np.linspace(0.0, length, points))
                            for length, n in ((self.params.arm1_length, self.n1),
                                              (self.params.arm2_length, self.n2))]
-        return [line.pos @ self._arm_geometry(k, q, q)[0].T
-                for k, line in enumerate(self._lines)]
+        return [line.pos @ self._nodal(k, q).T for k, line in enumerate(self._lines)]
 
     def energy(self) -> float:
         """Kinetic plus elastic energy (J): 1/2 v^T M v and 1/2 int (EA eps^2 + EI kappa^2) dx
@@ -411,7 +411,7 @@ class ExactPlant:
         energy = 0.5 * v @ self._mass_matrix @ v
         ea, ei = self.params.axial_stiffness, self.params.bending_stiffness
         for k, (herm, weight) in enumerate(self._quadrature):
-            z, _ = self._arm_geometry(k, q, q)
+            z = self._nodal(k, q)
             d1, d2 = z @ herm.slope.T, z @ herm.curve.T
             norm2 = d1[0] ** 2 + d1[1] ** 2
             eps = np.sqrt(norm2) - 1.0
@@ -420,14 +420,11 @@ class ExactPlant:
         return float(energy)
 
     def _system_mass_matrix(self) -> np.ndarray:
-        """M of the ODE2 coordinates (constant for these elements), from a separate system of
-        the same geometry so that the running solver is not touched."""
+        """M of the ODE2 coordinates (constant for these elements), from a second plant of the
+        same geometry so that the running solver is not touched."""
         exu, _ = _exudyn()
-        twin = ExactPlant.__new__(ExactPlant)
-        twin.__dict__.update({k: v for k, v in self.__dict__.items()
-                              if k in ('params', 'n1', 'n2', 'n1_joint', 'sleds_locked',
-                                       'stiffness_damping', 'friction', 'drives', 'step')})
-        twin._build(*self.params.home)
+        twin = ExactPlant(self.params, friction=False, drives=False, damping=False,
+                          sleds_locked=self.sleds_locked)
         settings = exu.SimulationSettings()
         settings.solution.file.write = False
         settings.staticSolver.verboseMode = 0

@@ -119,7 +119,6 @@ class LambdaModel:
         self._mu_list = self.modal_masses.tolist()
         #: the generated hot path (codegen): blocks, accelerations (floats), blocks_at (arrays)
         self.fast: FastPath = compile_fast_path(self.invariants)
-        self.blocks_at = self.fast.blocks_at
 
     # --- coordinates ----------------------------------------------------------------------
 
