@@ -116,6 +116,27 @@ def main(argv=None) -> int:
     res['controller_step_us'] = {
         name: stats(timed(ControlLaw(name, reduced, gains, p.force_limit).compute, args.n,
                           meas_q, meas_qd, ref)) for name in LAWS}
+    # the observer: one period (predict + update) on readings of the robot following the eight
+    # (ffrf plant, feedforward forces), after its tare at rest; every call a new reading
+    from lambda_control.closed_loop import make_observer
+    from lambda_hardware.driver import SimulatedRobot
+    robot, observer = SimulatedRobot(p), make_observer(reduced)
+    robot.reset(traj.q_i[0, :2])
+    observer.reset(traj.q_i[0, :2])
+    while not observer.ready:
+        observer.step(robot.measure(), (0.0, 0.0))
+        robot.step((0.0, 0.0), p.control_period)
+    readings = []
+    for force in traj.force:
+        robot.step(force, p.control_period)
+        readings.append((robot.measure(), tuple(force)))
+    replay = iter(readings)
+
+    def observer_step():
+        observer.step(*next(replay))
+
+    res['observer_step_us'] = stats(timed(observer_step, len(readings) - 100, warmup=100))
+    res['observer_step_us']['healthy'] = observer.healthy
     res['feedforward_solve_s'] = {}
     res['feedforward_load_ms'] = {}
     with tempfile.TemporaryDirectory() as cache:
@@ -136,6 +157,8 @@ def main(argv=None) -> int:
     print(f'{"plant_step_us (exact)":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x "
           '(10 s simulated)')
+    s = res['observer_step_us']
+    print(f'{"observer_step_us (ekf)":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     for law, s in res['controller_step_us'].items():
         print(f'controller step {law:<12} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     for name in ('line', 'eight'):

@@ -22,9 +22,9 @@ from lambda_common.topics import (
     COMMAND_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     FOLLOW_PATH_ACTION,
+    GROUND_TRUTH_TOPIC,
     REFERENCE_TOPIC,
     RESET_SERVICE,
-    STATE_TOPIC,
     loop_qos,
     reference_qos,
 )
@@ -72,7 +72,7 @@ class Probe:
         # stalls, so a stall delays the probe's receive times but loses no sample
         qos = loop_qos()
         qos.depth = 2000
-        self.node.create_subscription(RobotState, STATE_TOPIC, self._state, qos)
+        self.node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self._state, qos)
         self.node.create_subscription(
             ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
                 (time.monotonic(), m.state_counter, tuple(m.force))), qos)
@@ -119,7 +119,7 @@ class Probe:
             return next((s for s in self.status if s[0] > after and s[1] == mode), None)
         return found() if wait_for(lambda: found() is not None, timeout) else None
 
-    def connected(self, publishers=(STATE_TOPIC,), subscribers=()) -> bool:
+    def connected(self, publishers=(GROUND_TRUTH_TOPIC,), subscribers=()) -> bool:
         return (all(self.node.count_publishers(t) >= 1 for t in publishers)
                 and all(self.node.count_subscribers(t) >= 1 for t in subscribers))
 

@@ -93,7 +93,7 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
         client_node, client = action_client(ctx)
         reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
         speeds = []
-        from lambda_common.topics import STATE_TOPIC, loop_qos
+        from lambda_common.topics import GROUND_TRUTH_TOPIC, loop_qos
         from lambda_msgs.msg import RobotState
         statuses = []
 
@@ -101,7 +101,7 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             speeds.append((m.counter, max(abs(v) for v in m.sled_velocity),
                            max(map(abs, m.applied_force))))
             statuses.append(m.status)
-        client_node.create_subscription(RobotState, STATE_TOPIC, on_state, loop_qos())
+        client_node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, on_state, loop_qos())
         with spinning(ctx, sim, ctl, trj, client_node):
             assert client.wait_for_server(timeout_sec=20)
             assert wait_for(lambda: sim.counter > 10, 20)

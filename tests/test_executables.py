@@ -12,7 +12,13 @@ import time
 import pytest
 import rclpy
 
-from lambda_common.topics import COMMAND_TOPIC, FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, STATE_TOPIC
+from lambda_common.topics import (
+    COMMAND_TOPIC,
+    FOLLOW_PATH_ACTION,
+    GROUND_TRUTH_MONITOR_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    SENSOR_TOPIC,
+)
 from lambda_recording.run_analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
 
@@ -47,7 +53,8 @@ def graph():
 def test_simulator_publishes_state_and_stops(graph):
     proc = start('lambda_robot_sim', 'simulator')
     try:
-        assert wait_for(lambda: graph.count_publishers(STATE_TOPIC) >= 1, 30)
+        assert wait_for(lambda: graph.count_publishers(SENSOR_TOPIC) >= 1, 30)
+        assert wait_for(lambda: graph.count_publishers(GROUND_TRUTH_TOPIC) >= 1, 30)
     finally:
         code, out = stop(proc)
     assert code == 0, out
@@ -63,8 +70,8 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
     client = ActionClient(graph, FollowPath, FOLLOW_PATH_ACTION)
     try:
         assert wait_for(lambda: graph.count_publishers(COMMAND_TOPIC) >= 1, 40)
-        assert wait_for(lambda: graph.count_subscribers(STATE_TOPIC) >= 1, 40)
-        assert wait_for(lambda: graph.count_subscribers(STATE_MONITOR_TOPIC) >= 1, 40)
+        assert wait_for(lambda: graph.count_subscribers(SENSOR_TOPIC) >= 1, 40)
+        assert wait_for(lambda: graph.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1, 40)
         assert wait_for(client.server_is_ready, 40)
     finally:
         results = [stop(ctl), stop(trj)]

@@ -24,11 +24,11 @@ def tip_by_goal_time(record, goals_time_s) -> dict:
     """{ms since the goal's first reference: recorded tip (x, y) in m} over the goal. The goal
     starts at a robot time that depends on when it came in, the motion from then on does not."""
     from lambda_common.stamps import to_seconds
-    from lambda_common.topics import STATE_TOPIC
+    from lambda_common.topics import GROUND_TRUTH_TOPIC
     from lambda_recording.run_analysis import read_topics
     start, end = goals_time_s
     out = {}
-    for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]:
+    for _, m in read_topics(record, (GROUND_TRUTH_TOPIC,))[GROUND_TRUTH_TOPIC]:
         t = to_seconds(m.header.stamp)
         if start <= t <= end:
             out[round((t - start) * 1000)] = (m.tip_position.x, m.tip_position.y)
@@ -54,12 +54,13 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     # lose samples on a loaded machine): exactly, by the gaps of the state counter; the
     # recorder's own counts (file metadata) match what the file holds
     received = metrics['recorder']['messages_received']
-    assert {'/lambda/state', '/lambda/command', '/lambda/loop_statistics'} <= set(received)
-    assert received['/lambda/state'] == metrics['loop']['steps']
+    assert {'/lambda/sensors', '/lambda/ground_truth', '/lambda/estimate', '/lambda/command',
+            '/lambda/loop_statistics'} <= set(received)
+    assert received['/lambda/sensors'] == metrics['loop']['steps']
     # the gap count is the one an independent reading of the file gives, and small
-    from lambda_common.topics import STATE_TOPIC
+    from lambda_common.topics import SENSOR_TOPIC
     from lambda_recording.run_analysis import read_topics
-    counters = sorted({m.counter for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]})
+    counters = sorted({m.counter for _, m in read_topics(record, (SENSOR_TOPIC,))[SENSOR_TOPIC]})
     gaps = counters[-1] - counters[0] + 1 - len(counters)
     assert metrics['recorder']['state_counter_gaps'] == gaps
     assert gaps < 0.05 * len(counters)

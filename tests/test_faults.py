@@ -8,7 +8,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from lambda_common.topics import STATE_MONITOR_TOPIC, STATE_TOPIC
+from lambda_common.topics import GROUND_TRUTH_MONITOR_TOPIC, GROUND_TRUTH_TOPIC, SENSOR_TOPIC
 from lambda_msgs.msg import ControllerStatus, RobotState
 from lambda_recording.play import read_messages
 from ros_helpers import ros2_run, wait_for
@@ -31,7 +31,8 @@ def running(tmp_path):
         stack.start_node('simulator', 'plant_model:=ffrf')
         stack.start_node('controller')
         stack.start_node('trajectory', f'cache_dir:={tmp_path}')
-        assert wait_for(lambda: probe.connected(subscribers=(STATE_TOPIC, STATE_MONITOR_TOPIC))
+        assert wait_for(lambda: probe.connected(subscribers=(SENSOR_TOPIC,
+                                                             GROUND_TRUTH_MONITOR_TOPIC))
                         and len(probe.commands) > 100, 90), stack.log('controller')
         yield stack, probe
 
@@ -151,7 +152,7 @@ def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
         assert stack.wait('closer') == 0
     partial = killed_file.with_name(killed_file.name + '.tmp')
     assert partial.exists() and not killed_file.exists()
-    messages, error = read_messages(partial, topics=[STATE_TOPIC])
+    messages, error = read_messages(partial, topics=[GROUND_TRUTH_TOPIC])
     assert messages and error                            # readable up to the damage, reported
     from rclpy.serialization import deserialize_message
     last = deserialize_message(messages[-1][4], RobotState).counter

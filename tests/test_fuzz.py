@@ -1,7 +1,8 @@
 """Property-based fuzzing of the command and reference inputs (hypothesis): NaN, inf, huge
 values, wrong array lengths, stale, future and wrapped-around counters, stamps far ahead. The
 simulator and the controller never raise, never publish a non-finite number, and count every
-message they reject. The callbacks are driven directly (no transport), thousands of cases."""
+message they reject; corrupted sensor samples never make the controller command a NaN. The
+callbacks are driven directly (no transport), thousands of cases."""
 import itertools
 import math
 
@@ -11,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from lambda_controller.controller_node import ControllerNode
-from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, RobotState
+from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, SensorSample
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context
 
@@ -96,39 +97,39 @@ def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, valu
     else:
         assert ctl.rejected_references == rejected + 1 and len(ctl.refs) <= held
     del published[:]
-    ctl.on_state(sim.state_msg)                    # a good state is still answered
+    sim.clock.tick()                               # a new, good sample is still answered
+    ctl.on_sensors(sim.sensor_msg)
     assert len(published) == 1
     assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
 
 
 @SETTINGS
-@given(values=st.lists(wild, min_size=14, max_size=14), extra=st.integers(-1, 1),
+@given(values=st.lists(wild, min_size=6, max_size=6), gauges=st.integers(0, 6),
        counter=st.integers(0, 2 ** 64 - 1))
-def test_controller_never_answers_a_state_with_nan(nodes, values, extra, counter):
+def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, counter):
+    """Any encoder and strain values (NaN, inf, huge), any number of gauges, any counter: the
+    controller answers with finite forces within the limit or not at all (an estimator
+    that cannot go on stops the commands and says why)."""
     sim, ctl, published = nodes
-    m = RobotState(counter=counter)
-    m.sled_position, m.sled_velocity = values[0:2], values[2:4]
-    m.joint_angle, m.joint_rate = values[4:6], values[6:8]
-    n = len(sim.state_msg.elastic_arm)
-    m.elastic_arm = list(sim.state_msg.elastic_arm)
-    m.elastic_position = (values[8:11] * n)[:max(0, n + extra)]
-    m.elastic_velocity = (values[11:14] * n)[:n]
-    rejected = ctl.rejected_states
+    m = SensorSample(counter=counter, strain_arm=list(sim.sensor_msg.strain_arm),
+                     strain_position=list(sim.sensor_msg.strain_position))
+    m.header.stamp = sim.sensor_msg.header.stamp
+    m.sled_position = values[0:2]
+    m.strain = (values[2:6] * 2)[:gauges]
     del published[:]
-    ctl.on_state(m)
-    # the controller uses the sleds and the elastic coordinates (it solves the joint angles)
-    ok = extra == 0 and all(math.isfinite(v) for v in [*values[:4], *m.elastic_position,
-                                                       *m.elastic_velocity])
+    ctl.on_sensors(m)
     if published:
         assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
-    if not ok:
-        assert not published and ctl.rejected_states == rejected + 1
+    if not ctl.observer.healthy:
+        assert ctl.stop_reason.startswith('estimator unhealthy')
+        assert ctl.observer.reason
 
 
 def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
     sim, ctl, _ = nodes
-    ctl.on_state(sim.state_msg)
-    now = sim.state_msg.header.stamp.sec + sim.state_msg.header.stamp.nanosec * 1e-9
+    sim.clock.tick()
+    ctl.on_sensors(sim.sensor_msg)
+    now = sim.sensor_msg.header.stamp.sec + sim.sensor_msg.header.stamp.nanosec * 1e-9
     late = ctl.late_references
     ahead = chunk(2, 3, [0.0], [0.0, 0.001], int(now) + 2, 7, (0, 0))
     ctl.on_reference(ahead)                         # streamed ahead, as it should be

@@ -8,7 +8,7 @@ import yaml
 
 from lambda_common.process import end_ros
 from lambda_common.stamps import to_seconds
-from lambda_common.topics import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_common.topics import COMMAND_TOPIC, GROUND_TRUTH_TOPIC, loop_qos
 from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
 from stack import ROS2, Stack
@@ -35,7 +35,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
         rclpy.init(context=ctx, domain_id=own)
         node = rclpy.create_node('isolation_probe', context=ctx)
         stamps = []
-        node.create_subscription(RobotState, STATE_TOPIC, lambda m: stamps.append(
+        node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, lambda m: stamps.append(
             to_seconds(m.header.stamp)), loop_qos())
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor(context=ctx)
@@ -45,7 +45,7 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
             while time.monotonic() < end and not (
                     node.count_publishers(COMMAND_TOPIC) >= 1 and len(stamps) > 2000):
                 executor.spin_once(timeout_sec=0.05)
-            publishers = node.count_publishers(STATE_TOPIC)
+            publishers = node.count_publishers(GROUND_TRUTH_TOPIC)
             names = node.get_node_names()
         finally:
             executor.shutdown()

@@ -11,8 +11,8 @@ from mcap_ros2.decoder import DecoderFactory
 
 from lambda_common.topics import (
     COMMAND_TOPIC,
+    GROUND_TRUTH_TOPIC,
     REFERENCE_TOPIC,
-    STATE_TOPIC,
     loop_qos,
     reference_qos,
 )
@@ -26,7 +26,7 @@ N = 300
 
 def publish_run(ctx, n=N):
     node = rclpy.create_node('source', context=ctx)
-    pubs = {STATE_TOPIC: node.create_publisher(RobotState, STATE_TOPIC, loop_qos()),
+    pubs = {GROUND_TRUTH_TOPIC: node.create_publisher(RobotState, GROUND_TRUTH_TOPIC, loop_qos()),
             COMMAND_TOPIC: node.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()),
             REFERENCE_TOPIC: node.create_publisher(ReferenceChunk, REFERENCE_TOPIC,
                                                    reference_qos())}
@@ -41,7 +41,7 @@ def send(pubs, n=N):
         s.elastic_position = [1e-4 * k, 0.0]
         s.elastic_velocity = [0.0, 0.0]
         s.elastic_arm = [1, 2]
-        pubs[STATE_TOPIC].publish(s)
+        pubs[GROUND_TRUTH_TOPIC].publish(s)
         pubs[COMMAND_TOPIC].publish(ActuatorCommand(state_counter=k, force=[0.1 * k, -1.0]))
         r = ReferenceChunk(goal_id=1, time_offset=[0.0], phase=[1], n_coordinates=3,
                            q=[0.0, 0.35, 1e-3 * k], qd=[0.0] * 3, qdd=[0.0] * 3,
@@ -65,7 +65,7 @@ def read(path):
 @pytest.mark.slow
 def test_record_then_play_then_record_again(tmp_path):
     first, second = tmp_path / 'first.mcap', tmp_path / 'second.mcap'
-    topics = [STATE_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC]
+    topics = [GROUND_TRUTH_TOPIC, COMMAND_TOPIC, REFERENCE_TOPIC]
     with ros_context() as ctx:
         rec = make_node(RecorderNode, ctx, output=str(first), topics=topics, gc_mode='default')
         src, pubs = publish_run(ctx)
@@ -91,7 +91,7 @@ def test_record_then_play_then_record_again(tmp_path):
     assert '\n' + '=' * 80 + '\nMSG: std_msgs/Header\n' in text
     assert 'MSG: builtin_interfaces/Time' in text and 'MSG: geometry_msgs/Point' in text
     assert 'rosbag2' in meta and 'serialized_metadata' in meta['rosbag2']
-    assert [m.counter for _, m in decoded[STATE_TOPIC]] == list(range(N))
+    assert [m.counter for _, m in decoded[GROUND_TRUTH_TOPIC]] == list(range(N))
     assert abs(decoded[COMMAND_TOPIC][7][1].force[0] - 0.7) < 1e-12
 
     if ROS2 is None:
@@ -126,13 +126,13 @@ def replay_and_record(source, target, topics):
 def small_recording(path):
     """200 states recorded in small chunks (many flushes), closed properly."""
     with ros_context() as ctx:
-        rec = make_node(RecorderNode, ctx, output=str(path), topics=[STATE_TOPIC],
+        rec = make_node(RecorderNode, ctx, output=str(path), topics=[GROUND_TRUTH_TOPIC],
                         gc_mode='default', flush_period=0.05, chunk_size=4096)
         src, pubs = publish_run(ctx)
         with spinning(ctx, rec, src):
-            assert wait_for(lambda: pubs[STATE_TOPIC].get_subscription_count() >= 1, 20)
+            assert wait_for(lambda: pubs[GROUND_TRUTH_TOPIC].get_subscription_count() >= 1, 20)
             send(pubs, 200)
-            assert wait_for(lambda: rec.out.counts.get(STATE_TOPIC, 0) >= 200, 20)
+            assert wait_for(lambda: rec.out.counts.get(GROUND_TRUTH_TOPIC, 0) >= 200, 20)
             rec.shutdown_hook()
     return path
 
@@ -163,7 +163,7 @@ def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
     with ros_context() as ctx:
         got = []
         node = rclpy.create_node('listener', context=ctx)
-        node.create_subscription(RobotState, STATE_TOPIC, lambda m: got.append(m.counter),
+        node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, lambda m: got.append(m.counter),
                                  loop_qos())
         with spinning(ctx, node):
             player = ros2_run('lambda_recording', 'play', str(path), '--rate', '5',
@@ -171,7 +171,7 @@ def test_corrupt_recording_is_reported_and_its_readable_part_played(tmp_path):
             assert wait_for(lambda: len(got) > 0, 10), (player.stdout, player.stderr)
             time.sleep(0.5)
     assert player.returncode == 3, player.stderr              # damaged, partly played
-    assert 'is damaged' in player.stderr and 'published /lambda/state' in player.stdout
+    assert 'is damaged' in player.stderr and 'published /lambda/ground_truth' in player.stdout
     assert 0 < len(got) < 200 and got == sorted(got)
 
 

@@ -28,7 +28,7 @@ import uuid
 import pytest
 
 from lambda_common.stamps import to_seconds
-from lambda_common.topics import STATE_TOPIC
+from lambda_common.topics import GROUND_TRUTH_TOPIC
 from lambda_msgs.msg import RobotState
 from lambda_recording.run_analysis import analyse_recording, read_topics
 from stack import FORCE_LIMIT, ROS2, Stack, report
@@ -107,7 +107,7 @@ GOAL_SCRIPT = textwrap.dedent('''
     import json, sys, time
     import rclpy
     from rclpy.action import ActionClient
-    from lambda_common.topics import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, STATE_TOPIC
+    from lambda_common.topics import FOLLOW_PATH_ACTION, REFERENCE_TOPIC, SENSOR_TOPIC
     from lambda_common.process import end_ros
     from lambda_msgs.action import FollowPath
     rclpy.init()
@@ -115,8 +115,8 @@ GOAL_SCRIPT = textwrap.dedent('''
     client = ActionClient(node, FollowPath, FOLLOW_PATH_ACTION)
 
     def matched():
-        return (client.server_is_ready() and node.count_publishers(STATE_TOPIC) >= 1
-                and node.count_subscribers(STATE_TOPIC) >= 2      # controller and recorder
+        return (client.server_is_ready() and node.count_publishers(SENSOR_TOPIC) >= 1
+                and node.count_subscribers(SENSOR_TOPIC) >= 2      # controller and recorder
                 and node.count_subscribers(REFERENCE_TOPIC) >= 2)
 
     end = time.monotonic() + 90
@@ -205,7 +205,7 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
             stack.stop()
     analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
     loop = analysis['loop_statistics']
-    states = [m for _, m in read_topics(record, (STATE_TOPIC,))[STATE_TOPIC]]
+    states = [m for _, m in read_topics(record, (GROUND_TRUTH_TOPIC,))[GROUND_TRUTH_TOPIC]]
     watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
     start, end = analysis['goals_time_s']
     in_goal = [w for m, w in zip(states, watchdog) if start <= to_seconds(m.header.stamp) <= end]

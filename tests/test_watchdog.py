@@ -5,7 +5,7 @@ import math
 import pytest
 import rclpy
 
-from lambda_common.topics import COMMAND_TOPIC, STATE_TOPIC, loop_qos
+from lambda_common.topics import COMMAND_TOPIC, GROUND_TRUTH_TOPIC, loop_qos
 from lambda_msgs.msg import ActuatorCommand, RobotState
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context, spinning, wait_for
@@ -21,7 +21,7 @@ class FakeController:
         self.states = []
         self.active = True
         self.force = list(force)
-        self.node.create_subscription(RobotState, STATE_TOPIC, self.on_state, loop_qos())
+        self.node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self.on_state, loop_qos())
 
     def on_state(self, msg):
         self.states.append((msg.counter, tuple(msg.applied_force), msg.status,
@@ -104,7 +104,7 @@ def test_real_controller_stopped_and_restarted(tmp_path):
                         robot_parameters=str(robot), plant_model='ffrf')
         seen = []
         probe = rclpy.create_node('probe', context=ctx)
-        probe.create_subscription(RobotState, STATE_TOPIC, lambda m: seen.append(
+        probe.create_subscription(RobotState, GROUND_TRUTH_TOPIC, lambda m: seen.append(
             (m.counter, tuple(m.applied_force), m.status)), loop_qos())
         with spinning(ctx, sim, probe):
             with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,

@@ -12,6 +12,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ReferenceChunk.msg"
   "msg/ControllerStatus.msg"
   "msg/LoopStatistics.msg"
+  "msg/SensorSample.msg"
+  "msg/StateEstimate.msg"
   "srv/ResetSimulator.srv"
   "action/FollowPath.action"
   DEPENDENCIES std_msgs geometry_msgs

@@ -44,7 +44,7 @@ class GoalClient:
         from rclpy.executors import SingleThreadedExecutor
 
         from lambda_common.stamps import to_seconds
-        from lambda_common.topics import FOLLOW_PATH_ACTION, STATE_MONITOR_TOPIC, slow_qos
+        from lambda_common.topics import FOLLOW_PATH_ACTION, GROUND_TRUTH_MONITOR_TOPIC, slow_qos
         from lambda_msgs.action import FollowPath
         from lambda_msgs.msg import RobotState
 
@@ -54,7 +54,7 @@ class GoalClient:
         self.executor.add_node(self.node)
         self.robot_time = None    # stamp of the newest monitored state (s)
         self.node.create_subscription(
-            RobotState, STATE_MONITOR_TOPIC,
+            RobotState, GROUND_TRUTH_MONITOR_TOPIC,
             lambda m: setattr(self, 'robot_time', to_seconds(m.header.stamp)), slow_qos())
         self.client = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
         self.goal_type = FollowPath.Goal
@@ -72,17 +72,22 @@ class GoalClient:
                 self.executor.spin_once(timeout_sec=0.05)
 
     def wait_for_graph(self, procs: NodeProcesses, recorder_needed: bool,
-                       timeout: float = 60.0) -> None:
+                       estimator: str = 'ekf', timeout: float = 60.0) -> None:
         """Until the robot publishes, the controller (and recorder) and the trajectory node
         listen and the action server answers; RuntimeError if a node dies or time runs out."""
-        from lambda_common.topics import STATE_MONITOR_TOPIC, STATE_TOPIC
+        from lambda_common.topics import (
+            GROUND_TRUTH_MONITOR_TOPIC,
+            GROUND_TRUTH_TOPIC,
+            SENSOR_TOPIC,
+        )
         node, needed = self.node, 2 if recorder_needed else 1
+        loop_input = SENSOR_TOPIC if estimator == 'ekf' else GROUND_TRUTH_TOPIC
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
-            if (node.count_publishers(STATE_TOPIC) >= 1
-                    and node.count_subscribers(STATE_TOPIC) >= needed
-                    and node.count_subscribers(STATE_MONITOR_TOPIC) >= 1   # trajectory
+            if (node.count_publishers(loop_input) >= 1
+                    and node.count_subscribers(loop_input) >= needed   # controller (recorder)
+                    and node.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1   # trajectory
                     and self.client.server_is_ready()):
                 return
             time.sleep(0.1)
@@ -111,13 +116,13 @@ class GoalClient:
 
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
-             recorder_needed: bool = True, repeat: int = 1) -> dict:
+             recorder_needed: bool = True, repeat: int = 1, estimator: str = 'ekf') -> dict:
     """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
     return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
     while the goals ran; 100 = one core). Raises RuntimeError on failure."""
     goals = GoalClient()
     try:
-        goals.wait_for_graph(procs, recorder_needed)
+        goals.wait_for_graph(procs, recorder_needed, estimator)
         time.sleep(1.0)     # let the recorder subscribe to every topic
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
 
@@ -127,7 +132,7 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
 
         results = []
         for run in range(repeat):
-            print(f'experiment: connected; sending goal {path} ({controller_law})'
+            print(f'experiment: connected; sending goal {path} ({controller_law}, {estimator})'
                   + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
             results.append(goals.follow(path, timeout, procs, progress))
         cpu1, wall = procs.cpu_seconds(), time.monotonic() - wall0
@@ -161,7 +166,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
     parser.add_argument('--path', default='eight', help='path name (line, eight)')
     parser.add_argument('--controller', default='r-nlc',
-                        help='control law: r-nlc, r-nlc-lqr, nlc, pd')
+                        help='control law: r-nlc, r-nlc-lqr, nlc, pd, ff')
+    parser.add_argument('--estimator', default='ekf',
+                        help='state estimator: ekf (the observer on the sensors) or oracle (the '
+                             'true state: a research comparison)')
     parser.add_argument('--record', type=pathlib.Path, help='MCAP output path')
     parser.add_argument('--lockstep', action='store_true', help='simulation time, lockstep')
     parser.add_argument('--params', type=pathlib.Path, default=None, help='parameter file')
@@ -178,6 +186,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def validate(args, parser_error) -> None:
     """Refuse unknown path or controller names before anything starts."""
     from lambda_control.control_laws import LAWS
+    from lambda_control.observer import ESTIMATORS
     from lambda_control.paths import PathError, load_path_config
     try:
         known = sorted(load_path_config()['paths'])
@@ -187,6 +196,8 @@ def validate(args, parser_error) -> None:
         parser_error(f"unknown path '{args.path}' (known: {', '.join(known)})")
     if args.controller not in LAWS:
         parser_error(f"unknown controller '{args.controller}' (known: {', '.join(LAWS)})")
+    if args.estimator not in ESTIMATORS:
+        parser_error(f"unknown estimator '{args.estimator}' (known: {', '.join(ESTIMATORS)})")
     if args.repeat < 1:
         parser_error('--repeat must be at least 1')
 
@@ -216,7 +227,7 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
     # command), so the controller's wall-clock stale-state deadline must be much longer
     sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
-    ctl_args = [f'control_law:={args.controller}'] + \
+    ctl_args = [f'control_law:={args.controller}', f'estimator:={args.estimator}'] + \
         (['state_timeout:=1.0'] if args.lockstep else [])
     if args.composed:       # one process: parameters addressed to their node by name
         # the simulator makes the clock: sim time is for the controller only
@@ -244,6 +255,7 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     report['action_result'] = result
     report['lockstep'] = args.lockstep
     report['deployment'] = 'composed' if args.composed else 'separate'
+    report['estimator'] = args.estimator
     metrics_file = record.with_suffix('.metrics.json')
     metrics_file.write_text(json.dumps(report, indent=1) + '\n')
     print(json.dumps({k: report[k] for k in report if k not in ('topics',)}, indent=1))
@@ -267,7 +279,8 @@ def main(argv=None) -> int:
     try:
         start_stack(procs, params, record, args)
         signal.signal(signal.SIGINT, previous)
-        result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat)
+        result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat,
+                          estimator=args.estimator)
     except KeyboardInterrupt:
         error = 'interrupted'
     except RuntimeError as exc:

@@ -1,14 +1,17 @@
 """Names and QoS of the lambda robot's ROS 2 interface, shared by every node and tool.
 
-The robot (simulated or real) publishes its state and takes commands on these topics; the
-controller, trajectory, recorder and player use the same definitions, so they cannot drift apart.
+The robot (simulated or real) publishes its sensor samples and takes commands on these topics;
+the simulator also publishes the true state (ground truth, for evaluation). The controller,
+trajectory, recorder and player use the same definitions, so they cannot drift apart.
 """
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-STATE_TOPIC = '/lambda/state'
-# every Nth state sample (default 100 Hz) for monitoring: trajectory feedback, dashboards
-STATE_MONITOR_TOPIC = '/lambda/state_monitor'
+SENSOR_TOPIC = '/lambda/sensors'             # SensorSample: the controllers' input
+GROUND_TRUTH_TOPIC = '/lambda/ground_truth'  # RobotState: the true state, evaluation only
+# every Nth ground truth sample (default 100 Hz) for monitoring: trajectory feedback, dashboards
+GROUND_TRUTH_MONITOR_TOPIC = '/lambda/ground_truth_monitor'
+ESTIMATE_TOPIC = '/lambda/estimate'          # StateEstimate: the controller's estimate
 COMMAND_TOPIC = '/lambda/command'
 REFERENCE_TOPIC = '/lambda/reference'
 CONTROLLER_STATUS_TOPIC = '/lambda/controller_status'
@@ -28,8 +31,9 @@ LOOP_RELIABILITY = ('auto', 'reliable', 'best_effort')
 
 def loop_qos(deadline_s: float | None = None, reliability: str = 'reliable',
              simulated_time: bool = False) -> QoSProfile:
-    """1 kHz loop topics (state, command, status): depth 10 (depth 1 loses a few % of samples
-    across processes), volatile; optional deadline for stale-stream detection.
+    """1 kHz loop topics (sensors, ground truth, command, estimate, status): depth 10 (depth 1
+    loses a few % of samples across processes), volatile; optional deadline for stale-stream
+    detection.
 
     reliability: 'reliable' (publishers always are, so that the recorder gets every sample),
     'best_effort', or 'auto' for the loop's own subscriptions: best effort in real time (over a

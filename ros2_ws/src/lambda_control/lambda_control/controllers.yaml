@@ -23,3 +23,17 @@ manual:                       # used when gain_design is 'manual'
   pd_kp: [3400.0, 3400.0]     # N/m (pd law)
   pd_kd: [150.0, 150.0]       # N s/m
   active_damping: [[0.0, 0.0], [0.0, 0.0]]   # N/m, N s/m on [e1, e1'] per sled
+observer:                     # the extended Kalman filter (lambda_control.observer); the reason for each value:
+  tare_samples: 200           # 0.2 s at rest averaged for the gauge offsets: 2 ue noise -> 0.14 ue offset error
+  rest_tolerance: 5.0e-6      # m the encoders may move during the tare (5 resolution steps)
+  sled_acceleration_noise: 1.0      # m/s^2: the sled friction the reduced model lacks (1.5-2 N on the ~2.3 kg a sled moves)
+  elastic_acceleration_noise: 5.0   # m/s^2 on e1'': what one shape function misses (higher modes, axial stiffening)
+  gauge_model_noise: 1.0e-6   # strain added to the gauges' own noise: the higher modes' strain (spillover)
+  initial_sigma: [1.0e-5, 5.0e-3, 1.0e-3, 5.0e-2]   # s (m), e1 (m), s' (m/s), e1' (m/s) at start-up
+  gate: 5.0                   # standard deviations: a gauge reading further from its prediction is skipped
+  fault_gate: 20.0            # standard deviations: beyond this a gauge counts as faulty (model error stays below ~13)
+  encoder_gate: 1.0e-3        # m: an encoder reading this far from its prediction is a glitch (1 m/s unpredicted)
+  fail_samples: 20            # consecutive faulty (or non-finite) samples that take a gauge out (or stop on an encoder)
+  stuck_samples: 50           # bit-identical readings of a noisy gauge that mark it stuck
+  nis_window: 200             # samples (0.2 s) of normalized innovation squared averaged for the health check
+  nis_limit: 10.0             # mean NIS per measurement above which the filter is inconsistent (1 = consistent)

@@ -54,3 +54,17 @@ def run_metrics(model: LambdaModel, t, tip, tip_desired, pose, pose_desired, for
     return tracking_metrics(t, tip, tip_desired, tip - model.rigid_tip_position(pose),
                             tip_desired - model.rigid_tip_position(pose_desired), force,
                             saturated, phase)
+
+
+def estimation_metrics(elastic_true, elastic_estimated, tip, tip_estimated) -> dict:
+    """Estimation errors of one run: the reduced elastic coordinate(s) (N, n_e), true (the
+    plant projected onto the reduced model) and estimated, and the tip (N, 2), true and computed
+    from the estimate through the reduced model. RMS and max in mm."""
+    de = np.asarray(elastic_estimated, dtype=float) - np.asarray(elastic_true, dtype=float)
+    dt = np.linalg.norm(np.asarray(tip_estimated, dtype=float) - np.asarray(tip, dtype=float),
+                        axis=1)
+    e1 = de[:, 0] if de.ndim == 2 and de.shape[1] else np.zeros(len(dt))
+    return {'elastic_rms_mm': float(1e3 * np.sqrt(np.mean(e1 ** 2))),
+            'elastic_max_mm': float(1e3 * np.abs(e1).max()),
+            'tip_rms_mm': float(1e3 * np.sqrt(np.mean(dt ** 2))),
+            'tip_max_mm': float(1e3 * dt.max())}

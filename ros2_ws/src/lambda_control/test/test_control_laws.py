@@ -3,7 +3,7 @@ fallbacks, determinism, stability of the designed gains along both paths."""
 import numpy as np
 import pytest
 
-from lambda_control.closed_loop import MeasurementNoise, run_closed_loop
+from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import FEEDBACK_LAWS, LAWS, ControlLaw, Gains, Reference
 from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
@@ -126,16 +126,20 @@ def test_closed_loop_on_the_plant(path, models, gains, trajectories, ffrf_robot)
         assert run.metrics['saturated_s'] == 0.0 or run.saturated.any()
 
 
-def test_runs_are_deterministic_with_noise(models, gains, trajectories, ffrf_robot):
+def test_runs_are_deterministic_with_sensor_noise(models, gains, trajectories, ffrf_robot):
+    """The default sensors are noisy (seeded, robot.yaml sensors.seed): two runs are equal."""
     reduced = models[1]
     traj = trajectories['line'][0]
-    noise = MeasurementNoise(1e-5, 1e-3, 1e-4, 1e-2, seed=7)
-    law = ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT)
-    a = run_closed_loop(ffrf_robot, reduced, law, traj, noise=noise)
-    b = run_closed_loop(ffrf_robot, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT),
-                        traj, noise=noise)
+    a = run_closed_loop(SimulatedRobot(default_parameters()), reduced,
+                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
+    b = run_closed_loop(SimulatedRobot(default_parameters()), reduced,
+                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
     assert a.metrics == b.metrics
     np.testing.assert_array_equal(a.force, b.force)
+    other = default_parameters().with_overrides({'sensors.seed': 2})
+    c = run_closed_loop(SimulatedRobot(other), reduced,
+                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
+    assert not np.array_equal(a.force, c.force)
 
 
 def test_unknown_law_is_refused(models, gains):

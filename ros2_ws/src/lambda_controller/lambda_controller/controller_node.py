@@ -1,17 +1,24 @@
-"""`ros2 run lambda_controller controller`: computes a command for every state sample.
+"""`ros2 run lambda_controller controller`: computes a command for every sensor sample.
 
-The command is computed in the state callback (no timer latency) and echoes the sample counter.
-Reference chunks (/lambda/reference) are buffered and interpolated by stamp: desired state at the
-state's stamp, feedforward terms at stamp + the robot's feedforward_lead (the middle of the
+The state the law needs comes from the estimator: ``ekf`` (default), the observer on the robot's
+sensors (/lambda/sensors: encoders, strain gauges; lambda_control.observer), or ``oracle``, the
+true state from /lambda/ground_truth (a research option for comparisons: no real robot has it).
+After start-up the observer tares the gauges at rest (MODE_CALIBRATE, the sleds held); an
+unhealthy estimator stops the commands (MODE_STOPPED with the reason, logged) until the robot is
+reset. The command is computed in the sample's callback (no timer latency) and echoes the
+sample counter; the estimate is published on /lambda/estimate.
+
+Reference chunks (/lambda/reference) are buffered and interpolated by stamp: desired state at
+the sample's stamp, feedforward terms at stamp + the robot's feedforward_lead (the middle of the
 period the command acts over, one sample later). Without an active reference the controller
-holds the sled positions it had when the reference ended. A deadline on the state
-subscription detects a stale state stream; the controller then stops commanding until states
-return.
+holds the sled positions it had when the reference ended. A deadline on the measurement
+subscription detects a stale stream; the controller then stops commanding until it returns.
 """
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 
 import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -22,29 +29,43 @@ from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
     COMMAND_TOPIC,
     CONTROLLER_STATUS_TOPIC,
+    ESTIMATE_TOPIC,
+    GROUND_TRUTH_TOPIC,
     LOOP_RELIABILITY,
     REFERENCE_TOPIC,
-    STATE_TOPIC,
+    SENSOR_TOPIC,
     loop_qos,
     reference_qos,
 )
+from lambda_control.closed_loop import make_observer
 from lambda_control.control_laws import LAWS, ControlLaw, Reference
 from lambda_control.gain_design import design_gains
+from lambda_control.observer import ESTIMATORS, ObserverSettings, OracleEstimator
 from lambda_control.reference import ReferenceBuffer
 from lambda_control.settings import load_controller_config
-from lambda_dynamics.linear_analysis import modal_projection
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ModelConfig, load_parameters
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
-from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
+from lambda_dynamics.parameters import load_parameters
+from lambda_hardware.sensors import SensorReading
+from lambda_msgs.msg import (
+    ActuatorCommand,
+    ControllerStatus,
+    ReferenceChunk,
+    RobotState,
+    SensorSample,
+    StateEstimate,
+)
 
 PARAMS = (
     Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
+    Param('estimator', 'ekf', 'state estimator: ekf (the observer on /lambda/sensors) or oracle '
+          '(the true state from /lambda/ground_truth: a research option, impossible on '
+          'hardware)', choices=ESTIMATORS),
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
           'the package default'),
-    Param('state_timeout', 0.05, 's without a state sample before the stream counts as stale',
-          0.002, 10.0),
+    Param('state_timeout', 0.05, 's without a sample (sensors, or ground truth for the oracle) '
+          'before the stream counts as stale', 0.002, 10.0),
     Param('state_queue_depth', 0, 'state subscription depth; 0: automatic (1 in real time, '
           'so a late controller answers the newest state; 10 with use_sim_time, since lockstep '
           'pipelines two states)', 0, 100),
@@ -53,6 +74,7 @@ PARAMS = (
           'reliable with use_sim_time)', choices=LOOP_RELIABILITY),
     Param('status_decimation', 10, 'publish the status topic every this many commands',
           1, 1000),
+    Param('estimate_decimation', 1, 'publish /lambda/estimate every this many samples', 1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
 )
@@ -65,20 +87,27 @@ class ControllerNode(LambdaNode):
         try:
             params = load_parameters(v['robot_parameters'] or None)
             settings = load_controller_config(v['controller_settings'] or None)
+            observer_settings = ObserverSettings.from_config(settings)
         except (RobotParameterError, ValueError) as error:
             raise ParameterError(f'controller: {error}') from None
         self.params = params
         self.reduced = LambdaModel(params, 'reduced')
         gains = design_gains(self.reduced, settings)
         self.law = ControlLaw(v['control_law'], self.reduced, gains, params.force_limit)
+        self.estimator_name = v['estimator']
+        self.observer = make_observer(self.reduced, observer_settings) \
+            if self.estimator_name == 'ekf' else None
+        self.oracle = OracleEstimator(self.reduced) if self.observer is None else None
         self.lead = params.feedforward_lead      # s: the middle of the period a command acts over
+        self.delay = params.command_delay_samples
         self.state_timeout = v['state_timeout']
         self.max_ahead = v['max_reference_ahead']
         self.n = self.reduced.n_independent
         self.refs = ReferenceBuffer(self.n)
-        self.projections = {}          # (n1, n2) of the measured plant -> projection matrix
         self.hold = None               # sled positions held while no reference is active
         self.stale = True
+        self.stop_reason = ''          # the estimator's reason while it is unhealthy
+        self.sent = deque(maxlen=self.delay + 2)     # (counter, force) of the last commands
         self.last_state_wall = 0.0
         self.rejected_references = 0
         self.late_references = 0       # chunks whose first sample the robot had already passed
@@ -86,100 +115,187 @@ class ControllerNode(LambdaNode):
         self.goal_id = None
         self.last_counter = -1
         self.rejected_states = 0
+        self.beta = None               # loop angles of the last estimate (status only)
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
+        self.estimate_pub = self.create_publisher(StateEstimate, ESTIMATE_TOPIC, loop_qos())
         sim_time = self.get_parameter('use_sim_time').value
         state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
                              simulated_time=sim_time)
         state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         self.status_every = v['status_decimation']
-        self.create_subscription(
-            RobotState, STATE_TOPIC, self.on_state, state_qos,
-            event_callbacks=SubscriptionEventCallbacks(deadline=self.on_state_deadline))
+        self.estimate_every = v['estimate_decimation']
+        events = SubscriptionEventCallbacks(deadline=self.on_state_deadline)
+        if self.observer is not None:
+            self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors, state_qos,
+                                     event_callbacks=events)
+        else:
+            self.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self.on_ground_truth,
+                                     state_qos, event_callbacks=events)
         self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                  reference_qos())
         self.create_timer(self.state_timeout, self.check_stale)   # backs up the QoS deadline
         self.command = ActuatorCommand()
-        self.status = ControllerStatus(control_law=self.law.name)
-        self.get_logger().info(f'controller: {self.law.name}, gains {gains.as_dict()}')
+        self.status = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name)
+        self.estimate_msg = StateEstimate(estimator=self.estimator_name)
+        self.get_logger().info(f'controller: {self.law.name}, estimator {self.estimator_name}, '
+                               f'gains {gains.as_dict()}')
+        if self.observer is not None and self.observer.unused_gauges:
+            self.get_logger().info(f'strain gauges {list(self.observer.unused_gauges)} are not '
+                                   'used: the reduced model has no elastic coordinate there')
 
     # --- measurement ------------------------------------------------------------------------
 
-    def measured(self, msg: RobotState):
-        """Reduced-model state (q_i, qd_i) from a state sample via the modal projection."""
-        arms = list(msg.elastic_arm)
-        key = (arms.count(1), arms.count(2))
-        if key not in self.projections:
-            plant = LambdaModel(self.params, ModelConfig('measured', key[0], key[1], False,
-                                                         False))
-            self.projections[key] = modal_projection(plant, self.reduced)
-        P = self.projections[key]
-        e = P @ np.asarray(msg.elastic_position) if P.shape[1] else np.zeros(self.n - 2)
-        ed = P @ np.asarray(msg.elastic_velocity) if P.shape[1] else np.zeros(self.n - 2)
-        q = np.concatenate([msg.sled_position, e])
-        qd = np.concatenate([msg.sled_velocity, ed])
-        return q, qd
+    def acted_force(self, counter: int) -> tuple:
+        """The force this controller commanded for the period that ended at sample
+        ``counter``: the answer to sample counter - 1 - delay (zero before the first)."""
+        wanted = counter - 1 - self.delay
+        for c, force in self.sent:
+            if c == wanted:
+                return force
+        return (0.0, 0.0)
 
-    # --- callbacks --------------------------------------------------------------------------
-
-    def on_state(self, msg: RobotState) -> None:
+    def on_sensors(self, msg: SensorSample) -> None:
         started = time.perf_counter()
-        self.last_state_wall = time.monotonic()
-        if self.stale:
-            self.stale = False
-            self.get_logger().info('state stream active')
-        t = to_seconds(msg.header.stamp)
-        if msg.counter < self.last_counter:       # the robot was reset: forget hold and goal
-            self.hold = None
-            self.refs.clear()
-            self.get_logger().info('robot reset detected (sample counter went back)')
-        self.last_counter = msg.counter
-        try:
-            q, qd = self.measured(msg)
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(t)):
-                raise ValueError('non-finite values')
-        except (ValueError, np.linalg.LinAlgError) as error:
+        if not self.sample_arrived(msg.counter, msg.header.stamp):
+            return
+        reading = SensorReading(time=to_seconds(msg.header.stamp),
+                                sled_position=np.asarray(msg.sled_position),
+                                strain=np.asarray(msg.strain),
+                                acceleration=np.asarray(msg.acceleration))
+        self.answer(msg.counter, msg.header.stamp,
+                    self.observer.step(reading, self.acted_force(msg.counter)), started)
+
+    def on_ground_truth(self, msg: RobotState) -> None:
+        started = time.perf_counter()
+        if not self.sample_arrived(msg.counter, msg.header.stamp):
+            return
+        estimate = self.oracle.step(to_seconds(msg.header.stamp), msg.sled_position,
+                                    msg.sled_velocity, msg.elastic_position,
+                                    msg.elastic_velocity, msg.elastic_arm)
+        if not estimate.healthy:
             # not answered: a single bad sample is skipped, a stream of them lets the robot's
             # watchdog ramp the forces to zero
             self.rejected_states += 1
-            self.warn(f'state sample rejected: {error}; {self.rejected_states} so far')
+            self.warn(f'ground truth sample rejected: {estimate.reason}; '
+                      f'{self.rejected_states} so far')
             return
+        self.answer(msg.counter, msg.header.stamp, estimate, started)
+
+    def sample_arrived(self, counter: int, stamp) -> bool:
+        """Liveness and reset bookkeeping for a new sample; False to skip it."""
+        self.last_state_wall = time.monotonic()
+        if self.stale:
+            self.stale = False
+            self.get_logger().info('measurement stream active')
+        if counter < self.last_counter:       # the robot was reset: forget hold, goal, health
+            self.hold = None
+            self.refs.clear()
+            self.sent.clear()
+            if self.observer is not None:
+                self.observer.reset()           # at the next reading's sled positions
+            self.stop_reason = ''
+            self.get_logger().info('robot reset detected (sample counter went back)')
+        self.last_counter = counter
+        if not math.isfinite(to_seconds(stamp)):
+            self.rejected_states += 1
+            self.warn(f'sample with a non-finite stamp rejected; {self.rejected_states} so far')
+            return False
+        return True
+
+    # --- the command ------------------------------------------------------------------------
+
+    def answer(self, counter: int, stamp, estimate, started: float) -> None:
+        """The command for one estimate (or none when the estimator is unhealthy)."""
+        t = to_seconds(stamp)
         self.last_state_time = t
-        tracking = self.refs.covers(t)
+        if counter % self.estimate_every == 0:
+            self.publish_estimate(counter, stamp, estimate)
+        if not estimate.healthy:
+            if not self.stop_reason:
+                self.stop_reason = f'estimator unhealthy: {estimate.reason}'
+                self.hold = None
+                self.get_logger().error(f'{self.stop_reason}; no commands until the robot is '
+                                        'reset')
+                self.publish_status(counter, stamp, ControllerStatus.MODE_STOPPED, None, None,
+                                    estimate, started)
+            return
+        q, qd = estimate.q, estimate.qd
+        tracking = estimate.ready and self.refs.covers(t)
         if tracking:
             ref, tip_d = self.refs.at(t, self.lead)
             self.hold = None
-            tip_error = math.hypot(msg.tip_position.x - tip_d[0], msg.tip_position.y - tip_d[1])
         else:
             if self.hold is None:       # entering hold: keep the sleds where they are
-                self.hold = np.array(msg.sled_position)
+                self.hold = np.array(q[:2])
             hold_q = np.concatenate([self.hold, np.zeros(self.n - 2)])
             zero = np.zeros(self.n)
             ref = Reference(q=hold_q, qd=zero, qdd=zero, force_ff=np.zeros(2))
-            tip_error = 0.0
-        out = self.law.compute(q, qd, ref)
+            tip_d = None
+        if estimate.ready:
+            out = self.law.compute(q, qd, ref)
+            force, saturated, reason = out.force, out.saturated, out.fallback_reason
+        else:   # the tare: the elastic state is not known yet, a PD hold on the encoders
+            force = self.law.safe_command(q.tolist(), qd.tolist(), ref.q.tolist(),
+                                          ref.qd.tolist())
+            saturated, reason = False, ''
         cmd = self.command
-        cmd.header.stamp = msg.header.stamp
-        cmd.state_counter = msg.counter
-        cmd.force = list(out.force)
+        cmd.header.stamp = stamp
+        cmd.state_counter = counter
+        cmd.force = list(force)
         self.command_pub.publish(cmd)
-        if out.fallback_reason:
-            self.warn(f'fallback command: {out.fallback_reason}')
-        if msg.counter % self.status_every:
+        self.sent.append((counter, tuple(force)))
+        if reason:
+            self.warn(f'fallback command: {reason}')
+        if counter % self.status_every:
             return
+        mode = (ControllerStatus.MODE_CALIBRATE if not estimate.ready else
+                ControllerStatus.MODE_TRACK if tracking else ControllerStatus.MODE_HOLD)
+        self.publish_status(counter, stamp, mode, ref, tip_d, estimate, started, force,
+                            saturated, reason)
+
+    def publish_estimate(self, counter: int, stamp, estimate) -> None:
+        m = self.estimate_msg
+        m.header.stamp = stamp
+        m.counter = counter
+        m.q = estimate.q.tolist()
+        m.qd = estimate.qd.tolist()
+        m.variance = estimate.variance.tolist()
+        m.nis, m.nis_mean = float(estimate.nis), float(estimate.nis_mean)
+        m.measurements, m.rejected = estimate.measurements, estimate.rejected
+        m.failed_gauges = list(estimate.failed_gauges)
+        m.ready, m.healthy, m.reason = estimate.ready, estimate.healthy, estimate.reason
+        self.estimate_pub.publish(m)
+
+    def publish_status(self, counter, stamp, mode, ref, tip_d, estimate, started,
+                       force=(0.0, 0.0), saturated=False, reason='') -> None:
         st = self.status
-        st.header.stamp = msg.header.stamp
-        st.state_counter = msg.counter
-        st.mode = ControllerStatus.MODE_TRACK if tracking else ControllerStatus.MODE_HOLD
-        st.tip_error = tip_error
-        st.coordinate_error = (q - ref.q).tolist()
-        st.force = out.force
-        st.force_ff = ref.force_ff.tolist()
-        st.saturated = out.saturated
-        st.fallback_reason = out.fallback_reason
+        st.header.stamp = stamp
+        st.state_counter = counter
+        st.mode = mode
+        st.stop_reason = self.stop_reason
+        tip = self.estimated_tip(estimate)
+        st.tip_estimate = tip
+        st.tip_error = math.hypot(tip[0] - tip_d[0], tip[1] - tip_d[1]) \
+            if tip_d is not None else 0.0
+        st.coordinate_error = (estimate.q - ref.q).tolist() if ref is not None else []
+        st.force = force
+        st.force_ff = ref.force_ff.tolist() if ref is not None else [0.0, 0.0]
+        st.saturated = saturated
+        st.fallback_reason = reason
         st.compute_time = time.perf_counter() - started
         self.status_pub.publish(st)
+
+    def estimated_tip(self, estimate) -> list:
+        """Tip position (m) the estimate implies through the reduced model ([nan, nan] where
+        the loop does not close)."""
+        try:
+            q, _ = self.reduced.complete(estimate.q, estimate.qd, self.beta)
+        except (ValueError, np.linalg.LinAlgError):
+            return [math.nan, math.nan]
+        self.beta = q[2:4]
+        return self.reduced.tip_position(q).tolist()
 
     def on_reference(self, msg: ReferenceChunk) -> None:
         t0 = to_seconds(msg.header.stamp)
@@ -220,10 +336,12 @@ class ControllerNode(LambdaNode):
             return
         self.stale = True
         self.hold = None
-        st = ControllerStatus(control_law=self.law.name, mode=ControllerStatus.MODE_STOPPED)
+        st = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
+                              mode=ControllerStatus.MODE_STOPPED,
+                              stop_reason='measurement stream stale')
         st.header.stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(st)
-        self.get_logger().warning('state stream stale: no commands until it returns')
+        self.get_logger().warning('measurement stream stale: no commands until it returns')
 
     def warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=1.0)

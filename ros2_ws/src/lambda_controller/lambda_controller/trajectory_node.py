@@ -3,9 +3,12 @@
 On a goal it computes (or loads from the cache) the feedforward of the path, refuses an
 infeasible path before anything moves, then streams the reference samples on /lambda/reference
 ahead of time in chunks (each sample with the time it applies to), sends feedback, and
-returns the run's tracking metrics (from the decimated state monitor). Cancelling brings the
-robot to rest smoothly (lambda_control.stop: the sleds and the elastic coordinate). The
-action aborts when the state stream is lost.
+returns the run's tracking metrics from the decimated ground truth (/lambda/ground_truth_monitor;
+without ground truth, as on hardware, the result says so and carries no metrics, and the tip
+the controller estimates (/lambda/controller_status) serves for the start check and feedback).
+A goal waits for the controller to finish its observer's tare. Cancelling brings the robot to
+rest smoothly (lambda_control.stop: the sleds and the elastic coordinate). The action aborts
+when the robot's streams are lost.
 """
 from __future__ import annotations
 
@@ -23,9 +26,10 @@ from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
+    CONTROLLER_STATUS_TOPIC,
     FOLLOW_PATH_ACTION,
+    GROUND_TRUTH_MONITOR_TOPIC,
     REFERENCE_TOPIC,
-    STATE_MONITOR_TOPIC,
     reference_qos,
     slow_qos,
 )
@@ -37,7 +41,7 @@ from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
 from lambda_msgs.action import FollowPath
-from lambda_msgs.msg import ReferenceChunk, RobotState
+from lambda_msgs.msg import ControllerStatus, ReferenceChunk, RobotState
 
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
@@ -60,6 +64,8 @@ PARAMS = (
           'robot itself is safe sooner: controller deadline, simulator watchdog); long enough '
           'for lockstep pauses',
           0.01, 60.0),
+    Param('controller_ready_timeout', 60.0, 'wall s a goal waits for the controller to finish '
+          'its start-up tare before it is refused', 0.0, 600.0),
 )
 
 
@@ -80,8 +86,13 @@ class TrajectoryNode(LambdaNode):
         # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
-        self.create_subscription(RobotState, STATE_MONITOR_TOPIC, self.on_state, slow_qos(),
-                                 callback_group=group, raw=True)
+        self.create_subscription(RobotState, GROUND_TRUTH_MONITOR_TOPIC, self.on_state,
+                                 slow_qos(), callback_group=group, raw=True)
+        # the controller's status (100 Hz): its readiness, and the tip it estimates
+        self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
+                                 slow_qos(), callback_group=group, raw=True)
+        self.last_status = None
+        self.last_status_wall = 0.0
         self.server = ActionServer(self, FollowPath, FOLLOW_PATH_ACTION, self.execute,
                                    goal_callback=self.on_goal, cancel_callback=self.on_cancel,
                                    callback_group=group)
@@ -100,13 +111,48 @@ class TrajectoryNode(LambdaNode):
         if self.collecting:
             self.samples.append(data)       # list.append is atomic under the GIL
 
+    def on_status(self, data: bytes) -> None:
+        self.last_status_wall = time.monotonic()
+        self.last_status = data
+
     def state(self, data: bytes) -> RobotState:
         return deserialize_message(data, RobotState)
 
-    def last_state_time(self):
-        if self.last_state is None:
-            return None
-        return to_seconds(self.state(self.last_state).header.stamp)
+    def status(self) -> ControllerStatus | None:
+        return None if self.last_status is None \
+            else deserialize_message(self.last_status, ControllerStatus)
+
+    def fresh(self, wall: float) -> bool:
+        return time.monotonic() - wall <= self.v['state_timeout']
+
+    def current(self):
+        """(robot time s, tip x, tip y) of the newest sample: the ground truth when it is
+        published, else the tip the controller estimates; None when neither is alive."""
+        if self.last_state is not None and self.fresh(self.last_state_wall):
+            m = self.state(self.last_state)
+            return to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y
+        st = self.status()
+        if st is not None and self.fresh(self.last_status_wall) \
+                and st.mode != ControllerStatus.MODE_STOPPED:
+            return to_seconds(st.header.stamp), st.tip_estimate[0], st.tip_estimate[1]
+        return None
+
+    def wait_for_controller(self) -> str:
+        """'' once the controller commands from a finished tare, else why the goal cannot
+        start."""
+        deadline = time.monotonic() + self.v['controller_ready_timeout']
+        while True:
+            st = self.status()
+            if st is not None and self.fresh(self.last_status_wall):
+                if st.mode in (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK):
+                    return ''
+                if st.mode == ControllerStatus.MODE_STOPPED:
+                    return f'refused: the controller is stopped ({st.stop_reason})'
+            if time.monotonic() > deadline:
+                return ('refused: the controller is not ready (no /lambda/controller_status, '
+                        'or still calibrating)' if st is None or st.mode ==
+                        ControllerStatus.MODE_CALIBRATE else 'refused: no controller status')
+            time.sleep(0.01)
 
     # --- action -----------------------------------------------------------------------------
 
@@ -155,6 +201,9 @@ class TrajectoryNode(LambdaNode):
 
     def _execute(self, goal_handle):
         """Plan the goal, refuse it if it cannot start, stream it, return its metrics."""
+        not_ready = self.wait_for_controller()
+        if not_ready:
+            return self._abort(goal_handle, not_ready)
         planned = self._plan(goal_handle.request)
         if isinstance(planned, str):
             return self._abort(goal_handle, planned)
@@ -162,7 +211,7 @@ class TrajectoryNode(LambdaNode):
         self.goal_counter += 1
         goal_id = self.goal_counter
         dt = float(traj.t[1] - traj.t[0])
-        latest = self.last_state_time()
+        latest = self.current()[0]
         # on the sample grid of the robot's time base, so samples meet states exactly
         t_start = latest + dt * math.ceil((self.now() + self.v['start_delay'] - latest) / dt)
         self.samples = []
@@ -173,6 +222,15 @@ class TrajectoryNode(LambdaNode):
         if failure is not None:
             return failure
         self.collecting = False
+        if not self.samples:
+            goal_handle.succeed()
+            message = 'done; no ground truth published: no tracking metrics'
+            self.get_logger().info(f'goal {goal_id} {message}')
+            nan = math.nan
+            return FollowPath.Result(success=True, message=message, rms_error_mm=nan,
+                                     max_error_mm=nan, max_oscillation_mm=nan,
+                                     residual_vibration_mm=nan, peak_force_n=nan,
+                                     saturated_s=nan)
         result = self._metrics(traj, t_start)
         goal_handle.succeed()
         self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
@@ -191,11 +249,10 @@ class TrajectoryNode(LambdaNode):
                                        cache_dir=self.v['cache_dir'] or None)
         except (PathError, InfeasiblePathError, ValueError) as error:
             return f'refused: {error}'
-        if self.last_state_time() is None \
-                or time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+        now = self.current()
+        if now is None:
             return 'no state stream from the robot'
-        tip = self.state(self.last_state).tip_position
-        offset = math.hypot(tip.x - traj.tip[0, 0], tip.y - traj.tip[0, 1])
+        offset = math.hypot(now[1] - traj.tip[0, 0], now[2] - traj.tip[0, 1])
         if offset > self.v['start_tolerance']:
             # the reference would jump: saturated forces and a violent start
             return (f'refused: the tip is {1e3 * offset:.1f} mm from the start of path '
@@ -229,19 +286,19 @@ class TrajectoryNode(LambdaNode):
                 self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now)
                 goal_handle.canceled()
                 return FollowPath.Result(success=False, message='cancelled: brought to rest')
-            if time.monotonic() - self.last_state_wall > self.v['state_timeout']:
+            state = self.current()
+            if state is None:
                 return self._abort(goal_handle, 'state stream lost: no robot state for '
                                                 f"{self.v['state_timeout']} s")
             if time.monotonic() - last_feedback > 0.1:
-                state = self.state(self.last_state)
-                t_state = to_seconds(state.header.stamp)
+                t_state, tip_x, tip_y = state
                 if t_state >= t_end:
                     return None
                 feedback.time_s = max(0.0, t_state - t_start)
                 feedback.progress = min(1.0, feedback.time_s / traj.t[-1])
                 k = min(len(traj) - 1, int(round(feedback.time_s / dt)))
-                feedback.tracking_error_mm = 1e3 * math.hypot(
-                    state.tip_position.x - traj.tip[k, 0], state.tip_position.y - traj.tip[k, 1])
+                feedback.tracking_error_mm = 1e3 * math.hypot(tip_x - traj.tip[k, 0],
+                                                              tip_y - traj.tip[k, 1])
                 goal_handle.publish_feedback(feedback)
                 last_feedback = time.monotonic()
             time.sleep(0.005)

@@ -242,6 +242,7 @@ class ExactPlant:
         self._sled_index = np.array([mbs.GetNodeODE2Index(n) for n in self.sled_nodes])
         self._tip_index = mbs.GetNodeODE2Index(self.tip_node) + np.arange(2)
         self._lines = []
+        self._curvature_maps = {}
         # per arm and component: the ODE2 indices of [r_0, r'_0, r_1, r'_1, ...]
         self._arm_gather = []
         for nodes in self.arm_nodes:
@@ -381,6 +382,24 @@ class ExactPlant:
         theta_rate = (tx * tvy - ty * tvx) / (tx * tx + ty * ty) - beta_rate
         return (pr.u @ u + pr.w @ w + pr.theta @ theta,
                 pr.u @ u_rate + pr.w @ w_rate + pr.theta @ theta_rate)
+
+    def curvature(self, arm: int, x) -> np.ndarray:
+        """Curvature (1/m, counter-clockwise positive) of arm ``arm`` (1 or 2) at distances x
+        (m) from its base: (r' x r'') / |r'|^3 of the deformed centre line."""
+        key = (arm, tuple(float(v) for v in np.atleast_1d(x)))
+        herm = self._curvature_maps.get(key)
+        if herm is None:
+            length, n = ((self.params.arm1_length, self.n1) if arm == 1
+                         else (self.params.arm2_length, self.n2))
+            herm = self._curvature_maps[key] = _HermiteArm(length, n, key[1])
+        z = self._nodal(arm - 1, self.mbs.systemData.GetODE2Coordinates())
+        d1, d2 = z @ herm.slope.T, z @ herm.curve.T            # (2, P) each
+        return (d1[0] * d2[1] - d1[1] * d2[0]) / np.hypot(d1[0], d1[1]) ** 3
+
+    def tip_angle(self) -> float:
+        """Angle (rad, from +x) of arm 1's tangent at its tip."""
+        slope = self._nodal(0, self.mbs.systemData.GetODE2Coordinates())[:, -1]   # r' at x = L
+        return math.atan2(float(slope[1]), float(slope[0]))
 
     def centerlines(self, points: int = 12) -> list[np.ndarray]:
         """Both arms' deformed centre lines, each (points, 2) in m (for visualization)."""

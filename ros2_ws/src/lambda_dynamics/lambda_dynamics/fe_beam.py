@@ -180,6 +180,21 @@ class BeamFE:
             n_w[i, 3 * e:3 * e + 6] = nw[0]
         return n_u, n_w
 
+    def curvature_interpolation(self, x) -> np.ndarray:
+        """Rows (len(x), n_dof) giving the second derivative w''(x) (1/m per unit DOF) at
+        positions x (m): the small-deflection curvature of the FE field."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        rows = np.zeros((x.size, self.n_dof))
+        element = np.clip(np.searchsorted(self.node_x, x, side='right') - 1, 0, self.n_nodes - 2)
+        for i, (xp, e) in enumerate(zip(x, element)):
+            le = self.node_x[e + 1] - self.node_x[e]
+            xi = (xp - self.node_x[e]) / le
+            rows[i, 3 * e + 1] = (-6 + 12 * xi) / le**2
+            rows[i, 3 * e + 2] = (-4 + 6 * xi) / le
+            rows[i, 3 * e + 4] = (6 - 12 * xi) / le**2
+            rows[i, 3 * e + 5] = (-2 + 6 * xi) / le
+        return rows
+
     def mass_quadrature(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Points and mass weights that integrate rho A f(x) dx exactly for the FE fields.
 

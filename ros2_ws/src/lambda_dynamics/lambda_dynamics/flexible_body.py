@@ -61,6 +61,11 @@ class FlexibleBody:
         n_u, n_w = self.fe.interpolation([x])
         return np.vstack([n_u @ self.shapes, n_w @ self.shapes])
 
+    def curvature_matrix(self, x) -> np.ndarray:
+        """(len(x), n): curvature w''(x) (1/m) per unit elastic coordinate at positions x (m)
+        (the chord frame's rigid motion adds no curvature)."""
+        return self.fe.curvature_interpolation(x) @ self.shapes
+
 
 def reduce_arm(name: str, beam: BeamProperties, n_elements: int, joint_x: float, n_modes: int,
                damping_ratio: float, tip_mass: float = 0.0) -> FlexibleBody:

@@ -54,6 +54,7 @@ class RobotParameters:
         s = d['section']
         area = s['width'] * s['thickness']
         self.youngs_modulus = float(s['youngs_modulus'])
+        self.thickness = float(s['thickness'])
         self.axial_stiffness = s['youngs_modulus'] * area
         self.bending_stiffness = s['youngs_modulus'] * s['width'] * s['thickness'] ** 3 / 12.0
         self.mass_per_length = s['density'] * area
@@ -64,6 +65,7 @@ class RobotParameters:
         self.drive = dict(d['sleds']['drive'])
         self.exact = dict(d['exact_plant'])
         self.control_period = float(d['control']['period'])
+        self.sensors = copy.deepcopy(d['sensors'])
         self.command_delay_samples = int(d['control']['command_delay_samples'])
 
     @property
@@ -129,6 +131,10 @@ def _schema() -> dict:
     return yaml.safe_load(DEFAULT_PATH.read_text())
 
 
+# lists whose length is the user's choice (one entry per sensor)
+VARIABLE_LENGTH_LISTS = ('sensors.strain_gauges.arm', 'sensors.strain_gauges.position')
+
+
 def _check_structure(data, schema, prefix=''):
     """Same keys and compatible types as the default file; `models` may name any configurations."""
     if not isinstance(data, dict):
@@ -153,7 +159,10 @@ def _check_value(name, value, ref):
     if isinstance(ref, dict):
         _check_structure(value, ref, name + '.')
     elif isinstance(ref, list):
-        if not isinstance(value, list) or len(value) != len(ref):
+        if name in VARIABLE_LENGTH_LISTS:
+            if not isinstance(value, list):
+                raise ParameterError(f'{name}: expected a list of numbers, got {value!r}')
+        elif not isinstance(value, list) or len(value) != len(ref):
             raise ParameterError(f'{name}: expected a list of {len(ref)} numbers, got {value!r}')
         for v in value:
             _number(name, v)
@@ -206,6 +215,7 @@ def _validate(d):
         raise ParameterError('exact_plant.arm1_elements: at least 2 (a node at the joint)')
     if not 0.0 <= exact['spectral_radius'] <= 1.0:
         raise ParameterError('exact_plant.spectral_radius: must lie in [0, 1]')
+    _validate_sensors(d['sensors'])
     if d['control']['command_delay_samples'] < 0:
         raise ParameterError('control.command_delay_samples: must not be negative')
     steps = d['control']['period'] / d['simulation']['step']
@@ -247,3 +257,24 @@ def _validate(d):
         if plant[arm] < reduced[arm]:
             raise ParameterError(f'models.plant.{arm}: must be at least models.reduced.{arm} '
                                  f'({reduced[arm]}), got {plant[arm]}')
+
+
+def _validate_sensors(sensors):
+    gauges = sensors['strain_gauges']
+    if len(gauges['arm']) != len(gauges['position']):
+        raise ParameterError('sensors.strain_gauges: arm and position need one entry per gauge '
+                             f"({len(gauges['arm'])} and {len(gauges['position'])} given)")
+    for arm in gauges['arm']:
+        if arm not in (1, 2):
+            raise ParameterError(f'sensors.strain_gauges.arm: 1 or 2, got {arm!r}')
+    for x in gauges['position']:
+        if not 0.0 <= x <= 1.0:
+            raise ParameterError(f'sensors.strain_gauges.position: a fraction in [0, 1], got {x!r}')
+    for name, value in (('encoder_resolution', sensors['encoder_resolution']),
+                        ('strain_gauges.noise', gauges['noise']),
+                        ('strain_gauges.offset', gauges['offset']),
+                        ('accelerometer.noise', sensors['accelerometer']['noise'])):
+        if value < 0:
+            raise ParameterError(f'sensors.{name}: must not be negative, got {value!r}')
+    if not gauges['filter_corner'] > 0:
+        raise ParameterError('sensors.strain_gauges.filter_corner: must be positive')

@@ -51,6 +51,19 @@ exact_plant:                   # geometrically exact plant (Exudyn, ANCF cable e
   spectral_radius: 0.9         # generalized-alpha rho_inf (1: no numerical damping)
   newton_relative_tolerance: 1.0e-6   # tighter stalls on these thin strips (EA/EI ~ 5e6)
   newton_absolute_tolerance: 1.0e-6   # N
+sensors:                       # what the robot measures (lambda_hardware.sensors); the controllers see only this
+  ideal: false                 # true: exact values (no quantization, noise, offsets, filter), for tests
+  seed: 1                      # noise and gauge offsets are drawn from this seed
+  encoder_resolution: 1.0e-6   # m, sled position encoders (positions only, no velocities)
+  strain_gauges:               # surface bending strain (h/2) * curvature, positive for counter-clockwise bending
+    arm: [1, 1, 1, 2]          # arm (1 or 2) of each gauge
+    position: [0.15, 0.40, 0.70, 0.40]   # along its arm, fraction of the arm's length from the base joint
+    noise: 2.0e-6              # strain, standard deviation of the white noise
+    offset: 10.0e-6            # strain, standard deviation of each gauge's constant offset (drawn once)
+    filter_corner: 300.0       # Hz, first-order anti-alias filter (before sampling)
+  accelerometer:               # tip of arm 1, 2 axes in the tip frame (along, across the arm)
+    enabled: false
+    noise: 0.02                # m/s^2, standard deviation of the white noise
 control:                      # the sampled loop of the drives; every node and study derives from it
   period: 0.001                # s, one state sample and one command per period
   command_delay_samples: 1     # the command answering sample k acts over [t_(k+1), t_(k+2)]

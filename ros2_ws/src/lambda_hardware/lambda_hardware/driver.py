@@ -1,5 +1,11 @@
 """The robot behind one interface: the simulated plant (a real robot's driver would implement the
-same methods). ROS-free."""
+same methods). ROS-free.
+
+A driver offers two views of the robot: ``measure()``, what its sensors report (the only input
+of the controllers), and ``sample()``, the true state (ground truth: for evaluation, recording
+and the oracle estimator of research comparisons; a real robot has it only through an external
+measurement).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -8,9 +14,12 @@ from typing import Protocol
 import numpy as np
 
 from lambda_dynamics.exact_plant import ExactPlant
+from lambda_dynamics.fe_beam import THETA
 from lambda_dynamics.model import LambdaModel, LoopClosureError
 from lambda_dynamics.parameters import RobotParameters
 from lambda_dynamics.simulation import FixedStepIntegrator, PlantFault
+
+from .sensors import SensorLayout, SensorModel, SensorReading
 
 
 @dataclass
@@ -26,13 +35,16 @@ class RobotSample:
 
 
 class RobotDriver(Protocol):
-    """What the simulator node (and a real robot's driver) offers: the newest sample, one
-    period of motion under a force command, a reset, and the arms' shape for visualization."""
+    """What the simulator node (and a real robot's driver) offers: the newest sensor reading
+    and true sample, one period of motion under a force command, a reset, and the arms' shape
+    for visualization."""
 
     elastic_arm: np.ndarray          # arm (1 or 2) of each elastic coordinate, in q order
     shape_model: LambdaModel         # whose shape functions the elastic coordinates refer to
+    sensor_layout: SensorLayout      # the sensors measure() reports
     description: str                 # one line for the log
 
+    def measure(self) -> SensorReading: ...
     def sample(self) -> RobotSample: ...
     def step(self, force, period: float) -> RobotSample: ...
     def reset(self, sled_position=None) -> RobotSample: ...
@@ -71,6 +83,34 @@ class SimulatedRobot:
         self.description = f'ffrf plant, {self.model.n} coordinates'
         self._force = (0.0, 0.0)
         self._arm_lines = None
+        m = self.model
+        self.sensor_layout = layout = SensorLayout.from_parameters(params)
+        self.sensors = SensorModel(layout, params.control_period, params.gravity)
+        # surface strain per elastic coordinate at each gauge, (G, n - 4)
+        self._strain_map = np.zeros((layout.n_gauges, m.n - 4))
+        for arm, sl in ((m.arm1, m.eta1), (m.arm2, m.eta2)):
+            rows = layout.gauges_on(int(arm.name[-1]))
+            if rows.size and arm.n_modes:
+                x = np.array(layout.gauge_x)[rows]
+                self._strain_map[rows, sl.start - 4:sl.stop - 4] = \
+                    layout.half_thickness * arm.curvature_matrix(x)
+        self._tip_slope = m.arm1.shapes[m.arm1.fe.dof(m.arm1.length, THETA)]   # (n1,)
+        self._reading = None
+
+    def _sense(self, reset: bool = False) -> None:
+        q, it = self.integrator.q, self.integrator
+        strain = self._strain_map @ q[4:]
+        if reset:
+            self.sensors.reset(strain)
+        tip, tip_velocity = self.model.tip_state(q, it.qd)
+        self._reading = self.sensors.sample(
+            it.time, q[:2], strain, tip_velocity,
+            float(q[2] + self._tip_slope @ q[self.model.eta1]))
+
+    def measure(self) -> SensorReading:
+        if self._reading is None:
+            self._sense(reset=True)
+        return self._reading
 
     def sample(self) -> RobotSample:
         m, it = self.model, self.integrator
@@ -82,6 +122,7 @@ class SimulatedRobot:
         """Advance by ``period`` with ``force`` held; raises PlantFault on numerical failure."""
         self.integrator.advance(force, period)
         self._force = (float(force[0]), float(force[1]))
+        self._sense()
         return self.sample()
 
     def reset(self, sled_position=None) -> RobotSample:
@@ -91,6 +132,7 @@ class SimulatedRobot:
         q_i[:2] = _check_travel(self.model.params, sled_position)
         self.integrator.reset(q_i)
         self._force = (0.0, 0.0)
+        self._sense(reset=True)
         return self.sample()
 
     def deformed_arms(self, points: int = 12) -> list[np.ndarray]:
@@ -128,7 +170,26 @@ class ExactRobot:
         self.description = (f'exact plant, {self.plant.n1} + {self.plant.n2} beam elements, '
                             f"drives {'on' if self.plant.drives else 'off'}, friction "
                             f"{'on' if self.plant.friction else 'off'}")
+        self.sensor_layout = layout = SensorLayout.from_parameters(params)
+        self.sensors = SensorModel(layout, params.control_period, params.gravity)
+        self._gauges = [(arm, layout.gauges_on(arm)) for arm in (1, 2)]
         self._sample = self._read()
+        self._sense(reset=True)
+
+    def _sense(self, reset: bool = False) -> None:
+        strain = np.zeros(self.sensor_layout.n_gauges)
+        for arm, rows in self._gauges:
+            if rows.size:
+                x = np.array(self.sensor_layout.gauge_x)[rows]
+                strain[rows] = self.sensor_layout.half_thickness * self.plant.curvature(arm, x)
+        if reset:
+            self.sensors.reset(strain)
+        s = self._sample
+        self._reading = self.sensors.sample(s.time, s.q[:2], strain, s.tip_velocity,
+                                            self.plant.tip_angle())
+
+    def measure(self) -> SensorReading:
+        return self._reading
 
     def _read(self) -> RobotSample:
         s = self.plant.state()
@@ -143,6 +204,7 @@ class ExactRobot:
         solver fails."""
         self.plant.advance(force, period)
         self._sample = self._read()
+        self._sense()
         return self._sample
 
     def reset(self, sled_position=None) -> RobotSample:
@@ -152,6 +214,7 @@ class ExactRobot:
         except LoopClosureError as error:
             raise ValueError(str(error)) from None
         self._sample = self._read()
+        self._sense(reset=True)
         return self._sample
 
     def deformed_arms(self, points: int = 12) -> list[np.ndarray]:
@@ -162,4 +225,4 @@ class ExactRobot:
 
 
 __all__ = ['PLANT_MODELS', 'ExactRobot', 'PlantFault', 'RobotDriver', 'RobotSample',
-           'SimulatedRobot', 'simulated_robot']
+           'SensorReading', 'SimulatedRobot', 'simulated_robot']

@@ -1,22 +1,31 @@
-# Per-step status of the controller node, published for every command it sends.
+# Status of the controller node, published every status_decimation commands (and on a stop).
 #
-# header.stamp: stamp of the state sample the command answered.
+# header.stamp: stamp of the sensor sample the command answered.
 std_msgs/Header header
 uint64 state_counter
 
-# Control law in use: "r-nlc", "r-nlc-lqr", "nlc" or "pd".
+# Control law in use: "r-nlc", "r-nlc-lqr", "nlc", "pd" or "ff"; state estimator: "ekf" (the
+# observer on /lambda/sensors) or "oracle" (the true state from /lambda/ground_truth).
 string control_law
+string estimator
 
 # MODE_HOLD: no active reference, holding the sled positions. MODE_TRACK: following references.
-# MODE_STOPPED: the state stream is stale (deadline missed), no commands are sent.
+# MODE_STOPPED: no commands are sent: the measurement stream is stale (deadline missed) or the
+# estimator is unhealthy; stop_reason says which. MODE_CALIBRATE: the observer's gauge tare at
+# rest after start-up; the sleds are held and references wait until it ends.
 uint8 MODE_HOLD=0
 uint8 MODE_TRACK=1
 uint8 MODE_STOPPED=2
+uint8 MODE_CALIBRATE=3
 uint8 mode
+string stop_reason
 
-# Tip tracking error |y - y_d| in m (0 in hold) and error of the independent coordinates.
+# Tip tracking error |y - y_d| in m (0 in hold) and error of the independent coordinates, both
+# from the estimate (what the controller knows; the true error needs the ground truth), and the
+# tip position computed from the estimate (m).
 float64 tip_error
 float64[] coordinate_error
+float64[2] tip_estimate
 
 # Command sent [F1, F2] in N, feedforward part, and whether the law saturated or fell back to the
 # safe command (fallback_reason says why; empty when it did not).

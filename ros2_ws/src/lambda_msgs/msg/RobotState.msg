@@ -1,5 +1,8 @@
-# One complete, self-consistent sample of the lambda robot, taken at the end of a simulator step
-# (or of a hardware control period). All values belong to the same instant.
+# The true state of the lambda robot at one sampling instant (ground truth), published by the
+# simulator on /lambda/ground_truth: for evaluation, recording and plots (and the oracle
+# estimator of research comparisons), never the controllers' input (that is SensorSample on
+# /lambda/sensors). A real robot has it only from an external measurement (camera, tracker).
+# All values belong to the same instant.
 #
 # Conventions: SI units. Planar mechanism in the frame "rail": x along the rail, y normal to it in
 # the plane of motion (the loop closes at +y), angles counter-clockwise from +x.

@@ -15,11 +15,14 @@ from lambda_common.topics import (
     COMMAND_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     DIAGNOSTICS_TOPIC,
+    ESTIMATE_TOPIC,
+    GROUND_TRUTH_TOPIC,
     LOOP_STATISTICS_TOPIC,
     REFERENCE_TOPIC,
-    STATE_TOPIC,
+    SENSOR_TOPIC,
 )
-from lambda_control.metrics import run_metrics
+from lambda_control.metrics import estimation_metrics, run_metrics
+from lambda_control.observer import OracleEstimator
 from lambda_control.reference import ReferenceBuffer
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
@@ -29,9 +32,12 @@ from lambda_msgs.msg import (
     LoopStatistics,
     ReferenceChunk,
     RobotState,
+    SensorSample,
+    StateEstimate,
 )
 
-TYPES = {STATE_TOPIC: RobotState, COMMAND_TOPIC: ActuatorCommand,
+TYPES = {SENSOR_TOPIC: SensorSample, GROUND_TRUTH_TOPIC: RobotState,
+         COMMAND_TOPIC: ActuatorCommand, ESTIMATE_TOPIC: StateEstimate,
          REFERENCE_TOPIC: ReferenceChunk, CONTROLLER_STATUS_TOPIC: ControllerStatus,
          LOOP_STATISTICS_TOPIC: LoopStatistics}
 
@@ -92,18 +98,22 @@ def percentiles(values) -> dict:
 
 
 def analyse_recording(path, path_name: str = '', controller: str = '', plot: bool = True) -> dict:
-    """Tracking metrics (of the last goal), loop statistics and recorder counts of a recording;
-    with ``plot`` also a figure beside it (<name>.png). ValueError when the file holds no
-    usable reference or no state inside the reference's horizon."""
+    """Tracking metrics (of the last goal, from the ground truth), the estimator's errors,
+    loop statistics and recorder counts of a recording; with ``plot`` also a figure beside it
+    (<name>.png). ValueError when the file holds no usable reference or no ground truth inside
+    the reference's horizon."""
     path = pathlib.Path(path)
     data = read_topics(path)
+    reduced = LambdaModel(default_parameters(), 'reduced')
     reference = _last_goal_reference(path, [m for _, m in data[REFERENCE_TOPIC]])
-    series = _tracking_series(path, [m for _, m in data[STATE_TOPIC]], reference)
-    metrics = run_metrics(LambdaModel(default_parameters(), 'reduced'),
-                          series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
+    truth = [m for _, m in data[GROUND_TRUTH_TOPIC]]
+    series = _tracking_series(path, truth, reference)
+    metrics = run_metrics(reduced, series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
                           series[:, 5:9], series[:, 9:12], series[:, 12:14], series[:, 14])
     report = {
         'path': path_name, 'controller': controller, **metrics,
+        'estimation': _estimation_report(reduced, truth, [m for _, m in data[ESTIMATE_TOPIC]],
+                                         reference),
         'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
         **_loop_report(path, data, reference.goals_time),
         'topics': {t: len(v) for t, v in data.items()},
@@ -166,11 +176,40 @@ def _tracking_series(path, states, ref: _GoalReference) -> np.ndarray:
     return np.array(rows)
 
 
+def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReference) -> dict:
+    """The recorded estimate against the ground truth of the same samples inside the
+    reference horizon (lambda_control.metrics.estimation_metrics, plus the estimator's name);
+    {} without estimates."""
+    by_counter = {m.counter: m for m in estimates if ref.buffer.covers(to_seconds(m.header.stamp))}
+    pairs = [(m, by_counter[m.counter]) for m in truth if m.counter in by_counter]
+    if not pairs:
+        return {}
+    oracle = OracleEstimator(reduced)
+    true_e, est_e, tip, tip_est = [], [], [], []
+    beta = None
+    for m, e in pairs:
+        exact = oracle.step(0.0, m.sled_position, m.sled_velocity, m.elastic_position,
+                            m.elastic_velocity, m.elastic_arm)
+        true_e.append(exact.q[2:])
+        est_e.append(e.q[2:])
+        q, _ = reduced.complete(np.asarray(e.q), np.asarray(e.qd), beta)
+        beta = q[2:4]
+        tip.append((m.tip_position.x, m.tip_position.y))
+        tip_est.append(reduced.tip_position(q))
+    return {'estimator': pairs[0][1].estimator, 'samples': len(pairs),
+            **estimation_metrics(np.array(true_e), np.array(est_e), np.array(tip),
+                                 np.array(tip_est)),
+            'nis_mean_max': float(max(e.nis_mean for _, e in pairs)),
+            'unhealthy_samples': int(sum(not e.healthy for _, e in pairs))}
+
+
 def _loop_report(path, data, goals_time) -> dict:
     """'loop' (as the recorder saw it), 'loop_statistics' (the simulator's windows inside the
     goals) and 'recorder' (its counts and the exact loss of state samples)."""
-    # receive times of state k and of its command
-    state_time = {m.counter: t for t, m in data[STATE_TOPIC]}
+    # receive times of sample k (the loop's input: the sensors, or the ground truth when the
+    # controller used the oracle and no sensors were recorded) and of its command
+    loop_input = SENSOR_TOPIC if data[SENSOR_TOPIC] else GROUND_TRUTH_TOPIC
+    state_time = {m.counter: t for t, m in data[loop_input]}
     latency = [(t - state_time[m.state_counter]) / 1e3 for t, m in data[COMMAND_TOPIC]
                if m.state_counter in state_time]
     answered = {m.state_counter for _, m in data[COMMAND_TOPIC]}

@@ -1,6 +1,8 @@
 """`ros2 run lambda_robot_sim simulator`: the simulated lambda robot (hardware stand-in).
 
-Publishes the complete state every step on /lambda/state, joint states, markers of the deformed
+Publishes every step what the robot's sensors measured on /lambda/sensors (encoders, strain
+gauges: the controllers' input) and the true state on /lambda/ground_truth (evaluation only;
+off with publish_ground_truth:=false, as on hardware), joint states, markers of the deformed
 arms, diagnostics and the loop's timing (/lambda/loop_statistics); applies the latest valid
 command from /lambda/command (zero-order hold, saturation, watchdog ramp). The command answering
 sample k acts over the interval from sample k+1 to k+2: one sample of delay, the same in both
@@ -38,14 +40,15 @@ from lambda_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
+    GROUND_TRUTH_MONITOR_TOPIC,
+    GROUND_TRUTH_TOPIC,
     JOINT_NAMES,
     JOINT_STATES_TOPIC,
     LOOP_RELIABILITY,
     LOOP_STATISTICS_TOPIC,
     MARKERS_TOPIC,
     RESET_SERVICE,
-    STATE_MONITOR_TOPIC,
-    STATE_TOPIC,
+    SENSOR_TOPIC,
     clock_qos,
     loop_qos,
     slow_qos,
@@ -55,7 +58,7 @@ from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.driver import PLANT_MODELS, PlantFault, simulated_robot
 from lambda_hardware.loop_monitor import LoopMonitor
 from lambda_hardware.supervisor import CommandSupervisor
-from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState
+from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
 
 PARAMS = (
@@ -67,8 +70,10 @@ PARAMS = (
     Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time (every node on '
           'sim time takes each /clock message in Python; the loop itself runs on the stamps '
           'of the state samples)', 1.0, 5000.0),
-    Param('monitor_rate_hz', 100.0, 'rate of /lambda/state_monitor (decimated state)', 1.0,
-          1000.0),
+    Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
+          'decimated monitor); false: only what a real robot has, its sensors'),
+    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor (decimated ground '
+          'truth)', 1.0, 1000.0),
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
     Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
           0.1, 10.0),
@@ -209,11 +214,15 @@ class SimulatorNode(LambdaNode):
         self.clock_every = max(1, round(rate / v['clock_rate_hz']))
         self.marker_every = max(1, round(rate / v['markers_rate_hz']))
         self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
-        # offers a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
+        # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
-        self.state_pub = self.create_publisher(RobotState, STATE_TOPIC,
-                                               loop_qos(deadline_s=0.002))
-        self.monitor_pub = self.create_publisher(RobotState, STATE_MONITOR_TOPIC, slow_qos())
+        self.sensor_pub = self.create_publisher(SensorSample, SENSOR_TOPIC,
+                                                loop_qos(deadline_s=0.002))
+        self.truth = v['publish_ground_truth']
+        self.state_pub = self.create_publisher(RobotState, GROUND_TRUTH_TOPIC,
+                                               loop_qos(deadline_s=0.002)) if self.truth else None
+        self.monitor_pub = self.create_publisher(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
+                                                 slow_qos()) if self.truth else None
         self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
@@ -227,6 +236,10 @@ class SimulatorNode(LambdaNode):
         self.state_msg = RobotState()
         self.state_msg.header.frame_id = 'rail'
         self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
+        layout = self.robot.sensor_layout
+        self.sensor_msg = SensorSample(strain_arm=list(layout.gauge_arm),
+                                       strain_position=list(layout.gauge_x))
+        self.sensor_msg.header.frame_id = 'rail'
         self.sample = self.robot.sample()
         self.next_ready = False          # the sample after the newest published one is ready
         self.integration_time = 0.0
@@ -325,9 +338,28 @@ class SimulatorNode(LambdaNode):
     # --- publishing -----------------------------------------------------------------------
 
     def publish_state(self) -> None:
+        """The sample of the current instant: sensors first (the loop's input), then the
+        ground truth and /clock."""
         s, m = self.sample, self.state_msg
         t = self.time_base + self.sim_time
-        m.header.stamp = to_stamp(t)
+        stamp = to_stamp(t)
+        status = (RobotState.STATUS_FAULT if self.fault else
+                  RobotState.STATUS_WATCHDOG if self.supervisor.watchdog_active else
+                  RobotState.STATUS_OK)
+        reading, sm = self.robot.measure(), self.sensor_msg
+        sm.header.stamp = stamp
+        sm.counter = self.counter
+        sm.sled_position = reading.sled_position
+        sm.strain = reading.strain.tolist()
+        sm.acceleration = reading.acceleration.tolist()
+        sm.status = status
+        self.monitor.sample_published(self.counter, time.perf_counter())
+        self.sensor_pub.publish(sm)
+        if self.clock_pub is not None and self.counter % self.clock_every == 0:
+            self.clock_pub.publish(Clock(clock=stamp))
+        if self.state_pub is None:
+            return
+        m.header.stamp = stamp
         m.counter = self.counter
         q, qd = s.q, s.qd
         m.sled_position = q[0:2]
@@ -339,12 +371,7 @@ class SimulatorNode(LambdaNode):
         m.tip_position.x, m.tip_position.y = float(s.tip[0]), float(s.tip[1])
         m.tip_velocity.x, m.tip_velocity.y = float(s.tip_velocity[0]), float(s.tip_velocity[1])
         m.applied_force = s.applied_force
-        m.status = (RobotState.STATUS_FAULT if self.fault else
-                    RobotState.STATUS_WATCHDOG if self.supervisor.watchdog_active else
-                    RobotState.STATUS_OK)
-        if self.clock_pub is not None and self.counter % self.clock_every == 0:
-            self.clock_pub.publish(Clock(clock=m.header.stamp))
-        self.monitor.sample_published(self.counter, time.perf_counter())
+        m.status = status
         self.state_pub.publish(m)
         if self.counter % self.monitor_every == 0:
             self.monitor_pub.publish(m)
@@ -353,7 +380,7 @@ class SimulatorNode(LambdaNode):
         q, qd = self.sample.q, self.sample.qd
         msg = JointState(name=JOINT_NAMES, position=q[:4].tolist(), velocity=qd[:4].tolist(),
                          effort=list(self.sample.applied_force) + [0.0, 0.0])
-        msg.header.stamp = self.state_msg.header.stamp
+        msg.header.stamp = self.sensor_msg.header.stamp
         self.joint_pub.publish(msg)
 
     def publish_markers(self) -> None:
@@ -362,7 +389,7 @@ class SimulatorNode(LambdaNode):
         for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
             mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
             mk.header.frame_id = 'rail'
-            mk.header.stamp = self.state_msg.header.stamp
+            mk.header.stamp = self.sensor_msg.header.stamp
             mk.scale.x = 0.01
             mk.color.r, mk.color.g, mk.color.b, mk.color.a = (*colour, 1.0)
             mk.pose.orientation.w = 1.0
@@ -389,7 +416,7 @@ class SimulatorNode(LambdaNode):
                                overruns=window.overruns, deadline_misses=window.deadline_misses,
                                latency_us=window.latency_us, step_time_us=window.step_time_us,
                                commands_rejected=c.rejected - self.rejected_reported)
-        stats.header.stamp = self.state_msg.header.stamp
+        stats.header.stamp = self.sensor_msg.header.stamp
         self.rejected_reported = c.rejected
         self.stats_pub.publish(stats)
         latency = np.array(window.latency_us or [np.nan])
@@ -419,7 +446,7 @@ class SimulatorNode(LambdaNode):
                                   values=[KeyValue(key=k, value=str(v))
                                           for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.state_msg.header.stamp
+        msg.header.stamp = self.sensor_msg.header.stamp
         self.diag_pub.publish(msg)
         gc.collect(1)   # young generations only, off the step (lambda_common.process)
 

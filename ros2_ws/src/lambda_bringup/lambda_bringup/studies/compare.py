@@ -20,7 +20,7 @@ import time
 import numpy as np
 import yaml
 
-from lambda_control.closed_loop import MeasurementNoise, run_closed_loop
+from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import ControlLaw
 from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import compute_feedforward
@@ -65,16 +65,15 @@ def run_one(spec: dict) -> dict:
     """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant}."""
     cfg, reduced, gains, ff = _setup()
     robot = simulated_robot(case_parameters(spec['case_spec']), spec['plant'])
-    noise = spec['case_spec'].get('noise')
     law = ControlLaw(spec['controller'], reduced, gains, reduced.params.force_limit)
+    estimator = spec['case_spec'].get('estimator', 'ekf')
     try:
         run = run_closed_loop(robot, reduced, law, ff[spec['path']][spec['feedforward']],
-                              noise=MeasurementNoise(**noise) if noise else None,
-                              path_name=spec['path'])
+                              estimator=estimator, path_name=spec['path'])
     finally:
         robot.close()
     result = {'case': spec['case'], 'plant': spec['plant'], 'controller': spec['controller'],
-              'path': spec['path'],
+              'path': spec['path'], 'estimator': estimator,
               'feedforward': spec['feedforward'], **run.metrics, 'fallbacks': run.fallbacks,
               'controller_step_us_p50': float(np.median(run.compute_time_us))}
     if spec.get('keep_series'):
@@ -197,7 +196,7 @@ def main(argv=None) -> int:
                if r['case'] == 'nominal' and not baseline(r)]
     report = {
         'plant': plant_model,
-        'estimator': 'oracle',
+        'estimator': 'ekf',          # every case but 'oracle'
         'runs': nominal,
         'baselines': [r for r in rows if r['case'] == 'nominal' and baseline(r)],
         'robustness': [r for r in rows if r['case'] != 'nominal'],

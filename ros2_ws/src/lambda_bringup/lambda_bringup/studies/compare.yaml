@@ -1,6 +1,7 @@
 # The offline controller comparison (`ros2 run lambda_bringup compare`): which runs, and the
-# robustness cases. Plant changes apply to the simulated plant only; the controllers and the
-# feedforward keep the nominal reduced model.
+# robustness cases. Plant changes apply to the simulated plant only; the controllers, the
+# observer and the feedforward keep the nominal reduced model and sensor specification. Every
+# case runs with the observer (estimator ekf) unless it says otherwise.
 plant_model: exact            # the simulated robot: exact (the hardware stand-in) or ffrf
 paths: [line, eight]
 controllers: [nlc, r-nlc, r-nlc-lqr, pd]
@@ -14,6 +15,7 @@ cases:
     plant_scale: {section.youngs_modulus: 0.9}
   sled_friction:               # the ffrf plant's friction switch (the exact plant has friction)
     plant_set: {sleds.friction.enabled: true}
-  measurement_noise:           # white noise on every measured state (standard deviations, SI)
-    noise: {sled_position: 1.0e-5, sled_velocity: 1.0e-3, elastic_position: 1.0e-4,
-            elastic_velocity: 1.0e-2, seed: 1}
+  sensor_noise_x3:             # noisier sensors than the observer is tuned for (it keeps its nominal tuning)
+    plant_set: {sensors.strain_gauges.noise: 6.0e-6, sensors.encoder_resolution: 3.0e-6}
+  oracle:                      # the true state instead of the observer: a research comparison
+    estimator: oracle

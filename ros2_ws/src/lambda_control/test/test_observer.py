@@ -1,0 +1,268 @@
+"""The observer (extended Kalman filter on the robot's sensors): estimation accuracy on both
+paths against the exact plant, convergence from a wrong elastic state, failed sensors, health,
+and the closed loop of every law with the observer in it."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lambda_control.closed_loop import make_observer, run_closed_loop
+from lambda_control.control_laws import FEEDBACK_LAWS, ControlLaw
+from lambda_control.gain_design import design_gains
+from lambda_control.inversion import stable_inversion
+from lambda_control.observer import KalmanObserver, ObserverSettings
+from lambda_control.paths import make_path
+from lambda_control.settings import load_controller_config
+from lambda_dynamics.linear_analysis import modal_projection
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import simulated_robot
+from lambda_hardware.sensors import SensorLayout, SensorReading
+
+PARAMS = default_parameters()
+CONFIG = load_controller_config()
+SETTINGS = ObserverSettings.from_config(CONFIG)
+
+
+@pytest.fixture(scope='module')
+def reduced():
+    return LambdaModel(PARAMS, 'reduced')
+
+
+@pytest.fixture(scope='module')
+def gains(reduced):
+    return design_gains(reduced, CONFIG)
+
+
+@pytest.fixture(scope='module')
+def trajectories(reduced):
+    tip = reduced.tip_position(reduced.home()[0])
+    return {name: stable_inversion(reduced, make_path(name, tip, sample_rate=PARAMS.control_rate))
+            for name in ('line', 'eight')}
+
+
+def law(name, reduced, gains):
+    return ControlLaw(name, reduced, gains, PARAMS.force_limit)
+
+
+class FaultySensors:
+    """A robot whose sensor readings are corrupted from sample ``start`` on by ``fault``
+    (reading, k) -> reading; everything else is the robot's."""
+
+    def __init__(self, robot, fault, start):
+        self._robot, self._fault, self._start, self._k = robot, fault, start, 0
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def reset(self, *args, **kwargs):
+        self._k = 0
+        return self._robot.reset(*args, **kwargs)
+
+    def step(self, force, period):
+        self._k += 1
+        return self._robot.step(force, period)
+
+    def measure(self):
+        reading = self._robot.measure()
+        if self._k < self._start:
+            return reading
+        return self._fault(reading, self._k)
+
+
+def with_strain(reading, strain):
+    return dataclasses.replace(reading, strain=np.asarray(strain, dtype=float))
+
+
+# --- accuracy ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('path', ['line', 'eight'])
+def test_observer_alone_on_both_paths(path, reduced, gains, trajectories):
+    """The observer beside the oracle-driven loop (so its errors do not act back on the motion),
+    default sensors, exact plant."""
+    traj = trajectories[path]
+    run = run_closed_loop(simulated_robot(PARAMS, 'exact'), reduced, law('r-nlc', reduced, gains),
+                          traj, estimator='oracle', path_name=path)
+    est = run.metrics['estimation']
+    peak = float(np.abs(run.elastic_true[:, 0]).max())
+    print(f'\n{path}: arm-1 elastic coordinate peak {1e3 * peak:.2f} mm; estimation error '
+          f"RMS {est['elastic_rms_mm']:.3f} mm, max {est['elastic_max_mm']:.3f} mm; tip from "
+          f"the estimate RMS {est['tip_rms_mm']:.3f} mm, max {est['tip_max_mm']:.3f} mm; "
+          f'windowed NIS per measurement max {run.nis_mean.max():.2f}')
+    assert run.observer_healthy and run.observer_failed_gauges == ()
+    # the elastic coordinate within a few percent of its peak, everywhere on the path
+    assert est['elastic_rms_mm'] < 0.02 * 1e3 * peak
+    assert est['elastic_max_mm'] < 0.1 * 1e3 * peak
+    # consistent: innovations about as large as the filter predicts, far from the health limit
+    assert 0.2 < np.median(run.nis_mean[len(run.nis_mean) // 4:]) < 2.0
+    assert run.nis_mean.max() < SETTINGS.nis_limit / 2
+
+
+def test_converges_from_a_wrong_elastic_state(reduced, trajectories):
+    """Two observers on the same readings along the eight (exact plant), one started at the
+    true state and one 5 mm off in the elastic coordinate: 0.2 s later they agree to 1 % of the
+    initial error (what is left of that error), and both follow the true coordinate."""
+    traj = trajectories['eight']
+    robot = simulated_robot(PARAMS, 'exact')
+    P = modal_projection(robot.shape_model, reduced)
+    right, wrong = make_observer(reduced), make_observer(reduced)
+    robot.reset(traj.q_i[0, :2])
+    for observer in (right, wrong):
+        observer.reset(traj.q_i[0, :2])
+    while not right.ready:
+        for observer in (right, wrong):
+            observer.step(robot.measure(), (0.0, 0.0))
+        robot.step((0.0, 0.0), PARAMS.control_period)
+    true = (P @ robot.sample().q[4:])[0]
+    right.reset(robot.measure().sled_position, [true])
+    wrong.reset(robot.measure().sled_position, [true + 0.005])
+    gap, error, force = [], [], (0.0, 0.0)
+    for k in range(1000):
+        reading = robot.measure()
+        a, b = right.step(reading, force), wrong.step(reading, force)
+        gap.append(abs(b.q[2] - a.q[2]))
+        error.append(abs(b.q[2] - (P @ robot.sample().q[4:])[0]))
+        force = tuple(traj.force[k])
+        robot.step(force, PARAMS.control_period)
+    gap, error = 1e3 * np.array(gap), 1e3 * np.array(error)
+    settle = int(0.2 / PARAMS.control_period)
+    print(f'\nstarted 5 mm off: {gap[0]:.3f} mm left after the first update, '
+          f'{gap[settle:].max():.4f} mm after 0.2 s; error to the true coordinate after 0.2 s '
+          f'max {error[settle:].max():.3f} mm')
+    assert right.healthy and wrong.healthy
+    assert gap[settle:].max() < 0.05            # mm: 1 % of the initial error
+    assert error[settle:].max() < 1.0           # mm: the observer's own accuracy on the eight
+
+
+# --- sensor faults and health -------------------------------------------------------------------
+
+GAUGE = 1           # arm 1 at 40 %: the most sensitive gauge
+FAULTS = {
+    'stuck': lambda r, k: with_strain(r, np.where(np.arange(r.strain.size) == GAUGE, 1e-5,
+                                                  r.strain)),
+    'nan': lambda r, k: with_strain(r, np.where(np.arange(r.strain.size) == GAUGE, np.nan,
+                                                r.strain)),
+    'jump': lambda r, k: with_strain(r, r.strain + 1e-3 * (np.arange(r.strain.size) == GAUGE)),
+}
+
+
+@pytest.fixture(scope='module')
+def fault_free(reduced, gains, trajectories):
+    return run_closed_loop(simulated_robot(PARAMS, 'ffrf'), reduced, law('r-nlc', reduced, gains),
+                           trajectories['line'])
+
+
+@pytest.mark.parametrize('fault', sorted(FAULTS))
+def test_a_failed_gauge_is_taken_out(fault, reduced, gains, trajectories, fault_free):
+    """From 1 s into the line (in motion) one gauge is stuck, NaN, or jumps by 1000 microstrain:
+    the observer takes it out and the loop goes on with the others."""
+    robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), FAULTS[fault], start=1200)
+    run = run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+    assert run.observer_healthy
+    assert run.observer_failed_gauges == (GAUGE,)
+    assert np.all(np.isfinite(run.force)) and np.abs(run.force).max() <= PARAMS.force_limit
+    print(f"\n{fault}: tip RMS {run.metrics['rms_error_mm']:.3f} mm (fault-free "
+          f"{fault_free.metrics['rms_error_mm']:.3f}), elastic estimation error max "
+          f"{run.metrics['estimation']['elastic_max_mm']:.3f} mm (fault-free "
+          f"{fault_free.metrics['estimation']['elastic_max_mm']:.3f})")
+    assert run.metrics['rms_error_mm'] < 2.0 * fault_free.metrics['rms_error_mm'] + 0.05
+    # without the most sensitive gauge the estimate leans on the one near the base joint,
+    # where the higher modes' strain is largest: worse, still a fraction of the 11 mm peak
+    assert run.metrics['estimation']['elastic_max_mm'] < 2.5
+
+
+def test_every_gauge_failing_stops_the_loop(reduced, gains, trajectories):
+    robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'),
+                          lambda r, k: with_strain(r, np.full(r.strain.size, np.nan)), start=1200)
+    with pytest.raises(RuntimeError, match='elastic state is not observable'):
+        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+
+
+def test_encoder_failure_stops_the_loop(reduced, gains, trajectories):
+    def dead(r, k):
+        return dataclasses.replace(r, sled_position=np.array([np.nan, r.sled_position[1]]))
+    robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), dead, start=1200)
+    with pytest.raises(RuntimeError, match='no valid encoder reading'):
+        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+
+
+def test_an_inconsistent_filter_is_detected(reduced, gains, trajectories):
+    """Encoders far noisier than the filter assumes (0.1 mm instead of 1 um steps): every
+    innovation is too large for its covariance, the windowed NIS leaves its bound."""
+    rng = np.random.default_rng(3)
+
+    def noisy(r, k):
+        return dataclasses.replace(r, sled_position=r.sled_position
+                                   + 1e-4 * rng.standard_normal(2))
+    robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), noisy, start=1200)
+    with pytest.raises(RuntimeError, match='inconsistent filter'):
+        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+
+
+def test_bad_readings_are_refused_with_a_reason(reduced):
+    observer = make_observer(reduced)
+    short = SensorReading(time=0.0, sled_position=np.zeros(2), strain=np.zeros(2),
+                          acceleration=np.zeros(0))
+    estimate = observer.step(short, (0.0, 0.0))
+    assert not estimate.healthy and 'wrong size' in estimate.reason
+    assert np.all(np.isfinite(estimate.q)) and np.all(np.isfinite(estimate.qd))
+
+
+def test_the_tare_waits_for_the_robot_to_rest(reduced):
+    robot = simulated_robot(PARAMS, 'ffrf')
+    observer = make_observer(reduced)
+    for k in range(2 * SETTINGS.tare_samples):       # sled 1 oscillating by 20 um
+        robot.step((0.0, 0.0), PARAMS.control_period)
+        reading = robot.measure()
+        moved = dataclasses.replace(
+            reading, sled_position=reading.sled_position + [2e-5 * np.sin(0.1 * k), 0])
+        observer.step(moved, (0.0, 0.0))
+    assert not observer.ready
+    for _ in range(SETTINGS.tare_samples + 1):     # (the first one restarts the tare)
+        robot.step((0.0, 0.0), PARAMS.control_period)
+        observer.step(robot.measure(), (0.0, 0.0))
+    assert observer.ready
+    # the offsets are the gauges' own (drawn by the sensor model), to the noise's precision
+    used = list(observer.gauges)
+    np.testing.assert_allclose(np.array(observer.offsets)[used], robot.sensors.offsets[used],
+                               atol=4 * PARAMS.sensors['strain_gauges']['noise']
+                               / np.sqrt(SETTINGS.tare_samples))
+
+
+def test_settings_are_checked():
+    bad = {'observer': {**CONFIG['observer'], 'gate': -1.0}}
+    with pytest.raises(ValueError, match='observer.gate'):
+        ObserverSettings.from_config(bad)
+    with pytest.raises(ValueError, match='unknown keys'):
+        ObserverSettings.from_config({'observer': {**CONFIG['observer'], 'gian': 1}})
+    with pytest.raises(ValueError, match='missing'):
+        ObserverSettings.from_config({'observer': {}})
+
+
+def test_unused_gauges_are_named(reduced):
+    """The reduced model has no arm-2 coordinate: arm 2's gauge has nothing to measure."""
+    observer = KalmanObserver(reduced, SensorLayout.from_parameters(PARAMS), SETTINGS,
+                              PARAMS.control_period)
+    assert observer.gauges == (0, 1, 2) and observer.unused_gauges == (3,)
+
+
+# --- the closed loop with the observer --------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize('path', ['line', 'eight'])
+@pytest.mark.parametrize('name', FEEDBACK_LAWS)
+def test_every_law_is_stable_with_the_observer(name, path, reduced, gains, trajectories):
+    """Exact plant, default sensors, observer in the loop: every law follows both paths, and
+    its tracking is close to the same law with the oracle's true state."""
+    traj = trajectories[path]
+    runs = {est: run_closed_loop(simulated_robot(PARAMS, 'exact'), reduced,
+                                 law(name, reduced, gains), traj, estimator=est, path_name=path)
+            for est in ('ekf', 'oracle')}
+    ekf, oracle = runs['ekf'].metrics, runs['oracle'].metrics
+    print(f"\n{name} {path}: RMS / max tip error ekf {ekf['rms_error_mm']:.3f} / "
+          f"{ekf['max_error_mm']:.3f} mm, oracle {oracle['rms_error_mm']:.3f} / "
+          f"{oracle['max_error_mm']:.3f} mm")
+    assert runs['ekf'].observer_healthy
+    assert np.all(np.isfinite(runs['ekf'].force))
+    assert ekf['residual_vibration_mm'] < 2.0 * oracle['residual_vibration_mm'] + 0.1
+    assert ekf['rms_error_mm'] < 1.5 * oracle['rms_error_mm'] + 0.1
