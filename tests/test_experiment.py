@@ -1,13 +1,17 @@
 """The experiment runner end to end through `ros2 run` (lockstep): nodes started, goal followed,
-everything stopped (no orphans), metrics and loop statistics computed from the recording; the
-composed deployment (simulator and controller in one process) gives the same run."""
+everything stopped (no orphans), metrics, the estimator's errors and loop statistics computed
+from the recording; the composed deployment (simulator and controller in one process) gives the
+same run."""
 import json
 import shutil
 import subprocess
 
 import pytest
+import yaml
 
+from lambda_dynamics.parameters import default_parameters
 from ros_helpers import ros2_run
+from stack import PARAMS
 
 ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
@@ -18,6 +22,22 @@ def run_experiment(record, *flags):
                       '--lockstep', '--record', str(record), *flags, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return json.loads(record.with_suffix('.metrics.json').read_text())
+
+
+def ideal_sensors(tmp_path):
+    """The experiment's parameter file with a robot whose sensors are ideal: at rest before
+    the goal nothing then moves the robot at all (noisy sensors make the hold's forces
+    noise-driven), so runs that start their goal at different robot times can be compared
+    sample for sample."""
+    robot = tmp_path / 'robot_ideal_sensors.yaml'
+    robot.write_text(yaml.safe_dump(default_parameters().with_overrides(
+        {'sensors.ideal': True}).data))
+    params = yaml.safe_load(PARAMS.read_text())
+    for node in ('simulator', 'controller', 'trajectory'):
+        params[node]['ros__parameters']['robot_parameters'] = str(robot)
+    out = tmp_path / 'lambda_ideal_sensors.yaml'
+    out.write_text(yaml.safe_dump(params))
+    return out
 
 
 def tip_by_goal_time(record, goals_time_s) -> dict:
@@ -38,12 +58,17 @@ def tip_by_goal_time(record, goals_time_s) -> dict:
 @pytest.mark.slow
 def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
-    metrics = run_experiment(record)
+    params = ideal_sensors(tmp_path)
+    metrics = run_experiment(record, '--params', str(params))
     for key in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
                 'peak_force_n', 'saturated_s'):
         assert key in metrics
     assert metrics['rms_error_mm'] < 1.0
     assert metrics['action_result']['success']
+    # the observer's errors against the recorded ground truth (ideal sensors: model error only)
+    est = metrics['estimation']
+    assert est['estimator'] == 'ekf' and est['samples'] > 2000 and est['unhealthy_samples'] == 0
+    assert est['elastic_max_mm'] < 1.0
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
     # the run's own timing statistics are in the recording
@@ -69,7 +94,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     leftover = subprocess.run(['pgrep', '-f', str(record)], capture_output=True, text=True)
     assert leftover.stdout.strip() == '', 'child processes left running'
     composed_record = tmp_path / 'line_pd_composed.mcap'
-    composed = run_experiment(composed_record, '--composed')
+    composed = run_experiment(composed_record, '--composed', '--params', str(params))
     assert composed['deployment'] == 'composed'
     assert set(composed['cpu_percent']) == {'recorder', 'simulator+controller', 'trajectory'}
     # lockstep is deterministic: one process or two, the same run, sample by sample (not just

@@ -94,13 +94,9 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
     observer.reset(traj.q_i[0, :2])
     oracle = OracleEstimator(reduced) if estimator == 'oracle' else None
     refs = ReferenceBuffer.from_trajectory(traj)
-    # the force that acted over each period: the command answering sample k acts over
-    # [t_(k+delay), t_(k+delay+1)]
-    acted = (0.0, 0.0)
-
     def estimates():
         """(the law's estimate, the observer's)"""
-        seen = observer.step(robot.measure(), acted)
+        seen = observer.step(robot.measure())
         if oracle is None:
             return seen, seen
         s = robot.sample()

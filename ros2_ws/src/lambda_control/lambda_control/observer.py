@@ -2,8 +2,10 @@
 
 ``KalmanObserver`` (estimator ``ekf``, the default): an extended Kalman filter on the reduced
 model Mbar q_i'' = fbar + Bbar u (lambda_dynamics.model) with the state x = [q_i, q_i'] =
-[s1, s2, e1, s1', s2', e1'] (m, m/s), run once per control period with the force that acted over
-the last period as input, and the robot's sensors (lambda_hardware.sensors) as measurements:
+[s1, s2, e1, s1', s2', e1'] (m, m/s), run once per sensor sample with the drives' force of the
+last period (the sample's ``drive_force``) as input, predicting over the time since the previous
+sample (several periods when samples were skipped), and the robot's sensors
+(lambda_hardware.sensors) as measurements:
 
 - encoders: z = s_k (quantization as noise, resolution^2 / 12);
 - strain gauges: z = (h/2) phi''(x_g) e (+ offset), the reduced model's shape-function curvature
@@ -20,9 +22,11 @@ percent), which keeps the cost per period constant.
 
 Gauge offsets are removed at start-up while the robot is at rest (a tare, as strain-gauge
 amplifiers are zeroed): the first ``tare_samples`` readings are averaged, with the sleds checked
-to stay within ``rest_tolerance``; the true strain at rest is zero in the horizontal plane
-(in-plane gravity is refused). Estimating offsets as states would add four weakly observable
-states (an offset and the static deflection look alike) for a constant that a tare measures.
+to stay within ``rest_tolerance`` and every gauge to scatter by no more than twice its noise
+(the arm at rest too; else the tare starts again), and the strain of the reduced model's static
+deflection there is subtracted (zero in the horizontal plane; the sag under in-plane gravity).
+Estimating offsets as states would add four weakly observable states (an offset and the static
+deflection look alike) for a constant that a tare measures.
 
 Health: every gauge's normalized innovation is gated (``gate`` standard deviations), an encoder
 reading further than ``encoder_gate`` from its prediction is rejected (a jump no sled makes in
@@ -54,6 +58,8 @@ from lambda_dynamics.parameters import ModelConfig
 from lambda_hardware.sensors import SensorLayout, SensorReading
 
 ESTIMATORS = ('ekf', 'oracle')
+# the longest gap between two sensor samples the filter predicts through (0.5 s at 1 kHz)
+MAX_PREDICTION_PERIODS = 500
 
 
 @dataclass(frozen=True)
@@ -136,9 +142,6 @@ class KalmanObserver:
 
     def __init__(self, reduced: LambdaModel, layout: SensorLayout, settings: ObserverSettings,
                  period: float):
-        if any(reduced.params.gravity):
-            raise ValueError('the observer tare assumes zero strain at rest: in-plane gravity '
-                             'is not supported')
         self.model = reduced
         self.layout = layout
         self.settings = settings
@@ -157,6 +160,7 @@ class KalmanObserver:
         self.gauges = tuple(int(g) for g in np.flatnonzero(nonzero))
         self.unused_gauges = tuple(int(g) for g in np.flatnonzero(~nonzero))
         self.C = rows[list(self.gauges)]
+        self._gauge_rows = rows
         self._rows = [tuple(float(v) for v in r) for r in self.C]
         self.r_encoder = max(layout.encoder_resolution ** 2 / 12.0, 1e-18)
         self.r_gauge = layout.gauge_noise ** 2 + settings.gauge_model_noise ** 2
@@ -170,6 +174,8 @@ class KalmanObserver:
         self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e)
                           ** 2)
         self.gate2 = settings.gate ** 2
+        # a gauge at rest scatters by its noise; more means the arm still moves
+        self._rest_spread = max(2.0 * layout.gauge_noise, 0.5e-6)
         self._fault_gate2 = settings.fault_gate ** 2
         self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
         self._F0 = np.eye(self.n_x)
@@ -191,8 +197,7 @@ class KalmanObserver:
         q = self.model.home()[0][self.model.independent].copy()
         if sled_position is not None:
             q[:2] = sled_position
-        if elastic is not None:
-            q[2:] = elastic
+        q[2:] = self.rest_deflection(q[:2]) if elastic is None else elastic
         self.x = np.concatenate([q, np.zeros(n_i)])
         self.P = self.P0.copy()
         self._beta = tuple(float(b) for b in self.model.branch_angles(q[:2]))
@@ -207,6 +212,8 @@ class KalmanObserver:
         self._last_strain = [math.nan] * self.layout.n_gauges
         self.failed = set()
         self._failed_checked = 0
+        self._last_time = None
+        self._last_force = (0.0, 0.0)
         self.healthy, self.reason = True, ''
 
     @property
@@ -221,10 +228,11 @@ class KalmanObserver:
 
     # --- one period --------------------------------------------------------------------------
 
-    def step(self, reading: SensorReading, force) -> Estimate:
-        """Predict over the last period with ``force`` (2,) N (the force that acted over it) and
-        update with ``reading``."""
+    def step(self, reading: SensorReading, force=None) -> Estimate:
+        """Predict from the previous sample to ``reading`` with ``force`` (2,) N held (default:
+        the reading's drive_force, the force the drives applied) and update with ``reading``."""
         strain, enc = reading.strain, reading.sled_position
+        force = reading.drive_force if force is None else force
         if len(strain) != self.layout.n_gauges or len(enc) != 2:
             self._fail(f'sensor reading of the wrong size ({len(enc)} encoders, {len(strain)} '
                        f'gauges; expected 2 and {self.layout.n_gauges})')
@@ -242,7 +250,20 @@ class KalmanObserver:
         if not self._tared:
             self._collect_tare(enc, strain)
         self._check_stuck(strain)
-        self._predict((float(force[0]), float(force[1])))
+        u = (float(force[0]), float(force[1]))
+        if not (math.isfinite(u[0]) and math.isfinite(u[1])):
+            u = self._last_force            # a drive without a valid report: the last one
+        self._last_force = u
+        periods = 1
+        if self._last_time is not None:
+            periods = round((reading.time - self._last_time) / self.h)
+            if not 0 <= periods <= MAX_PREDICTION_PERIODS:
+                self._fail(f'sensor samples {reading.time - self._last_time:.3g} s apart: '
+                           'the estimate is lost')
+                return self._estimate(reading.time, 0, 0)
+        self._last_time = reading.time
+        for _ in range(periods):
+            self._predict(u)
         used = rejected = 0
         if self.healthy:
             used, rejected = self._update(enc, strain)
@@ -420,13 +441,31 @@ class KalmanObserver:
         if len(self._tare) >= st.tare_samples:
             samples = np.array(self._tare)
             finite = np.isfinite(samples)
+            with np.errstate(invalid='ignore'):
+                spread = np.nanstd(np.where(finite, samples, np.nan), axis=0)
+            if np.any(spread[finite.any(axis=0)] > self._rest_spread):
+                self._tare = []                 # the arm still vibrates: start again
+                return
             for g in np.flatnonzero(finite.mean(axis=0) < 0.5):
                 self.failed.add(int(g))         # mostly invalid during the tare
             sums = np.where(finite, samples, 0.0).sum(axis=0)
             counts = np.maximum(finite.sum(axis=0), 1)
-            self.offsets = (sums / counts).tolist()
+            rest = self.rest_deflection(enc)
+            self.offsets = (sums / counts - self._gauge_rows @ rest).tolist()
+            self.x = np.concatenate([self.x[:2], rest, self.x[self.n_i:]])
             self._tared = True
             self._tare = []
+
+    def rest_deflection(self, sled_position) -> np.ndarray:
+        """The elastic coordinates (m) of the reduced model at rest with the sleds at
+        ``sled_position``: the static deflection under in-plane gravity (zero without), from
+        the elastic rows of the equations (no sled force reaches them, Bbar = [I2; 0])."""
+        m = self.model
+        if not any(m.params.gravity):
+            return np.zeros(self.n_i - 2)
+        q_i = np.concatenate([np.asarray(sled_position, dtype=float), np.zeros(self.n_i - 2)])
+        q, qd = m.complete(q_i, np.zeros(self.n_i))
+        return m.applied_forces(q, qd)[4:] / m.modal_stiffnesses
 
     def _check_stuck(self, strain) -> None:
         if self.layout.ideal or self.layout.gauge_noise == 0.0:

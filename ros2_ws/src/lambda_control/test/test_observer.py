@@ -202,7 +202,7 @@ def test_an_inconsistent_filter_is_detected(reduced, gains, trajectories):
 def test_bad_readings_are_refused_with_a_reason(reduced):
     observer = make_observer(reduced)
     short = SensorReading(time=0.0, sled_position=np.zeros(2), strain=np.zeros(2),
-                          acceleration=np.zeros(0))
+                          acceleration=np.zeros(0), drive_force=np.zeros(2))
     estimate = observer.step(short, (0.0, 0.0))
     assert not estimate.healthy and 'wrong size' in estimate.reason
     assert np.all(np.isfinite(estimate.q)) and np.all(np.isfinite(estimate.qd))

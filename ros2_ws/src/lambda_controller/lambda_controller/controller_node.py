@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 
 import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -99,7 +98,6 @@ class ControllerNode(LambdaNode):
             if self.estimator_name == 'ekf' else None
         self.oracle = OracleEstimator(self.reduced) if self.observer is None else None
         self.lead = params.feedforward_lead      # s: the middle of the period a command acts over
-        self.delay = params.command_delay_samples
         self.state_timeout = v['state_timeout']
         self.max_ahead = v['max_reference_ahead']
         self.n = self.reduced.n_independent
@@ -107,7 +105,6 @@ class ControllerNode(LambdaNode):
         self.hold = None               # sled positions held while no reference is active
         self.stale = True
         self.stop_reason = ''          # the estimator's reason while it is unhealthy
-        self.sent = deque(maxlen=self.delay + 2)     # (counter, force) of the last commands
         self.last_state_wall = 0.0
         self.rejected_references = 0
         self.late_references = 0       # chunks whose first sample the robot had already passed
@@ -147,15 +144,6 @@ class ControllerNode(LambdaNode):
 
     # --- measurement ------------------------------------------------------------------------
 
-    def acted_force(self, counter: int) -> tuple:
-        """The force this controller commanded for the period that ended at sample
-        ``counter``: the answer to sample counter - 1 - delay (zero before the first)."""
-        wanted = counter - 1 - self.delay
-        for c, force in self.sent:
-            if c == wanted:
-                return force
-        return (0.0, 0.0)
-
     def on_sensors(self, msg: SensorSample) -> None:
         started = time.perf_counter()
         if not self.sample_arrived(msg.counter, msg.header.stamp):
@@ -163,9 +151,9 @@ class ControllerNode(LambdaNode):
         reading = SensorReading(time=to_seconds(msg.header.stamp),
                                 sled_position=np.asarray(msg.sled_position),
                                 strain=np.asarray(msg.strain),
-                                acceleration=np.asarray(msg.acceleration))
-        self.answer(msg.counter, msg.header.stamp,
-                    self.observer.step(reading, self.acted_force(msg.counter)), started)
+                                acceleration=np.asarray(msg.acceleration),
+                                drive_force=np.asarray(msg.drive_force))
+        self.answer(msg.counter, msg.header.stamp, self.observer.step(reading), started)
 
     def on_ground_truth(self, msg: RobotState) -> None:
         started = time.perf_counter()
@@ -192,7 +180,6 @@ class ControllerNode(LambdaNode):
         if counter < self.last_counter:       # the robot was reset: forget hold, goal, health
             self.hold = None
             self.refs.clear()
-            self.sent.clear()
             if self.observer is not None:
                 self.observer.reset()           # at the next reading's sled positions
             self.stop_reason = ''
@@ -245,7 +232,6 @@ class ControllerNode(LambdaNode):
         cmd.state_counter = counter
         cmd.force = list(force)
         self.command_pub.publish(cmd)
-        self.sent.append((counter, tuple(force)))
         if reason:
             self.warn(f'fallback command: {reason}')
         if counter % self.status_every:

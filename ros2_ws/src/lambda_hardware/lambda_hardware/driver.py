@@ -95,7 +95,7 @@ class SimulatedRobot:
                 self._strain_map[rows, sl.start - 4:sl.stop - 4] = \
                     layout.half_thickness * arm.curvature_matrix(x)
         self._tip_slope = m.arm1.shapes[m.arm1.fe.dof(m.arm1.length, THETA)]   # (n1,)
-        self._reading = None
+        self._sense(reset=True)
 
     def _sense(self, reset: bool = False) -> None:
         q, it = self.integrator.q, self.integrator
@@ -104,12 +104,10 @@ class SimulatedRobot:
             self.sensors.reset(strain)
         tip, tip_velocity = self.model.tip_state(q, it.qd)
         self._reading = self.sensors.sample(
-            it.time, q[:2], strain, tip_velocity,
+            it.time, q[:2], strain, self._force, tip_velocity,
             float(q[2] + self._tip_slope @ q[self.model.eta1]))
 
     def measure(self) -> SensorReading:
-        if self._reading is None:
-            self._sense(reset=True)
         return self._reading
 
     def sample(self) -> RobotSample:
@@ -185,8 +183,8 @@ class ExactRobot:
         if reset:
             self.sensors.reset(strain)
         s = self._sample
-        self._reading = self.sensors.sample(s.time, s.q[:2], strain, s.tip_velocity,
-                                            self.plant.tip_angle())
+        self._reading = self.sensors.sample(s.time, s.q[:2], strain, s.applied_force,
+                                            s.tip_velocity, self.plant.tip_angle())
 
     def measure(self) -> SensorReading:
         return self._reading

@@ -8,7 +8,11 @@ What is measured (layout and noise: robot.yaml, ``sensors:``; message: lambda_ms
   bending), from the plant's actual deformation (every mode it has shows up: spillover), through
   a first-order anti-alias filter, plus white noise and a constant offset per gauge;
 - optionally a 2-axis accelerometer at arm 1's tip, axes along and across the arm's tangent at
-  the tip (specific force: acceleration minus in-plane gravity, m/s^2), white noise.
+  the tip (specific force: acceleration minus in-plane gravity, m/s^2), white noise;
+- the drives' force over the period that ended at the sample (N): what a drive reports from its
+  current measurement (the command it actually executed: after saturation, watchdog ramp and
+  its own lag). The observer takes it as the model's input, so a late command cannot mislead
+  it.
 
 The anti-alias filter is discretized at the control period (the model sees the plant once per
 period). Offsets and noise come from ``seed`` and restart with every reset (a run);
@@ -74,13 +78,15 @@ class SensorReading:
     """One sample of every sensor, taken at ``time`` (s).
 
     sled_position (2,) m; strain (G,) (dimensionless, the layout's gauges in order);
-    acceleration (2,) m/s^2 in the tip frame, or (0,) without the accelerometer.
+    acceleration (2,) m/s^2 in the tip frame, or (0,) without the accelerometer; drive_force
+    (2,) N over the period that ended at ``time``.
     """
 
     time: float
     sled_position: np.ndarray
     strain: np.ndarray
     acceleration: np.ndarray
+    drive_force: np.ndarray
 
 
 class SensorModel:
@@ -109,11 +115,12 @@ class SensorModel:
         self._filtered = np.array(strain, dtype=float)
         self._tip_velocity = None
 
-    def sample(self, time: float, sled_position, strain, tip_velocity=None,
-               tip_angle: float = 0.0) -> SensorReading:
-        """Readings from true sled positions (2,) m, surface strains (G,) and, with the
-        accelerometer, the tip velocity (2,) m/s in the rail frame and the tip tangent's angle
-        (rad): the acceleration is the velocity's change over the last period."""
+    def sample(self, time: float, sled_position, strain, drive_force=(0.0, 0.0),
+               tip_velocity=None, tip_angle: float = 0.0) -> SensorReading:
+        """Readings from true sled positions (2,) m, surface strains (G,), the drives' force
+        (2,) N and, with the accelerometer, the tip velocity (2,) m/s in the rail frame and the
+        tip tangent's angle (rad): the acceleration is the velocity's change over the last
+        period."""
         lay = self.layout
         strain = np.asarray(strain, dtype=float)
         self._filtered += self._alpha * (strain - self._filtered)
@@ -137,7 +144,8 @@ class SensorModel:
             if not lay.ideal:
                 acceleration += lay.accelerometer_noise * self._rng.standard_normal(2)
         return SensorReading(time=float(time), sled_position=encoders, strain=strains,
-                             acceleration=acceleration)
+                             acceleration=acceleration,
+                             drive_force=np.array(drive_force, dtype=float))
 
 
 __all__ = ['SensorLayout', 'SensorModel', 'SensorReading']

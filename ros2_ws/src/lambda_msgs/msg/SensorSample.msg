@@ -24,6 +24,10 @@ float64[] strain
 uint8[] strain_arm
 float64[] strain_position
 
+# The drives' force [F1, F2] in N over the period that ended at this sample, from their current
+# measurement: the command they executed (after saturation, watchdog ramp and their own lag).
+float64[2] drive_force
+
 # Tip accelerometer on arm 1 (optional): [along, across] the arm's tangent at the tip, specific
 # force (acceleration minus in-plane gravity) in m/s^2. Empty when the robot has none.
 float64[] acceleration

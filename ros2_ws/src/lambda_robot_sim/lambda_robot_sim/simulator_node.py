@@ -352,6 +352,7 @@ class SimulatorNode(LambdaNode):
         sm.sled_position = reading.sled_position
         sm.strain = reading.strain.tolist()
         sm.acceleration = reading.acceleration.tolist()
+        sm.drive_force = reading.drive_force
         sm.status = status
         self.monitor.sample_published(self.counter, time.perf_counter())
         self.sensor_pub.publish(sm)
