@@ -55,6 +55,9 @@ class ClosedLoopRun:
     metrics: dict = field(default_factory=dict)
 
 
+TARE_LIMIT = 20          # tare windows the robot is given to come to rest before a run
+
+
 def make_observer(reduced: LambdaModel,
                   settings: ObserverSettings | None = None) -> KalmanObserver:
     """The observer the controller builds: the sensors as the controller's parameter set
@@ -106,13 +109,18 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
     zero = np.zeros(n_r)
     hold = np.concatenate([traj.q_i[0, :2], np.zeros(n_r - 2)]).tolist()
     pending = [(0.0, 0.0)] * delay_samples
-    while not observer.ready:
+    for _ in range(TARE_LIMIT * observer.settings.tare_samples):
+        if observer.ready:
+            break
         est, _ = estimates()
         if not est.healthy:
             raise RuntimeError(f'estimator failed during the tare: {est.reason}')
         pending.append(law.safe_command(est.q.tolist(), est.qd.tolist(), hold, zero.tolist()))
         acted = pending.pop(0)
         robot.step(acted, period)
+    if not observer.ready:
+        raise RuntimeError(f'the observer tare did not finish in {TARE_LIMIT} windows: the '
+                           'robot does not come to rest')
     pending = [tuple(traj.force[0])] * delay_samples
     N = len(traj)
     out = {k: np.zeros((N, 2)) for k in ('tip', 'force', 'force_ff', 'tip_estimated')}

@@ -22,8 +22,8 @@ percent), which keeps the cost per period constant.
 
 Gauge offsets are removed at start-up while the robot is at rest (a tare, as strain-gauge
 amplifiers are zeroed): the first ``tare_samples`` readings are averaged, with the sleds checked
-to stay within ``rest_tolerance`` and every gauge to scatter by no more than twice its noise
-(the arm at rest too; else the tare starts again), and the strain of the reduced model's static
+to stay within ``rest_tolerance`` and every gauge to scatter by its white noise alone (the arm
+at rest too; else the tare starts again), and the strain of the reduced model's static
 deflection there is subtracted (zero in the horizontal plane; the sag under in-plane gravity).
 Estimating offsets as states would add four weakly observable states (an offset and the static
 deflection look alike) for a constant that a tare measures.
@@ -174,8 +174,6 @@ class KalmanObserver:
         self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e)
                           ** 2)
         self.gate2 = settings.gate ** 2
-        # a gauge at rest scatters by its noise; more means the arm still moves
-        self._rest_spread = max(2.0 * layout.gauge_noise, 0.5e-6)
         self._fault_gate2 = settings.fault_gate ** 2
         self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
         self._F0 = np.eye(self.n_x)
@@ -441,9 +439,7 @@ class KalmanObserver:
         if len(self._tare) >= st.tare_samples:
             samples = np.array(self._tare)
             finite = np.isfinite(samples)
-            with np.errstate(invalid='ignore'):
-                spread = np.nanstd(np.where(finite, samples, np.nan), axis=0)
-            if np.any(spread[finite.any(axis=0)] > self._rest_spread):
+            if not self._arm_at_rest(samples[:, finite.all(axis=0)]):
                 self._tare = []                 # the arm still vibrates: start again
                 return
             for g in np.flatnonzero(finite.mean(axis=0) < 0.5):
@@ -455,6 +451,19 @@ class KalmanObserver:
             self.x = np.concatenate([self.x[:2], rest, self.x[self.n_i:]])
             self._tared = True
             self._tare = []
+
+    @staticmethod
+    def _arm_at_rest(samples: np.ndarray) -> bool:
+        """Whether gauge readings (N, G) over the tare window scatter by their white noise
+        alone. The noise is measured from the readings themselves (differences of consecutive
+        samples: a vibration of the arm, at 2 Hz, hardly changes from one millisecond to the
+        next), so the check holds for any noise level; a vibration adds A^2/2 to the variance
+        and shows once its amplitude exceeds about 1.4 noise standard deviations."""
+        if samples.size == 0:
+            return True
+        total = samples.var(axis=0)
+        white = np.diff(samples, axis=0).var(axis=0) / 2.0
+        return bool(np.all(total <= 2.0 * white + (0.5e-6) ** 2))
 
     def rest_deflection(self, sled_position) -> np.ndarray:
         """The elastic coordinates (m) of the reduced model at rest with the sleds at

@@ -229,6 +229,17 @@ def test_the_tare_waits_for_the_robot_to_rest(reduced):
                                / np.sqrt(SETTINGS.tare_samples))
 
 
+def test_the_tare_finishes_with_noisier_gauges_than_specified(reduced):
+    """The rest check measures the noise from the readings: three times the specified noise
+    is still rest."""
+    robot = simulated_robot(PARAMS.with_overrides({'sensors.strain_gauges.noise': 6e-6}), 'ffrf')
+    observer = make_observer(reduced)
+    for _ in range(SETTINGS.tare_samples + 1):
+        robot.step((0.0, 0.0), PARAMS.control_period)
+        observer.step(robot.measure())
+    assert observer.ready and observer.healthy
+
+
 def test_settings_are_checked():
     bad = {'observer': {**CONFIG['observer'], 'gate': -1.0}}
     with pytest.raises(ValueError, match='observer.gate'):
