@@ -110,17 +110,18 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     series = _tracking_series(path, truth, reference)
     metrics = run_metrics(reduced, series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
                           series[:, 5:9], series[:, 9:12], series[:, 12:14], series[:, 14])
+    estimation, elastic = _estimation_report(reduced, truth,
+                                             [m for _, m in data[ESTIMATE_TOPIC]], reference)
     report = {
         'path': path_name, 'controller': controller, **metrics,
-        'estimation': _estimation_report(reduced, truth, [m for _, m in data[ESTIMATE_TOPIC]],
-                                         reference),
+        'estimation': estimation,
         'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
         **_loop_report(path, data, reference.goals_time),
         'topics': {t: len(v) for t, v in data.items()},
         'recording': str(path),
     }
     if plot:
-        report['plots'] = [str(_plot(path, series))]
+        report['plots'] = [str(_plot(path, series, elastic))]
     return report
 
 
@@ -176,14 +177,14 @@ def _tracking_series(path, states, ref: _GoalReference) -> np.ndarray:
     return np.array(rows)
 
 
-def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReference) -> dict:
+def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReference):
     """The recorded estimate against the ground truth of the same samples inside the
-    reference horizon (lambda_control.metrics.estimation_metrics, plus the estimator's name);
-    {} without estimates."""
+    reference horizon: (lambda_control.metrics.estimation_metrics plus the estimator's name,
+    rows [t, true e1, estimated e1]); ({}, None) without estimates."""
     by_counter = {m.counter: m for m in estimates if ref.buffer.covers(to_seconds(m.header.stamp))}
     pairs = [(m, by_counter[m.counter]) for m in truth if m.counter in by_counter]
     if not pairs:
-        return {}
+        return {}, None
     oracle = OracleEstimator(reduced)
     true_e, est_e, tip, tip_est = [], [], [], []
     beta = None
@@ -196,11 +197,14 @@ def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReferen
         beta = q[2:4]
         tip.append((m.tip_position.x, m.tip_position.y))
         tip_est.append(reduced.tip_position(q))
-    return {'estimator': pairs[0][1].estimator, 'samples': len(pairs),
-            **estimation_metrics(np.array(true_e), np.array(est_e), np.array(tip),
-                                 np.array(tip_est)),
-            'nis_mean_max': float(max(e.nis_mean for _, e in pairs)),
-            'unhealthy_samples': int(sum(not e.healthy for _, e in pairs))}
+    report = {'estimator': pairs[0][1].estimator, 'samples': len(pairs),
+              **estimation_metrics(np.array(true_e), np.array(est_e), np.array(tip),
+                                   np.array(tip_est)),
+              'nis_mean_max': float(max(e.nis_mean for _, e in pairs)),
+              'unhealthy_samples': int(sum(not e.healthy for _, e in pairs))}
+    rows = np.column_stack([[to_seconds(m.header.stamp) for m, _ in pairs],
+                            np.array(true_e)[:, 0], np.array(est_e)[:, 0]])
+    return report, rows
 
 
 def _loop_report(path, data, goals_time) -> dict:
@@ -241,11 +245,14 @@ def _loop_report(path, data, goals_time) -> dict:
     }
 
 
-def _plot(path: pathlib.Path, a: np.ndarray) -> pathlib.Path:
+def _plot(path: pathlib.Path, a: np.ndarray, elastic=None) -> pathlib.Path:
+    """Tip path, tip error, forces and (with an estimate recorded) arm 1's elastic coordinate,
+    true and estimated."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = plt.subplots(1, 4 if elastic is not None else 3,
+                             figsize=(18 if elastic is not None else 14, 4))
     t = a[:, 0] - a[0, 0]
     axes[0].plot(a[:, 3], a[:, 4], 'k--', label='desired')
     axes[0].plot(a[:, 1], a[:, 2], label='measured')
@@ -258,6 +265,12 @@ def _plot(path: pathlib.Path, a: np.ndarray) -> pathlib.Path:
     axes[2].plot(t, a[:, 13], label='F2')
     axes[2].set_title('applied forces (N)')
     axes[2].legend()
+    if elastic is not None:
+        te = elastic[:, 0] - a[0, 0]
+        axes[3].plot(te, 1e3 * elastic[:, 1], label='true (ground truth)')
+        axes[3].plot(te, 1e3 * elastic[:, 2], '--', label='estimated')
+        axes[3].set_title('arm 1 elastic coordinate e1 (mm)')
+        axes[3].legend()
     for ax in axes[1:]:
         ax.set_xlabel('time in horizon (s)')
     fig.tight_layout()
