@@ -21,6 +21,9 @@ def run_experiment(record, *flags):
     result = ros2_run('lambda_bringup', 'experiment', '--path', 'line', '--controller', 'pd',
                       '--lockstep', '--record', str(record), *flags, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    # a short summary on stdout (the whole report is in the metrics file), progress in quarters
+    assert 'tip error (ground truth)' in result.stdout and '"topics"' not in result.stdout
+    assert len(result.stdout.splitlines()) < 30, result.stdout
     return json.loads(record.with_suffix('.metrics.json').read_text())
 
 
@@ -118,3 +121,27 @@ def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, messa
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
     assert not record.with_suffix('.logs').exists()         # no node was started
+
+
+def report_with(miss_fraction):
+    return {'deployment': 'separate', 'rms_error_mm': 3.7, 'max_error_mm': 14.0,
+            'max_oscillation_mm': 13.7, 'residual_vibration_mm': 3.9, 'peak_force_n': 52.0,
+            'saturated_s': 0.0, 'plots': ['run.png'],
+            'estimation': {'estimator': 'ekf', 'elastic_rms_mm': 0.15, 'elastic_max_mm': 0.69,
+                           'unhealthy_samples': 0},
+            'loop_statistics': {'deadline_miss_fraction': miss_fraction, 'steps': 4000,
+                                'deadline_misses': int(4000 * miss_fraction),
+                                'latency_us': {'p50': 540.0, 'p99': 960.0}},
+            'recorder': {'state_counter_gaps': 0}}
+
+
+def test_the_summary_says_plainly_when_the_loop_missed_deadlines(tmp_path):
+    from lambda_bringup.experiment import parse_args, summary
+    args = parse_args(['--path', 'eight'])
+    on_time = summary(report_with(0.004), args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    late = summary(report_with(0.48), args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'deadline misses 0.40 % (16 of 4000)' in on_time and 'WARNING' not in on_time
+    assert 'WARNING: the loop missed 48.0 % of its deadlines' in late
+    for text in (on_time, late):
+        assert 'RMS 3.700 mm' in text and 'elastic error RMS 0.150 mm' in text
+        assert len(text.splitlines()) <= 11

@@ -125,16 +125,20 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
         goals.wait_for_graph(procs, recorder_needed, estimator)
         time.sleep(1.0)     # let the recorder subscribe to every topic
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
-
-        def progress(fb):
-            print(f'  progress {fb.feedback.progress * 100:5.1f} %  tip '
-                  f'error {fb.feedback.tracking_error_mm:8.4f} mm', flush=True)
-
+        from lambda_common.progress import Progress
         results = []
         for run in range(repeat):
             print(f'experiment: connected; sending goal {path} ({controller_law}, {estimator})'
                   + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
-            results.append(goals.follow(path, timeout, procs, progress))
+            bar = Progress(100, f'{path} {controller_law}', unit='%')
+
+            def progress(fb, bar=bar):
+                bar.update(100 * fb.feedback.progress,
+                           tip_error=f'{fb.feedback.tracking_error_mm:.3f} mm')
+            try:
+                results.append(goals.follow(path, timeout, procs, progress))
+            finally:
+                bar.close()
         cpu1, wall = procs.cpu_seconds(), time.monotonic() - wall0
         robot_s = goals.robot_time - robot0 if robot0 is not None else None
         return dict(results[-1], all=results, goals_wall_s=wall, goals_robot_s=robot_s,
@@ -258,10 +262,48 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     report['estimator'] = args.estimator
     metrics_file = record.with_suffix('.metrics.json')
     metrics_file.write_text(json.dumps(report, indent=1) + '\n')
-    print(json.dumps({k: report[k] for k in report if k not in ('topics',)}, indent=1))
-    print(f'experiment: recording {record}\n            metrics {metrics_file}\n'
-          f'            plots {", ".join(report.get("plots", []))}')
+    print(summary(report, args, record, metrics_file))
     return 0 if result['success'] else 1
+
+
+def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path) -> str:
+    """The few lines the experiment ends with (the whole report is in the metrics file), and a
+    plain warning when the loop missed more than 1 % of its deadlines."""
+    loop = report.get('loop_statistics', {})
+    est = report.get('estimation') or {}
+    latency = loop.get('latency_us') or {}
+    miss = loop.get('deadline_miss_fraction')
+    lines = [
+        f"experiment: {args.path} with {args.controller} ({args.estimator}), "
+        f"{'lockstep' if args.lockstep else 'real time'}, {report['deployment']} deployment",
+        f"  tip error (ground truth)  RMS {report['rms_error_mm']:.3f} mm, max "
+        f"{report['max_error_mm']:.3f} mm, oscillation {report['max_oscillation_mm']:.3f} mm, "
+        f"residual {report['residual_vibration_mm']:.3f} mm",
+        f"  force                     peak {report['peak_force_n']:.1f} N, saturated "
+        f"{report['saturated_s']:.3f} s",
+    ]
+    if est:
+        lines.append(f"  estimate ({est['estimator']})            elastic error RMS "
+                     f"{est['elastic_rms_mm']:.3f} mm, max {est['elastic_max_mm']:.3f} mm; "
+                     f"unhealthy samples {est['unhealthy_samples']}")
+    if miss is not None:
+        lines.append(f"  loop                      deadline misses {100 * miss:.2f} % "
+                     f"({loop['deadline_misses']} of {loop['steps']}), latency p50 "
+                     f"{_us(latency.get('p50'))}, p99 {_us(latency.get('p99'))}")
+    gaps = report.get('recorder', {}).get('state_counter_gaps')
+    if gaps is not None:
+        lines.append(f'  recorder                  {gaps} samples lost')
+    lines += [f'  recording {record}', f'  metrics   {metrics_file}',
+              f"  plots     {', '.join(report.get('plots', []))}"]
+    if miss is not None and miss > 0.01:
+        lines.append(f'WARNING: the loop missed {100 * miss:.1f} % of its deadlines: commands '
+                     'often came too late, so this run does not show what the controller does '
+                     'on time (see docs/realtime.md; --lockstep gives the undisturbed run)')
+    return '\n'.join(lines)
+
+
+def _us(value) -> str:
+    return f'{value:.0f} us' if value is not None else 'n/a'
 
 
 def main(argv=None) -> int:

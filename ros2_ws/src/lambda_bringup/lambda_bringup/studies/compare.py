@@ -20,6 +20,7 @@ import time
 import numpy as np
 import yaml
 
+from lambda_common.progress import Progress
 from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import ControlLaw
 from lambda_control.gain_design import design_gains, stability_along
@@ -174,13 +175,13 @@ def main(argv=None) -> int:
     for spec in specs:
         spec['plant'] = plant_model
     rows = []
+    bar = Progress(len(specs), f'compare ({plant_model} plant)', unit='run')
     with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for i, row in enumerate(pool.map(run_one, specs), 1):
             rows.append(row)
-            print(f'[{i:>2}/{len(specs)}] {row["case"]:<22} {row["path"]:<6} '
-                  f'{row["controller"]:<10} {row["feedforward"]:<7} '
-                  f'rms {row["rms_error_mm"]:.4f} mm  max {row["max_error_mm"]:.4f} mm  '
-                  f'({time.perf_counter() - started:.1f} s)', flush=True)
+            bar.update(i, last=f"{row['case']} {row['path']} {row['controller']} "
+                               f"{row['rms_error_mm']:.3f} mm")
+    bar.close()
     poses = [t.q_i[k] for p in ff.values() for t in (p['stable'],) for k in range(0, len(t), 200)]
     plant = LambdaModel(default_parameters(), 'plant')
     stability = {law: stability_along(plant, reduced, ControlLaw(law, reduced, gains,
