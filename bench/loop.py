@@ -9,7 +9,9 @@ the recording itself (the simulator's /lambda/loop_statistics windows that lie i
 state-to-command latency measured in the simulator (publish of sample k to receipt of the
 command answering k), deadline misses (steps whose latched command did not answer the previous
 sample), overruns; recorder loss per topic from the file's metadata (middleware-reported) plus
-the exact counter check on /lambda/state; CPU per process over the goals (/proc).
+the exact counter check on /lambda/sensors; CPU per process over the goals (/proc).
+--viewer measures the same deployment (ffrf plant) with and without a Foxglove viewer attached
+to the live view (`experiment --live`, a WebSocket client subscribed to every channel).
 
 Deployments: separate (four processes, as `ros2 run` starts them) and composed (simulator and
 controller in one process, one executor: `experiment --composed`); lockstep (sim time) for the
@@ -69,7 +71,57 @@ def repeats_for(path: str, duration: float, params: dict) -> int:
     return max(1, math.ceil(duration / (horizon + start_delay + 0.2)))
 
 
-def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path) -> dict:
+class Viewer:
+    """A Foxglove WebSocket client in a thread: connects to ws://127.0.0.1:``port`` (retrying
+    until the live view is up), subscribes to every advertised channel and counts messages."""
+
+    def __init__(self, port: int = 8765):
+        import threading
+        self.port, self.messages, self.channels = port, 0, 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        import asyncio
+        asyncio.run(self._watch())
+
+    async def _watch(self):
+        import asyncio
+
+        import websockets
+        while not self._stop.is_set():
+            try:
+                async with websockets.connect(f'ws://127.0.0.1:{self.port}',
+                                              subprotocols=['foxglove.sdk.v1']) as ws:
+                    subscribed = set()
+                    while not self._stop.is_set():
+                        try:
+                            data = await asyncio.wait_for(ws.recv(), 0.5)
+                        except TimeoutError:
+                            continue
+                        if isinstance(data, bytes):
+                            self.messages += 1
+                            continue
+                        message = json.loads(data)
+                        if message.get('op') == 'advertise':
+                            new = [c['id'] for c in message['channels']
+                                   if c['id'] not in subscribed]
+                            subscribed.update(new)
+                            self.channels = len(subscribed)
+                            await ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                                {'id': c, 'channelId': c} for c in new]}))
+            except (OSError, websockets.exceptions.WebSocketException):
+                await asyncio.sleep(0.5)
+
+    def stop(self) -> dict:
+        self._stop.set()
+        self._thread.join(5)
+        return {'channels': self.channels, 'messages': self.messages}
+
+
+def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
+        viewer: bool = False) -> dict:
     params = yaml.safe_load(PARAMS.read_text())
     for node, values in changes.items():
         params[node]['ros__parameters'].update(values)
@@ -84,7 +136,9 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path)
            '--params', str(params_file), *flags]
     print(f'[{name}] {" ".join(cmd[3:])}', flush=True)
     t0 = time.monotonic()
+    client = Viewer() if viewer else None
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    watched = client.stop() if client else None
     (out_dir / f'{slug}.log').write_text(proc.stdout)
     metrics_file = record.with_suffix('.metrics.json')
     if proc.returncode != 0 or not metrics_file.exists():
@@ -93,7 +147,7 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path)
     m = json.loads(metrics_file.read_text())
     loop, rec = m['loop_statistics'], m['recorder']
     lost = dict(rec.get('messages_lost', {}))
-    lost['/lambda/state (counter gaps)'] = rec.get('state_counter_gaps')
+    lost['/lambda/sensors (counter gaps)'] = rec.get('state_counter_gaps')
     result = {
         'latency_us': loop['latency_us'], 'deadline_misses': loop['deadline_misses'],
         'deadline_miss_fraction': loop['deadline_miss_fraction'], 'steps': loop['steps'],
@@ -106,7 +160,7 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path)
         'realtime_factor': m['action_result']['realtime_factor'],
         'rms_error_mm': m['rms_error_mm'], 'max_error_mm': m['max_error_mm'],
         'run_wall_s': time.monotonic() - t0, 'recording': os.path.relpath(record, ROOT),
-        'parameter_changes': changes, 'flags': flags,
+        'parameter_changes': changes, 'flags': flags, 'viewer': watched,
     }
     lat = result['latency_us']
     print(f'[{name}] latency p50 {lat["p50"]:.0f} p99 {lat["p99"]:.0f} p99.9 {lat["p999"]:.0f} '
@@ -129,11 +183,25 @@ def main(argv=None) -> int:
     parser.add_argument('--effects', action='store_true',
                         help='also run the executor / priority / affinity variants')
     parser.add_argument('--effects-duration', type=float, default=20.0)
+    parser.add_argument('--viewer', action='store_true',
+                        help='only this: the ffrf plant with and without a Foxglove viewer '
+                             'attached, --effects-duration s each (writes viewer.json)')
     parser.add_argument('--out', type=pathlib.Path, default=ROOT / 'results' / 'bench')
     args = parser.parse_args(argv)
     runs_dir = args.out / 'runs'
     runs_dir.mkdir(parents=True, exist_ok=True)
     info = dict(machine(), load_average_before=os.getloadavg())
+    if args.viewer:
+        short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
+        ffrf = {'simulator': {'plant_model': 'ffrf'}}
+        viewer = {'machine': info, 'path': args.path, 'controller': args.controller,
+                  'plant': 'ffrf', 'duration_s': args.effects_duration,
+                  'without': run('separate, ffrf plant', [], ffrf, short, runs_dir),
+                  'with': run('separate, ffrf plant, Foxglove viewer attached', ['--live'],
+                              ffrf, short, runs_dir, viewer=True)}
+        (args.out / 'viewer.json').write_text(json.dumps(viewer, indent=1) + '\n')
+        print(f'wrote {args.out / "viewer.json"}')
+        return 1 if any('error' in viewer[k] for k in ('without', 'with')) else 0
     loop = {'machine': info, 'path': args.path, 'controller': args.controller,
             'duration_s': args.duration}
     loop['separate'] = run('separate', [], {}, args, runs_dir)

@@ -27,6 +27,7 @@ setup(
             'compare = lambda_bringup.studies.compare:main',
             'experiment = lambda_bringup.experiment:main',
             'composed = lambda_bringup.composed:main',
+            'live_view = lambda_bringup.live_view:main',
         ],
     },
 )

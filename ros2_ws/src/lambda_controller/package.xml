@@ -11,6 +11,8 @@
   <exec_depend>lambda_dynamics</exec_depend>
   <exec_depend>lambda_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>

@@ -41,3 +41,9 @@ recorder:
     chunk_size: 65536
     compression: zstd
     executor: events
+live_view:                      # experiment --live: the Foxglove WebSocket server (ws://localhost:8765)
+  ros__parameters:
+    address: 127.0.0.1            # 0.0.0.0 only when the viewer runs on another machine
+    port: 8765
+    max_rate_hz: 50.0             # per topic; the 1 kHz topics are decimated for the viewer
+    executor: events

@@ -184,6 +184,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                              'starts away from the tip)')
     parser.add_argument('--composed', action='store_true',
                         help='simulator and controller in one process sharing one executor')
+    parser.add_argument('--live', action='store_true',
+                        help='also serve every topic to Foxglove (live_view, ws://localhost:8765)')
     return parser.parse_args(argv)
 
 
@@ -249,6 +251,8 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     # unanswered in lockstep (cause not found; never in real time)
     procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + (
         ['-p', 'executor:=single'] if args.lockstep else []))
+    if args.live:
+        procs.start('live_view', 'lambda_bringup', 'live_view', common + sim_time)
 
 
 def write_report(record: pathlib.Path, result: dict, args) -> int:

@@ -17,10 +17,12 @@ import threading
 import time
 
 import numpy as np
+from geometry_msgs.msg import Point
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from visualization_msgs.msg import Marker, MarkerArray
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
@@ -29,6 +31,7 @@ from lambda_common.topics import (
     CONTROLLER_STATUS_TOPIC,
     FOLLOW_PATH_ACTION,
     GROUND_TRUTH_MONITOR_TOPIC,
+    MARKERS_TOPIC,
     REFERENCE_TOPIC,
     reference_qos,
     slow_qos,
@@ -83,6 +86,7 @@ class TrajectoryNode(LambdaNode):
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
         self.ref_pub = self.create_publisher(ReferenceChunk, REFERENCE_TOPIC, reference_qos())
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
         # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
@@ -270,7 +274,7 @@ class TrajectoryNode(LambdaNode):
         lookahead = self.v['lookahead_simulated_time' if self.get_parameter('use_sim_time').value
                            else 'lookahead']
         feedback = FollowPath.Feedback()
-        last_feedback = 0.0
+        last_feedback = last_marker = 0.0
         while True:
             now = self.now()
             while sent < len(traj) and t_start + traj.t[sent] <= now + lookahead:
@@ -290,6 +294,9 @@ class TrajectoryNode(LambdaNode):
             if state is None:
                 return self._abort(goal_handle, 'state stream lost: no robot state for '
                                                 f"{self.v['state_timeout']} s")
+            if time.monotonic() - last_marker > 1.0:     # for viewers that join late too
+                self.publish_planned_path(traj.tip)
+                last_marker = time.monotonic()
             if time.monotonic() - last_feedback > 0.1:
                 t_state, tip_x, tip_y = state
                 if t_state >= t_end:
@@ -302,6 +309,17 @@ class TrajectoryNode(LambdaNode):
                 goal_handle.publish_feedback(feedback)
                 last_feedback = time.monotonic()
             time.sleep(0.005)
+
+    def publish_planned_path(self, tip) -> None:
+        """The goal's planned tip path (N, 2) as a marker (namespace planned_path)."""
+        mk = Marker(ns='planned_path', id=30, type=Marker.LINE_STRIP, action=Marker.ADD)
+        mk.header.frame_id = 'rail'
+        mk.header.stamp = self.get_clock().now().to_msg()
+        mk.scale.x = 0.002
+        mk.color.r, mk.color.g, mk.color.b, mk.color.a = 0.9, 0.9, 0.9, 0.8
+        mk.pose.orientation.w = 1.0
+        mk.points = [Point(x=float(x), y=float(y)) for x, y in np.asarray(tip)[::20]]
+        self.marker_pub.publish(MarkerArray(markers=[mk]))
 
     def publish_chunk(self, goal_id, times, phase, q, qd, qdd, beta, force, tip,
                       tip_velocity) -> None:

@@ -21,6 +21,7 @@ instants (so the plant does not depend on how early within the period a command 
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import gc
 import threading
@@ -213,6 +214,7 @@ class SimulatorNode(LambdaNode):
         self.monitor_every = max(1, round(rate / v['monitor_rate_hz']))
         self.clock_every = max(1, round(rate / v['clock_rate_hz']))
         self.marker_every = max(1, round(rate / v['markers_rate_hz']))
+        self.tip_trail = collections.deque(maxlen=max(2, round(10.0 * v['markers_rate_hz'])))
         self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
         # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
@@ -385,7 +387,9 @@ class SimulatorNode(LambdaNode):
         self.joint_pub.publish(msg)
 
     def publish_markers(self) -> None:
+        """The deformed arms, the sleds and the true tip's trail (the last 10 s)."""
         arms = self.robot.deformed_arms()
+        self.tip_trail.append(Point(x=float(self.sample.tip[0]), y=float(self.sample.tip[1])))
         out = MarkerArray()
         for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
             mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
@@ -405,6 +409,13 @@ class SimulatorNode(LambdaNode):
             mk.color.r = mk.color.g = mk.color.b = 0.5
             mk.color.a = 1.0
             out.markers.append(mk)
+        trail = Marker(ns='tip_trail', id=20, type=Marker.LINE_STRIP, action=Marker.ADD)
+        trail.header = out.markers[0].header
+        trail.scale.x = 0.002
+        trail.color.r, trail.color.g, trail.color.b, trail.color.a = 0.1, 0.7, 0.2, 1.0
+        trail.pose.orientation.w = 1.0
+        trail.points = list(self.tip_trail)
+        out.markers.append(trail)
         self.marker_pub.publish(out)
 
     def publish_diagnostics(self) -> None:

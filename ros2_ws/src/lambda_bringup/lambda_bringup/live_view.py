@@ -1,0 +1,121 @@
+"""`ros2 run lambda_bringup live_view`: the stack's topics, live, over the Foxglove WebSocket
+protocol (foxglove-sdk): open Foxglove (desktop or web app), connect to ws://localhost:8765,
+load docs/foxglove/lambda_layout.json.
+
+Every configured topic becomes a channel as soon as it appears, advertised with schema encoding
+``ros2msg`` (the complete definition, as the recorder writes it into an MCAP) and message
+encoding ``cdr``; the bytes are forwarded from raw subscriptions without re-serializing. The
+subscriptions are best effort and each topic is decimated to ``max_rate_hz`` (a viewer must
+never slow the 1 kHz loop; ``full_rate_topics`` are forwarded whole). Listens on 127.0.0.1 unless
+``address`` says otherwise.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ESTIMATE_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    JOINT_STATES_TOPIC,
+    LOOP_STATISTICS_TOPIC,
+    MARKERS_TOPIC,
+    REFERENCE_TOPIC,
+    SENSOR_TOPIC,
+)
+from lambda_recording.mcap_writer import message_definition
+from lambda_recording.record import message_class
+
+DEFAULT_TOPICS = [GROUND_TRUTH_TOPIC, SENSOR_TOPIC, ESTIMATE_TOPIC, COMMAND_TOPIC,
+                  CONTROLLER_STATUS_TOPIC, REFERENCE_TOPIC, LOOP_STATISTICS_TOPIC, MARKERS_TOPIC,
+                  JOINT_STATES_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC]
+
+PARAMS = (
+    Param('address', '127.0.0.1', 'interface to listen on (0.0.0.0: every interface, only when '
+          'the viewer is on another machine)'),
+    Param('port', 8765, 'WebSocket port', 1, 65535),
+    Param('topics', DEFAULT_TOPICS, 'topics to serve (each as soon as it appears)'),
+    Param('max_rate_hz', 50.0, 'at most this many messages per second and topic (0: no limit)',
+          0.0, 10000.0),
+    Param('full_rate_topics', [''], 'topics forwarded without decimation (e.g. '
+          '/lambda/controller_status for every status)'),
+)
+
+
+class LiveViewNode(LambdaNode):
+    def __init__(self, **kwargs):
+        super().__init__('live_view', PARAMS, **kwargs)
+        import foxglove
+        self._foxglove = foxglove
+        v = self.parameters
+        self.fox_context = foxglove.Context()
+        try:
+            self.server = foxglove.start_server(name='lambda robot', host=v['address'],
+                                                port=v["port"], context=self.fox_context)
+        except Exception as error:     # noqa: BLE001 - the SDK raises its own types
+            raise ParameterError(f"live_view: cannot listen on {v['address']}:{v['port']}: "
+                                 f'{error}') from None
+        self.wanted = list(v['topics'])
+        self.full_rate = {t for t in v['full_rate_topics'] if t}
+        self.min_interval = 1.0 / v['max_rate_hz'] if v['max_rate_hz'] > 0 else 0.0
+        self.channels, self.subs, self.forwarded = {}, {}, {}
+        self.create_timer(0.5, self.discover)
+        self.discover()
+        self.get_logger().info(f"live view on ws://{v['address']}:{self.server.port} "
+                               f"({', '.join(self.wanted)})")
+
+    def discover(self) -> None:
+        types = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic not in types:
+                continue
+            type_name = types[topic][0]
+            try:
+                cls = message_class(type_name)
+                schema = self._foxglove.Schema(name=type_name, encoding='ros2msg',
+                                               data=message_definition(type_name).encode())
+            except (ImportError, AttributeError, OSError, ValueError, LookupError) as error:
+                self.get_logger().warning(f'not serving {topic} ({type_name}): {error}')
+                self.wanted.remove(topic)
+                continue
+            self.channels[topic] = self._foxglove.Channel(topic, schema=schema,
+                                                          message_encoding='cdr',
+                                                          context=self.fox_context)
+            self.forwarded[topic] = 0
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+            self.subs[topic] = self.create_subscription(cls, topic, self._forwarder(topic), qos,
+                                                        raw=True)
+
+    def _forwarder(self, topic):
+        channel = self.channels[topic]
+        interval = 0.0 if topic in self.full_rate else self.min_interval
+        last = [-1.0]
+
+        def callback(data: bytes) -> None:
+            now = time.monotonic()
+            if now - last[0] < interval:
+                return
+            last[0] = now
+            channel.log(data, log_time=time.time_ns())
+            self.forwarded[topic] += 1
+        return callback
+
+    def shutdown_hook(self) -> None:
+        self.server.stop()
+
+
+def main(argv=None) -> int:
+    return run_node(LiveViewNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
