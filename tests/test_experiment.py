@@ -70,7 +70,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert metrics['action_result']['success']
     # the observer's errors against the recorded ground truth (ideal sensors: model error only)
     est = metrics['estimation']
-    assert est['estimator'] == 'ekf' and est['samples'] > 2000 and est['unhealthy_samples'] == 0
+    assert est['estimator'] == 'ekf' and est['samples'] > 200 and est['unhealthy_samples'] == 0
     assert est['elastic_max_mm'] < 1.0
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'

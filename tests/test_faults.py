@@ -43,7 +43,10 @@ def start_motion(probe, path):
     assert goal is not None
     assert wait_for(lambda: probe.status and probe.status[-1][1] == ControllerStatus.MODE_TRACK,
                     30)
-    time.sleep(PRE_ACTUATION + 0.6)
+    # in robot time (the sample counter), not wall time: a loaded machine slows the robot
+    tracking_from = probe.states[-1][1]
+    assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
+        PRE_ACTUATION + 0.6)), 30)
     return goal
 
 

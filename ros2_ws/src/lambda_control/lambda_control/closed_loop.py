@@ -97,6 +97,7 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
     observer.reset(traj.q_i[0, :2])
     oracle = OracleEstimator(reduced) if estimator == 'oracle' else None
     refs = ReferenceBuffer.from_trajectory(traj)
+
     def estimates():
         """(the law's estimate, the observer's)"""
         seen = observer.step(robot.measure())

@@ -131,12 +131,16 @@ class ControlLaw:
                              beta=self._beta)
 
     def safe_command(self, q, qd, r, rd) -> tuple:
-        """PD hold of the sleds towards the reference (no model), or zero if anything is NaN."""
+        """PD hold of the sleds towards the reference (no model), saturated at the force
+        limit, or zero if anything is NaN."""
         try:
             u = self._pd_law(q, qd, r, rd, (0.0, 0.0))
         except (TypeError, ValueError):
             return (0.0, 0.0)
-        return u if all(math.isfinite(v) for v in u) else (0.0, 0.0)
+        if not all(math.isfinite(v) for v in u):
+            return (0.0, 0.0)
+        lim = self.force_limit
+        return (max(-lim, min(lim, u[0])), max(-lim, min(lim, u[1])))
 
     def _pd_law(self, q, qd, r, rd, uff):
         kp, kd = self._pd

@@ -187,9 +187,10 @@ class KalmanObserver:
 
     def reset(self, sled_position=None, elastic=None) -> None:
         """At rest at ``sled_position`` (default: where the first reading's encoders are) with
-        elastic coordinates ``elastic`` (default 0), the initial covariance, health restored.
-        The tare (offsets) is kept once done: the offsets belong to the gauges, not to the
-        run."""
+        elastic coordinates ``elastic`` (default: the static deflection there, zero without
+        in-plane gravity), the initial covariance, health restored (gauges taken out get
+        another chance). The tare (offsets) is kept once done: the offsets belong to the
+        gauges, not to the run."""
         self._from_first_reading = sled_position is None
         n_i = self.n_i
         q = self.model.home()[0][self.model.independent].copy()

@@ -73,7 +73,9 @@ PARAMS = (
           'reliable with use_sim_time)', choices=LOOP_RELIABILITY),
     Param('status_decimation', 10, 'publish the status topic every this many commands',
           1, 1000),
-    Param('estimate_decimation', 1, 'publish /lambda/estimate every this many samples', 1, 1000),
+    Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples (100 Hz '
+          'by default: for monitoring and recording; each 1 kHz topic costs the loop and the '
+          'network)', 1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
 )
