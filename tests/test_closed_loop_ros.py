@@ -23,8 +23,8 @@ from ros_helpers import make_node, ros_context, spinning, wait_for
 from stack import FORCE_LIMIT
 
 
-def offline_rms(path_name: str, law: str, plant_model: str = 'exact') -> float:
-    p = default_parameters()
+def offline_rms(path_name: str, law: str, plant_model: str = 'exact', params=None) -> float:
+    p = params or default_parameters()
     reduced = LambdaModel(p, 'reduced')
     traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
                                                  sample_rate=p.control_rate))

@@ -26,9 +26,11 @@ import time
 import uuid
 
 import pytest
+import yaml
 
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import GROUND_TRUTH_TOPIC
+from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
 from lambda_recording.run_analysis import analyse_recording, read_topics
 from stack import FORCE_LIMIT, ROS2, Stack, report
@@ -145,22 +147,24 @@ GOAL_SCRIPT = textwrap.dedent('''
 
 
 def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, lockstep: bool,
-                 loop_reliability: str = 'auto'):
-    """Simulator and recorder in ``robot``, controller and trajectory in ``control``."""
+                 loop_reliability: str = 'auto', robot_parameters: str = ''):
+    """Simulator and recorder in ``robot``, controller and trajectory in ``control``
+    (``robot_parameters``: a robot.yaml for all three, default the package's)."""
     sim_time = ('use_sim_time:=true',) if lockstep else ()
+    params = (f'robot_parameters:={robot_parameters}',) if robot_parameters else ()
     in_robot, in_control = in_namespace(robot), in_namespace(control)
     reliability = f'loop_reliability:={loop_reliability}'
     # the ffrf plant: the supervisor's timing shows in the forces exactly, 1 kHz holds anywhere
     stack.start_node('simulator', 'plant_model:=ffrf',
                      f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
-                reliability, prefix=in_robot)
+                     reliability, *params, prefix=in_robot)
     stack.start_node('recorder', f'output:={record}', *sim_time, prefix=in_robot)
     stack.start_node('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
-                reliability, prefix=in_control)
+                     reliability, *params, prefix=in_control)
     # in lockstep on the SingleThreadedExecutor, as the experiment runner does (README: an
     # EventsExecutor action server left a lockstep goal unanswered in some runs)
     stack.start_node('trajectory', *sim_time, *(('executor:=single',) if lockstep else ()),
-                f'cache_dir:={stack.log_dir}', prefix=in_control)
+                     f'cache_dir:={stack.log_dir}', *params, prefix=in_control)
 
 
 def follow_path(control: str, path: str) -> dict:
@@ -176,12 +180,18 @@ def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
     robot, control = hosts
     join_by_veth(robot, control)
     stack = Stack(tmp_path, env=ACROSS_HOSTS)
+    # ideal sensors: on the ffrf plant the tracking error is of the size of the sensor noise,
+    # and the goal starts at another robot time than offline (other noise samples)
+    ideal = default_parameters().with_overrides({'sensors.ideal': True})
+    robot_file = tmp_path / 'robot_ideal_sensors.yaml'
+    robot_file.write_text(yaml.safe_dump(ideal.data))
     try:
-        start_across(stack, robot, control, tmp_path / 'run.mcap', lockstep=True)
+        start_across(stack, robot, control, tmp_path / 'run.mcap', lockstep=True,
+                     robot_parameters=str(robot_file))
         result = follow_path(control, 'line')
     finally:
         stack.stop()
-    offline = offline_rms('line', 'r-nlc', 'ffrf')
+    offline = offline_rms('line', 'r-nlc', 'ffrf', ideal)
     report('two hosts lockstep', **result, offline_rms_mm=offline)
     assert result['success'], result['message']
     assert result['rms_error_mm'] == pytest.approx(offline, rel=0.10)
@@ -235,4 +245,4 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     assert to_seconds(states[cut].header.stamp) > end
     assert zero - cut <= RAMP_SAMPLES + 1
     assert all(tuple(m.applied_force) == (0, 0) for m in states[zero:])
-    assert 'state stream stale' in stack.log('controller')
+    assert 'measurement stream stale' in stack.log('controller')

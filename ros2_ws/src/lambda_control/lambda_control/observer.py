@@ -29,13 +29,15 @@ Estimating offsets as states would add four weakly observable states (an offset 
 deflection look alike) for a constant that a tare measures.
 
 Health: every gauge's normalized innovation is gated (``gate`` standard deviations), an encoder
-reading further than ``encoder_gate`` from its prediction is rejected (a jump no sled makes in
-one period; a statistical gate would reject the best sensor exactly when the model is wrong,
-e.g. at the friction's breakaway); a rejected or non-finite value is skipped. A gauge is taken
-out of the filter when it is non-finite or beyond ``fault_gate`` standard deviations (a fault,
-not the model error that the soft gate skips: near the base joint the higher modes' strain
-reaches 13 standard deviations on the eight) for ``fail_samples`` samples in a row, or stuck
-(bit-identical for ``stuck_samples`` samples, with noisy sensors).
+reading further than ``encoder_gate`` from its prediction and beyond ``gate`` standard deviations
+of it is rejected (a jump no sled makes in one period; a statistical gate alone would reject the
+best sensor exactly when the model is wrong, e.g. at the friction's breakaway, and a fixed one
+alone after a gap between samples, when the prediction has spread); a rejected or non-finite
+value is skipped. A gauge is taken out of the filter when it is non-finite or beyond
+``fault_gate`` standard deviations (a fault, not the model error that the soft gate skips: near
+the base joint the higher modes' strain reaches 13 standard deviations on the eight) for
+``fail_samples`` samples in a row, or stuck (bit-identical for ``stuck_samples`` samples, with
+noisy sensors).
 The normalized innovation squared (NIS) averaged over ``nis_window`` samples and per measurement
 is 1 for a consistent filter; above ``nis_limit`` the filter counts as inconsistent. Unhealthy
 (latched until ``reset``): non-finite estimate, NIS above the limit, no working encoder for
@@ -306,7 +308,10 @@ class KalmanObserver:
         for k in (0, 1):
             v = enc[k] - x[k]
             ok = math.isfinite(v)
-            if ok and abs(v) > self.settings.encoder_gate:
+            # a glitch is a jump beyond both the limit and what the prediction allows (after a
+            # gap between samples its covariance has grown)
+            if ok and abs(v) > self.settings.encoder_gate and \
+                    v * v > gate2 * (block[k][k] + self.r_encoder):
                 ok = False
                 rejected += 1
             enc_ok.append(ok)
