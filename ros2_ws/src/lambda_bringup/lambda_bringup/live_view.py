@@ -17,31 +17,15 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
-from lambda_common.topics import (
-    CLOCK_TOPIC,
-    COMMAND_TOPIC,
-    CONTROLLER_STATUS_TOPIC,
-    DIAGNOSTICS_TOPIC,
-    ESTIMATE_TOPIC,
-    GROUND_TRUTH_TOPIC,
-    JOINT_STATES_TOPIC,
-    LOOP_STATISTICS_TOPIC,
-    MARKERS_TOPIC,
-    REFERENCE_TOPIC,
-    SENSOR_TOPIC,
-)
 from lambda_recording.mcap_writer import message_definition
-from lambda_recording.record import message_class
-
-DEFAULT_TOPICS = [GROUND_TRUTH_TOPIC, SENSOR_TOPIC, ESTIMATE_TOPIC, COMMAND_TOPIC,
-                  CONTROLLER_STATUS_TOPIC, REFERENCE_TOPIC, LOOP_STATISTICS_TOPIC, MARKERS_TOPIC,
-                  JOINT_STATES_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC]
+from lambda_recording.record import DEFAULT_TOPICS, message_class
 
 PARAMS = (
     Param('address', '127.0.0.1', 'interface to listen on (0.0.0.0: every interface, only when '
           'the viewer is on another machine)'),
     Param('port', 8765, 'WebSocket port', 1, 65535),
-    Param('topics', DEFAULT_TOPICS, 'topics to serve (each as soon as it appears)'),
+    Param('topics', DEFAULT_TOPICS, 'topics to serve (each as soon as it appears; default: what '
+          'the recorder records)'),
     Param('max_rate_hz', 50.0, 'at most this many messages per second and topic (0: no limit)',
           0.0, 10000.0),
     Param('full_rate_topics', [''], 'topics forwarded without decimation (e.g. '

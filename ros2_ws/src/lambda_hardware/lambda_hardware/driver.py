@@ -170,16 +170,16 @@ class ExactRobot:
                             f"{'on' if self.plant.friction else 'off'}")
         self.sensor_layout = layout = SensorLayout.from_parameters(params)
         self.sensors = SensorModel(layout, params.control_period, params.gravity)
-        self._gauges = [(arm, layout.gauges_on(arm)) for arm in (1, 2)]
+        # (arm, gauge indices, their positions along the arm in m): fixed, built once
+        self._gauges = [(arm, rows, np.array(layout.gauge_x)[rows])
+                        for arm in (1, 2) for rows in (layout.gauges_on(arm),) if rows.size]
         self._sample = self._read()
         self._sense(reset=True)
 
     def _sense(self, reset: bool = False) -> None:
         strain = np.zeros(self.sensor_layout.n_gauges)
-        for arm, rows in self._gauges:
-            if rows.size:
-                x = np.array(self.sensor_layout.gauge_x)[rows]
-                strain[rows] = self.sensor_layout.half_thickness * self.plant.curvature(arm, x)
+        for arm, rows, x in self._gauges:
+            strain[rows] = self.sensor_layout.half_thickness * self.plant.curvature(arm, x)
         if reset:
             self.sensors.reset(strain)
         s = self._sample
