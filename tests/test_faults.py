@@ -137,8 +137,14 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     assert 0.0 < hold_after_references_s <= STATUS_PERIOD + 0.001 + CHUNK_DURATION
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
-    assert all(st == RobotState.STATUS_OK and max(map(abs, f)) <= FORCE_LIMIT
-               for f, st in after)
+    # safe throughout: forces within the limit, never a fault. Over topics a dying participant
+    # can stall the loop for a few samples (the watchdog then ramps: the safe reaction, counted
+    # and reported); the in-process loop (test_control_loop.py) has no such stall
+    watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
+    report('trajectory SIGKILL', watchdog_samples=watchdog, samples=len(after))
+    assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG)
+               and max(map(abs, f)) <= FORCE_LIMIT for f, st in after)
+    assert watchdog < 0.1 * len(after)
     assert all(ok for *_, ok in probe.states)
 
 

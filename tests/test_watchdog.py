@@ -44,8 +44,11 @@ DRIVE_SETTLE = {'ffrf': 0, 'exact': 8}
 def test_watchdog_ramps_to_zero_and_recovers(plant_model):
     settle = DRIVE_SETTLE[plant_model]
     with ros_context() as ctx:
+        # lockstep_timeout: the wall time the simulator waits for the fake's answer before it
+        # steps without it; 5 ms let a loaded machine starve the fake (same executor) until its
+        # answers were stale, so the watchdog fired while it was still answering
         sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', watchdog_timeout=0.005,
-                        watchdog_ramp_time=0.02, lockstep_timeout=0.005, gc_mode='default',
+                        watchdog_ramp_time=0.02, lockstep_timeout=0.05, gc_mode='default',
                         plant_model=plant_model)
         fake = FakeController(ctx)
         with spinning(ctx, sim, fake.node):
