@@ -130,8 +130,10 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     def speed(t0, t1):
         return max(abs(x) for t, _, _, _, v, _ in probe.states if t0 < t - killed < t1 for x in v)
     after = [(f, st) for t, _, f, st, _, _ in probe.states if t > killed]
+    watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
     report('trajectory SIGKILL', hold_after_s=hold, hold_after_references_s=hold_after_references_s,
-           sled_speed_first_s_mm_s=1e3 * speed(0, 1), sled_speed_after_5s_mm_s=1e3 * speed(5, 6))
+           sled_speed_first_s_mm_s=1e3 * speed(0, 1), sled_speed_after_5s_mm_s=1e3 * speed(5, 6),
+           watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
     # sending when it was killed can reach the controller and not the probe (once: 22 ms)
     assert 0.0 < hold_after_references_s <= STATUS_PERIOD + 0.001 + CHUNK_DURATION
@@ -140,8 +142,6 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     # safe throughout: forces within the limit, never a fault. Over topics a dying participant
     # can stall the loop for a few samples (the watchdog then ramps: the safe reaction, counted
     # and reported)
-    watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
-    report('trajectory SIGKILL', watchdog_samples=watchdog, samples=len(after))
     assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG)
                and max(map(abs, f)) <= FORCE_LIMIT for f, st in after)
     assert watchdog < 0.1 * len(after)
