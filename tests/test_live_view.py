@@ -25,8 +25,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-async def watch(port: int, topic: str, seconds: float):
-    """(the advertised channel of ``topic``, [(log time ns, payload)] received in ``seconds``)."""
+async def watch(port: int, topic: str, count: int, seconds: float):
+    """(the advertised channel of ``topic``, [(log time ns, payload)]): the first ``count``
+    messages, or those that arrived within ``seconds`` (a loaded machine delivers fewer)."""
     uri = f'ws://127.0.0.1:{port}'
     async with websockets.connect(uri, subprotocols=['foxglove.sdk.v1']) as ws:
         assert ws.subprotocol == 'foxglove.sdk.v1'
@@ -40,7 +41,7 @@ async def watch(port: int, topic: str, seconds: float):
         await ws.send(json.dumps({'op': 'subscribe',
                                   'subscriptions': [{'id': 7, 'channelId': channel['id']}]}))
         received, end = [], asyncio.get_running_loop().time() + seconds
-        while (left := end - asyncio.get_running_loop().time()) > 0:
+        while len(received) < count and (left := end - asyncio.get_running_loop().time()) > 0:
             try:
                 data = await asyncio.wait_for(ws.recv(), left)
             except TimeoutError:
@@ -59,17 +60,19 @@ def test_a_client_subscribes_and_decodes_the_ground_truth():
         view = make_node(LiveViewNode, ctx, port=port, max_rate_hz=50.0, gc_mode='default')
         with spinning(ctx, sim, view):
             assert wait_for(lambda: GROUND_TRUTH_TOPIC in view.channels, 20)
-            channel, received = asyncio.run(watch(port, GROUND_TRUTH_TOPIC, 2.0))
+            channel, received = asyncio.run(watch(port, GROUND_TRUTH_TOPIC, 25, 60.0))
         view.shutdown_hook()
     assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg'
     assert channel['schemaName'] == 'lambda_msgs/msg/RobotState'
     assert channel['schema'] == message_definition('lambda_msgs/msg/RobotState')
     states = [deserialize_message(payload, RobotState) for _, payload in received]
     counters = [m.counter for m in states]
-    assert len(states) > 10 and counters == sorted(counters)
+    assert len(states) == 25 and counters == sorted(counters)
     assert all(m.header.frame_id == 'rail' and len(m.elastic_position) == 6 for m in states)
-    # decimated: at most 50 per second (the 1 kHz stream would be 2000 in 2 s)
-    assert len(states) <= 2.0 * 50 + 5
+    # decimated to 50 per second: forwarded messages at least 20 ms apart (the stream is 1 kHz);
+    # a bound that load cannot break, unlike a count per window
+    gaps_ms = [(b - a) / 1e6 for (a, _), (b, _) in zip(received, received[1:])]
+    assert min(gaps_ms) >= 19.0, gaps_ms
 
 
 def test_the_committed_layout_is_the_generated_one_and_names_real_fields():
