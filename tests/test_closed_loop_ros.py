@@ -62,9 +62,9 @@ def test_lockstep_line_matches_offline(tmp_path):
             # on simulated time the whole 3 s line is streamed at once (10 s lookahead), long
             # before the robot gets there: the simulator does not wait for references
             def buffered_s():
-                return ctl.refs.end_time - ctl.refs.times[0] if ctl.refs else 0.0
+                return ctl.core.refs.end_time - ctl.core.refs.times[0] if ctl.core.refs else 0.0
             assert wait_for(lambda: buffered_s() >= 3.0 - 1e-6, 20)
-            assert ctl.last_state_time < ctl.refs.end_time - 2.0
+            assert ctl.core.last_time < ctl.core.refs.end_time - 2.0
             result = handle.get_result_async()
             assert wait_for(result.done, 180), 'the goal did not finish'
             res = result.result().result

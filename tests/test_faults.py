@@ -141,7 +141,7 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
     # safe throughout: forces within the limit, never a fault. Over topics a dying participant
     # can stall the loop for a few samples (the watchdog then ramps: the safe reaction, counted
-    # and reported)
+    # and reported); the in-process loop (test_control_loop.py) has no such stall
     assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG)
                and max(map(abs, f)) <= FORCE_LIMIT for f, st in after)
     assert watchdog < 0.1 * len(after)

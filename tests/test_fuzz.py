@@ -87,15 +87,15 @@ def chunk(n_samples, n_coordinates, values, offsets, sec, goal_id, lengths_off):
 def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, values, offsets,
                                            sec, goal_id, lengths_off):
     sim, ctl, published = nodes
-    rejected, held = ctl.rejected_references, len(ctl.refs)
+    rejected, held = ctl.rejected_references, len(ctl.core.refs)
     ctl.on_reference(chunk(n_samples, n_coordinates, values, offsets, sec, goal_id,
                            lengths_off))
     accepted = ctl.rejected_references == rejected
     if accepted:      # only well-formed, finite, increasing samples get into the buffer
         assert n_coordinates == 3 and n_samples > 0 and lengths_off == (0, 0)
-        assert all(math.isfinite(v) for row in ctl.refs.rows for v in row)
+        assert all(math.isfinite(v) for row in ctl.core.refs.rows for v in row)
     else:
-        assert ctl.rejected_references == rejected + 1 and len(ctl.refs) <= held
+        assert ctl.rejected_references == rejected + 1 and len(ctl.core.refs) <= held
     del published[:]
     sim.clock.tick()                               # a new, good sample is still answered
     ctl.on_sensors(sim.sensor_msg)
@@ -121,7 +121,7 @@ def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, count
     if published:
         assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
     if not ctl.observer.healthy:
-        assert ctl.stop_reason.startswith('estimator unhealthy')
+        assert ctl.core.stop_reason.startswith('estimator unhealthy')
         assert ctl.observer.reason
 
 

@@ -37,11 +37,12 @@ from lambda_common.topics import (
     reference_qos,
 )
 from lambda_control.closed_loop import make_observer
-from lambda_control.control_laws import LAWS, ControlLaw, Reference
+from lambda_control.control_laws import LAWS, ControlLaw
+from lambda_control.controller import Controller, ReferenceResult
 from lambda_control.gain_design import design_gains
 from lambda_control.observer import ESTIMATORS, ObserverSettings, OracleEstimator
-from lambda_control.reference import ReferenceBuffer
 from lambda_control.settings import load_controller_config
+from lambda_controller.messages import fill_estimate, fill_status, offer_chunk
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
@@ -99,22 +100,15 @@ class ControllerNode(LambdaNode):
         self.observer = make_observer(self.reduced, observer_settings) \
             if self.estimator_name == 'ekf' else None
         self.oracle = OracleEstimator(self.reduced) if self.observer is None else None
-        self.lead = params.feedforward_lead      # s: the middle of the period a command acts over
+        self.core = Controller(self.law, self.reduced, params.feedforward_lead,
+                               v['max_reference_ahead'])
         self.state_timeout = v['state_timeout']
-        self.max_ahead = v['max_reference_ahead']
-        self.n = self.reduced.n_independent
-        self.refs = ReferenceBuffer(self.n)
-        self.hold = None               # sled positions held while no reference is active
         self.stale = True
-        self.stop_reason = ''          # the estimator's reason while it is unhealthy
         self.last_state_wall = 0.0
         self.rejected_references = 0
         self.late_references = 0       # chunks whose first sample the robot had already passed
-        self.last_state_time = -math.inf
-        self.goal_id = None
         self.last_counter = -1
         self.rejected_states = 0
-        self.beta = None               # loop angles of the last estimate (status only)
         self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
         self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                 loop_qos())
@@ -180,11 +174,9 @@ class ControllerNode(LambdaNode):
             self.stale = False
             self.get_logger().info('measurement stream active')
         if counter < self.last_counter:       # the robot was reset: forget hold, goal, health
-            self.hold = None
-            self.refs.clear()
+            self.core.reset()
             if self.observer is not None:
                 self.observer.reset()           # at the next reading's sled positions
-            self.stop_reason = ''
             self.get_logger().info('robot reset detected (sample counter went back)')
         self.last_counter = counter
         if not math.isfinite(to_seconds(stamp)):
@@ -197,119 +189,38 @@ class ControllerNode(LambdaNode):
 
     def answer(self, counter: int, stamp, estimate, started: float) -> None:
         """The command for one estimate (or none when the estimator is unhealthy)."""
-        t = to_seconds(stamp)
-        self.last_state_time = t
         if counter % self.estimate_every == 0:
-            self.publish_estimate(counter, stamp, estimate)
-        if not estimate.healthy:
-            if not self.stop_reason:
-                self.stop_reason = f'estimator unhealthy: {estimate.reason}'
-                self.hold = None
-                self.get_logger().error(f'{self.stop_reason}; no commands until the robot is '
-                                        'reset')
-                self.publish_status(counter, stamp, ControllerStatus.MODE_STOPPED, None, None,
-                                    estimate, started)
-            return
-        q, qd = estimate.q, estimate.qd
-        tracking = estimate.ready and self.refs.covers(t)
-        if tracking:
-            ref, tip_d = self.refs.at(t, self.lead)
-            self.hold = None
-        else:
-            if self.hold is None:       # entering hold: keep the sleds where they are
-                self.hold = np.array(q[:2])
-            hold_q = np.concatenate([self.hold, np.zeros(self.n - 2)])
-            zero = np.zeros(self.n)
-            ref = Reference(q=hold_q, qd=zero, qdd=zero, force_ff=np.zeros(2))
-            tip_d = None
-        if estimate.ready:
-            out = self.law.compute(q, qd, ref)
-            force, saturated, reason = out.force, out.saturated, out.fallback_reason
-        else:   # the tare: the elastic state is not known yet, a PD hold on the encoders
-            force = self.law.safe_command(q.tolist(), qd.tolist(), ref.q.tolist(),
-                                          ref.qd.tolist())
-            saturated, reason = False, ''
-        cmd = self.command
-        cmd.header.stamp = stamp
-        cmd.state_counter = counter
-        cmd.force = list(force)
-        self.command_pub.publish(cmd)
-        if reason:
-            self.warn(f'fallback command: {reason}')
-        if counter % self.status_every:
-            return
-        mode = (ControllerStatus.MODE_CALIBRATE if not estimate.ready else
-                ControllerStatus.MODE_TRACK if tracking else ControllerStatus.MODE_HOLD)
-        self.publish_status(counter, stamp, mode, ref, tip_d, estimate, started, force,
-                            saturated, reason)
-
-    def publish_estimate(self, counter: int, stamp, estimate) -> None:
-        m = self.estimate_msg
-        m.header.stamp = stamp
-        m.counter = counter
-        m.q = estimate.q.tolist()
-        m.qd = estimate.qd.tolist()
-        m.variance = estimate.variance.tolist()
-        m.nis, m.nis_mean = float(estimate.nis), float(estimate.nis_mean)
-        m.measurements, m.rejected = estimate.measurements, estimate.rejected
-        m.failed_gauges = list(estimate.failed_gauges)
-        m.ready, m.healthy, m.reason = estimate.ready, estimate.healthy, estimate.reason
-        self.estimate_pub.publish(m)
-
-    def publish_status(self, counter, stamp, mode, ref, tip_d, estimate, started,
-                       force=(0.0, 0.0), saturated=False, reason='') -> None:
-        st = self.status
-        st.header.stamp = stamp
-        st.state_counter = counter
-        st.mode = mode
-        st.stop_reason = self.stop_reason
-        tip = self.estimated_tip(estimate)
-        st.tip_estimate = tip
-        st.tip_error = math.hypot(tip[0] - tip_d[0], tip[1] - tip_d[1]) \
-            if tip_d is not None else 0.0
-        st.coordinate_error = (estimate.q - ref.q).tolist() if ref is not None else []
-        st.force = force
-        st.force_ff = ref.force_ff.tolist() if ref is not None else [0.0, 0.0]
-        st.saturated = saturated
-        st.fallback_reason = reason
-        st.compute_time = time.perf_counter() - started
-        self.status_pub.publish(st)
-
-    def estimated_tip(self, estimate) -> list:
-        """Tip position (m) the estimate implies through the reduced model ([nan, nan] where
-        the loop does not close)."""
-        try:
-            q, _ = self.reduced.complete(estimate.q, estimate.qd, self.beta)
-        except (ValueError, np.linalg.LinAlgError):
-            return [math.nan, math.nan]
-        self.beta = q[2:4]
-        return self.reduced.tip_position(q).tolist()
+            self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,
+                                                    estimate))
+        decision = self.core.decide(to_seconds(stamp), estimate)
+        if decision.stopped_now:
+            self.get_logger().error(f'{self.core.stop_reason}; no commands until the robot is '
+                                    'reset')
+        if decision.force is not None:
+            cmd = self.command
+            cmd.header.stamp = stamp
+            cmd.state_counter = counter
+            cmd.force = list(decision.force)
+            self.command_pub.publish(cmd)
+        if decision.fallback_reason:
+            self.warn(f'fallback command: {decision.fallback_reason}')
+        if counter % self.status_every == 0 or decision.stopped_now:
+            self.status_pub.publish(fill_status(
+                self.status, counter, stamp, decision, estimate,
+                self.core.estimated_tip(estimate), self.core.stop_reason,
+                time.perf_counter() - started))
 
     def on_reference(self, msg: ReferenceChunk) -> None:
-        t0 = to_seconds(msg.header.stamp)
-        N, n = len(msg.time_offset), self.n
-        newest = self.refs.end_time if msg.goal_id == self.goal_id else -math.inf
-        ok = (N > 0 and msg.n_coordinates == n and len(msg.phase) == N
-              and len(msg.q) == len(msg.qd) == len(msg.qdd) == N * n
-              and len(msg.force_ff) == len(msg.tip_position) == 2 * N)
-        if ok and newest > -math.inf and t0 > newest + self.max_ahead:
-            ok = False
-        if ok and msg.goal_id != self.goal_id:      # a new goal replaces what is buffered
-            self.refs.clear()
-            self.goal_id = msg.goal_id
-        if ok:
-            ok = self.refs.extend(t0 + np.asarray(msg.time_offset), msg.q, msg.qd, msg.qdd,
-                                  msg.force_ff, msg.tip_position)
-        if not ok:
+        result = offer_chunk(self.core, msg, to_seconds(msg.header.stamp))
+        if result == ReferenceResult.REJECTED:
             self.rejected_references += 1
             self.warn(f'reference chunk rejected (lengths, non-finite values or stamps); '
                       f'{self.rejected_references} so far')
-        elif t0 < self.last_state_time:
+        elif result == ReferenceResult.LATE:
             # references are streamed ahead: a late one means the trajectory node fell behind
             # the robot's clock (in lockstep the simulator waits for the controller, not for it)
             self.late_references += 1
-            self.warn(f'reference chunk late: its first sample is '
-                      f'{1e3 * (self.last_state_time - t0):.0f} ms behind the robot (the '
+            self.warn(f'reference chunk late: its first sample is behind the robot (the '
                       f'trajectory node is behind); {self.late_references} so far')
 
     def on_state_deadline(self, _event) -> None:
@@ -323,7 +234,7 @@ class ControllerNode(LambdaNode):
         if self.stale:
             return
         self.stale = True
-        self.hold = None
+        self.core.release_hold()
         st = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
                               mode=ControllerStatus.MODE_STOPPED,
                               stop_reason='measurement stream stale')

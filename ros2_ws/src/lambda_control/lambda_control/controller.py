@@ -1,0 +1,148 @@
+"""The controller's decisions for one sample, ROS-free: reference buffering, track or hold,
+the tare's PD hold, the stop on an unhealthy estimator.
+
+One implementation for the controller node (samples over topics) and the in-process control
+loop (``lambda_control.control_loop``): both hand it each estimate with the sample's time and
+get the command (or none) and the mode to report.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from lambda_dynamics.model import LambdaModel
+
+from .control_laws import ControlLaw, Reference
+from .reference import ReferenceBuffer
+
+
+class Mode(IntEnum):
+    """The controller's mode (the values of lambda_msgs/ControllerStatus MODE_*)."""
+
+    HOLD = 0          # no active reference: the sled positions held
+    TRACK = 1         # following references
+    STOPPED = 2       # no commands: stale measurements or an unhealthy estimator
+    CALIBRATE = 3     # the observer's gauge tare at rest: a PD hold on the encoders
+
+
+@dataclass
+class Decision:
+    """What the controller does for one sample.
+
+    force: command [F1, F2] in N, or None (no command: the robot's watchdog takes over);
+    ref / tip_desired: the reference used (None in STOPPED; tip_desired None in hold);
+    stopped_now: True only for the sample that stopped the controller (log it once).
+    """
+
+    mode: Mode
+    force: tuple | None
+    ref: Reference | None
+    tip_desired: np.ndarray | None
+    saturated: bool = False
+    fallback_reason: str = ''
+    stopped_now: bool = False
+
+
+class ReferenceResult(IntEnum):
+    ACCEPTED = 0
+    REJECTED = 1      # malformed, non-finite, not newer than the buffer, or too far ahead
+    LATE = 2          # accepted, but its first sample is older than the newest state
+
+
+class Controller:
+    """Decisions of one control law on a stream of estimates.
+
+    lead: s the feedforward terms are taken ahead (the middle of the period a command acts
+    over); max_reference_ahead: s a chunk may start after the buffered ones.
+    """
+
+    def __init__(self, law: ControlLaw, reduced: LambdaModel, lead: float,
+                 max_reference_ahead: float = 30.0):
+        self.law = law
+        self.reduced = reduced
+        self.lead = lead
+        self.max_ahead = max_reference_ahead
+        self.n = reduced.n_independent
+        self.refs = ReferenceBuffer(self.n)
+        self.goal_id: str | None = None
+        self.hold: np.ndarray | None = None      # sled positions held while not tracking
+        self.stop_reason = ''
+        self.last_time = -math.inf               # s: stamp of the newest sample decided on
+        self._beta = None                        # loop angles of the last tip estimate
+
+    def reset(self) -> None:
+        """The robot was reset: forget the hold, the references and a stop."""
+        self.hold = None
+        self.refs.clear()
+        self.goal_id = None
+        self.stop_reason = ''
+        self.last_time = -math.inf
+
+    def release_hold(self) -> None:
+        """The next sample takes a new hold position (after a pause in the stream)."""
+        self.hold = None
+
+    def offer_reference(self, goal_id: str, t0: float, time_offset, q, qd, qdd, force_ff,
+                        tip) -> ReferenceResult:
+        """A chunk of N reference samples at t0 + time_offset (s): q, qd, qdd flat (N * n_i,),
+        force_ff and tip flat (N * 2,). A new goal id replaces what is buffered."""
+        N = len(time_offset)
+        ok = (N > 0 and len(q) == len(qd) == len(qdd) == N * self.n
+              and len(force_ff) == len(tip) == 2 * N and math.isfinite(t0))
+        newest = self.refs.end_time if goal_id == self.goal_id else -math.inf
+        if ok and newest > -math.inf and t0 > newest + self.max_ahead:
+            ok = False
+        if ok and goal_id != self.goal_id:
+            self.refs.clear()
+            self.goal_id = goal_id
+        if ok:
+            ok = self.refs.extend(t0 + np.asarray(time_offset, dtype=float), q, qd, qdd,
+                                  force_ff, tip)
+        if not ok:
+            return ReferenceResult.REJECTED
+        return ReferenceResult.LATE if t0 < self.last_time else ReferenceResult.ACCEPTED
+
+    def decide(self, t: float, estimate) -> Decision:
+        """The command for the sample at time t (s) from its estimate (an observer's or the
+        oracle's ``Estimate``)."""
+        self.last_time = t
+        if not estimate.healthy:
+            first = not self.stop_reason
+            if first:
+                self.stop_reason = f'estimator unhealthy: {estimate.reason}'
+                self.hold = None
+            return Decision(Mode.STOPPED, None, None, None, stopped_now=first)
+        if self.stop_reason:          # stays stopped until the robot is reset
+            return Decision(Mode.STOPPED, None, None, None)
+        q, qd = estimate.q, estimate.qd
+        tracking = estimate.ready and self.refs.covers(t)
+        if tracking:
+            ref, tip_d = self.refs.at(t, self.lead)
+            self.hold = None
+        else:
+            if self.hold is None:       # entering hold: keep the sleds where they are
+                self.hold = np.array(q[:2])
+            zero = np.zeros(self.n)
+            ref = Reference(q=np.concatenate([self.hold, np.zeros(self.n - 2)]), qd=zero,
+                            qdd=zero, force_ff=np.zeros(2))
+            tip_d = None
+        if not estimate.ready:    # the tare: the elastic state is not known yet
+            force = self.law.safe_command(q.tolist(), qd.tolist(), ref.q.tolist(),
+                                          ref.qd.tolist())
+            return Decision(Mode.CALIBRATE, tuple(force), ref, None)
+        out = self.law.compute(q, qd, ref)
+        return Decision(Mode.TRACK if tracking else Mode.HOLD, tuple(out.force), ref, tip_d,
+                        out.saturated, out.fallback_reason)
+
+    def estimated_tip(self, estimate) -> list[float]:
+        """Tip position (m) the estimate implies through the reduced model ([nan, nan] where
+        the loop does not close)."""
+        try:
+            q, _ = self.reduced.complete(estimate.q, estimate.qd, self._beta)
+        except (ValueError, np.linalg.LinAlgError):
+            return [math.nan, math.nan]
+        self._beta = q[2:4]
+        return self.reduced.tip_position(q).tolist()
