@@ -98,7 +98,7 @@ def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, valu
         assert ctl.rejected_references == rejected + 1 and len(ctl.core.refs) <= held
     del published[:]
     sim.clock.tick()                               # a new, good sample is still answered
-    ctl.on_sensors(sim.sensor_msg)
+    ctl.on_sensors(sim.messages.sensor)
     assert len(published) == 1
     assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
 
@@ -111,9 +111,9 @@ def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, count
     controller answers with finite forces within the limit or not at all (an estimator
     that cannot go on stops the commands and says why)."""
     sim, ctl, published = nodes
-    m = SensorSample(counter=counter, strain_arm=list(sim.sensor_msg.strain_arm),
-                     strain_position=list(sim.sensor_msg.strain_position))
-    m.header.stamp = sim.sensor_msg.header.stamp
+    m = SensorSample(counter=counter, strain_arm=list(sim.messages.sensor.strain_arm),
+                     strain_position=list(sim.messages.sensor.strain_position))
+    m.header.stamp = sim.messages.sensor.header.stamp
     m.sled_position = values[0:2]
     m.strain = (values[2:6] * 2)[:gauges]
     del published[:]
@@ -128,8 +128,8 @@ def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, count
 def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
     sim, ctl, _ = nodes
     sim.clock.tick()
-    ctl.on_sensors(sim.sensor_msg)
-    now = sim.sensor_msg.header.stamp.sec + sim.sensor_msg.header.stamp.nanosec * 1e-9
+    ctl.on_sensors(sim.messages.sensor)
+    now = sim.messages.sensor.header.stamp.sec + sim.messages.sensor.header.stamp.nanosec * 1e-9
     late = ctl.late_references
     ahead = chunk(2, 3, [0.0], [0.0, 0.001], int(now) + 2, 7, (0, 0))
     ctl.on_reference(ahead)                         # streamed ahead, as it should be

@@ -22,6 +22,8 @@ class LoopWindow:
     deadline_misses: int
     latency_us: list = field(default_factory=list)
     step_time_us: list = field(default_factory=list)
+    phase_us: dict = field(default_factory=dict)     # phase name -> [us per period]
+    dropped: int = 0                                 # records the publisher did not get
 
 
 class LoopMonitor:
@@ -36,6 +38,7 @@ class LoopMonitor:
         self.total_steps = 0
         self.total_overruns = 0
         self.total_deadline_misses = 0
+        self.total_dropped = 0
         self.reset()
 
     def reset(self) -> None:
@@ -74,6 +77,14 @@ class LoopMonitor:
     def step_done(self, seconds: float) -> None:
         self._window.step_time_us.append(seconds * 1e6)
         self.total_steps += 1
+
+    def phase(self, name: str, seconds: float) -> None:
+        """Time one phase of the period took (phases keep the order of their first call)."""
+        self._window.phase_us.setdefault(name, []).append(seconds * 1e6)
+
+    def dropped(self, records: int = 1) -> None:
+        self._window.dropped += records
+        self.total_dropped += records
 
     def overrun(self, periods: int) -> None:
         self._window.overruns += periods

@@ -29,3 +29,18 @@ float32[] step_time_us
 
 # Commands rejected in this window (non-finite, wrong length, stale or future counter).
 uint32 commands_rejected
+
+# Time of each phase of the loop in this window, in microseconds (median, 99th percentile and
+# maximum over the window's periods), phases in loop order. The in-process control loop:
+# "read" (the driver's sensors and state), "estimate" (the observer), "law" (reference and
+# control law), "write" (supervision and the command to the driver), "integrate" (the
+# simulated plant's period), "handoff" (the period's record to the publisher thread). The
+# simulator: "integrate" and "publish". Empty when the source does not time its phases.
+string[] phase_names
+float32[] phase_p50_us
+float32[] phase_p99_us
+float32[] phase_max_us
+
+# Records of this window the loop dropped because its publisher thread fell behind (bounded
+# queue, oldest dropped first): samples missing from the topics, never from the loop.
+uint32 dropped

@@ -21,18 +21,16 @@ instants (so the plant does not depend on how early within the period a command 
 """
 from __future__ import annotations
 
-import collections
 import dataclasses
 import gc
 import threading
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
@@ -43,7 +41,6 @@ from lambda_common.topics import (
     DIAGNOSTICS_TOPIC,
     GROUND_TRUTH_MONITOR_TOPIC,
     GROUND_TRUTH_TOPIC,
-    JOINT_NAMES,
     JOINT_STATES_TOPIC,
     LOOP_RELIABILITY,
     LOOP_STATISTICS_TOPIC,
@@ -61,6 +58,12 @@ from lambda_hardware.loop_monitor import LoopMonitor
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
+from lambda_robot_sim.robot_messages import (
+    RobotMessages,
+    diagnostics,
+    loop_statistics,
+    robot_status,
+)
 
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
@@ -214,7 +217,6 @@ class SimulatorNode(LambdaNode):
         self.monitor_every = max(1, round(rate / v['monitor_rate_hz']))
         self.clock_every = max(1, round(rate / v['clock_rate_hz']))
         self.marker_every = max(1, round(rate / v['markers_rate_hz']))
-        self.tip_trail = collections.deque(maxlen=max(2, round(10.0 * v['markers_rate_hz'])))
         self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
         # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
@@ -235,13 +237,8 @@ class SimulatorNode(LambdaNode):
                                  loop_qos(reliability=v['loop_reliability'],
                                           simulated_time=lockstep))
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
-        self.state_msg = RobotState()
-        self.state_msg.header.frame_id = 'rail'
-        self.state_msg.elastic_arm = self.robot.elastic_arm.tolist()
-        layout = self.robot.sensor_layout
-        self.sensor_msg = SensorSample(strain_arm=list(layout.gauge_arm),
-                                       strain_position=list(layout.gauge_x))
-        self.sensor_msg.header.frame_id = 'rail'
+        self.messages = RobotMessages(self.robot, round(10.0 * v['markers_rate_hz']))
+        self.stamp = to_stamp(0.0)
         self.sample = self.robot.sample()
         self.next_ready = False          # the sample after the newest published one is ready
         self.integration_time = 0.0
@@ -278,6 +275,7 @@ class SimulatorNode(LambdaNode):
                 self.get_logger().error(f'plant stopped: {error}')
         self.next_ready = True
         self.integration_time = time.perf_counter() - t0
+        self.monitor.phase('integrate', self.integration_time)
 
     def step(self, force) -> None:
         """Advance one period with ``force`` held and publish the new sample."""
@@ -290,7 +288,9 @@ class SimulatorNode(LambdaNode):
         self.counter += 1
         self.next_ready = False
         self.publish_state()
-        dt = self.integration_time + time.perf_counter() - t0   # step time: CPU of the step
+        published = time.perf_counter() - t0
+        self.monitor.phase('publish', published)
+        dt = self.integration_time + published   # step time: CPU of the step
         self.monitor.step_done(dt)
         self.max_step_time = max(self.max_step_time, dt)
         if self.counter % self.joint_every == 0:
@@ -342,102 +342,40 @@ class SimulatorNode(LambdaNode):
     def publish_state(self) -> None:
         """The sample of the current instant: sensors first (the loop's input), then the
         ground truth and /clock."""
-        s, m = self.sample, self.state_msg
-        t = self.time_base + self.sim_time
-        stamp = to_stamp(t)
-        status = (RobotState.STATUS_FAULT if self.fault else
-                  RobotState.STATUS_WATCHDOG if self.supervisor.watchdog_active else
-                  RobotState.STATUS_OK)
-        reading, sm = self.robot.measure(), self.sensor_msg
-        sm.header.stamp = stamp
-        sm.counter = self.counter
-        sm.sled_position = reading.sled_position
-        sm.strain = reading.strain.tolist()
-        sm.acceleration = reading.acceleration.tolist()
-        sm.drive_force = reading.drive_force
-        sm.status = status
+        stamp = to_stamp(self.time_base + self.sim_time)
+        status = robot_status(self.fault, self.supervisor.watchdog_active)
+        self.stamp = stamp
         self.monitor.sample_published(self.counter, time.perf_counter())
-        self.sensor_pub.publish(sm)
+        self.sensor_pub.publish(self.messages.sensors(self.robot.measure(), self.counter, stamp,
+                                                      status))
         if self.clock_pub is not None and self.counter % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.state_pub is None:
             return
-        m.header.stamp = stamp
-        m.counter = self.counter
-        q, qd = s.q, s.qd
-        m.sled_position = q[0:2]
-        m.sled_velocity = qd[0:2]
-        m.joint_angle = q[2:4]
-        m.joint_rate = qd[2:4]
-        m.elastic_position = q[4:].tolist()
-        m.elastic_velocity = qd[4:].tolist()
-        m.tip_position.x, m.tip_position.y = float(s.tip[0]), float(s.tip[1])
-        m.tip_velocity.x, m.tip_velocity.y = float(s.tip_velocity[0]), float(s.tip_velocity[1])
-        m.applied_force = s.applied_force
-        m.status = status
+        m = self.messages.ground_truth(self.sample, self.counter, stamp, status)
         self.state_pub.publish(m)
         if self.counter % self.monitor_every == 0:
             self.monitor_pub.publish(m)
 
     def publish_joint_states(self) -> None:
-        q, qd = self.sample.q, self.sample.qd
-        msg = JointState(name=JOINT_NAMES, position=q[:4].tolist(), velocity=qd[:4].tolist(),
-                         effort=list(self.sample.applied_force) + [0.0, 0.0])
-        msg.header.stamp = self.sensor_msg.header.stamp
-        self.joint_pub.publish(msg)
+        self.joint_pub.publish(self.messages.joint_states(self.sample, self.stamp))
 
     def publish_markers(self) -> None:
-        """The deformed arms, the sleds and the true tip's trail (the last 10 s)."""
-        arms = self.robot.deformed_arms()
-        self.tip_trail.append(Point(x=float(self.sample.tip[0]), y=float(self.sample.tip[1])))
-        out = MarkerArray()
-        for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
-            mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
-            mk.header.frame_id = 'rail'
-            mk.header.stamp = self.sensor_msg.header.stamp
-            mk.scale.x = 0.01
-            mk.color.r, mk.color.g, mk.color.b, mk.color.a = (*colour, 1.0)
-            mk.pose.orientation.w = 1.0
-            mk.points = [Point(x=float(x), y=float(y)) for x, y in line]
-            out.markers.append(mk)
-        for i, s in enumerate(self.sample.q[:2]):
-            mk = Marker(ns='lambda_robot', id=10 + i, type=Marker.CUBE, action=Marker.ADD)
-            mk.header = out.markers[0].header
-            mk.pose.position.x = float(s)
-            mk.pose.orientation.w = 1.0
-            mk.scale.x, mk.scale.y, mk.scale.z = 0.06, 0.04, 0.03
-            mk.color.r = mk.color.g = mk.color.b = 0.5
-            mk.color.a = 1.0
-            out.markers.append(mk)
-        trail = Marker(ns='tip_trail', id=20, type=Marker.LINE_STRIP, action=Marker.ADD)
-        trail.header = out.markers[0].header
-        trail.scale.x = 0.002
-        trail.color.r, trail.color.g, trail.color.b, trail.color.a = 0.1, 0.7, 0.2, 1.0
-        trail.pose.orientation.w = 1.0
-        trail.points = list(self.tip_trail)
-        out.markers.append(trail)
-        self.marker_pub.publish(out)
+        self.marker_pub.publish(self.messages.markers(self.robot.deformed_arms(), self.sample,
+                                                      self.stamp))
 
     def publish_diagnostics(self) -> None:
         """Loop statistics of the window since the last report, and the diagnostics summary."""
         window = self.monitor.take_window()
         c = self.supervisor.counts
-        stats = LoopStatistics(clock_mode=self.clock.name,
-                               first_counter=max(0, window.first_counter),
-                               last_counter=max(0, window.last_counter),
-                               overruns=window.overruns, deadline_misses=window.deadline_misses,
-                               latency_us=window.latency_us, step_time_us=window.step_time_us,
-                               commands_rejected=c.rejected - self.rejected_reported)
-        stats.header.stamp = self.sensor_msg.header.stamp
+        self.stats_pub.publish(loop_statistics(window, self.clock.name,
+                                               c.rejected - self.rejected_reported, self.stamp))
         self.rejected_reported = c.rejected
-        self.stats_pub.publish(stats)
         latency = np.array(window.latency_us or [np.nan])
         times = np.array(window.step_time_us or [np.nan])
-        level = (DiagnosticStatus.ERROR if self.fault else
-                 DiagnosticStatus.WARN if self.supervisor.watchdog_active else DiagnosticStatus.OK)
         m = self.monitor
         values = {
-            'clock_mode': stats.clock_mode,
+            'clock_mode': self.clock.name,
             'steps': self.counter, 'step_time_p50_us': float(np.median(times)),
             'step_time_p99_us': float(np.percentile(times, 99)),
             'step_time_max_us': self.max_step_time * 1e6,
@@ -450,16 +388,9 @@ class SimulatorNode(LambdaNode):
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
             'watchdog_active': self.supervisor.watchdog_active, 'fault': self.fault,
         }
-        status = DiagnosticStatus(level=level, name='lambda_robot_sim: loop',
-                                  hardware_id='lambda_robot_sim',
-                                  message=self.fault or ('watchdog: forces ramped to zero'
-                                                         if self.supervisor.watchdog_active
-                                                         else 'running'),
-                                  values=[KeyValue(key=k, value=str(v))
-                                          for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.sensor_msg.header.stamp
-        self.diag_pub.publish(msg)
+        self.diag_pub.publish(diagnostics('lambda_robot_sim: loop', 'lambda_robot_sim', values,
+                                          self.fault, self.supervisor.watchdog_active,
+                                          self.stamp))
         gc.collect(1)   # young generations only, off the step (lambda_common.process)
 
 

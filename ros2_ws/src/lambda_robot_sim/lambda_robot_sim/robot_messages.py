@@ -1,0 +1,137 @@
+"""The robot's messages filled from the driver's readings: one implementation for the simulator
+node and the in-process control loop node. Message objects are built once and reused (a
+message per sample would cost the loop its allocation)."""
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from lambda_common.topics import JOINT_NAMES
+from lambda_hardware.driver import RobotDriver, RobotSample
+from lambda_hardware.loop_monitor import LoopWindow
+from lambda_hardware.sensors import SensorReading
+from lambda_msgs.msg import LoopStatistics, RobotState, SensorSample
+
+
+def robot_status(fault: str, watchdog_active: bool) -> int:
+    """RobotState/SensorSample status of the robot."""
+    return (RobotState.STATUS_FAULT if fault else
+            RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
+
+
+class RobotMessages:
+    """Reusable messages of one robot; ``tip_trail_points``: length of the markers' trail."""
+
+    def __init__(self, robot: RobotDriver, tip_trail_points: int = 300):
+        layout = robot.sensor_layout
+        self.sensor = SensorSample(strain_arm=list(layout.gauge_arm),
+                                   strain_position=list(layout.gauge_x))
+        self.sensor.header.frame_id = 'rail'
+        self.state = RobotState()
+        self.state.header.frame_id = 'rail'
+        self.state.elastic_arm = robot.elastic_arm.tolist()
+        self.tip_trail = collections.deque(maxlen=max(2, tip_trail_points))
+
+    def sensors(self, reading: SensorReading, counter: int, stamp, status: int) -> SensorSample:
+        sm = self.sensor
+        sm.header.stamp = stamp
+        sm.counter = counter
+        sm.sled_position = reading.sled_position
+        sm.strain = reading.strain.tolist()
+        sm.acceleration = reading.acceleration.tolist()
+        sm.drive_force = reading.drive_force
+        sm.status = status
+        return sm
+
+    def ground_truth(self, s: RobotSample, counter: int, stamp, status: int) -> RobotState:
+        m = self.state
+        m.header.stamp = stamp
+        m.counter = counter
+        q, qd = s.q, s.qd
+        m.sled_position = q[0:2]
+        m.sled_velocity = qd[0:2]
+        m.joint_angle = q[2:4]
+        m.joint_rate = qd[2:4]
+        m.elastic_position = q[4:].tolist()
+        m.elastic_velocity = qd[4:].tolist()
+        m.tip_position.x, m.tip_position.y = float(s.tip[0]), float(s.tip[1])
+        m.tip_velocity.x, m.tip_velocity.y = float(s.tip_velocity[0]), float(s.tip_velocity[1])
+        m.applied_force = s.applied_force
+        m.status = status
+        return m
+
+    @staticmethod
+    def joint_states(s: RobotSample, stamp) -> JointState:
+        msg = JointState(name=JOINT_NAMES, position=s.q[:4].tolist(), velocity=s.qd[:4].tolist(),
+                         effort=list(s.applied_force) + [0.0, 0.0])
+        msg.header.stamp = stamp
+        return msg
+
+    def markers(self, arms: list, s: RobotSample, stamp) -> MarkerArray:
+        """The deformed arms (``RobotDriver.deformed_arms``), the sleds and the true tip's
+        trail."""
+        self.tip_trail.append(Point(x=float(s.tip[0]), y=float(s.tip[1])))
+        out = MarkerArray()
+        for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
+            mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
+            mk.header.frame_id = 'rail'
+            mk.header.stamp = stamp
+            mk.scale.x = 0.01
+            mk.color.r, mk.color.g, mk.color.b, mk.color.a = (*colour, 1.0)
+            mk.pose.orientation.w = 1.0
+            mk.points = [Point(x=float(x), y=float(y)) for x, y in line]
+            out.markers.append(mk)
+        for i, sled in enumerate(s.q[:2]):
+            mk = Marker(ns='lambda_robot', id=10 + i, type=Marker.CUBE, action=Marker.ADD)
+            mk.header = out.markers[0].header
+            mk.pose.position.x = float(sled)
+            mk.pose.orientation.w = 1.0
+            mk.scale.x, mk.scale.y, mk.scale.z = 0.06, 0.04, 0.03
+            mk.color.r = mk.color.g = mk.color.b = 0.5
+            mk.color.a = 1.0
+            out.markers.append(mk)
+        trail = Marker(ns='tip_trail', id=20, type=Marker.LINE_STRIP, action=Marker.ADD)
+        trail.header = out.markers[0].header
+        trail.scale.x = 0.002
+        trail.color.r, trail.color.g, trail.color.b, trail.color.a = 0.1, 0.7, 0.2, 1.0
+        trail.pose.orientation.w = 1.0
+        trail.points = list(self.tip_trail)
+        out.markers.append(trail)
+        return out
+
+
+def loop_statistics(window: LoopWindow, clock_mode: str, rejected: int, stamp) -> LoopStatistics:
+    """The loop's figures of one reporting window; ``rejected``: commands rejected in it."""
+    phases = window.phase_us
+    stats = LoopStatistics(clock_mode=clock_mode, first_counter=max(0, window.first_counter),
+                           last_counter=max(0, window.last_counter), overruns=window.overruns,
+                           deadline_misses=window.deadline_misses,
+                           latency_us=window.latency_us, step_time_us=window.step_time_us,
+                           commands_rejected=rejected, phase_names=list(phases),
+                           phase_p50_us=[float(np.median(v)) if v else 0.0
+                                         for v in phases.values()],
+                           phase_p99_us=[float(np.percentile(v, 99)) if v else 0.0
+                                         for v in phases.values()],
+                           phase_max_us=[float(max(v)) if v else 0.0 for v in phases.values()],
+                           dropped=window.dropped)
+    stats.header.stamp = stamp
+    return stats
+
+
+def diagnostics(name: str, hardware_id: str, values: dict, fault: str, watchdog_active: bool,
+                stamp) -> DiagnosticArray:
+    """One diagnostics status: ERROR on a fault, WARN while the watchdog ramps, else OK."""
+    level = (DiagnosticStatus.ERROR if fault else
+             DiagnosticStatus.WARN if watchdog_active else DiagnosticStatus.OK)
+    status = DiagnosticStatus(level=level, name=name, hardware_id=hardware_id,
+                              message=fault or ('watchdog: forces ramped to zero'
+                                                if watchdog_active else 'running'),
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = stamp
+    return msg
