@@ -1,0 +1,179 @@
+"""The in-process control loop (ROS-free): the tare, tracking from posted references, the
+watchdog when the controller stops commanding, resets, and the real-time thread's invariants
+(every period recorded or its drop counted, forces within limits, no NaN; never timing)."""
+import dataclasses
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from lambda_control.control_laws import ControlLaw
+from lambda_control.control_loop import ControlLoop, DriverEstimator, PostedReference
+from lambda_control.controller import Controller, Mode
+from lambda_control.gain_design import design_gains
+from lambda_control.inversion import stable_inversion
+from lambda_control.paths import make_path
+from lambda_control.settings import load_controller_config
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import simulated_robot
+from lambda_hardware.supervisor import CommandSupervisor
+
+PARAMS = default_parameters()
+
+
+@pytest.fixture(scope='module')
+def reduced():
+    return LambdaModel(PARAMS, 'reduced')
+
+
+@pytest.fixture(scope='module')
+def line(reduced):
+    tip = reduced.tip_position(reduced.home()[0])
+    return stable_inversion(reduced, make_path('line', tip, sample_rate=PARAMS.control_rate))
+
+
+def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **kwargs):
+    gains = design_gains(reduced, load_controller_config())
+    law = ControlLaw('r-nlc', reduced, gains, PARAMS.force_limit)
+    est = DriverEstimator.build(estimator, reduced)
+    supervisor = CommandSupervisor(PARAMS.force_limit, 0.005, 0.02, max_age=5)
+    return ControlLoop(simulated_robot(PARAMS, plant), Controller(law, reduced,
+                                                                 PARAMS.feedforward_lead),
+                       est, supervisor, PARAMS.control_period, clock_mode,
+                       reset_estimator=est.reset, **kwargs)
+
+
+def post(loop, traj, t0, goal='g'):
+    """The trajectory as the trajectory node streams it: 20-sample chunks from t0 on."""
+    n = traj.q_i.shape[1]
+    for a in range(0, len(traj), 20):
+        b = min(a + 20, len(traj))
+        loop.post_reference(PostedReference(
+            goal, t0 + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
+            traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
+            traj.tip[a:b].ravel()))
+
+
+def test_tare_then_tracking_the_line_from_posted_references(reduced, line):
+    loop = make_loop(reduced, outbox_size=100000)
+    records = [loop.step() for _ in range(400)]
+    modes = [r.decision.mode for r in records]
+    assert modes[0] == Mode.CALIBRATE and modes[-1] == Mode.HOLD     # the tare ended at rest
+    t0 = (loop.counter + 100) * loop.period
+    post(loop, line, t0)
+    for _ in range(len(line) + 200):
+        records.append(loop.step())
+    assert loop.references_rejected == 0 and loop.references_late == 0
+    track = [r for r in records if r.decision.mode == Mode.TRACK]
+    assert len(track) >= len(line) - 1
+    error = np.array([np.hypot(*(r.sample.tip - r.decision.tip_desired)) for r in track])
+    # the same law, observer and plant as the offline loop: sub-millimetre on the line
+    assert 1e3 * np.sqrt(np.mean(error ** 2)) < 1.0
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+    assert records[-1].decision.mode == Mode.HOLD                    # the references ended
+    # every record hands the publisher the period it describes, in order
+    taken = loop.take_records(0.0)
+    assert [r.counter for r in taken] == list(range(loop.counter))
+    # one sample of delay: the force over [t_k, t_k+1] is the command answering k - 1
+    cmds = [r.decision.force for r in taken]
+    assert all(taken[k].applied_force == cmds[k - 1] for k in range(1, len(taken))
+               if cmds[k - 1] is not None and not taken[k].watchdog_active)
+
+
+class Failing:
+    """An estimator that turns unhealthy from sample ``at`` on."""
+
+    def __init__(self, inner, at):
+        self.inner, self.at, self.k = inner, at, 0
+
+    def __call__(self, driver):
+        self.k += 1
+        est = self.inner(driver)
+        if self.k > self.at:
+            est = dataclasses.replace(est, healthy=False, reason='test: failed')
+        return est
+
+    def reset(self):
+        self.k = 0
+        self.inner.reset()
+
+
+def test_an_unhealthy_estimator_stops_the_commands_and_the_watchdog_ramps(reduced):
+    loop = make_loop(reduced, estimator='oracle')
+    loop.estimator = Failing(loop.estimator, 300)
+    loop.reset_estimator = loop.estimator.reset
+    records = [loop.step() for _ in range(360)]
+    stopped = [r for r in records if r.decision.mode == Mode.STOPPED]
+    assert stopped[0].counter == 300 and stopped[0].decision.stopped_now
+    assert all(r.decision.force is None for r in stopped)
+    # timeout 5 samples, ramp 20: zero force from then on, the watchdog reported
+    assert all(r.applied_force == (0.0, 0.0) and r.watchdog_active
+               for r in records if r.counter > 300 + 5 + 20 + 1)
+    ramp = [abs(r.applied_force[0]) for r in records if 305 <= r.counter <= 327]
+    assert all(a >= b for a, b in zip(ramp, ramp[1:]))
+    # a reset brings the robot home and the controller back
+    done = loop.request_reset()
+    loop.step()
+    assert done.is_set() and loop.reset_error == ''
+    assert loop.counter == 1 and not loop.controller.stop_reason
+
+
+def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
+    loop = make_loop(reduced)
+    for _ in range(5):
+        loop.step()
+    done = loop.request_reset([5.0, 6.0])            # outside the rail travel
+    loop.step()
+    assert done.is_set() and 'outside the rail travel' in loop.reset_error
+    assert loop.counter == 6                         # not reset
+    bad = PostedReference('g', 0.1, [0.0, 0.001], [math.nan] * 6, [0.0] * 6, [0.0] * 6,
+                          [0.0] * 4, [0.0] * 4)
+    short = PostedReference('g', 0.1, [0.0, 0.001], [0.0] * 5, [0.0] * 6, [0.0] * 6,
+                            [0.0] * 4, [0.0] * 4)
+    loop.post_reference(bad)
+    loop.post_reference(short)
+    record = loop.step()
+    assert loop.references_rejected == 2 and record.decision.mode == Mode.CALIBRATE
+    with pytest.raises(ValueError, match='unknown clock mode'):
+        make_loop(reduced, clock_mode='fast')
+    with pytest.raises(ValueError, match='unknown estimator'):
+        DriverEstimator.build('ukf', reduced)
+
+
+@pytest.mark.parametrize('drain', [True, False])
+def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain):
+    """Real time on the ffrf plant for 0.5 s: invariants only (a loaded machine may miss
+    deadlines; what is timing goes to bench/loop.py)."""
+    loop = make_loop(reduced, clock_mode='realtime', statistics_every=100, outbox_size=50)
+    taken, stop = [], threading.Event()
+
+    def publisher():
+        while not stop.is_set():
+            taken.extend(loop.take_records(0.01))
+    consumer = threading.Thread(target=publisher) if drain else None
+    if consumer:
+        consumer.start()
+    loop.start()
+    time.sleep(0.5)
+    loop.stop()
+    stop.set()
+    if consumer:
+        consumer.join()
+    taken.extend(loop.take_records(0.0))
+    assert loop.error is None and not loop.running
+    counters = [r.counter for r in taken]
+    assert counters == sorted(counters) and len(set(counters)) == len(counters)
+    # nothing lost silently: every period is a record taken or a drop counted
+    assert len(taken) + loop.monitor.total_dropped == loop.counter > 10
+    if not drain:
+        assert len(taken) == 50 and counters[-1] == loop.counter - 1     # the newest kept
+    forces = np.array([r.applied_force for r in taken])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+    windows = [r.window for r in taken if r.window is not None]
+    for w in windows:
+        assert list(w.phase_us) == ['read', 'estimate', 'law', 'write', 'integrate', 'handoff']
+        assert all(len(v) == w.last_counter - w.first_counter + 1 for v in w.phase_us.values())
