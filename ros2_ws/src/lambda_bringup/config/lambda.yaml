@@ -1,7 +1,20 @@
 # Parameters of every node of an experiment (`--ros-args --params-file` this file).
 # Paths that are empty mean the packages' defaults (robot.yaml, controllers.yaml, paths.yaml).
 # The loop's period and command delay are the robot's (robot.yaml, control:), not set here.
-simulator:
+control_loop:                   # the default deployment: robot, observer and law in one real-time thread
+  ros__parameters:
+    robot_parameters: ''
+    plant_model: exact
+    clock_mode: realtime          # the experiment runner sets lockstep with --lockstep
+    control_law: r-nlc
+    controller_settings: ''
+    watchdog_timeout: 0.005
+    watchdog_ramp_time: 0.02
+    loop_priority: 80             # SCHED_FIFO for the loop thread only (ignored without privileges)
+    gil_switch_interval: 0.005
+    outbox_size: 2000
+    executor: events
+simulator:                      # --deployment separate / composed: the robot over topics
   ros__parameters:
     robot_parameters: ''
     plant_model: exact            # exact (geometrically exact beams, drives, friction) or ffrf
@@ -15,7 +28,7 @@ simulator:
     loop_reliability: auto        # command subscription: best effort in real time, reliable in lockstep
     executor: events
     realtime_priority: 80         # SCHED_FIFO for the loop's processes (ignored without privileges)
-controller:
+controller:                     # --deployment separate / composed: observer and law over topics
   ros__parameters:
     control_law: r-nlc
     robot_parameters: ''

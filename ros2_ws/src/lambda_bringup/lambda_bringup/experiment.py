@@ -1,7 +1,10 @@
 """`ros2 run lambda_bringup experiment`: one whole run, the launch file of this stack.
 
-Starts simulator, controller, trajectory and recorder as separate processes (`ros2 run`, one
-parameter file; with --composed simulator and controller share one process and one executor),
+Starts the robot's control loop, the trajectory node and the recorder as processes (`ros2 run`,
+one parameter file). Deployments: ``loop`` (default; robot, observer and law in one real-time
+thread of one process, lambda_control_loop), ``separate`` (simulator and controller as two
+processes over topics, what a networked robot needs) or ``composed`` (those two nodes in one
+process sharing one executor),
 waits until they are connected, sends the follow-path goal (--repeat times), waits for the
 results, stops everything cleanly (also on Ctrl-C or when a child dies), then computes the
 metrics and loop statistics from the recording, adds the CPU use of every process while the
@@ -21,6 +24,7 @@ import time
 from .processes import NodeProcesses
 
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
+DEPLOYMENTS = ('loop', 'separate', 'composed')
 RESULT_FIELDS = ('success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
                  'residual_vibration_mm', 'peak_force_n', 'saturated_s')
 
@@ -72,22 +76,28 @@ class GoalClient:
                 self.executor.spin_once(timeout_sec=0.05)
 
     def wait_for_graph(self, procs: NodeProcesses, recorder_needed: bool,
-                       estimator: str = 'ekf', timeout: float = 60.0) -> None:
+                       estimator: str = 'ekf', timeout: float = 60.0,
+                       deployment: str = 'loop') -> None:
         """Until the robot publishes, the controller (and recorder) and the trajectory node
         listen and the action server answers; RuntimeError if a node dies or time runs out."""
         from lambda_common.topics import (
             GROUND_TRUTH_MONITOR_TOPIC,
             GROUND_TRUTH_TOPIC,
+            REFERENCE_TOPIC,
             SENSOR_TOPIC,
         )
-        node, needed = self.node, 2 if recorder_needed else 1
-        loop_input = SENSOR_TOPIC if estimator == 'ekf' else GROUND_TRUTH_TOPIC
+        node = self.node
+        # the loop's input topic has the controller (separate, composed) and the recorder
+        needed = int(recorder_needed) + (deployment != 'loop')
+        loop_input = SENSOR_TOPIC if estimator == 'ekf' or deployment == 'loop' \
+            else GROUND_TRUTH_TOPIC
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
             if (node.count_publishers(loop_input) >= 1
                     and node.count_subscribers(loop_input) >= needed   # controller (recorder)
                     and node.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1   # trajectory
+                    and node.count_subscribers(REFERENCE_TOPIC) >= 1      # the controller
                     and self.client.server_is_ready()):
                 return
             time.sleep(0.1)
@@ -116,13 +126,14 @@ class GoalClient:
 
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
-             recorder_needed: bool = True, repeat: int = 1, estimator: str = 'ekf') -> dict:
+             recorder_needed: bool = True, repeat: int = 1, estimator: str = 'ekf',
+             deployment: str = 'loop') -> dict:
     """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
     return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
     while the goals ran; 100 = one core). Raises RuntimeError on failure."""
     goals = GoalClient()
     try:
-        goals.wait_for_graph(procs, recorder_needed, estimator)
+        goals.wait_for_graph(procs, recorder_needed, estimator, deployment=deployment)
         time.sleep(1.0)     # let the recorder subscribe to every topic
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
         from lambda_common.progress import Progress
@@ -182,8 +193,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help='send the goal this many times (the path must end where it starts, '
                              'as the eight does; the trajectory node refuses a goal whose path '
                              'starts away from the tip)')
+    parser.add_argument('--deployment', default=None,
+                        help='loop (default: robot, observer and law in one real-time thread), '
+                             'separate (simulator and controller processes over topics) or '
+                             'composed (those two in one process, one executor)')
     parser.add_argument('--composed', action='store_true',
-                        help='simulator and controller in one process sharing one executor')
+                        help='the same as --deployment composed')
     parser.add_argument('--live', action='store_true',
                         help='also serve every topic to Foxglove (live_view, ws://localhost:8765)')
     return parser.parse_args(argv)
@@ -206,6 +221,12 @@ def validate(args, parser_error) -> None:
         parser_error(f"unknown estimator '{args.estimator}' (known: {', '.join(ESTIMATORS)})")
     if args.repeat < 1:
         parser_error('--repeat must be at least 1')
+    if args.composed and args.deployment not in (None, 'composed'):
+        parser_error(f'--composed contradicts --deployment {args.deployment}')
+    args.deployment = 'composed' if args.composed else (args.deployment or 'loop')
+    if args.deployment not in DEPLOYMENTS:
+        parser_error(f"unknown deployment '{args.deployment}' (known: "
+                     f"{', '.join(DEPLOYMENTS)})")
 
 
 def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
@@ -225,7 +246,8 @@ def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
 
 
 def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path, args) -> None:
-    """Recorder, simulator and controller (or both composed), trajectory node."""
+    """Recorder, the control loop (or simulator and controller, separate or composed),
+    trajectory node."""
     common = ['--params-file', str(params)]
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
     procs.start('recorder', 'lambda_recording', 'record',
@@ -235,7 +257,11 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
     ctl_args = [f'control_law:={args.controller}', f'estimator:={args.estimator}'] + \
         (['state_timeout:=1.0'] if args.lockstep else [])
-    if args.composed:       # one process: parameters addressed to their node by name
+    if args.deployment == 'loop':
+        procs.start('control_loop', 'lambda_control_loop', 'control_loop', common + [
+            a for v in sim_args + [f'control_law:={args.controller}',
+                                   f'estimator:={args.estimator}'] for a in ('-p', v)])
+    elif args.deployment == 'composed':   # one process: parameters addressed to their node
         # the simulator makes the clock: sim time is for the controller only
         procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
             a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
@@ -262,7 +288,7 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     report['cpu_percent'] = result.pop('cpu_percent')
     report['action_result'] = result
     report['lockstep'] = args.lockstep
-    report['deployment'] = 'composed' if args.composed else 'separate'
+    report['deployment'] = args.deployment
     report['estimator'] = args.estimator
     metrics_file = record.with_suffix('.metrics.json')
     metrics_file.write_text(json.dumps(report, indent=1) + '\n')
@@ -326,7 +352,7 @@ def main(argv=None) -> int:
         start_stack(procs, params, record, args)
         signal.signal(signal.SIGINT, previous)
         result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat,
-                          estimator=args.estimator)
+                          estimator=args.estimator, deployment=args.deployment)
     except KeyboardInterrupt:
         error = 'interrupted'
     except RuntimeError as exc:

@@ -11,12 +11,15 @@ The edges are two bounded buffers:
   the oldest records are dropped when the publisher falls behind (counted: LoopMonitor
   ``dropped``), in lockstep the loop waits for room instead (a complete record, no deadline).
 
-Period k (robot time t_k = k * period): read sample k (sensors and true state), estimate,
-decide, hand the command answering k to the supervisor, then integrate [t_k, t_(k+1)] with the
-command answering k - 1 (the robot's one sample of delay, as in the separate deployment and the
-offline loop), hand the record over, sleep to t_(k+1). A deadline miss is a command written
-after the next sampling instant; periods the loop wakes too late for are overruns (the robot's
-clock then lags the wall clock, as the simulator's does).
+Period k (robot time t_k): read sample k (sensors and true state), estimate, decide, hand the
+command answering k to the supervisor, then integrate [t_k, t_(k+1)] with the command answering
+k - 1 (the robot's one sample of delay, as in the separate deployment and the offline loop),
+hand the record over, sleep to t_(k+1). In lockstep t_(k+1) = t_k + period. In real time the
+robot's clock is the wall clock, as a real robot's is: a command written after the next
+sampling instant is a deadline miss, and the robot coasts on the command it holds through the
+instants that passed (t_(k+1) is then the first instant after the write; the skipped periods
+are overruns, counted). Only a stall longer than MAX_CATCH_UP periods lets the robot's clock
+fall behind.
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ from .controller import Controller, Decision, ReferenceResult
 from .observer import ESTIMATORS, KalmanObserver, ObserverSettings, OracleEstimator
 
 CLOCK_MODES = ('realtime', 'lockstep')
+MAX_CATCH_UP = 50       # periods the robot coasts on one command before its clock falls behind
 PHASES = ('read', 'estimate', 'law', 'write', 'integrate', 'handoff')
 
 
@@ -56,7 +60,11 @@ class PeriodRecord:
     watchdog_active: bool
     fault: str
     compute_s: float
-    window: LoopWindow | None = None     # a closed statistics window (every diagnostics period)
+    stamp: float                   # s, the sample's stamp: robot time on the loop's time base
+    periods: int                   # control periods until the next sample (> 1: overrun)
+    window: LoopWindow | None = None     # a closed statistics window (every statistics period)
+    arms: list | None = None             # the arms' centre lines after the period (every
+                                         # arms_every periods; the publisher's markers)
 
 
 @dataclass
@@ -75,8 +83,8 @@ class PostedReference:
 
 @dataclass
 class DriverEstimator:
-    """The state estimate of the newest sample, straight from the driver: ``observer`` on its
-    sensors (estimator 'ekf') or ``oracle`` on its true state ('oracle')."""
+    """The state estimate of a sample as the driver gave it: ``observer`` on its sensor reading
+    (estimator 'ekf') or ``oracle`` on its true state ('oracle')."""
 
     name: str
     observer: KalmanObserver | None
@@ -90,11 +98,10 @@ class DriverEstimator:
             return cls(name, make_observer(reduced, settings), None)
         return cls(name, None, OracleEstimator(reduced))
 
-    def __call__(self, driver: RobotDriver):
+    def __call__(self, reading: SensorReading, s: RobotSample, elastic_arm):
         if self.observer is not None:
-            return self.observer.step(driver.measure())
-        s = driver.sample()
-        return self.oracle.step(s.time, s.q[:2], s.qd[:2], s.q[4:], s.qd[4:], driver.elastic_arm)
+            return self.observer.step(reading)
+        return self.oracle.step(s.time, s.q[:2], s.qd[:2], s.q[4:], s.qd[4:], elastic_arm)
 
     def reset(self) -> None:
         """The robot was reset: the observer starts again at the next reading's sleds."""
@@ -104,20 +111,27 @@ class DriverEstimator:
 class ControlLoop:
     """The control loop of one robot.
 
-    driver: the robot (RobotDriver); controller: its decisions; estimator: a callable that
-    returns the estimate of the newest sample from the driver (the observer on
-    ``driver.measure()``, or the oracle on ``driver.sample()``); supervisor: the command's
+    driver: the robot (RobotDriver); controller: its decisions; estimator: a callable
+    (reading, sample, elastic_arm) -> estimate of the sample just read (``DriverEstimator``:
+    the observer on the sensor reading, or the oracle on the true sample); supervisor: the command's
     saturation and watchdog; clock_mode: 'realtime' (absolute deadlines on CLOCK_MONOTONIC)
     or 'lockstep' (as fast as the computation goes); statistics_every: periods per statistics
     window; outbox_size: records buffered for the publisher; priority: SCHED_FIFO priority of
-    the loop thread (0: normal scheduling; not applied in lockstep).
+    the loop thread (0: normal scheduling; not applied in lockstep); arms_every: periods
+    between the arms' shapes in the records (0: never; read in the loop, since the driver is
+    not to be touched from another thread while it steps); reset_estimator: called after a
+    reset of the robot.
+
+    Stamps: robot time plus a time base, the wall clock (time.time) at start and at each
+    reset in real time, 0 in lockstep.
     """
 
     def __init__(self, driver: RobotDriver, controller: Controller,
-                 estimator: Callable[[RobotDriver], object], supervisor: CommandSupervisor,
+                 estimator: Callable[[SensorReading, RobotSample, object], object],
+                 supervisor: CommandSupervisor,
                  period: float, clock_mode: str = 'realtime', statistics_every: int = 1000,
                  outbox_size: int = 2000, priority: int = 0,
-                 reset_estimator: Callable[[], None] | None = None):
+                 reset_estimator: Callable[[], None] | None = None, arms_every: int = 0):
         if clock_mode not in CLOCK_MODES:
             raise ValueError(f"unknown clock mode '{clock_mode}' (known: "
                              f"{', '.join(CLOCK_MODES)})")
@@ -132,6 +146,9 @@ class ControlLoop:
         self.clock_mode = clock_mode
         self.statistics_every = max(1, int(statistics_every))
         self.priority = priority
+        self.arms_every = max(0, int(arms_every))
+        self.time = 0.0                  # s, robot time of the newest sample
+        self.time_base = 0.0
         self.monitor = LoopMonitor()
         self.counter = 0
         self.fault = ''
@@ -178,6 +195,7 @@ class ControlLoop:
     # --- the thread -------------------------------------------------------------------------
 
     def start(self) -> None:
+        self.time_base = time.time() if self.clock_mode == 'realtime' else 0.0
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name='control_loop', daemon=True)
         self._thread.start()
@@ -187,6 +205,7 @@ class ControlLoop:
         self._room.set()
         if self._thread is not None:
             self._thread.join(timeout)
+
 
     @property
     def running(self) -> bool:
@@ -209,18 +228,19 @@ class ControlLoop:
 
     def _run_realtime(self) -> None:
         period, clock = self.period, time.monotonic
-        deadline = clock()
+        deadline = clock()                 # the instant of the next sample
         while not self._stop.is_set():
             delay = deadline - clock()
             if delay > 0:
                 time.sleep(delay)          # to the absolute deadline: no drift
-            self.step(next_deadline=deadline + period)
-            deadline += period
-            late = clock() - deadline
-            if late > period:              # woke too late for whole periods: skip them
-                skipped = int(late / period)
-                self.monitor.overrun(skipped)
-                deadline += skipped * period
+            record = self.step(next_deadline=deadline + period)
+            deadline += record.periods * period
+            if clock() - deadline > MAX_CATCH_UP * period:
+                # stalled for longer than the robot may coast on one command: its clock falls
+                # behind the wall clock from here on (counted as overruns)
+                lag = int((clock() - deadline) / period)
+                self.monitor.overrun(lag)
+                deadline += lag * period
 
     # --- one period -------------------------------------------------------------------------
 
@@ -230,36 +250,44 @@ class ControlLoop:
         clock = time.perf_counter
         t0 = clock()
         self._apply_inbox()
-        k, t = self.counter, self.counter * self.period
+        k, t = self.counter, self.time
         # the window of the periods before this one, complete with their phases
         window = self.monitor.take_window() if k and k % self.statistics_every == 0 else None
         reading, sample = self.driver.measure(), self.driver.sample()
+        # the force over [t_k, t_(k+1)]: the command answering k - 1 (held or ramped)
+        force = self.supervisor.force_for_step(t)
         t1 = clock()
         self.monitor.sample_published(k, t0)
-        estimate = self.estimator(self.driver)
+        estimate = self.estimator(reading, sample, self.driver.elastic_arm)
         t2 = clock()
-        decision = self.controller.decide(t, estimate)
+        # references are stamped on the stamps' clock (the wall clock in real time)
+        decision = self.controller.decide(self.time_base + t, estimate)
         t3 = clock()
-        # the force over [t_k, t_(k+1)]: the command answering k - 1 (held or ramped), then
-        # the command answering k for the next period
-        force = self.supervisor.force_for_step(t)
-        if decision.force is not None:
+        if decision.force is not None:        # the command answering k, for the next period
             if not self.supervisor.offer(k, decision.force, k, t):
                 self.monitor.command_received(k, clock())
         t4 = clock()
+        periods = 1
         if next_deadline is not None:
-            written = time.monotonic()
-            self.monitor.deadline_check(k if written <= next_deadline else k - 1, k)
+            late = time.monotonic() - next_deadline
+            self.monitor.deadline_check(k if late <= 0 else k - 1, k)
+            if late > 0:     # sample k + 1's instant has passed: the robot coasted through it
+                periods = min(MAX_CATCH_UP, 2 + int(late / self.period))
+                self.monitor.overrun(periods - 1)
         if not self.fault:
             try:
-                self.driver.step(force, self.period)
+                self.driver.step(force, periods * self.period)
             except PlantFault as error:
                 self.fault = str(error)
         t5 = clock()
         self.counter += 1
+        self.time += periods * self.period
         self.monitor.step_done(t5 - t4)
+        arms = self.driver.deformed_arms() \
+            if self.arms_every and self.counter % self.arms_every == 0 else None
         record = PeriodRecord(k, t, reading, sample, estimate, decision, tuple(force),
-                              self.supervisor.watchdog_active, self.fault, t4 - t0, window)
+                              self.supervisor.watchdog_active, self.fault, t4 - t0,
+                              self.time_base + t, periods, window, arms)
         self._hand_over(record)
         t6 = clock()
         for name, a, b in zip(PHASES, (t0, t1, t2, t3, t4, t5), (t1, t2, t3, t4, t5, t6)):
@@ -302,6 +330,8 @@ class ControlLoop:
         else:
             self.reset_error = ''
             self.counter = 0
+            self.time = 0.0
+            self.time_base = time.time() if self.clock_mode == 'realtime' else 0.0
             self.fault = ''
             self.supervisor.reset(0.0)
             self.monitor.reset()

@@ -36,6 +36,7 @@ def line(reduced):
 
 
 def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **kwargs):
+    """r-nlc on the ffrf plant (fast), the loop's robot with the robot.yaml defaults."""
     gains = design_gains(reduced, load_controller_config())
     law = ControlLaw('r-nlc', reduced, gains, PARAMS.force_limit)
     est = DriverEstimator.build(estimator, reduced)
@@ -48,7 +49,6 @@ def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **k
 
 def post(loop, traj, t0, goal='g'):
     """The trajectory as the trajectory node streams it: 20-sample chunks from t0 on."""
-    n = traj.q_i.shape[1]
     for a in range(0, len(traj), 20):
         b = min(a + 20, len(traj))
         loop.post_reference(PostedReference(
@@ -90,9 +90,9 @@ class Failing:
     def __init__(self, inner, at):
         self.inner, self.at, self.k = inner, at, 0
 
-    def __call__(self, driver):
+    def __call__(self, *sample):
         self.k += 1
-        est = self.inner(driver)
+        est = self.inner(*sample)
         if self.k > self.at:
             est = dataclasses.replace(est, healthy=False, reason='test: failed')
         return est

@@ -34,7 +34,8 @@ uint32 commands_rejected
 # maximum over the window's periods), phases in loop order. The in-process control loop:
 # "read" (the driver's sensors and state), "estimate" (the observer), "law" (reference and
 # control law), "write" (supervision and the command to the driver), "integrate" (the
-# simulated plant's period), "handoff" (the period's record to the publisher thread). The
+# simulated plant's period), "handoff" (the period's record, with the arms' shape for the
+# markers at their rate, to the publisher thread). The
 # simulator: "integrate" and "publish". Empty when the source does not time its phases.
 string[] phase_names
 float32[] phase_p50_us

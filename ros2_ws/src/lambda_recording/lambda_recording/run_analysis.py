@@ -228,7 +228,7 @@ def _loop_report(path, data, goals_time) -> dict:
     diag = {}
     for _, m in data[DIAGNOSTICS_TOPIC]:
         for st in m.status:
-            if st.name.startswith('lambda_robot_sim'):
+            if st.name.startswith(('lambda_robot_sim', 'lambda_control_loop')):
                 diag = {kv.key: kv.value for kv in st.values}
     return {
         'loop': {

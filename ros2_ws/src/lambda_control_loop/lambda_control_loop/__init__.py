@@ -1,0 +1,1 @@
+"""The in-process control loop node (the default deployment)."""

@@ -1,0 +1,320 @@
+"""`ros2 run lambda_control_loop control_loop`: the robot, its estimator and its control law in
+one process and one real-time thread (the default deployment; ros2_control's pattern).
+
+The loop (lambda_control.control_loop) reads the driver (the simulated robot here, real
+drives later), runs the observer (or the oracle) and the law by direct calls, writes the
+command and sleeps to an absolute deadline: no DDS, no executor, no message on its path, so a
+slow subscriber, a dying participant or discovery traffic cannot stall it. ROS is at the
+edges: reference chunks (/lambda/reference) and reset requests reach the loop through a
+bounded inbox; a publisher thread turns the loop's period records into the topics the
+separate deployment publishes (sensors, ground truth, command, estimate, controller status,
+joint states, markers, diagnostics, loop statistics with per-phase timing, /clock in
+lockstep), so recordings, the trajectory node and the live view work unchanged. In real time
+the publisher drops the oldest records when it falls behind (counted in the loop statistics);
+in lockstep the loop waits for it (a complete recording) and otherwise runs as fast as the
+computation goes.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.process import run_node
+from lambda_common.stamps import to_seconds, to_stamp
+from lambda_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    CONTROLLER_STATUS_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    ESTIMATE_TOPIC,
+    GROUND_TRUTH_MONITOR_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    JOINT_STATES_TOPIC,
+    LOOP_STATISTICS_TOPIC,
+    MARKERS_TOPIC,
+    REFERENCE_TOPIC,
+    RESET_SERVICE,
+    SENSOR_TOPIC,
+    clock_qos,
+    loop_qos,
+    reference_qos,
+    slow_qos,
+)
+from lambda_control.control_laws import LAWS, ControlLaw
+from lambda_control.control_loop import CLOCK_MODES, ControlLoop, DriverEstimator, PostedReference
+from lambda_control.controller import Controller
+from lambda_control.gain_design import design_gains
+from lambda_control.observer import ESTIMATORS, ObserverSettings
+from lambda_control.settings import load_controller_config
+from lambda_controller.messages import fill_estimate, fill_status
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import ParameterError as RobotParameterError
+from lambda_dynamics.parameters import load_parameters
+from lambda_hardware.driver import PLANT_MODELS, simulated_robot
+from lambda_hardware.supervisor import CommandSupervisor
+from lambda_msgs.msg import (
+    ActuatorCommand,
+    ControllerStatus,
+    LoopStatistics,
+    ReferenceChunk,
+    RobotState,
+    SensorSample,
+    StateEstimate,
+)
+from lambda_msgs.srv import ResetSimulator
+from lambda_robot_sim.robot_messages import (
+    RobotMessages,
+    diagnostics,
+    loop_statistics,
+    robot_status,
+)
+
+PARAMS = (
+    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
+          '(the floating-frame plant: fast)', choices=PLANT_MODELS),
+    Param('clock_mode', 'realtime', 'realtime (absolute deadlines on the monotonic clock) or '
+          'lockstep (as fast as the computation goes, /clock published)', choices=CLOCK_MODES),
+    Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
+    Param('estimator', 'ekf', 'state estimator: ekf (the observer on the sensors) or oracle '
+          '(the true state: a research option, impossible on hardware)', choices=ESTIMATORS),
+    Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
+          'the package default'),
+    Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
+          'decimated monitor); false: only what a real robot has'),
+    Param('watchdog_timeout', 0.005, 's without a command before the ramp to zero (the '
+          'controller stops commanding when its estimator is unhealthy)', 0.0005, 10.0),
+    Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
+    Param('loop_priority', 80, 'SCHED_FIFO priority of the loop thread alone (1-99; 0: normal '
+          'scheduling; ignored without CAP_SYS_NICE and in lockstep); realtime_priority would '
+          'give it to every thread, the publisher and the middleware too', 0, 99),
+    Param('gil_switch_interval', 0.005, 's a thread may hold the GIL while another waits '
+          "(sys.setswitchinterval; Python's default). The publisher gives the GIL up after each "
+          'record, so the loop rarely waits; shorter intervals force switches in the middle of '
+          'the loop\'s work (0.2 ms made each period 45 % longer)', 0.00005, 0.1),
+    Param('outbox_size', 2000, 'period records buffered for the publisher thread (real time: '
+          'the oldest dropped beyond it, counted)', 10, 100000),
+    Param('status_decimation', 10, 'publish the controller status every this many samples',
+          1, 1000),
+    Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples', 1, 1000),
+    Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
+          0.1, 3600.0),
+    Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
+    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor', 1.0, 1000.0),
+    Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
+    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
+          0.1, 10.0),
+    Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time', 1.0, 5000.0),
+)
+
+
+class ControlLoopNode(LambdaNode):
+    def __init__(self, **kwargs):
+        super().__init__('control_loop', PARAMS, **kwargs)
+        v = self.parameters
+        try:
+            params = load_parameters(v['robot_parameters'] or None)
+            settings = load_controller_config(v['controller_settings'] or None)
+            observer_settings = ObserverSettings.from_config(settings)
+        except (RobotParameterError, ValueError) as error:
+            raise ParameterError(f'control_loop: {error}') from None
+        sys.setswitchinterval(v['gil_switch_interval'])
+        rate = params.control_rate
+        self.robot = simulated_robot(params, v['plant_model'])
+        reduced = LambdaModel(params, 'reduced')
+        gains = design_gains(reduced, settings)
+        law = ControlLaw(v['control_law'], reduced, gains, params.force_limit)
+        self.estimator = DriverEstimator.build(v['estimator'], reduced, observer_settings)
+        self.controller = Controller(law, reduced, params.feedforward_lead,
+                                     v['max_reference_ahead'])
+        supervisor = CommandSupervisor(params.force_limit, v['watchdog_timeout'],
+                                       v['watchdog_ramp_time'])
+        every = {k: max(1, round(rate / v[f'{k}_rate_hz']))
+                 for k in ('joint_states', 'monitor', 'markers', 'diagnostics', 'clock')}
+        self.every = every
+        self.status_every = v['status_decimation']
+        self.estimate_every = v['estimate_decimation']
+        self.clock_mode = v['clock_mode']
+        self.loop = ControlLoop(self.robot, self.controller, self.estimator, supervisor,
+                                params.control_period, self.clock_mode,
+                                statistics_every=every['diagnostics'],
+                                outbox_size=v['outbox_size'], priority=v['loop_priority'],
+                                reset_estimator=self.estimator.reset,
+                                arms_every=every['markers'])
+        lockstep = self.clock_mode == 'lockstep'
+        self.sensor_pub = self.create_publisher(SensorSample, SENSOR_TOPIC, loop_qos())
+        truth = v['publish_ground_truth']
+        self.state_pub = self.create_publisher(RobotState, GROUND_TRUTH_TOPIC, loop_qos()) \
+            if truth else None
+        self.monitor_pub = self.create_publisher(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
+                                                 slow_qos()) if truth else None
+        self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
+        self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                                loop_qos())
+        self.estimate_pub = self.create_publisher(StateEstimate, ESTIMATE_TOPIC, loop_qos())
+        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
+        self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
+            if lockstep else None
+        self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
+                                 reference_qos())
+        self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
+        self.messages = RobotMessages(self.robot, round(10.0 * v['markers_rate_hz']))
+        self.command = ActuatorCommand()
+        self.status = ControllerStatus(control_law=law.name, estimator=self.estimator.name)
+        self.estimate_msg = StateEstimate(estimator=self.estimator.name)
+        self.references_rejected = 0      # malformed chunks (the loop counts its own refusals)
+        self.rejected_reported = 0
+        self.last_counter = -1
+        self.publish_us: list[float] = []     # the publisher's time per record, this window
+        self._stop = threading.Event()
+        self.publisher = threading.Thread(target=self.publish_loop, name='loop_publisher',
+                                          daemon=True)
+        self.loop.start()
+        self.publisher.start()
+        self.get_logger().info(
+            f'control_loop: {self.clock_mode} at {rate:.0f} Hz, {self.robot.description}, '
+            f'{law.name} with estimator {self.estimator.name}, parameter set {params.hash}')
+
+    # --- edges (executor thread) ------------------------------------------------------------
+
+    def on_reference(self, msg: ReferenceChunk) -> None:
+        """Copied out of the message here, applied by the loop at its next period."""
+        N, n = len(msg.time_offset), self.controller.n
+        if msg.n_coordinates != n or len(msg.phase) != N or not math.isfinite(
+                to_seconds(msg.header.stamp)):
+            self.references_rejected += 1
+            self.get_logger().warning(f'reference chunk rejected (shape or stamp); '
+                                      f'{self.references_rejected} so far',
+                                      throttle_duration_sec=1.0)
+            return
+        self.loop.post_reference(PostedReference(
+            msg.goal_id, to_seconds(msg.header.stamp), list(msg.time_offset), list(msg.q),
+            list(msg.qd), list(msg.qdd), list(msg.force_ff), list(msg.tip_position)))
+
+    def on_reset(self, request, response):
+        done = self.loop.request_reset(None if request.use_home else list(request.sled_position))
+        if not done.wait(5.0):
+            response.success, response.message = False, 'the control loop did not answer'
+        else:
+            response.success = not self.loop.reset_error
+            response.message = self.loop.reset_error
+        return response
+
+    # --- the publisher thread ---------------------------------------------------------------
+
+    def publish_loop(self) -> None:
+        clock = time.perf_counter
+        try:
+            while not self._stop.is_set():
+                for record in self.loop.take_records(0.1):
+                    t0 = clock()
+                    self.publish(record)
+                    self.publish_us.append(1e6 * (clock() - t0))
+                if self.loop.error is not None:
+                    self.fail(f'control loop ended: {self.loop.error!r}')
+                    return
+        except Exception as error:  # noqa: BLE001 - a silent publisher would hide the robot
+            self.fail(f'publisher failed: {error!r}')
+
+    def fail(self, reason: str) -> None:
+        """The loop or its publisher failed for good: stop the loop (no more commands: the
+        drives' own watchdog takes over on hardware) and end the process with exit code 1."""
+        self.exit_code = 1
+        self.loop.stop()
+        self.get_logger().error(f'control_loop stopping: {reason}')
+        self.context.try_shutdown()
+
+    def publish(self, r) -> None:
+        k, stamp = r.counter, to_stamp(r.stamp)
+        if k < self.last_counter:
+            self.get_logger().info('robot reset: sample counter back to 0')
+        self.last_counter = k
+        status = robot_status(r.fault, r.watchdog_active)
+        self.sensor_pub.publish(self.messages.sensors(r.reading, k, stamp, status))
+        if self.clock_pub is not None and k % self.every['clock'] == 0:
+            self.clock_pub.publish(Clock(clock=stamp))
+        if self.state_pub is not None:
+            m = self.messages.ground_truth(r.sample, k, stamp, status)
+            self.state_pub.publish(m)
+            if k % self.every['monitor'] == 0:
+                self.monitor_pub.publish(m)
+        d = r.decision
+        if d.force is not None:
+            cmd = self.command
+            cmd.header.stamp = stamp
+            cmd.state_counter = k
+            cmd.force = list(d.force)
+            self.command_pub.publish(cmd)
+        if k % self.estimate_every == 0:
+            self.estimate_pub.publish(fill_estimate(self.estimate_msg, k, stamp, r.estimate))
+        if d.stopped_now:
+            self.get_logger().error(f'{self.controller.stop_reason}; no commands until the '
+                                    'robot is reset')
+        if d.fallback_reason:
+            self.get_logger().warning(f'fallback command: {d.fallback_reason}',
+                                      throttle_duration_sec=1.0)
+        if k % self.status_every == 0 or d.stopped_now:
+            self.status_pub.publish(fill_status(
+                self.status, k, stamp, d, r.estimate, self.controller.estimated_tip(r.estimate),
+                self.controller.stop_reason, r.compute_s))
+        if k % self.every['joint_states'] == 0:
+            self.joint_pub.publish(self.messages.joint_states(r.sample, stamp))
+        if r.arms is not None:
+            self.marker_pub.publish(self.messages.markers(r.arms, r.sample, stamp))
+        if r.window is not None:
+            self.publish_statistics(r.window, stamp)
+
+    def publish_statistics(self, window, stamp) -> None:
+        loop, c = self.loop, self.loop.supervisor.counts
+        self.stats_pub.publish(loop_statistics(window, self.clock_mode,
+                                               c.rejected - self.rejected_reported, stamp))
+        self.rejected_reported = c.rejected
+        m = loop.monitor
+        values = {'clock_mode': self.clock_mode, 'steps': loop.counter,
+                  'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
+                  'records_dropped': m.total_dropped, 'commands_accepted': c.accepted,
+                  'commands_rejected': c.rejected,
+                  'references_rejected': loop.references_rejected + self.references_rejected,
+                  'references_late': loop.references_late,
+                  'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
+                  'loop_priority': loop.priority_error or loop.priority}
+        for name, times in [*window.phase_us.items(), ('publisher', self.publish_us)]:
+            if times:
+                values[f'{name}_p50_us'] = f'{sorted(times)[len(times) // 2]:.1f}'
+        self.publish_us = []
+        self.diag_pub.publish(diagnostics('lambda_control_loop: loop', 'lambda_control_loop',
+                                          values, loop.fault, loop.supervisor.watchdog_active,
+                                          stamp))
+        gc.collect(1)    # young generations only (lambda_common.process: gc_mode)
+
+    def shutdown_hook(self) -> None:
+        self.loop.stop()
+        self._stop.set()
+        self.publisher.join(2.0)
+        for record in self.loop.take_records(0.0):     # what the loop did last is published
+            self.publish(record)
+
+    def destroy_node(self) -> None:
+        self.loop.stop()
+        self.robot.close()
+        super().destroy_node()
+
+
+def main(argv=None) -> int:
+    return run_node(ControlLoopNode, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
