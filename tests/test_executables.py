@@ -2,6 +2,7 @@
 on SIGINT with its DDS participant deleted; bad parameters are refused at start-up naming the
 key, a missing or malformed parameter file with an error."""
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -17,6 +18,7 @@ from lambda_common.topics import (
     FOLLOW_PATH_ACTION,
     GROUND_TRUTH_MONITOR_TOPIC,
     GROUND_TRUTH_TOPIC,
+    REFERENCE_TOPIC,
     SENSOR_TOPIC,
 )
 from lambda_recording.run_analysis import recorder_statistics
@@ -79,6 +81,39 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
         assert code == 0, out
 
 
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGKILL])
+def test_control_loop_publishes_commands_and_ends_with_its_publisher(graph, sig):
+    """The in-process loop's topics come from its publisher process; SIGINT ends both (exit
+    code 0), and when the loop's process is killed its publisher ends by itself (pipe closed):
+    no process of the group is left either way."""
+    proc = start('lambda_control_loop', 'control_loop', '--ros-args', '-p',
+                 'plant_model:=ffrf', start_new_session=True)
+    try:
+        assert wait_for(lambda: graph.count_publishers(SENSOR_TOPIC) >= 1
+                        and graph.count_publishers(COMMAND_TOPIC) >= 1
+                        and graph.count_subscribers(REFERENCE_TOPIC) >= 1, 40)
+        # nothing subscribes to the robot's input: the loop reads its driver directly
+        assert graph.count_subscribers(SENSOR_TOPIC) == 0
+        assert graph.count_subscribers(COMMAND_TOPIC) == 0
+    finally:
+        if sig == signal.SIGINT:
+            code, out = stop(proc)
+        else:
+            proc.kill()
+            code, out = proc.wait(), ''
+    if sig == signal.SIGINT:
+        assert code == 0, out
+    assert wait_for(lambda: not _group_alive(proc.pid), 20), 'the publisher process was left'
+
+
 @pytest.mark.parametrize('count_lost', [False, True])
 def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
     out_file = tmp_path / 'run.mcap'
@@ -104,6 +139,17 @@ def test_bad_parameters_are_refused_naming_the_key(args, key):
     result = ros2_run('lambda_robot_sim', 'simulator', *args)
     assert result.returncode == 2
     assert key in result.stderr
+
+
+@pytest.mark.parametrize('args, key', [
+    (['--ros-args', '-p', 'clock_mode:=warp'], 'clock_mode'),
+    (['--ros-args', '-p', 'control_law:=bang-bang'], 'control_law'),
+    (['--ros-args', '-p', 'loop_priority:=120'], 'loop_priority'),
+])
+def test_bad_control_loop_parameters_are_refused_naming_the_key(args, key):
+    result = ros2_run('lambda_control_loop', 'control_loop', *args)
+    assert result.returncode == 2
+    assert key in result.stderr and 'Traceback' not in result.stderr
 
 
 def test_bad_parameter_file_is_refused(tmp_path):
@@ -205,6 +251,7 @@ PARTICIPANT_SCRIPT = textwrap.dedent('''
     ('lambda_controller.controller_node', []),
     ('lambda_controller.trajectory_node', []),
     ('lambda_recording.record', ['output:=recording.mcap']),
+    ('lambda_control_loop.control_loop_node', ['plant_model:=ffrf']),
 ])
 def test_node_ends_with_its_participant_deleted(tmp_path, module, args):
     """Left to the exit handlers, Fast DDS deletes a live participant in a destructor that can

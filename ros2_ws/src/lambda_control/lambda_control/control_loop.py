@@ -41,6 +41,7 @@ from .controller import Controller, Decision, ReferenceResult
 from .observer import ESTIMATORS, KalmanObserver, ObserverSettings, OracleEstimator
 
 CLOCK_MODES = ('realtime', 'lockstep')
+MIN_SLEEP = 5e-5        # s the loop sleeps at least per period
 MAX_CATCH_UP = 50       # periods the robot coasts on one command before its clock falls behind
 PHASES = ('read', 'estimate', 'law', 'write', 'integrate', 'handoff')
 
@@ -230,9 +231,10 @@ class ControlLoop:
         period, clock = self.period, time.monotonic
         deadline = clock()                 # the instant of the next sample
         while not self._stop.is_set():
-            delay = deadline - clock()
-            if delay > 0:
-                time.sleep(delay)          # to the absolute deadline: no drift
+            # to the absolute deadline (no drift); when late, still a short sleep: it hands
+            # the GIL to the edges' threads (references in, records out), which an overloaded
+            # loop would otherwise starve
+            time.sleep(max(deadline - clock(), MIN_SLEEP))
             record = self.step(next_deadline=deadline + period)
             deadline += record.periods * period
             if clock() - deadline > MAX_CATCH_UP * period:

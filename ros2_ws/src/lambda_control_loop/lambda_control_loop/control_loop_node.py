@@ -6,48 +6,29 @@ drives later), runs the observer (or the oracle) and the law by direct calls, wr
 command and sleeps to an absolute deadline: no DDS, no executor, no message on its path, so a
 slow subscriber, a dying participant or discovery traffic cannot stall it. ROS is at the
 edges: reference chunks (/lambda/reference) and reset requests reach the loop through a
-bounded inbox; a publisher thread turns the loop's period records into the topics the
-separate deployment publishes (sensors, ground truth, command, estimate, controller status,
-joint states, markers, diagnostics, loop statistics with per-phase timing, /clock in
-lockstep), so recordings, the trajectory node and the live view work unchanged. In real time
-the publisher drops the oldest records when it falls behind (counted in the loop statistics);
-in lockstep the loop waits for it (a complete recording) and otherwise runs as fast as the
-computation goes.
+bounded inbox (executor thread); a forwarding thread hands the loop's period records to a
+publisher process (``publisher_process``: the GIL stays with the loop) that publishes the
+topics the separate deployment publishes (sensors, ground truth, command, estimate,
+controller status, joint states, markers, diagnostics, loop statistics with per-phase timing,
+/clock in lockstep), so recordings, the trajectory node and the live view work unchanged. In
+real time the oldest records are dropped when the publisher falls behind (counted in the loop
+statistics); in lockstep the loop waits for it (a complete recording) and otherwise runs as
+fast as the computation goes.
 """
 from __future__ import annotations
 
-import gc
 import math
+import multiprocessing
 import sys
 import threading
-import time
-
-from diagnostic_msgs.msg import DiagnosticArray
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from visualization_msgs.msg import MarkerArray
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
-from lambda_common.stamps import to_seconds, to_stamp
+from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
-    CLOCK_TOPIC,
-    COMMAND_TOPIC,
-    CONTROLLER_STATUS_TOPIC,
-    DIAGNOSTICS_TOPIC,
-    ESTIMATE_TOPIC,
-    GROUND_TRUTH_MONITOR_TOPIC,
-    GROUND_TRUTH_TOPIC,
-    JOINT_STATES_TOPIC,
-    LOOP_STATISTICS_TOPIC,
-    MARKERS_TOPIC,
     REFERENCE_TOPIC,
     RESET_SERVICE,
-    SENSOR_TOPIC,
-    clock_qos,
-    loop_qos,
     reference_qos,
-    slow_qos,
 )
 from lambda_control.control_laws import LAWS, ControlLaw
 from lambda_control.control_loop import CLOCK_MODES, ControlLoop, DriverEstimator, PostedReference
@@ -55,28 +36,15 @@ from lambda_control.controller import Controller
 from lambda_control.gain_design import design_gains
 from lambda_control.observer import ESTIMATORS, ObserverSettings
 from lambda_control.settings import load_controller_config
-from lambda_controller.messages import fill_estimate, fill_status
+from lambda_control_loop.publisher_process import PublisherSettings, compact, dumps
+from lambda_control_loop.publisher_process import main as publisher_main
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 from lambda_hardware.supervisor import CommandSupervisor
-from lambda_msgs.msg import (
-    ActuatorCommand,
-    ControllerStatus,
-    LoopStatistics,
-    ReferenceChunk,
-    RobotState,
-    SensorSample,
-    StateEstimate,
-)
+from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
-from lambda_robot_sim.robot_messages import (
-    RobotMessages,
-    diagnostics,
-    loop_statistics,
-    robot_status,
-)
 
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
@@ -103,6 +71,9 @@ PARAMS = (
           'the loop\'s work (0.2 ms made each period 45 % longer)', 0.00005, 0.1),
     Param('outbox_size', 2000, 'period records buffered for the publisher thread (real time: '
           'the oldest dropped beyond it, counted)', 10, 100000),
+    Param('lockstep_lead', 20, 'lockstep: records the loop may run ahead of its published '
+          'topics (the trajectory node follows /clock; a long lead makes its references late '
+          'and the topics bursty)', 1, 10000),
     Param('status_decimation', 10, 'publish the controller status every this many samples',
           1, 1000),
     Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples', 1, 1000),
@@ -147,42 +118,38 @@ class ControlLoopNode(LambdaNode):
         self.loop = ControlLoop(self.robot, self.controller, self.estimator, supervisor,
                                 params.control_period, self.clock_mode,
                                 statistics_every=every['diagnostics'],
-                                outbox_size=v['outbox_size'], priority=v['loop_priority'],
+                                outbox_size=v['outbox_size'] if self.clock_mode == 'realtime'
+                                else v['lockstep_lead'], priority=v['loop_priority'],
                                 reset_estimator=self.estimator.reset,
                                 arms_every=every['markers'])
-        lockstep = self.clock_mode == 'lockstep'
-        self.sensor_pub = self.create_publisher(SensorSample, SENSOR_TOPIC, loop_qos())
-        truth = v['publish_ground_truth']
-        self.state_pub = self.create_publisher(RobotState, GROUND_TRUTH_TOPIC, loop_qos()) \
-            if truth else None
-        self.monitor_pub = self.create_publisher(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
-                                                 slow_qos()) if truth else None
-        self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
-        self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
-                                                loop_qos())
-        self.estimate_pub = self.create_publisher(StateEstimate, ESTIMATE_TOPIC, loop_qos())
-        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
-        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
-        self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
-        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
-            if lockstep else None
         self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                  reference_qos())
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
-        self.messages = RobotMessages(self.robot, round(10.0 * v['markers_rate_hz']))
-        self.command = ActuatorCommand()
-        self.status = ControllerStatus(control_law=law.name, estimator=self.estimator.name)
-        self.estimate_msg = StateEstimate(estimator=self.estimator.name)
+        layout = self.robot.sensor_layout
+        self.publisher_settings = PublisherSettings(
+            clock_mode=self.clock_mode, control_law=law.name, estimator=self.estimator.name,
+            publish_ground_truth=v['publish_ground_truth'], every=every,
+            status_every=self.status_every, estimate_every=self.estimate_every,
+            elastic_arm=self.robot.elastic_arm.tolist(), gauge_arm=list(layout.gauge_arm),
+            gauge_x=list(layout.gauge_x), trail_points=round(10.0 * v['markers_rate_hz']))
+        context = multiprocessing.get_context('spawn')
+        receiver, self.sender = context.Pipe(duplex=False)
+        self.acknowledged, acknowledge = context.Pipe(duplex=False) \
+            if self.clock_mode == 'lockstep' else (None, None)
+        self.publisher_process = context.Process(
+            target=publisher_main, args=(receiver, acknowledge, self.publisher_settings),
+            name='control_loop_publisher', daemon=True)
+        self.publisher_process.start()
+        receiver.close()
+        if acknowledge is not None:
+            acknowledge.close()
         self.references_rejected = 0      # malformed chunks (the loop counts its own refusals)
         self.rejected_reported = 0
-        self.last_counter = -1
-        self.publish_us: list[float] = []     # the publisher's time per record, this window
         self._stop = threading.Event()
-        self.publisher = threading.Thread(target=self.publish_loop, name='loop_publisher',
+        self.forwarder = threading.Thread(target=self.forward, name='loop_forwarder',
                                           daemon=True)
         self.loop.start()
-        self.publisher.start()
+        self.forwarder.start()
         self.get_logger().info(
             f'control_loop: {self.clock_mode} at {rate:.0f} Hz, {self.robot.description}, '
             f'{law.name} with estimator {self.estimator.name}, parameter set {params.hash}')
@@ -212,21 +179,51 @@ class ControlLoopNode(LambdaNode):
             response.message = self.loop.reset_error
         return response
 
-    # --- the publisher thread ---------------------------------------------------------------
+    # --- the forwarding thread -------------------------------------------------------------
 
-    def publish_loop(self) -> None:
-        clock = time.perf_counter
+    def forward(self) -> None:
+        """Records to the publisher process, in batches (one pipe write per batch)."""
         try:
             while not self._stop.is_set():
-                for record in self.loop.take_records(0.1):
-                    t0 = clock()
-                    self.publish(record)
-                    self.publish_us.append(1e6 * (clock() - t0))
+                self.send(self.loop.take_records(0.1))
                 if self.loop.error is not None:
                     self.fail(f'control loop ended: {self.loop.error!r}')
                     return
-        except Exception as error:  # noqa: BLE001 - a silent publisher would hide the robot
-            self.fail(f'publisher failed: {error!r}')
+                if not self.publisher_process.is_alive():
+                    self.fail('the publisher process ended (exit code '
+                              f'{self.publisher_process.exitcode})')
+                    return
+        except Exception as error:  # noqa: BLE001 - a silent forwarder would hide the robot
+            self.fail(f'forwarding to the publisher failed: {error!r}')
+
+    def send(self, records) -> None:
+        if not records:
+            return
+        batch = [compact(r, self.controller, self.publisher_settings,
+                         self.diagnostics() if r.window is not None else None)
+                 for r in records]
+        self.sender.send_bytes(dumps(batch))
+        if self.acknowledged is not None:          # lockstep: until it is published
+            while not self.acknowledged.poll(0.1):
+                if not self.publisher_process.is_alive():
+                    raise RuntimeError('the publisher process ended')
+            self.acknowledged.recv_bytes()
+
+    def diagnostics(self) -> dict:
+        """/diagnostics values with a statistics window (totals since start-up)."""
+        loop, c = self.loop, self.loop.supervisor.counts
+        m = loop.monitor
+        values = {'clock_mode': self.clock_mode, 'steps': loop.counter,
+                  'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
+                  'records_dropped': m.total_dropped, 'commands_accepted': c.accepted,
+                  'commands_rejected': c.rejected,
+                  'commands_rejected_in_window': c.rejected - self.rejected_reported,
+                  'references_rejected': loop.references_rejected + self.references_rejected,
+                  'references_late': loop.references_late,
+                  'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
+                  'loop_priority': loop.priority_error or loop.priority}
+        self.rejected_reported = c.rejected
+        return values
 
     def fail(self, reason: str) -> None:
         """The loop or its publisher failed for good: stop the loop (no more commands: the
@@ -236,75 +233,16 @@ class ControlLoopNode(LambdaNode):
         self.get_logger().error(f'control_loop stopping: {reason}')
         self.context.try_shutdown()
 
-    def publish(self, r) -> None:
-        k, stamp = r.counter, to_stamp(r.stamp)
-        if k < self.last_counter:
-            self.get_logger().info('robot reset: sample counter back to 0')
-        self.last_counter = k
-        status = robot_status(r.fault, r.watchdog_active)
-        self.sensor_pub.publish(self.messages.sensors(r.reading, k, stamp, status))
-        if self.clock_pub is not None and k % self.every['clock'] == 0:
-            self.clock_pub.publish(Clock(clock=stamp))
-        if self.state_pub is not None:
-            m = self.messages.ground_truth(r.sample, k, stamp, status)
-            self.state_pub.publish(m)
-            if k % self.every['monitor'] == 0:
-                self.monitor_pub.publish(m)
-        d = r.decision
-        if d.force is not None:
-            cmd = self.command
-            cmd.header.stamp = stamp
-            cmd.state_counter = k
-            cmd.force = list(d.force)
-            self.command_pub.publish(cmd)
-        if k % self.estimate_every == 0:
-            self.estimate_pub.publish(fill_estimate(self.estimate_msg, k, stamp, r.estimate))
-        if d.stopped_now:
-            self.get_logger().error(f'{self.controller.stop_reason}; no commands until the '
-                                    'robot is reset')
-        if d.fallback_reason:
-            self.get_logger().warning(f'fallback command: {d.fallback_reason}',
-                                      throttle_duration_sec=1.0)
-        if k % self.status_every == 0 or d.stopped_now:
-            self.status_pub.publish(fill_status(
-                self.status, k, stamp, d, r.estimate, self.controller.estimated_tip(r.estimate),
-                self.controller.stop_reason, r.compute_s))
-        if k % self.every['joint_states'] == 0:
-            self.joint_pub.publish(self.messages.joint_states(r.sample, stamp))
-        if r.arms is not None:
-            self.marker_pub.publish(self.messages.markers(r.arms, r.sample, stamp))
-        if r.window is not None:
-            self.publish_statistics(r.window, stamp)
-
-    def publish_statistics(self, window, stamp) -> None:
-        loop, c = self.loop, self.loop.supervisor.counts
-        self.stats_pub.publish(loop_statistics(window, self.clock_mode,
-                                               c.rejected - self.rejected_reported, stamp))
-        self.rejected_reported = c.rejected
-        m = loop.monitor
-        values = {'clock_mode': self.clock_mode, 'steps': loop.counter,
-                  'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
-                  'records_dropped': m.total_dropped, 'commands_accepted': c.accepted,
-                  'commands_rejected': c.rejected,
-                  'references_rejected': loop.references_rejected + self.references_rejected,
-                  'references_late': loop.references_late,
-                  'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
-                  'loop_priority': loop.priority_error or loop.priority}
-        for name, times in [*window.phase_us.items(), ('publisher', self.publish_us)]:
-            if times:
-                values[f'{name}_p50_us'] = f'{sorted(times)[len(times) // 2]:.1f}'
-        self.publish_us = []
-        self.diag_pub.publish(diagnostics('lambda_control_loop: loop', 'lambda_control_loop',
-                                          values, loop.fault, loop.supervisor.watchdog_active,
-                                          stamp))
-        gc.collect(1)    # young generations only (lambda_common.process: gc_mode)
-
     def shutdown_hook(self) -> None:
         self.loop.stop()
         self._stop.set()
-        self.publisher.join(2.0)
-        for record in self.loop.take_records(0.0):     # what the loop did last is published
-            self.publish(record)
+        self.forwarder.join(2.0)
+        try:
+            self.send(self.loop.take_records(0.0))      # what the loop did last is published
+        except OSError:
+            pass                                        # the publisher is gone already
+        self.sender.close()                             # the publisher ends when it has all
+        self.publisher_process.join(10.0)
 
     def destroy_node(self) -> None:
         self.loop.stop()

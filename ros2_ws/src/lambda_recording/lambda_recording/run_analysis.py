@@ -72,7 +72,9 @@ def recorder_statistics(path) -> dict:
 
 def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) -> dict:
     """Loop timing over the LoopStatistics windows that lie in [t_start, t_end] (stamps in s):
-    latency_us {p50, p99, p999, max}, steps, deadline_misses (+ fraction), overruns."""
+    latency_us {p50, p99, p999, max}, steps, deadline_misses (+ fraction), overruns, records
+    dropped, and per loop phase the median of the windows' medians and the largest 99th
+    percentile and maximum (us)."""
     chosen = [m for m in windows if t_start <= to_seconds(m.header.stamp) <= t_end]
     steps = sum(m.last_counter - m.first_counter + 1 for m in chosen)
     misses = sum(m.deadline_misses for m in chosen)
@@ -85,7 +87,19 @@ def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) ->
             'deadline_miss_fraction': misses / steps if steps else None,
             'overruns': int(sum(m.overruns for m in chosen)),
             'commands_rejected': int(sum(m.commands_rejected for m in chosen)),
-            'step_time_us': percentiles(step_time)}
+            'records_dropped': int(sum(m.dropped for m in chosen)),
+            'step_time_us': percentiles(step_time), 'phase_us': _phases(chosen)}
+
+
+def _phases(windows) -> dict:
+    rows: dict = {}
+    for m in windows:
+        for name, p50, p99, top in zip(m.phase_names, m.phase_p50_us, m.phase_p99_us,
+                                       m.phase_max_us):
+            rows.setdefault(name, []).append((p50, p99, top))
+    return {name: {'p50': float(np.median([r[0] for r in v])),
+                   'p99_max': float(max(r[1] for r in v)), 'max': float(max(r[2] for r in v))}
+            for name, v in rows.items()}
 
 
 def percentiles(values) -> dict:

@@ -25,17 +25,22 @@ def robot_status(fault: str, watchdog_active: bool) -> int:
 
 
 class RobotMessages:
-    """Reusable messages of one robot; ``tip_trail_points``: length of the markers' trail."""
+    """Reusable messages of one robot: its gauges (arm, position along it in m), the arm of
+    each elastic coordinate; ``tip_trail_points``: length of the markers' trail."""
 
-    def __init__(self, robot: RobotDriver, tip_trail_points: int = 300):
-        layout = robot.sensor_layout
-        self.sensor = SensorSample(strain_arm=list(layout.gauge_arm),
-                                   strain_position=list(layout.gauge_x))
+    def __init__(self, gauge_arm, gauge_x, elastic_arm, tip_trail_points: int = 300):
+        self.sensor = SensorSample(strain_arm=list(gauge_arm), strain_position=list(gauge_x))
         self.sensor.header.frame_id = 'rail'
         self.state = RobotState()
         self.state.header.frame_id = 'rail'
-        self.state.elastic_arm = robot.elastic_arm.tolist()
+        self.state.elastic_arm = list(elastic_arm)
         self.tip_trail = collections.deque(maxlen=max(2, tip_trail_points))
+
+    @classmethod
+    def for_robot(cls, robot: RobotDriver, tip_trail_points: int = 300) -> RobotMessages:
+        layout = robot.sensor_layout
+        return cls(layout.gauge_arm, layout.gauge_x, robot.elastic_arm.tolist(),
+                   tip_trail_points)
 
     def sensors(self, reading: SensorReading, counter: int, stamp, status: int) -> SensorSample:
         sm = self.sensor

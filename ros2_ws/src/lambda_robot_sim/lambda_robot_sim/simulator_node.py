@@ -237,7 +237,7 @@ class SimulatorNode(LambdaNode):
                                  loop_qos(reliability=v['loop_reliability'],
                                           simulated_time=lockstep))
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
-        self.messages = RobotMessages(self.robot, round(10.0 * v['markers_rate_hz']))
+        self.messages = RobotMessages.for_robot(self.robot, round(10.0 * v['markers_rate_hz']))
         self.stamp = to_stamp(0.0)
         self.sample = self.robot.sample()
         self.next_ready = False          # the sample after the newest published one is ready
