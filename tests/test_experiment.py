@@ -1,7 +1,7 @@
 """The experiment runner end to end through `ros2 run` (lockstep): nodes started, goal followed,
 everything stopped (no orphans), metrics, the estimator's errors and loop statistics computed
-from the recording; the composed deployment (simulator and controller in one process) gives the
-same run."""
+from the recording; the composed deployment (simulator and controller in one process) and the
+in-process control loop (the default) give the same run, sample for sample."""
 import json
 import shutil
 import subprocess
@@ -36,7 +36,7 @@ def ideal_sensors(tmp_path):
     robot.write_text(yaml.safe_dump(default_parameters().with_overrides(
         {'sensors.ideal': True}).data))
     params = yaml.safe_load(PARAMS.read_text())
-    for node in ('simulator', 'controller', 'trajectory'):
+    for node in ('control_loop', 'simulator', 'controller', 'trajectory'):
         params[node]['ros__parameters']['robot_parameters'] = str(robot)
     out = tmp_path / 'lambda_ideal_sensors.yaml'
     out.write_text(yaml.safe_dump(params))
@@ -62,7 +62,7 @@ def tip_by_goal_time(record, goals_time_s) -> dict:
 def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
     params = ideal_sensors(tmp_path)
-    metrics = run_experiment(record, '--params', str(params))
+    metrics = run_experiment(record, '--deployment', 'separate', '--params', str(params))
     for key in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
                 'peak_force_n', 'saturated_s'):
         assert key in metrics
@@ -107,6 +107,21 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     common = separate_run.keys() & composed_run.keys()
     assert len(common) > 0.9 * max(len(separate_run), len(composed_run)) > 2000
     assert max(abs(separate_run[k][i] - composed_run[k][i]) for k in common for i in (0, 1)) \
+        < 1e-12
+    # the in-process loop (no topics inside the loop) is the same run too
+    loop_record = tmp_path / 'line_pd_loop.mcap'
+    loop = run_experiment(loop_record, '--params', str(params))
+    assert loop['deployment'] == 'loop'
+    assert set(loop['cpu_percent']) == {'recorder', 'control_loop', 'trajectory'}
+    assert loop['action_result']['success'] and loop['recorder']['state_counter_gaps'] == 0
+    stats = loop['loop_statistics']
+    assert stats['deadline_misses'] == 0 and stats['records_dropped'] == 0
+    assert list(stats['phase_us']) == ['read', 'estimate', 'law', 'write', 'integrate',
+                                       'handoff']
+    loop_run = tip_by_goal_time(loop_record, loop['goals_time_s'])
+    common = separate_run.keys() & loop_run.keys()
+    assert len(common) > 0.9 * max(len(separate_run), len(loop_run)) > 2000
+    assert max(abs(separate_run[k][i] - loop_run[k][i]) for k in common for i in (0, 1)) \
         < 1e-12
 
 

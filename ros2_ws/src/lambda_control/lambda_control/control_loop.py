@@ -124,7 +124,9 @@ class ControlLoop:
     reset of the robot.
 
     Stamps: robot time plus a time base, the wall clock (time.time) at start and at each
-    reset in real time, 0 in lockstep.
+    reset in real time, 0 in lockstep; ``stamp_time`` maps that to the time the stamps carry
+    (ROS: whole nanoseconds). References are stamped on that clock, so the controller decides
+    on it: the same numbers a controller node reads from the sample's stamp.
     """
 
     def __init__(self, driver: RobotDriver, controller: Controller,
@@ -132,7 +134,8 @@ class ControlLoop:
                  supervisor: CommandSupervisor,
                  period: float, clock_mode: str = 'realtime', statistics_every: int = 1000,
                  outbox_size: int = 2000, priority: int = 0,
-                 reset_estimator: Callable[[], None] | None = None, arms_every: int = 0):
+                 reset_estimator: Callable[[], None] | None = None, arms_every: int = 0,
+                 stamp_time: Callable[[float], float] | None = None):
         if clock_mode not in CLOCK_MODES:
             raise ValueError(f"unknown clock mode '{clock_mode}' (known: "
                              f"{', '.join(CLOCK_MODES)})")
@@ -148,7 +151,8 @@ class ControlLoop:
         self.statistics_every = max(1, int(statistics_every))
         self.priority = priority
         self.arms_every = max(0, int(arms_every))
-        self.time = 0.0                  # s, robot time of the newest sample
+        self.ticks = 0                   # robot time of the newest sample in periods
+        self.stamp_time = stamp_time or (lambda t: t)
         self.time_base = 0.0
         self.monitor = LoopMonitor()
         self.counter = 0
@@ -252,7 +256,7 @@ class ControlLoop:
         clock = time.perf_counter
         t0 = clock()
         self._apply_inbox()
-        k, t = self.counter, self.time
+        k, t = self.counter, self.ticks * self.period
         # the window of the periods before this one, complete with their phases
         window = self.monitor.take_window() if k and k % self.statistics_every == 0 else None
         reading, sample = self.driver.measure(), self.driver.sample()
@@ -263,7 +267,7 @@ class ControlLoop:
         estimate = self.estimator(reading, sample, self.driver.elastic_arm)
         t2 = clock()
         # references are stamped on the stamps' clock (the wall clock in real time)
-        decision = self.controller.decide(self.time_base + t, estimate)
+        decision = self.controller.decide(self.stamp_time(self.time_base + t), estimate)
         t3 = clock()
         if decision.force is not None:        # the command answering k, for the next period
             if not self.supervisor.offer(k, decision.force, k, t):
@@ -283,7 +287,7 @@ class ControlLoop:
                 self.fault = str(error)
         t5 = clock()
         self.counter += 1
-        self.time += periods * self.period
+        self.ticks += periods
         self.monitor.step_done(t5 - t4)
         arms = self.driver.deformed_arms() \
             if self.arms_every and self.counter % self.arms_every == 0 else None
@@ -332,7 +336,7 @@ class ControlLoop:
         else:
             self.reset_error = ''
             self.counter = 0
-            self.time = 0.0
+            self.ticks = 0
             self.time_base = time.time() if self.clock_mode == 'realtime' else 0.0
             self.fault = ''
             self.supervisor.reset(0.0)

@@ -24,7 +24,7 @@ import threading
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
-from lambda_common.stamps import to_seconds
+from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
     REFERENCE_TOPIC,
     RESET_SERVICE,
@@ -121,7 +121,8 @@ class ControlLoopNode(LambdaNode):
                                 outbox_size=v['outbox_size'] if self.clock_mode == 'realtime'
                                 else v['lockstep_lead'], priority=v['loop_priority'],
                                 reset_estimator=self.estimator.reset,
-                                arms_every=every['markers'])
+                                arms_every=every['markers'],
+                                stamp_time=lambda t: to_seconds(to_stamp(t)))
         self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                  reference_qos())
         self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
