@@ -41,7 +41,8 @@ FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's rob
 EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
                'controller': ('lambda_controller', 'controller'),
                'trajectory': ('lambda_controller', 'trajectory'),
-               'recorder': ('lambda_recording', 'record')}
+               'recorder': ('lambda_recording', 'record'),
+               'control_loop': ('lambda_control_loop', 'control_loop')}
 
 
 class Stack(NodeProcesses):

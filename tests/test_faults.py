@@ -3,12 +3,18 @@ each test kills or starves one part and states what must hold afterwards. The fi
 measure are printed (pytest -s) and summarised in the README's reliability table."""
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
 from mcap.reader import make_reader
 
-from lambda_common.topics import GROUND_TRUTH_MONITOR_TOPIC, GROUND_TRUTH_TOPIC, SENSOR_TOPIC
+from lambda_common.topics import (
+    GROUND_TRUTH_MONITOR_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    REFERENCE_TOPIC,
+    SENSOR_TOPIC,
+)
 from lambda_msgs.msg import ControllerStatus, RobotState
 from lambda_recording.play import read_messages
 from ros_helpers import ros2_run, wait_for
@@ -112,8 +118,9 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
     assert not result.result.success and 'state stream lost' in result.result.message
 
 
-def test_trajectory_killed_mid_path_controller_holds(running):
-    stack, probe = running
+def kill_trajectory_mid_path(stack, probe, name):
+    """Kill the trajectory node in mid-motion; returns [(force, status)] of every state after
+    the kill once the robot has held for 6 s."""
     start_motion(probe, 'eight')
     killed = stack.signal('trajectory')
     # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
@@ -131,7 +138,7 @@ def test_trajectory_killed_mid_path_controller_holds(running):
         return max(abs(x) for t, _, _, _, v, _ in probe.states if t0 < t - killed < t1 for x in v)
     after = [(f, st) for t, _, f, st, _, _ in probe.states if t > killed]
     watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
-    report('trajectory SIGKILL', hold_after_s=hold, hold_after_references_s=hold_after_references_s,
+    report(name, hold_after_s=hold, hold_after_references_s=hold_after_references_s,
            sled_speed_first_s_mm_s=1e3 * speed(0, 1), sled_speed_after_5s_mm_s=1e3 * speed(5, 6),
            watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
@@ -139,13 +146,43 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     assert 0.0 < hold_after_references_s <= STATUS_PERIOD + 0.001 + CHUNK_DURATION
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     assert speed(5, 6) < 0.005 and speed(5, 6) < 0.1 * speed(0, 1)
-    # safe throughout: forces within the limit, never a fault. Over topics a dying participant
-    # can stall the loop for a few samples (the watchdog then ramps: the safe reaction, counted
-    # and reported); the in-process loop (test_control_loop.py) has no such stall
-    assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG)
-               and max(map(abs, f)) <= FORCE_LIMIT for f, st in after)
-    assert watchdog < 0.1 * len(after)
-    assert all(ok for *_, ok in probe.states)
+    assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
+    assert all(ok for *_, ok in probe.states)                     # never NaN
+    return after
+
+
+def test_trajectory_killed_mid_path_controller_holds(running):
+    stack, probe = running
+    after = kill_trajectory_mid_path(stack, probe, 'trajectory SIGKILL')
+    # safe throughout: never a fault. Over topics a dying participant can stall the loop for
+    # a few samples (the watchdog then ramps: the safe reaction, counted and reported)
+    assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG) for _, st in after)
+    assert sum(st == RobotState.STATUS_WATCHDOG for _, st in after) < 0.1 * len(after)
+
+
+@pytest.fixture
+def cpu_hog():
+    """A busy process pinned to CPU 0 for the test's duration: the machine is loaded."""
+    hog = subprocess.Popen([sys.executable, '-c', 'import os\nos.sched_setaffinity(0, {0})\n'
+                            'while True:\n    pass'])
+    yield hog
+    hog.kill()
+    hog.wait()
+
+
+def test_in_process_loop_holds_without_a_stall_when_the_trajectory_dies(tmp_path, cpu_hog):
+    """The default deployment, with a CPU hog beside it: no participant's death reaches the
+    loop (no command crosses a topic), so the robot never sees the watchdog."""
+    with running_stack(tmp_path) as (stack, probe):
+        stack.start_node('control_loop', 'plant_model:=ffrf')
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
+        assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,
+                                                             GROUND_TRUTH_MONITOR_TOPIC))
+                        and len(probe.commands) > 100, 90), stack.log('control_loop')
+        after = kill_trajectory_mid_path(stack, probe, 'trajectory SIGKILL, in-process loop, '
+                                         'CPU hog on core 0')
+        assert all(st == RobotState.STATUS_OK for _, st in after)
+        assert stack.children['control_loop'].poll() is None
 
 
 def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
