@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Real-time loop benchmark over ROS 2: prints numbers, writes results/bench/loop.json and
-results/bench/lockstep.json. `make bench` runs it (about 5 minutes); `make bench-loop` adds the
-variants (--effects, about 12 minutes).
+results/bench/lockstep.json. `make bench` runs it (about 12 minutes); `make bench-loop` adds
+the variants (--effects, about 20 minutes).
 
 Each run is a whole experiment (`ros2 run lambda_bringup experiment`): simulator, controller,
 trajectory and recorder, the path repeated for --duration seconds. The loop figures come from
@@ -10,13 +10,17 @@ state-to-command latency measured in the simulator (publish of sample k to recei
 command answering k), deadline misses (steps whose latched command did not answer the previous
 sample), overruns; recorder loss per topic from the file's metadata (middleware-reported) plus
 the exact counter check on /lambda/sensors; CPU per process over the goals (/proc).
---viewer measures the same deployment (ffrf plant) with and without a Foxglove viewer attached
-to the live view (`experiment --live`, a WebSocket client subscribed to every channel).
+--viewer measures the default deployment (ffrf plant) with and without a Foxglove viewer
+attached to the live view (`experiment --live`, a WebSocket client subscribed to every channel).
 
-Deployments: separate (four processes, as `ros2 run` starts them) and composed (simulator and
-controller in one process, one executor: `experiment --composed`); lockstep (sim time) for the
-real-time factor. --effects adds shorter runs with other executor, priority and CPU-affinity
-settings. No assertions: shared VMs are noisy; compare runs of one batch.
+Deployments: loop (the default: robot, observer and law in one real-time thread,
+`experiment --deployment loop`; its per-phase timing comes from its loop statistics), separate
+(simulator and controller processes over topics) and composed (those two in one process, one
+executor), each on both plants (exact: the default; ffrf: the floating-frame plant, whose step
+is cheap, so the figures show what surrounds the numerics); lockstep (sim time) of the loop and
+of the separate deployment for the real-time factor. --effects adds shorter runs with other
+executor, priority and CPU-affinity settings. No assertions: shared VMs are noisy; compare
+runs of one batch.
 """
 from __future__ import annotations
 
@@ -37,29 +41,34 @@ from numeric import machine  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PARAMS = ROOT / 'ros2_ws' / 'src' / 'lambda_bringup' / 'config' / 'lambda.yaml'
 
+SEPARATE = ['--deployment', 'separate']
 # variant name -> (experiment flags, parameter changes {node: {key: value}})
 EFFECTS = {
-    'separate, single-threaded executors': ([], {'simulator': {'executor': 'single'},
+    'separate, single-threaded executors': (SEPARATE, {'simulator': {'executor': 'single'},
                                                  'controller': {'executor': 'single'}}),
     'separate, default scheduling (realtime_priority 0)': (
-        [], {'simulator': {'realtime_priority': 0}, 'controller': {'realtime_priority': 0}}),
+        SEPARATE, {'simulator': {'realtime_priority': 0}, 'controller': {'realtime_priority': 0}}),
     'separate, nice -10 instead of SCHED_FIFO': (
-        [], {'simulator': {'realtime_priority': 0, 'nice': -10},
+        SEPARATE, {'simulator': {'realtime_priority': 0, 'nice': -10},
              'controller': {'realtime_priority': 0, 'nice': -10}}),
     # pinned with normal scheduling: with SCHED_FIFO, a process's FIFO threads (its Fast DDS
     # threads too) share the one core at one priority and starve each other
     'separate, simulator on CPU 0, controller on CPU 1 (normal scheduling)': (
-        [], {'simulator': {'cpu_affinity': [0], 'realtime_priority': 0},
+        SEPARATE, {'simulator': {'cpu_affinity': [0], 'realtime_priority': 0},
              'controller': {'cpu_affinity': [1], 'realtime_priority': 0}}),
     # the loop's subscriptions reliable instead of best effort (loop_reliability auto)
     'separate, reliable loop subscriptions': (
-        [], {'simulator': {'loop_reliability': 'reliable'},
+        SEPARATE, {'simulator': {'loop_reliability': 'reliable'},
              'controller': {'loop_reliability': 'reliable'}}),
     'composed, default scheduling (realtime_priority 0)': (
         ['--composed'], {'simulator': {'realtime_priority': 0}}),
     'composed, single-threaded executor': (['--composed'], {'simulator': {'executor': 'single'}}),
     'composed, GC default (no freeze)': (['--composed'], {'simulator': {'gc_mode': 'default'}}),
+    'loop, normal scheduling (loop_priority 0)': (
+        ['--deployment', 'loop'], {'control_loop': {'loop_priority': 0}}),
 }
+DEPLOYMENTS = ('loop', 'separate', 'composed')
+FFRF = {'simulator': {'plant_model': 'ffrf'}, 'control_loop': {'plant_model': 'ffrf'}}
 
 
 def repeats_for(path: str, duration: float, params: dict) -> int:
@@ -159,6 +168,7 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
         'goals_robot_s': m['action_result']['goals_robot_s'],
         'realtime_factor': m['action_result']['realtime_factor'],
         'rms_error_mm': m['rms_error_mm'], 'max_error_mm': m['max_error_mm'],
+        'phase_us': loop.get('phase_us'), 'records_dropped': loop.get('records_dropped'),
         'run_wall_s': time.monotonic() - t0, 'recording': os.path.relpath(record, ROOT),
         'parameter_changes': changes, 'flags': flags, 'viewer': watched,
     }
@@ -170,12 +180,16 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
           + ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent'].items())
           + f'; real-time factor {result["realtime_factor"]:.2f}; tip RMS '
           f'{result["rms_error_mm"]:.4f} mm', flush=True)
+    if result['phase_us']:
+        print(f'[{name}] phases p50 ' + ', '.join(f'{k} {v["p50"]:.0f}'
+                                                  for k, v in result['phase_us'].items())
+              + ' us', flush=True)
     return result
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=60.0, help='s of goals per run')
+    parser.add_argument('--duration', type=float, default=30.0, help='s of goals per run')
     parser.add_argument('--lockstep-duration', type=float, default=30.0,
                         help='robot s of goals in the lockstep run')
     parser.add_argument('--path', default='eight')
@@ -193,34 +207,37 @@ def main(argv=None) -> int:
     info = dict(machine(), load_average_before=os.getloadavg())
     if args.viewer:
         short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
-        ffrf = {'simulator': {'plant_model': 'ffrf'}}
         viewer = {'machine': info, 'path': args.path, 'controller': args.controller,
                   'plant': 'ffrf', 'duration_s': args.effects_duration,
-                  'without': run('separate, ffrf plant', [], ffrf, short, runs_dir),
-                  'with': run('separate, ffrf plant, Foxglove viewer attached', ['--live'],
-                              ffrf, short, runs_dir, viewer=True)}
+                  'without': run('loop, ffrf plant', [], FFRF, short, runs_dir),
+                  'with': run('loop, ffrf plant, Foxglove viewer attached', ['--live'],
+                              FFRF, short, runs_dir, viewer=True)}
         (args.out / 'viewer.json').write_text(json.dumps(viewer, indent=1) + '\n')
         print(f'wrote {args.out / "viewer.json"}')
         return 1 if any('error' in viewer[k] for k in ('without', 'with')) else 0
     loop = {'machine': info, 'path': args.path, 'controller': args.controller,
             'duration_s': args.duration}
-    loop['separate'] = run('separate', [], {}, args, runs_dir)
-    loop['composed'] = run('composed', ['--composed'], {}, args, runs_dir)
+    for plant, changes in (('exact', {}), ('ffrf', FFRF)):
+        loop[plant] = {d: run(f'{d}, {plant} plant', ['--deployment', d], changes, args,
+                              runs_dir) for d in DEPLOYMENTS}
     if args.effects:
         short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
         loop['effects'] = {name: run(name, flags, changes, short, runs_dir)
                            for name, (flags, changes) in EFFECTS.items()}
-    lock = run('lockstep', ['--lockstep'], {}, args, runs_dir)
-    lockstep = {'machine': info, 'path': args.path, 'controller': args.controller,
-                'realtime_factor': lock.get('realtime_factor'),
-                'robot_s': lock.get('goals_robot_s'), 'wall_s': lock.get('goals_wall_s'),
-                'rms_error_mm': lock.get('rms_error_mm'), 'cpu_percent': lock.get('cpu_percent'),
-                'recording': lock.get('recording'), 'error': lock.get('error')}
+    lockstep = {'machine': info, 'path': args.path, 'controller': args.controller}
+    for d in ('loop', 'separate'):
+        lock = run(f'lockstep, {d}', ['--lockstep', '--deployment', d], {}, args, runs_dir)
+        lockstep[d] = {'realtime_factor': lock.get('realtime_factor'),
+                       'robot_s': lock.get('goals_robot_s'), 'wall_s': lock.get('goals_wall_s'),
+                       'rms_error_mm': lock.get('rms_error_mm'),
+                       'cpu_percent': lock.get('cpu_percent'), 'phase_us': lock.get('phase_us'),
+                       'recording': lock.get('recording'), 'error': lock.get('error')}
     (args.out / 'loop.json').write_text(json.dumps(loop, indent=1) + '\n')
     (args.out / 'lockstep.json').write_text(json.dumps(lockstep, indent=1) + '\n')
     print(f'wrote {args.out / "loop.json"} and {args.out / "lockstep.json"}')
-    failed = [k for k, v in [('separate', loop['separate']), ('composed', loop['composed']),
-                             ('lockstep', lock)] if 'error' in v]
+    failed = [f'{plant} {d}' for plant in ('exact', 'ffrf') for d in DEPLOYMENTS
+              if 'error' in loop[plant][d]] + [d for d in ('loop', 'separate')
+                                               if lockstep[d]['error']]
     return 1 if failed else 0
 
 
