@@ -130,7 +130,8 @@ class ControllerNode(LambdaNode):
                                  reference_qos())
         self.create_timer(self.state_timeout, self.check_stale)   # backs up the QoS deadline
         self.command = ActuatorCommand()
-        self.status = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name)
+        self.status = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
+                                       phase_names=['convert', 'estimate', 'law', 'publish'])
         self.estimate_msg = StateEstimate(estimator=self.estimator_name)
         self.get_logger().info(f'controller: {self.law.name}, estimator {self.estimator_name}, '
                                f'gains {gains.as_dict()}')
@@ -149,12 +150,15 @@ class ControllerNode(LambdaNode):
                                 strain=np.asarray(msg.strain),
                                 acceleration=np.asarray(msg.acceleration),
                                 drive_force=np.asarray(msg.drive_force))
-        self.answer(msg.counter, msg.header.stamp, self.observer.step(reading), started)
+        converted = time.perf_counter()
+        estimate = self.observer.step(reading)
+        self.answer(msg.counter, msg.header.stamp, estimate, started, converted)
 
     def on_ground_truth(self, msg: RobotState) -> None:
         started = time.perf_counter()
         if not self.sample_arrived(msg.counter, msg.header.stamp):
             return
+        converted = time.perf_counter()
         estimate = self.oracle.step(to_seconds(msg.header.stamp), msg.sled_position,
                                     msg.sled_velocity, msg.elastic_position,
                                     msg.elastic_velocity, msg.elastic_arm)
@@ -165,7 +169,7 @@ class ControllerNode(LambdaNode):
             self.warn(f'ground truth sample rejected: {estimate.reason}; '
                       f'{self.rejected_states} so far')
             return
-        self.answer(msg.counter, msg.header.stamp, estimate, started)
+        self.answer(msg.counter, msg.header.stamp, estimate, started, converted)
 
     def sample_arrived(self, counter: int, stamp) -> bool:
         """Liveness and reset bookkeeping for a new sample; False to skip it."""
@@ -187,12 +191,12 @@ class ControllerNode(LambdaNode):
 
     # --- the command ------------------------------------------------------------------------
 
-    def answer(self, counter: int, stamp, estimate, started: float) -> None:
-        """The command for one estimate (or none when the estimator is unhealthy)."""
-        if counter % self.estimate_every == 0:
-            self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,
-                                                    estimate))
+    def answer(self, counter: int, stamp, estimate, started: float, converted: float) -> None:
+        """The command for one estimate (or none when the estimator is unhealthy); started /
+        converted: perf_counter when the sample's callback began / its reading was built."""
+        estimated = time.perf_counter()
         decision = self.core.decide(to_seconds(stamp), estimate)
+        decided = time.perf_counter()
         if decision.stopped_now:
             self.get_logger().error(f'{self.core.stop_reason}; no commands until the robot is '
                                     'reset')
@@ -202,13 +206,20 @@ class ControllerNode(LambdaNode):
             cmd.state_counter = counter
             cmd.force = list(decision.force)
             self.command_pub.publish(cmd)
+        published = time.perf_counter()
+        if counter % self.estimate_every == 0:       # after the command: off its latency
+            self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,
+                                                    estimate))
         if decision.fallback_reason:
             self.warn(f'fallback command: {decision.fallback_reason}')
         if counter % self.status_every == 0 or decision.stopped_now:
-            self.status_pub.publish(fill_status(
-                self.status, counter, stamp, decision, estimate,
-                self.core.estimated_tip(estimate), self.core.stop_reason,
-                time.perf_counter() - started))
+            st = fill_status(self.status, counter, stamp, decision, estimate,
+                             self.core.estimated_tip(estimate), self.core.stop_reason,
+                             published - started)
+            st.phase_us = [1e6 * (b - a) for a, b in zip(
+                (started, converted, estimated, decided),
+                (converted, estimated, decided, published))]
+            self.status_pub.publish(st)
 
     def on_reference(self, msg: ReferenceChunk) -> None:
         result = offer_chunk(self.core, msg, to_seconds(msg.header.stamp))

@@ -36,3 +36,9 @@ string fallback_reason
 
 # Wall-clock time spent computing this command (state received -> command published) in s.
 float64 compute_time
+
+# Where that time went, in microseconds, phases in order (the controller node: "convert" (the
+# message into a reading), "estimate" (the observer), "law" (reference and control law),
+# "publish" (the command); the in-process loop: empty, its phases are in LoopStatistics).
+string[] phase_names
+float32[] phase_us

@@ -239,6 +239,10 @@ def _loop_report(path, data, goals_time) -> dict:
     recorder['state_counter_gaps'] = int(sum(b - a - 1 for a, b in zip(counters, counters[1:])
                                              if b > a))
     compute = [1e6 * m.compute_time for _, m in data[CONTROLLER_STATUS_TOPIC]]
+    phases: dict = {}
+    for _, m in data[CONTROLLER_STATUS_TOPIC]:
+        for name, us in zip(m.phase_names, m.phase_us):
+            phases.setdefault(name, []).append(us)
     diag = {}
     for _, m in data[DIAGNOSTICS_TOPIC]:
         for st in m.status:
@@ -251,6 +255,8 @@ def _loop_report(path, data, goals_time) -> dict:
             'states_without_command': missing,
             'states_without_command_fraction': missing / max(1, len(counters)),
             'controller_compute_us': percentiles(compute),
+            # the controller node's phases (separate, composed; every status sample)
+            'controller_phase_us': {k: percentiles(v) for k, v in phases.items()},
             'simulator': diag,
         },
         # full windows inside the goals (a window reports the second before its stamp)
