@@ -187,6 +187,103 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
     return result
 
 
+def floor(plant: str, args) -> dict:
+    """The floor: the bare loop (``ControlLoop``, no ROS at all) at the same period and
+    priority (SCHED_FIFO 80 when permitted, garbage collector frozen) doing the same work
+    (plant step, observer, law) on the same path, repeated for --duration s; the same figures
+    as a deployment (latency from reading sample k to its command written)."""
+    import gc
+
+    import numpy as np
+
+    from lambda_control.control_laws import ControlLaw
+    from lambda_control.control_loop import ControlLoop, DriverEstimator, PostedReference
+    from lambda_control.controller import Controller
+    from lambda_control.gain_design import design_gains
+    from lambda_control.inversion import compute_feedforward
+    from lambda_control.paths import make_path
+    from lambda_control.settings import load_controller_config
+    from lambda_dynamics.model import LambdaModel
+    from lambda_dynamics.parameters import default_parameters
+    from lambda_hardware.driver import simulated_robot
+    from lambda_hardware.supervisor import CommandSupervisor
+    params = default_parameters()
+    reduced = LambdaModel(params, 'reduced')
+    law = ControlLaw(args.controller, reduced, design_gains(reduced, load_controller_config()),
+                     params.force_limit)
+    traj = compute_feedforward(reduced, make_path(args.path, reduced.tip_position(
+        reduced.home()[0]), sample_rate=params.control_rate))
+    estimator = DriverEstimator.build('ekf', reduced)
+    loop = ControlLoop(simulated_robot(params, plant), Controller(law, reduced,
+                                                                  params.feedforward_lead),
+                       estimator, CommandSupervisor(params.force_limit, 0.005, 0.02),
+                       params.control_period, 'realtime', statistics_every=1000,
+                       outbox_size=5000, priority=80, reset_estimator=estimator.reset)
+    windows = []
+
+    def drain():
+        windows.extend(r.window for r in loop.take_records(0.0) if r.window is not None)
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    t0 = time.monotonic()
+    loop.start()
+    time.sleep(0.5)                                     # the observer's tare
+    start_window = len(windows)
+    end = time.monotonic() + args.duration
+    while time.monotonic() < end and loop.running:
+        start = loop.time_base + loop.ticks * loop.period + 0.3
+        for a in range(0, len(traj), 20):
+            b = min(a + 20, len(traj))
+            loop.post_reference(PostedReference(
+                'floor', start + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
+                traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
+                traj.tip[a:b].ravel()))
+        while time.time() < start + traj.t[-1] + 0.2:      # the robot's clock: the wall's
+            time.sleep(0.5)
+            drain()
+    loop.stop()
+    gc.enable()
+    drain()
+    chosen = [w for w in windows[start_window:] if w.last_counter >= w.first_counter]
+    steps = sum(w.last_counter - w.first_counter + 1 for w in chosen)
+    misses = sum(w.deadline_misses for w in chosen)
+    latency = np.concatenate([w.latency_us for w in chosen]) if chosen else np.zeros(0)
+    phases = {name: float(np.median(np.concatenate([w.phase_us[name] for w in chosen])))
+              for name in (chosen[0].phase_us if chosen else {})}
+    result = {'latency_us': {k: float(np.percentile(latency, q)) if latency.size else None
+                             for k, q in (('p50', 50), ('p99', 99), ('p999', 99.9),
+                                          ('max', 100))},
+              'deadline_misses': int(misses), 'steps': int(steps),
+              'deadline_miss_fraction': misses / steps if steps else None,
+              'overruns': int(sum(w.overruns for w in chosen)), 'recorder_loss': None,
+              'phase_us': phases, 'priority': loop.priority_error or loop.priority,
+              'error': repr(loop.error) if loop.error else None,
+              'run_wall_s': time.monotonic() - t0}
+    lat = result['latency_us']
+    print(f'[floor, {plant} plant] latency p50 {lat["p50"]:.0f} p99 {lat["p99"]:.0f} max '
+          f'{lat["max"]:.0f} us; deadline misses {misses} of {steps} '
+          f'({100 * (result["deadline_miss_fraction"] or 0):.2f} %); phases p50 '
+          + ', '.join(f'{k} {v:.0f}' for k, v in phases.items()) + ' us', flush=True)
+    return result
+
+
+def bound(floor_result: dict) -> float | None:
+    """The real-time factor the numerical work alone allows: one period over plant step +
+    observer + law per period (medians of the floor run)."""
+    ph = floor_result.get('phase_us') or {}
+    work = sum(ph.get(k, 0.0) for k in ('integrate', 'estimate', 'law'))
+    return 1e3 / work if work else None
+
+
+def lockstep_figures(result: dict, plant: str, floor_result: dict) -> dict:
+    return {'realtime_factor': result.get('realtime_factor'), 'plant': plant,
+            'bound': bound(floor_result), 'robot_s': result.get('goals_robot_s'),
+            'wall_s': result.get('goals_wall_s'), 'rms_error_mm': result.get('rms_error_mm'),
+            'cpu_percent': result.get('cpu_percent'), 'phase_us': result.get('phase_us'),
+            'recording': result.get('recording'), 'error': result.get('error')}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=30.0, help='s of goals per run')
@@ -215,29 +312,33 @@ def main(argv=None) -> int:
         (args.out / 'viewer.json').write_text(json.dumps(viewer, indent=1) + '\n')
         print(f'wrote {args.out / "viewer.json"}')
         return 1 if any('error' in viewer[k] for k in ('without', 'with')) else 0
+    # the default plant (exact) at the top level, as the separate and composed figures always
+    # were; the ffrf plant (cheap steps: what surrounds the numerics) under 'ffrf'
     loop = {'machine': info, 'path': args.path, 'controller': args.controller,
-            'duration_s': args.duration}
-    for plant, changes in (('exact', {}), ('ffrf', FFRF)):
-        loop[plant] = {d: run(f'{d}, {plant} plant', ['--deployment', d], changes, args,
-                              runs_dir) for d in DEPLOYMENTS}
+            'duration_s': args.duration, 'plant': 'exact'}
+    for plant, changes, out in (('exact', {}, loop), ('ffrf', FFRF, loop.setdefault('ffrf', {}))):
+        out['floor'] = floor(plant, args)
+        for d in DEPLOYMENTS:
+            out[d] = run(f'{d}, {plant} plant', ['--deployment', d], changes, args, runs_dir)
+        out['phases_us'] = {d: out[d].get('phase_us') for d in ('floor', *DEPLOYMENTS)}
     if args.effects:
         short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
         loop['effects'] = {name: run(name, flags, changes, short, runs_dir)
                            for name, (flags, changes) in EFFECTS.items()}
     lockstep = {'machine': info, 'path': args.path, 'controller': args.controller}
-    for d in ('loop', 'separate'):
-        lock = run(f'lockstep, {d}', ['--lockstep', '--deployment', d], {}, args, runs_dir)
-        lockstep[d] = {'realtime_factor': lock.get('realtime_factor'),
-                       'robot_s': lock.get('goals_robot_s'), 'wall_s': lock.get('goals_wall_s'),
-                       'rms_error_mm': lock.get('rms_error_mm'),
-                       'cpu_percent': lock.get('cpu_percent'), 'phase_us': lock.get('phase_us'),
-                       'recording': lock.get('recording'), 'error': lock.get('error')}
+    for plant, changes, suffix in (('exact', {}, ''), ('ffrf', FFRF, '_ffrf')):
+        floor_result = loop['floor'] if plant == 'exact' else loop['ffrf']['floor']
+        for d in ('loop', 'separate'):
+            lock = run(f'lockstep, {d}, {plant} plant', ['--lockstep', '--deployment', d],
+                       changes, args, runs_dir)
+            lockstep[d + suffix] = lockstep_figures(lock, plant, floor_result)
+    lockstep['realtime_factor'] = lockstep['separate']['realtime_factor']
     (args.out / 'loop.json').write_text(json.dumps(loop, indent=1) + '\n')
     (args.out / 'lockstep.json').write_text(json.dumps(lockstep, indent=1) + '\n')
     print(f'wrote {args.out / "loop.json"} and {args.out / "lockstep.json"}')
-    failed = [f'{plant} {d}' for plant in ('exact', 'ffrf') for d in DEPLOYMENTS
-              if 'error' in loop[plant][d]] + [d for d in ('loop', 'separate')
-                                               if lockstep[d]['error']]
+    failed = [f'{plant} {d}' for plant, out in (('exact', loop), ('ffrf', loop['ffrf']))
+              for d in ('floor', *DEPLOYMENTS) if out[d].get('error')] + [
+        k for k, v in lockstep.items() if isinstance(v, dict) and v.get('error')]
     return 1 if failed else 0
 
 

@@ -98,11 +98,15 @@ class SimulatedRobot:
         self._sense(reset=True)
 
     def _sense(self, reset: bool = False) -> None:
+        """The sample and the sensor reading of the integrator's state (once per step: both
+        are read every period)."""
         q, it = self.integrator.q, self.integrator
         strain = self._strain_map @ q[4:]
         if reset:
             self.sensors.reset(strain)
         tip, tip_velocity = self.model.tip_state(q, it.qd)
+        self._sample = RobotSample(time=it.time, q=q, qd=it.qd, tip=tip,
+                                   tip_velocity=tip_velocity, applied_force=self._force)
         self._reading = self.sensors.sample(
             it.time, q[:2], strain, self._force, tip_velocity,
             float(q[2] + self._tip_slope @ q[self.model.eta1]))
@@ -111,17 +115,14 @@ class SimulatedRobot:
         return self._reading
 
     def sample(self) -> RobotSample:
-        m, it = self.model, self.integrator
-        tip, tip_velocity = m.tip_state(it.q, it.qd)
-        return RobotSample(time=it.time, q=it.q, qd=it.qd, tip=tip, tip_velocity=tip_velocity,
-                           applied_force=self._force)
+        return self._sample
 
     def step(self, force, period: float) -> RobotSample:
         """Advance by ``period`` with ``force`` held; raises PlantFault on numerical failure."""
         self.integrator.advance(force, period)
         self._force = (float(force[0]), float(force[1]))
         self._sense()
-        return self.sample()
+        return self._sample
 
     def reset(self, sled_position=None) -> RobotSample:
         """Rest at home or at the given sled positions (undeformed; no input, no gravity
@@ -131,7 +132,7 @@ class SimulatedRobot:
         self.integrator.reset(q_i)
         self._force = (0.0, 0.0)
         self._sense(reset=True)
-        return self.sample()
+        return self._sample
 
     def deformed_arms(self, points: int = 12) -> list[np.ndarray]:
         """Deformed centre lines of both arms, each (points, 2), for visualization."""
