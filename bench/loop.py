@@ -68,6 +68,9 @@ EFFECTS = {
         ['--deployment', 'loop'], {'control_loop': {'loop_priority': 0}}),
 }
 DEPLOYMENTS = ('loop', 'separate', 'composed')
+# s of wall time a goal may take: a deployment that cannot keep up (the composed one on the exact
+# plant: one eight in about 220 s) is recorded as failed instead of holding the batch up
+GOAL_TIMEOUT_S = 60
 FFRF = {'simulator': {'plant_model': 'ffrf'}, 'control_loop': {'plant_model': 'ffrf'}}
 
 
@@ -142,7 +145,7 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
                          else args.lockstep_duration, params)
     cmd = ['ros2', 'run', 'lambda_bringup', 'experiment', '--path', args.path, '--controller',
            args.controller, '--repeat', str(repeat), '--record', str(record),
-           '--params', str(params_file), *flags]
+           '--params', str(params_file), '--timeout', str(GOAL_TIMEOUT_S), *flags]
     print(f'[{name}] {" ".join(cmd[3:])}', flush=True)
     t0 = time.monotonic()
     client = Viewer() if viewer else None
@@ -152,7 +155,8 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
     metrics_file = record.with_suffix('.metrics.json')
     if proc.returncode != 0 or not metrics_file.exists():
         print(f'[{name}] failed (exit {proc.returncode}); log: {out_dir / (slug + ".log")}')
-        return {'error': f'experiment exit code {proc.returncode}', 'command': cmd}
+        return {'error': f'experiment exit code {proc.returncode}', 'command': cmd,
+                'log_tail': proc.stdout[-600:]}
     m = json.loads(metrics_file.read_text())
     loop, rec = m['loop_statistics'], m['recorder']
     lost = dict(rec.get('messages_lost', {}))
