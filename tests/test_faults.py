@@ -43,12 +43,21 @@ def running(tmp_path):
         yield stack, probe
 
 
-def start_motion(probe, path):
-    """Send a goal and return when the sleds are in mid-motion; returns the result future."""
+def start_motion(probe, path, robot_clock_is_wall=False):
+    """Send a goal and return when the sleds are in mid-motion; returns the result future.
+    ``robot_clock_is_wall``: the robot's clock is the wall clock (the in-process loop), so mid-
+    motion is a wall time, whatever this (loaded) probe has received by then."""
+    seen = len(probe.status)
     goal = probe.send_goal(path)
     assert goal is not None
-    assert wait_for(lambda: probe.status and probe.status[-1][1] == ControllerStatus.MODE_TRACK,
-                    30)
+    # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
+    assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
+                                for s in probe.status[seen:]), 30)
+    if robot_clock_is_wall:
+        first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
+        while time.time() < first + PRE_ACTUATION + 0.6:
+            time.sleep(0.005)
+        return goal
     # in robot time (the sample counter), not wall time: a loaded machine slows the robot
     tracking_from = probe.states[-1][1]
     assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
@@ -118,11 +127,12 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
     assert not result.result.success and 'state stream lost' in result.result.message
 
 
-def kill_trajectory_mid_path(stack, probe, name, also_kill=(), at_rest_m_s=0.005):
+def kill_trajectory_mid_path(stack, probe, name, also_kill=(), at_rest_m_s=0.005,
+                             robot_clock_is_wall=False):
     """Kill the trajectory node (after the nodes ``also_kill``) in mid-motion; returns
     [(force, status)] of every state after the kill once the robot has held for 6 s (the sleds
     slower than ``at_rest_m_s`` 5 s after the kill)."""
-    start_motion(probe, 'eight')
+    start_motion(probe, 'eight', robot_clock_is_wall)
     for other in also_kill:
         stack.signal(other)
     killed = stack.signal('trajectory')
@@ -190,7 +200,7 @@ def test_in_process_loop_holds_without_a_stall_when_nodes_die(tmp_path, cpu_hog)
                                          # the hog makes the loop coast through some periods:
                                          # the hold brakes the arm's vibration less (2.8-13.5
                                          # mm/s measured after 5 s, from 1.1-1.3 m/s)
-                                         at_rest_m_s=0.025)
+                                         at_rest_m_s=0.025, robot_clock_is_wall=True)
         assert all(st == RobotState.STATUS_OK for _, st in after)
         assert stack.children['control_loop'].poll() is None
 

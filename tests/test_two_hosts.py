@@ -236,7 +236,15 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     assert all(math.isfinite(v) for m in states
                for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))
     assert all(abs(f) <= FORCE_LIMIT for m in states for f in m.applied_force)
-    assert loop['steps'] >= 2000 and len(in_goal) > 3000
+    # the goal ran (the eight: 4 s) and every sample the recorder missed is accounted: over the
+    # lossy link on a loaded machine it can lose many (the counter's gaps say how many)
+    counters = [m.counter for m in states if start <= to_seconds(m.header.stamp) <= end]
+    report('two hosts real time: recorded share of the goal', recorded=len(counters),
+           span=counters[-1] - counters[0] + 1,
+           state_counter_gaps=analysis['recorder']['state_counter_gaps'])
+    assert loop['steps'] >= 2000 and counters[-1] - counters[0] + 1 > 3000
+    assert analysis['recorder']['state_counter_gaps'] >= counters[-1] - counters[0] + 1 \
+        - len(counters)
     # it followed the path (the figure is 100 mm across) instead of running away; how well is
     # reported, not asserted: it depends on the machine's load (max 0.1-0.5 mm on a quiet one,
     # 7.6 mm with reliable loop QoS while another job used a core)

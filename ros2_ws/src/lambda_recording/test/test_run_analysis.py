@@ -1,16 +1,20 @@
 """Loop statistics of recorded windows: the figures over a time range, from known windows."""
-from types import SimpleNamespace
-
 import pytest
 
+from lambda_common.stamps import to_stamp
+from lambda_msgs.msg import LoopStatistics
 from lambda_recording.run_analysis import loop_statistics, percentiles
 
 
-def window(t, first, last, latency, misses=0, overruns=0, rejected=0):
-    stamp = SimpleNamespace(sec=int(t), nanosec=int(round((t - int(t)) * 1e9)))
-    return SimpleNamespace(header=SimpleNamespace(stamp=stamp), first_counter=first,
-                           last_counter=last, latency_us=latency, step_time_us=[100.0] * 3,
-                           deadline_misses=misses, overruns=overruns, commands_rejected=rejected)
+def window(t, first, last, latency, misses=0, overruns=0, rejected=0, dropped=0,
+           integrate=(200.0, 400.0, 900.0)):
+    m = LoopStatistics(first_counter=first, last_counter=last, latency_us=latency,
+                       step_time_us=[100.0] * 3, deadline_misses=misses, overruns=overruns,
+                       commands_rejected=rejected, dropped=dropped,
+                       phase_names=['estimate', 'integrate'], phase_p50_us=[90.0, integrate[0]],
+                       phase_p99_us=[120.0, integrate[1]], phase_max_us=[150.0, integrate[2]])
+    m.header.stamp = to_stamp(t)
+    return m
 
 
 def test_percentiles_of_nothing_are_none():
@@ -20,12 +24,17 @@ def test_percentiles_of_nothing_are_none():
 
 def test_only_windows_inside_the_range_count():
     windows = [window(1.0, 0, 999, [100.0, 300.0], misses=2),
-               window(2.0, 1000, 1999, [200.0], misses=1, overruns=4, rejected=3),
-               window(3.0, 2000, 2999, [9000.0], misses=50)]
+               window(2.0, 1000, 1999, [200.0], misses=1, overruns=4, rejected=3, dropped=5,
+                      integrate=(300.0, 800.0, 1200.0)),
+               window(3.0, 2000, 2999, [9000.0], misses=50, dropped=7)]
     s = loop_statistics(windows, 0.5, 2.5)
     assert s['windows'] == 2 and s['steps'] == 2000
     assert s['deadline_misses'] == 3 and s['deadline_miss_fraction'] == pytest.approx(0.0015)
     assert s['overruns'] == 4 and s['commands_rejected'] == 3 and s['commands'] == 3
     assert s['latency_us']['max'] == 300.0 and s['latency_us']['p50'] == 200.0
+    # records dropped and the phases: the median of the windows' medians, the worst p99 and max
+    assert s['records_dropped'] == 5
+    assert s['phase_us']['integrate'] == {'p50': 250.0, 'p99_max': 800.0, 'max': 1200.0}
+    assert list(s['phase_us']) == ['estimate', 'integrate']
     empty = loop_statistics(windows, 10.0, 11.0)
     assert empty['steps'] == 0 and empty['deadline_miss_fraction'] is None
