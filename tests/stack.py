@@ -110,8 +110,10 @@ class Probe:
         values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
                   *m.elastic_position, *m.elastic_velocity, m.tip_position.x, m.tip_position.y,
                   *m.applied_force]
+        # (receive time, counter, force, status, sled velocity, all finite, stamp in s)
         self.states.append((time.monotonic(), m.counter, tuple(m.applied_force), m.status,
-                            tuple(m.sled_velocity), all(math.isfinite(v) for v in values)))
+                            tuple(m.sled_velocity), all(math.isfinite(v) for v in values),
+                            to_seconds(m.header.stamp)))
 
     def first_status(self, mode: int, after: float, timeout: float):
         """The first status (receive time, mode, stamp) in ``mode`` received after monotonic
