@@ -12,7 +12,7 @@ import rclpy
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
-from lambda_common.node import LambdaNode
+from lambda_common.node import LambdaNode, ManagedNode, ParameterError
 from lambda_common.process import end_ros
 
 
@@ -34,8 +34,16 @@ def ros_context():
 
 
 def make_node(cls, ctx, **params):
+    """The node with these parameters; a managed one configured and activated as
+    ``run_node`` does (``autostart``; ParameterError with the reason if it fails)."""
     overrides = [Parameter(k, value=v) for k, v in params.items()]
-    return cls(context=ctx, parameter_overrides=overrides)
+    node = cls(context=ctx, parameter_overrides=overrides)
+    if isinstance(node, ManagedNode) and node.parameters['autostart']:
+        reason = node.autostart()
+        if reason:
+            node.destroy_node()
+            raise ParameterError(reason)
+    return node
 
 
 @contextlib.contextmanager

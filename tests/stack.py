@@ -17,6 +17,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
 
 from lambda_bringup.processes import NodeProcesses
+from lambda_common.lifecycle import LifecycleClient
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
     COMMAND_TOPIC,
@@ -95,6 +96,7 @@ class Probe:
         self._spin_lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        self.lifecycle = LifecycleClient(self.node)
 
     def _spin(self):
         never = Future()
@@ -149,6 +151,7 @@ class Probe:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(5)
+        self.lifecycle.destroy()
         self.executor.shutdown(timeout_sec=1.0)
         self.action.destroy()            # destroy_node leaves action clients alive
         self.node.destroy_node()

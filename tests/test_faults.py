@@ -137,6 +137,7 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     for other in also_kill:
         stack.signal(other)
     killed = stack.signal('trajectory')
+    killed_wall = time.time() - (time.monotonic() - killed)
     # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
     status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 10)
     assert status is not None
@@ -149,6 +150,12 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     assert wait_for(lambda: probe.states[-1][0] > killed + at_rest_after + 1.0, 20)
 
     def speed(t0, t1):
+        """Sled speed in [t0, t1] s after the kill: by the states' stamps when the robot's
+        clock is the wall clock (a loaded probe receives them late, in bursts), else by when
+        they were received."""
+        if loaded:
+            return max(abs(x) for *_, v, _, stamp in probe.states
+                       if t0 < stamp - killed_wall < t1 for x in v)
         return max(abs(x) for t, _, _, _, v, *_ in probe.states if t0 < t - killed < t1
                    for x in v)
     after = [(f, st) for t, _, f, st, *_ in probe.states if t > killed]

@@ -5,6 +5,8 @@ one parameter file). Deployments: ``loop`` (default; robot, observer and law in 
 thread of one process, lambda_control_loop), ``separate`` (simulator and controller as two
 processes over topics, what a networked robot needs) or ``composed`` (those two nodes in one
 process sharing one executor),
+brings the managed nodes up through their lifecycle services (configure each, then activate the
+robot before the controller; a node that fails to configure is reported with its reason),
 waits until they are connected, sends the follow-path goal (--repeat times), waits for the
 results, stops everything cleanly (also on Ctrl-C or when a child dies), then computes the
 metrics and loop statistics from the recording, adds the CPU use of every process while the
@@ -25,6 +27,12 @@ from .processes import NodeProcesses
 
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
 DEPLOYMENTS = ('loop', 'separate', 'composed')
+# managed nodes per deployment, in activation order (the robot before its controller), and
+# the process each runs in
+MANAGED = {'loop': (('control_loop', 'control_loop'),),
+           'separate': (('simulator', 'simulator'), ('controller', 'controller')),
+           'composed': (('simulator', 'simulator+controller'),
+                        ('controller', 'simulator+controller'))}
 RESULT_FIELDS = ('success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
                  'residual_vibration_mm', 'peak_force_n', 'saturated_s')
 
@@ -74,6 +82,27 @@ class GoalClient:
         while not self._stop.is_set():
             with self.spin_lock:
                 self.executor.spin_once(timeout_sec=0.05)
+
+    def bring_up(self, procs: NodeProcesses, deployment: str, timeout: float = 60.0) -> None:
+        """Configure every managed node of ``deployment``, then activate them in order;
+        RuntimeError naming the node and its reason if one fails or dies."""
+        from lambda_common.lifecycle import LifecycleClient, LifecycleError
+        lifecycle = LifecycleClient(self.node)
+
+        def alive():
+            _raise_if_dead(procs, 'during start-up')
+        try:
+            for transition in ('configure', 'activate'):
+                for name, process in MANAGED[deployment]:
+                    try:
+                        ok = lifecycle.change(name, transition, timeout, check=alive)
+                    except LifecycleError as error:
+                        raise RuntimeError(str(error)) from None
+                    if not ok:
+                        raise RuntimeError(f'{name} failed to {transition}: '
+                                           f'{transition_error(procs.log(process), name)}')
+        finally:
+            lifecycle.destroy()
 
     def wait_for_graph(self, procs: NodeProcesses, recorder_needed: bool,
                        estimator: str = 'ekf', timeout: float = 60.0,
@@ -133,6 +162,7 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
     while the goals ran; 100 = one core). Raises RuntimeError on failure."""
     goals = GoalClient()
     try:
+        goals.bring_up(procs, deployment)
         goals.wait_for_graph(procs, recorder_needed, estimator, deployment=deployment)
         time.sleep(1.0)     # let the recorder subscribe to every topic
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
@@ -157,6 +187,14 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
                     cpu_percent={n: 100.0 * (cpu1[n] - cpu0[n]) / wall for n in cpu1})
     finally:
         goals.close()
+
+
+def transition_error(log: str, name: str) -> str:
+    """The reason a managed node logged for its failed transition (the last one), or a
+    pointer to its log."""
+    import re
+    found = re.findall(rf'\[{re.escape(name)}\]: configure failed: (.*)', log)
+    return found[-1] if found else 'no reason in its log'
 
 
 def _raise_if_dead(procs: NodeProcesses, when: str) -> None:
@@ -257,21 +295,22 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
     ctl_args = [f'control_law:={args.controller}', f'estimator:={args.estimator}'] + \
         (['state_timeout:=1.0'] if args.lockstep else [])
+    managed = ['autostart:=false']       # the runner drives their lifecycle (bring_up)
     if args.deployment == 'loop':
         procs.start('control_loop', 'lambda_control_loop', 'control_loop', common + [
-            a for v in sim_args + [f'control_law:={args.controller}',
-                                   f'estimator:={args.estimator}'] for a in ('-p', v)])
+            a for v in sim_args + managed + [f'control_law:={args.controller}',
+                                             f'estimator:={args.estimator}'] for a in ('-p', v)])
     elif args.deployment == 'composed':   # one process: parameters addressed to their node
         # the simulator makes the clock: sim time is for the controller only
         procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
             a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
-            a for v in sim_args for a in ('-p', f'simulator:{v}')] + [
-            a for v in ctl_args for a in ('-p', f'controller:{v}')])
+            a for v in sim_args + managed for a in ('-p', f'simulator:{v}')] + [
+            a for v in ctl_args + managed for a in ('-p', f'controller:{v}')])
     else:
         procs.start('simulator', 'lambda_robot_sim', 'simulator',
-                    common + [a for v in sim_args for a in ('-p', v)])
+                    common + [a for v in sim_args + managed for a in ('-p', v)])
         procs.start('controller', 'lambda_controller', 'controller',
-                    common + sim_time + [a for v in ctl_args for a in ('-p', v)])
+                    common + sim_time + [a for v in ctl_args + managed for a in ('-p', v)])
     # on simulated time the trajectory node runs its action server on the
     # SingleThreadedExecutor: with the EventsExecutor its action server left goal requests
     # unanswered in lockstep (cause not found; never in real time)

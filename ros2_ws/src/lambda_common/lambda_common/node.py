@@ -13,7 +13,12 @@ from rclpy.exceptions import (
     InvalidParameterValueException,
     ParameterException,
 )
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 
 
 class ParameterError(ValueError):
@@ -97,3 +102,123 @@ class LambdaNode(Node):
 
     def shutdown_hook(self) -> None:
         """Called once by ``run_node`` when the process stops, before ``destroy_node``."""
+
+
+MANAGED_PARAMS = (
+    Param('autostart', True, 'configure and activate at start-up (false: wait for the '
+          'lifecycle services, e.g. the experiment runner, to drive the transitions)'),
+)
+
+
+class ManagedNode(LambdaNode, LifecycleNode):
+    """A managed (lifecycle) node of the stack, as ros2_control's hardware components and
+    controllers are: ``configure`` loads and builds (files, models, publishers), ``activate``
+    lets it act on the robot, ``deactivate`` takes that back safely, ``cleanup`` releases what
+    configure built; the transitions are the lifecycle services (/<node>/change_state ...).
+
+    Subclasses implement ``configure`` (raise ParameterError with the reason to fail: the node
+    stays unconfigured and ``transition_error`` keeps the reason), ``activate``, ``deactivate``
+    and ``release``; what configure creates and cleanup must destroy (publishers, subscriptions,
+    services, timers) it registers with ``own``. Parameters are declared (and refused) at
+    construction, as for every node. With ``autostart`` (default) ``process.run_node``
+    configures and activates the node before it spins: ``ros2 run`` alone gives a working node.
+    """
+
+    def __init__(self, name: str, params: Sequence[Param], **kwargs):
+        super().__init__(name, tuple(params) + MANAGED_PARAMS, **kwargs)
+        self.transition_error = ''
+        self.configured = False
+        self._owned = []
+
+    def own(self, entity):
+        """Register a publisher, subscription, service or timer for destruction at cleanup;
+        returns it."""
+        if entity is not None:
+            self._owned.append(entity)
+        return entity
+
+    # --- what a managed node does (subclasses) ------------------------------------------
+
+    def configure(self) -> None:
+        """Load and build; raise ParameterError with the reason to fail."""
+
+    def activate(self) -> None:
+        """Start acting on the robot."""
+
+    def deactivate(self) -> None:
+        """Stop acting on the robot, safely."""
+
+    def release(self) -> None:
+        """Release what ``configure`` built besides the owned entities (cleanup, shutdown,
+        destroy; also after a failed configure: partial state is possible)."""
+
+    # --- rclpy.lifecycle callbacks ----------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.configure()
+        except ParameterError as error:
+            self.transition_error = str(error)
+            self.get_logger().error(f'configure failed: {error}')
+            self._destroy_owned()
+            self.release()
+            return TransitionCallbackReturn.FAILURE
+        self.transition_error = ''
+        self.configured = True
+        self.get_logger().info('configured')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.activate()
+        self.get_logger().info('active')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.deactivate()
+        self.get_logger().info('inactive')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info('cleaned up: unconfigured')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if state.label == 'active':
+            self.deactivate()
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        if self.configured:
+            self.configured = False
+            self._destroy_owned()        # first: no callback runs on what release frees
+            self.release()
+
+    def _destroy_owned(self) -> None:
+        for entity in reversed(self._owned):
+            if isinstance(entity, Timer):
+                self.destroy_timer(entity)
+            elif isinstance(entity, Subscription):
+                self.destroy_subscription(entity)
+            elif isinstance(entity, Service):
+                self.destroy_service(entity)
+            elif isinstance(entity, Publisher):
+                self.destroy_publisher(entity)
+        self._owned = []
+
+    def autostart(self) -> str:
+        """Configure and activate now (``autostart``); '' or why the node did not start."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return self.transition_error or 'configure failed'
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            return 'activate failed'
+        return ''
+
+    def destroy_node(self) -> None:
+        self._release()
+        super().destroy_node()

@@ -16,7 +16,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from .node import ParameterError
+from .node import ManagedNode, ParameterError
 
 
 def make_executor(kind: str, context=None):
@@ -84,9 +84,11 @@ def end_ros(context: rclpy.Context | None = None) -> None:
 
 
 def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None) -> int:
-    """Create the node(s) (refusing bad parameters with exit code 2) and spin them with one
-    executor until SIGINT or SIGTERM, then shut down cleanly (exit code 0, or the largest
-    ``exit_code`` a node set when it ended the process itself, e.g. on a failed write).
+    """Create the node(s) (refusing bad parameters with exit code 2), configure and activate
+    the managed ones with ``autostart`` (a failed configure: exit code 2 with its reason) and
+    spin them with one executor until SIGINT or SIGTERM, then shut down cleanly (exit code 0,
+    or the largest ``exit_code`` a node set when it ended the process itself, e.g. on a failed
+    write).
 
     Several factories compose their nodes in one process sharing one executor (ROS 2's
     composition); the first node's executor and process options apply to the process.
@@ -106,6 +108,11 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     try:
         for make in factories:
             nodes.append(make())
+        for node in nodes:       # managed nodes with autostart: configure and activate now
+            if isinstance(node, ManagedNode) and node.parameters['autostart']:
+                reason = node.autostart()
+                if reason:
+                    raise ParameterError(reason)
     except ParameterError as error:
         print(f'error: {error}', file=sys.stderr)
         for node in nodes:

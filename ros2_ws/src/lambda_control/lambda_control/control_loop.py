@@ -5,8 +5,8 @@ to an absolute deadline (the pattern of ros2_control's controller manager).
 Nothing on the loop's path takes a message, waits for an executor or builds a message object.
 The edges are two bounded buffers:
 
-* in: reference chunks and reset requests, posted by any thread (one lock, held for an
-  append or a swap) and applied at the start of a period;
+* in: reference chunks, reset requests and the controller's activation, posted by any thread
+  (one lock, held for an append or a swap) and applied at the start of a period;
 * out: one ``PeriodRecord`` per period for a publisher thread (``take_records``); in real time
   the oldest records are dropped when the publisher falls behind (counted: LoopMonitor
   ``dropped``), in lockstep the loop waits for room instead (a complete record, no deadline).
@@ -66,6 +66,7 @@ class PeriodRecord:
     window: LoopWindow | None = None     # a closed statistics window (every statistics period)
     arms: list | None = None             # the arms' centre lines after the period (every
                                          # arms_every periods; the publisher's markers)
+    drives_enabled: bool = True          # False: drives off (a managed loop not yet active)
 
 
 @dataclass
@@ -121,7 +122,10 @@ class ControlLoop:
     the loop thread (0: normal scheduling; not applied in lockstep); arms_every: periods
     between the arms' shapes in the records (0: never; read in the loop, since the driver is
     not to be touched from another thread while it steps); reset_estimator: called after a
-    reset of the robot.
+    reset of the robot; wait_for_activation: in lockstep, no period runs before the first
+    ``request_activation(True)`` (robot time starts then, as the separate lockstep simulator's
+    starts with the first command: deterministic); in real time the loop runs from the start,
+    as a robot's clock does.
 
     Stamps: robot time plus a time base, the wall clock (time.time) at start and at each
     reset in real time, 0 in lockstep; ``stamp_time`` maps that to the time the stamps carry
@@ -135,7 +139,8 @@ class ControlLoop:
                  period: float, clock_mode: str = 'realtime', statistics_every: int = 1000,
                  outbox_size: int = 2000, priority: int = 0,
                  reset_estimator: Callable[[], None] | None = None, arms_every: int = 0,
-                 stamp_time: Callable[[float], float] | None = None):
+                 stamp_time: Callable[[float], float] | None = None,
+                 wait_for_activation: bool = False):
         if clock_mode not in CLOCK_MODES:
             raise ValueError(f"unknown clock mode '{clock_mode}' (known: "
                              f"{', '.join(CLOCK_MODES)})")
@@ -152,6 +157,7 @@ class ControlLoop:
         self.priority = priority
         self.arms_every = max(0, int(arms_every))
         self.ticks = 0                   # robot time of the newest sample in periods
+        self.waiting = wait_for_activation and clock_mode == 'lockstep'
         self.stamp_time = stamp_time or (lambda t: t)
         self.time_base = 0.0
         self.monitor = LoopMonitor()
@@ -160,6 +166,7 @@ class ControlLoop:
         self.priority_error = ''
         self.references_rejected = 0
         self.references_late = 0
+        self.references_inactive = 0     # refused: the controller was inactive
         self.reset_error = ''            # why the last reset request was refused ('' if not)
         self._inbox: list = []
         self._inbox_lock = threading.Lock()
@@ -184,6 +191,17 @@ class ControlLoop:
         done = threading.Event()
         with self._inbox_lock:
             self._inbox.append(('reset', sled_position, done))
+        return done
+
+    def request_activation(self, active: bool, stop_time: float = 0.5) -> threading.Event:
+        """Queue the managed loop's transition: ``active`` enables the drives and lets the
+        controller command (``Controller.activate``); inactive, the controller refuses
+        references and stops the sleds smoothly in ``stop_time`` s, then holds them
+        (``Controller.deactivate``); before the first activation the drives are off. The
+        returned event is set once applied."""
+        done = threading.Event()
+        with self._inbox_lock:
+            self._inbox.append(('activate' if active else 'deactivate', stop_time, done))
         return done
 
     def take_records(self, timeout: float = 0.1) -> list[PeriodRecord]:
@@ -227,6 +245,10 @@ class ControlLoop:
                 self._run_realtime()
             else:
                 while not self._stop.is_set():
+                    if self.waiting:            # until the first activation
+                        self._apply_inbox()
+                        time.sleep(0.001)
+                        continue
                     self.step()
         except BaseException as error:  # noqa: BLE001 - reported by the node, the loop ends
             self.error = error
@@ -293,7 +315,8 @@ class ControlLoop:
             if self.arms_every and self.counter % self.arms_every == 0 else None
         record = PeriodRecord(k, t, reading, sample, estimate, decision, tuple(force),
                               self.supervisor.watchdog_active, self.fault, t4 - t0,
-                              self.time_base + t, periods, window, arms)
+                              self.time_base + t, periods, window, arms,
+                              self.supervisor.enabled)
         self._hand_over(record)
         t6 = clock()
         for name, a, b in zip(PHASES, (t0, t1, t2, t3, t4, t5), (t1, t2, t3, t4, t5, t6)):
@@ -320,13 +343,27 @@ class ControlLoop:
             items, self._inbox = self._inbox, []
         for item in items:
             if isinstance(item, tuple):
-                self._reset(*item[1:])
+                self._request(*item)
                 continue
             result = self.controller.offer_reference(item.goal_id, item.t0, item.time_offset,
                                                      item.q, item.qd, item.qdd, item.force_ff,
                                                      item.tip)
             self.references_rejected += result == ReferenceResult.REJECTED
             self.references_late += result == ReferenceResult.LATE
+            self.references_inactive += result == ReferenceResult.INACTIVE
+
+    def _request(self, kind: str, argument, done: threading.Event) -> None:
+        t = self.ticks * self.period
+        if kind == 'reset':
+            self._reset(argument, done)
+            return
+        if kind == 'activate':
+            self.supervisor.enable(t)
+            self.controller.activate()
+            self.waiting = False
+        else:                     # the drives stay on: the controller holds the robot
+            self.controller.deactivate(argument)
+        done.set()
 
     def _reset(self, sled_position, done: threading.Event) -> None:
         try:

@@ -1,5 +1,5 @@
 """The controller's decisions for one sample, ROS-free: reference buffering, track or hold,
-the tare's PD hold, the stop on an unhealthy estimator.
+the tare's PD hold, the stop on an unhealthy estimator, the managed controller's activation.
 
 One implementation for the controller node (samples over topics) and the in-process control
 loop (``lambda_control.control_loop``): both hand it each estimate with the sample's time and
@@ -16,6 +16,7 @@ import numpy as np
 from lambda_dynamics.model import LambdaModel
 
 from .control_laws import ControlLaw, Reference
+from .paths import blend, blend_integral
 from .reference import ReferenceBuffer
 
 
@@ -26,6 +27,8 @@ class Mode(IntEnum):
     TRACK = 1         # following references
     STOPPED = 2       # no commands: stale measurements or an unhealthy estimator
     CALIBRATE = 3     # the observer's gauge tare at rest: a PD hold on the encoders
+    INACTIVE = 4      # managed controller inactive: no commands before its first activation;
+                      # after a deactivation a smooth stop, then the hold
 
 
 @dataclass
@@ -50,17 +53,39 @@ class ReferenceResult(IntEnum):
     ACCEPTED = 0
     REJECTED = 1      # malformed, non-finite, not newer than the buffer, or too far ahead
     LATE = 2          # accepted, but its first sample is older than the newest state
+    INACTIVE = 3      # refused: the controller is inactive
+
+
+@dataclass(frozen=True)
+class SledStop:
+    """Sleds decelerating from position q0 and velocity v0 (m, m/s; [s1, s2]) at time t0 to
+    rest at t0 + duration with the paths' C^4 blend: v = v0 (1 - sigma(tau)), tau = (t - t0) /
+    duration; closed form, so it costs nothing to plan in the loop."""
+
+    t0: float
+    q0: np.ndarray
+    v0: np.ndarray
+    duration: float
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Sled position, velocity, acceleration at time t (rest after the end)."""
+        tau = np.array([min(max((t - self.t0) / self.duration, 0.0), 1.0)])
+        q = self.q0 + self.v0 * self.duration * (tau[0] - blend_integral(tau)[0])
+        qd = self.v0 * (1.0 - blend(tau)[0])
+        qdd = -self.v0 * blend(tau, 1)[0] / self.duration
+        return q, qd, qdd
 
 
 class Controller:
     """Decisions of one control law on a stream of estimates.
 
     lead: s the feedforward terms are taken ahead (the middle of the period a command acts
-    over); max_reference_ahead: s a chunk may start after the buffered ones.
+    over); max_reference_ahead: s a chunk may start after the buffered ones; active: whether
+    it commands from the start (a managed controller starts inactive: ``activate``).
     """
 
     def __init__(self, law: ControlLaw, reduced: LambdaModel, lead: float,
-                 max_reference_ahead: float = 30.0):
+                 max_reference_ahead: float = 30.0, active: bool = True):
         self.law = law
         self.reduced = reduced
         self.lead = lead
@@ -71,7 +96,29 @@ class Controller:
         self.hold: np.ndarray | None = None      # sled positions held while not tracking
         self.stop_reason = ''
         self.last_time = -math.inf               # s: stamp of the newest sample decided on
+        self.active = active
+        self.commanding = active                 # inactive after a deactivation: still holds
+        self.stop: SledStop | None = None        # the smooth stop of a deactivation
+        self._last_ref: Reference | None = None
         self._beta = None                        # loop angles of the last tip estimate
+
+    def activate(self) -> None:
+        """Command from the next sample on: hold, or track the references that arrive."""
+        self.active = self.commanding = True
+
+    def deactivate(self, duration: float) -> None:
+        """Refuse references from now on; when it commands, bring the sleds from the desired
+        state of the newest sample to rest in ``duration`` s (``SledStop``), then hold them
+        (a deactivated controller never lets go of a moving robot)."""
+        if not self.active:
+            return
+        self.active = False
+        ref = self._last_ref
+        if self.commanding and ref is not None and math.isfinite(self.last_time):
+            self.stop = SledStop(self.last_time, np.array(ref.q[:2]), np.array(ref.qd[:2]),
+                                 duration)
+        self.refs.clear()
+        self.goal_id = None
 
     def reset(self) -> None:
         """The robot was reset: forget the hold, the references and a stop."""
@@ -80,6 +127,8 @@ class Controller:
         self.goal_id = None
         self.stop_reason = ''
         self.last_time = -math.inf
+        self.stop = None
+        self._last_ref = None
 
     def release_hold(self) -> None:
         """The next sample takes a new hold position (after a pause in the stream)."""
@@ -89,6 +138,8 @@ class Controller:
                         tip) -> ReferenceResult:
         """A chunk of N reference samples at t0 + time_offset (s): q, qd, qdd flat (N * n_i,),
         force_ff and tip flat (N * 2,). A new goal id replaces what is buffered."""
+        if not self.active:
+            return ReferenceResult.INACTIVE
         N = len(time_offset)
         ok = (N > 0 and len(q) == len(qd) == len(qdd) == N * self.n
               and len(force_ff) == len(tip) == 2 * N and math.isfinite(t0))
@@ -117,25 +168,37 @@ class Controller:
             return Decision(Mode.STOPPED, None, None, None, stopped_now=first)
         if self.stop_reason:          # stays stopped until the robot is reset
             return Decision(Mode.STOPPED, None, None, None)
+        if not self.commanding:
+            return Decision(Mode.INACTIVE, None, None, None)
         q, qd = estimate.q, estimate.qd
-        tracking = estimate.ready and self.refs.covers(t)
+        tracking = self.active and estimate.ready and self.refs.covers(t)
+        zero = np.zeros(self.n)
         if tracking:
             ref, tip_d = self.refs.at(t, self.lead)
             self.hold = None
+        elif self.stop is not None and estimate.ready:
+            s, sd, sdd = self.stop.at(t)
+            ref = Reference(q=np.concatenate([s, zero[2:]]), qd=np.concatenate([sd, zero[2:]]),
+                            qdd=np.concatenate([sdd, zero[2:]]), force_ff=np.zeros(2))
+            tip_d = None
+            self.hold = None
+            if t >= self.stop.t0 + self.stop.duration:      # at rest: hold there
+                self.hold, self.stop = s, None
         else:
             if self.hold is None:       # entering hold: keep the sleds where they are
                 self.hold = np.array(q[:2])
-            zero = np.zeros(self.n)
             ref = Reference(q=np.concatenate([self.hold, np.zeros(self.n - 2)]), qd=zero,
                             qdd=zero, force_ff=np.zeros(2))
             tip_d = None
         if not estimate.ready:    # the tare: the elastic state is not known yet
             force = self.law.safe_command(q.tolist(), qd.tolist(), ref.q.tolist(),
                                           ref.qd.tolist())
-            return Decision(Mode.CALIBRATE, tuple(force), ref, None)
+            return Decision(Mode.CALIBRATE if self.active else Mode.INACTIVE, tuple(force),
+                            ref, None)
+        self._last_ref = ref
         out = self.law.compute(q, qd, ref)
-        return Decision(Mode.TRACK if tracking else Mode.HOLD, tuple(out.force), ref, tip_d,
-                        out.saturated, out.fallback_reason)
+        mode = Mode.INACTIVE if not self.active else Mode.TRACK if tracking else Mode.HOLD
+        return Decision(mode, tuple(out.force), ref, tip_d, out.saturated, out.fallback_reason)
 
     def estimated_tip(self, estimate) -> list[float]:
         """Tip position (m) the estimate implies through the reduced model ([nan, nan] where

@@ -177,3 +177,53 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
     for w in windows:
         assert list(w.phase_us) == ['read', 'estimate', 'law', 'write', 'integrate', 'handoff']
         assert all(len(v) == w.last_counter - w.first_counter + 1 for v in w.phase_us.values())
+
+
+def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line):
+    """Inactive (drives off, controller inactive): the observer tares, no command, zero force;
+    activated: it holds and tracks; deactivated mid-motion: references refused, the sleds
+    decelerate within the stop time (no jump in the desired state) and are held there."""
+    loop = make_loop(reduced, outbox_size=100000)
+    loop.controller.active = loop.controller.commanding = False     # a managed start
+    loop.supervisor.disable(0.0)
+    records = [loop.step() for _ in range(300)]
+    assert all(r.decision.mode == Mode.INACTIVE and r.decision.force is None
+               and r.applied_force == (0.0, 0.0) for r in records)
+    assert records[-1].estimate.ready                  # the tare finished meanwhile
+    done = loop.request_activation(True)
+    records.append(loop.step())
+    assert done.is_set() and records[-1].decision.mode == Mode.HOLD
+    t0 = (loop.counter + 100) * loop.period
+    post(loop, line, t0)
+    motion = line.t[np.argmax(np.abs(line.qd_i[:, 0]))]  # fastest sled: mid-motion
+    while loop.counter * loop.period < t0 + motion:
+        records.append(loop.step())
+    assert records[-1].decision.mode == Mode.TRACK
+    moving = np.max(np.abs(records[-1].sample.qd[:2]))
+    stop_time = 0.3
+    loop.request_activation(False, stop_time)
+    t_off = loop.counter * loop.period
+    post(loop, line, t_off + 0.01, goal='late')          # refused: inactive
+    for _ in range(2500):
+        records.append(loop.step())
+    assert loop.references_inactive == len(range(0, len(line), 20))
+    after = [r for r in records if r.time >= t_off]
+    assert all(r.decision.mode == Mode.INACTIVE and r.decision.force is not None
+               for r in after)
+    desired = np.array([r.decision.ref.q[:2] for r in after])
+    speed = np.array([np.abs(r.decision.ref.qd[:2]).max() for r in after])
+    # the desired sleds continue smoothly from where tracking left them (1 period apart)
+    assert np.abs(np.diff(desired, axis=0)).max() <= moving * loop.period * 1.01
+    assert speed[0] > 0.5 * moving and np.all(speed[int(stop_time / loop.period) + 1:] == 0)
+    assert np.all(np.diff(speed) <= 1e-12)                  # decelerating only
+    rest = [r for r in after if r.time > t_off + 2.0]
+    # what still moves the sleds is the arm's decaying vibration under the hold
+    assert max(np.abs(r.sample.qd[:2]).max() for r in rest) < 0.05 * moving
+    held = desired[-1]
+    assert np.allclose([r.decision.ref.q[:2] for r in rest], held)
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+    # activated again: it holds there and takes references again
+    loop.request_activation(True)
+    record = loop.step()
+    assert record.decision.mode == Mode.HOLD and np.allclose(record.decision.ref.q[:2], held)

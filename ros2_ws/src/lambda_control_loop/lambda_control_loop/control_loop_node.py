@@ -22,7 +22,7 @@ import multiprocessing
 import sys
 import threading
 
-from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
@@ -77,6 +77,8 @@ PARAMS = (
     Param('status_decimation', 10, 'publish the controller status every this many samples',
           1, 1000),
     Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples', 1, 1000),
+    Param('stop_time', 0.5, 's of the smooth stop of the sleds when the loop is deactivated '
+          'mid-motion', 0.05, 10.0),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
@@ -88,9 +90,33 @@ PARAMS = (
 )
 
 
-class ControlLoopNode(LambdaNode):
+class ControlLoopNode(ManagedNode):
+    """The in-process loop as a managed node (a controller manager with its hardware):
+
+    * configure: robot parameters, settings, plant, model, observer, publisher process; the
+      loop thread starts with the drives off and the controller inactive (it estimates, and
+      tares at rest, but does not command; status MODE_INACTIVE);
+    * activate: drives on, the controller commands;
+    * deactivate: references refused, the sleds stopped smoothly within stop_time and held
+      (the drives stay on: the robot is held, not dropped);
+    * cleanup / shutdown: the loop stops, what it did last is published, everything released.
+    """
+
     def __init__(self, **kwargs):
         super().__init__('control_loop', PARAMS, **kwargs)
+        self.loop = None
+
+    def activate(self) -> None:
+        self._transition(True)
+
+    def deactivate(self) -> None:
+        self._transition(False)
+
+    def _transition(self, active: bool) -> None:
+        if not self.loop.request_activation(active, self.parameters['stop_time']).wait(5.0):
+            self.get_logger().error('the control loop did not apply the transition in 5 s')
+
+    def configure(self) -> None:
         v = self.parameters
         try:
             params = load_parameters(v['robot_parameters'] or None)
@@ -106,9 +132,10 @@ class ControlLoopNode(LambdaNode):
         law = ControlLaw(v['control_law'], reduced, gains, params.force_limit)
         self.estimator = DriverEstimator.build(v['estimator'], reduced, observer_settings)
         self.controller = Controller(law, reduced, params.feedforward_lead,
-                                     v['max_reference_ahead'])
+                                     v['max_reference_ahead'], active=False)
         supervisor = CommandSupervisor(params.force_limit, v['watchdog_timeout'],
                                        v['watchdog_ramp_time'])
+        supervisor.disable(0.0)
         every = {k: max(1, round(rate / v[f'{k}_rate_hz']))
                  for k in ('joint_states', 'monitor', 'markers', 'diagnostics', 'clock')}
         self.every = every
@@ -122,10 +149,11 @@ class ControlLoopNode(LambdaNode):
                                 else v['lockstep_lead'], priority=v['loop_priority'],
                                 reset_estimator=self.estimator.reset,
                                 arms_every=every['markers'],
-                                stamp_time=lambda t: to_seconds(to_stamp(t)))
-        self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
-                                 reference_qos())
-        self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
+                                stamp_time=lambda t: to_seconds(to_stamp(t)),
+                                wait_for_activation=True)
+        self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
+                                          reference_qos()))
+        self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         layout = self.robot.sensor_layout
         self.publisher_settings = PublisherSettings(
             clock_mode=self.clock_mode, control_law=law.name, estimator=self.estimator.name,
@@ -159,6 +187,8 @@ class ControlLoopNode(LambdaNode):
 
     def on_reference(self, msg: ReferenceChunk) -> None:
         """Copied out of the message here, applied by the loop at its next period."""
+        if not self.configured:         # an event queued before cleanup
+            return
         N, n = len(msg.time_offset), self.controller.n
         if msg.n_coordinates != n or len(msg.phase) != N or not math.isfinite(
                 to_seconds(msg.header.stamp)):
@@ -172,6 +202,9 @@ class ControlLoopNode(LambdaNode):
             list(msg.qd), list(msg.qdd), list(msg.force_ff), list(msg.tip_position)))
 
     def on_reset(self, request, response):
+        if not self.configured:
+            response.success, response.message = False, 'the control loop is not configured'
+            return response
         done = self.loop.request_reset(None if request.use_home else list(request.sled_position))
         if not done.wait(5.0):
             response.success, response.message = False, 'the control loop did not answer'
@@ -221,6 +254,7 @@ class ControlLoopNode(LambdaNode):
                   'commands_rejected_in_window': c.rejected - self.rejected_reported,
                   'references_rejected': loop.references_rejected + self.references_rejected,
                   'references_late': loop.references_late,
+                  'references_refused_inactive': loop.references_inactive,
                   'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
                   'loop_priority': loop.priority_error or loop.priority}
         self.rejected_reported = c.rejected
@@ -234,21 +268,27 @@ class ControlLoopNode(LambdaNode):
         self.get_logger().error(f'control_loop stopping: {reason}')
         self.context.try_shutdown()
 
-    def shutdown_hook(self) -> None:
-        self.loop.stop()
-        self._stop.set()
-        self.forwarder.join(2.0)
-        try:
-            self.send(self.loop.take_records(0.0))      # what the loop did last is published
-        except OSError:
-            pass                                        # the publisher is gone already
-        self.sender.close()                             # the publisher ends when it has all
-        self.publisher_process.join(10.0)
-
-    def destroy_node(self) -> None:
-        self.loop.stop()
-        self.robot.close()
-        super().destroy_node()
+    def release(self) -> None:
+        """Stop the loop, publish what it did last, end the publisher, close the plant
+        (cleanup, shutdown, the end of the process; also after a failed configure)."""
+        if self.loop is not None:
+            self.loop.stop()
+        if getattr(self, 'forwarder', None) is not None:
+            self._stop.set()
+            self.forwarder.join(2.0)
+            try:
+                self.send(self.loop.take_records(0.0))  # what the loop did last is published
+            except OSError:
+                pass                                    # the publisher is gone already
+            self.forwarder = None
+        if getattr(self, 'sender', None) is not None:
+            self.sender.close()                         # the publisher ends when it has all
+            self.publisher_process.join(10.0)
+            self.sender = None
+        if getattr(self, 'robot', None) is not None:
+            self.robot.close()
+            self.robot = None
+        self.loop = None
 
 
 def main(argv=None) -> int:

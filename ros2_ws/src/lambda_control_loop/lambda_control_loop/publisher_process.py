@@ -91,7 +91,7 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
         w = r.window
         window = (w.first_counter, w.last_counter, w.overruns, w.deadline_misses,
                   w.latency_us, w.step_time_us, dict(w.phase_us), w.dropped, diagnostics or {})
-    return (k, r.stamp, bool(r.watchdog_active), r.fault,
+    return (k, r.stamp, (bool(r.watchdog_active), bool(r.drives_enabled)), r.fault,
             (rd.time, list(rd.sled_position), rd.strain.tolist(), rd.acceleration.tolist(),
              list(rd.drive_force)),
             (s.time, s.q.tolist(), s.qd.tolist(), s.tip.tolist(), s.tip_velocity.tolist(),
@@ -159,8 +159,8 @@ class LoopTopics:
         self.estimate = StateEstimate(estimator=st.estimator)
 
     def publish(self, item: tuple) -> None:
-        k, stamp_s, watchdog, fault, rd, s, force, est, status, window, arms = item
-        st, stamp, code = self.st, to_stamp(stamp_s), robot_status(fault, watchdog)
+        k, stamp_s, (watchdog, drives), fault, rd, s, force, est, status, window, arms = item
+        st, stamp, code = self.st, to_stamp(stamp_s), robot_status(fault, watchdog, drives)
         reading = SensorReading(time=rd[0], sled_position=rd[1], strain=np.asarray(rd[2]),
                                 acceleration=np.asarray(rd[3]), drive_force=rd[4])
         sample = RobotSample(time=s[0], q=np.asarray(s[1]), qd=np.asarray(s[2]),

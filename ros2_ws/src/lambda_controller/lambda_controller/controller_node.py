@@ -22,7 +22,7 @@ import time
 import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
 
-from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
@@ -79,12 +79,34 @@ PARAMS = (
           'network)', 1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
+    Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
+          'deactivated mid-motion', 0.05, 10.0),
 )
 
 
-class ControllerNode(LambdaNode):
+class ControllerNode(ManagedNode):
+    """The controller as a managed node (a ros2_control controller):
+
+    * configure: robot parameters, settings, model, gains, observer, topics; inactive, the
+      observer runs on the samples (and tares at rest) and the status says MODE_INACTIVE, but
+      no command is sent;
+    * activate: commands (hold, track the references that arrive);
+    * deactivate: references refused; the sleds stop smoothly from the desired state within
+      stop_time and are held there (a deactivated controller never lets go of a moving robot;
+      the trajectory node aborts its goal on MODE_INACTIVE);
+    * cleanup / shutdown: no more commands; topics and model released.
+    """
+
     def __init__(self, **kwargs):
         super().__init__('controller', PARAMS, **kwargs)
+
+    def activate(self) -> None:
+        self.core.activate()
+
+    def deactivate(self) -> None:
+        self.core.deactivate(self.parameters['stop_time'])
+
+    def configure(self) -> None:
         v = self.parameters
         try:
             params = load_parameters(v['robot_parameters'] or None)
@@ -101,18 +123,23 @@ class ControllerNode(LambdaNode):
             if self.estimator_name == 'ekf' else None
         self.oracle = OracleEstimator(self.reduced) if self.observer is None else None
         self.core = Controller(self.law, self.reduced, params.feedforward_lead,
-                               v['max_reference_ahead'])
+                               v['max_reference_ahead'], active=False)
         self.state_timeout = v['state_timeout']
         self.stale = True
         self.last_state_wall = 0.0
         self.rejected_references = 0
         self.late_references = 0       # chunks whose first sample the robot had already passed
         self.last_counter = -1
+        self.last_estimate = None      # of sample last_counter
+        self.answered = -1             # the newest sample a command answered
         self.rejected_states = 0
-        self.command_pub = self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos())
-        self.status_pub = self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
-                                                loop_qos())
-        self.estimate_pub = self.create_publisher(StateEstimate, ESTIMATE_TOPIC, loop_qos())
+        self.inactive_references = 0
+        own = self.own
+        self.command_pub = own(self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()))
+        self.status_pub = own(self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                                    loop_qos()))
+        self.estimate_pub = own(self.create_publisher(StateEstimate, ESTIMATE_TOPIC,
+                                                      loop_qos()))
         sim_time = self.get_parameter('use_sim_time').value
         state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
                              simulated_time=sim_time)
@@ -121,14 +148,15 @@ class ControllerNode(LambdaNode):
         self.estimate_every = v['estimate_decimation']
         events = SubscriptionEventCallbacks(deadline=self.on_state_deadline)
         if self.observer is not None:
-            self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors, state_qos,
-                                     event_callbacks=events)
+            own(self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors,
+                                         state_qos, event_callbacks=events))
         else:
-            self.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self.on_ground_truth,
-                                     state_qos, event_callbacks=events)
-        self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
-                                 reference_qos())
-        self.create_timer(self.state_timeout, self.check_stale)   # backs up the QoS deadline
+            own(self.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self.on_ground_truth,
+                                         state_qos, event_callbacks=events))
+        own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
+                                     reference_qos()))
+        # backs up the QoS deadline
+        own(self.create_timer(self.state_timeout, self.check_stale))
         self.command = ActuatorCommand()
         self.status = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
                                        phase_names=['convert', 'estimate', 'law', 'publish'])
@@ -143,7 +171,7 @@ class ControllerNode(LambdaNode):
 
     def on_sensors(self, msg: SensorSample) -> None:
         started = time.perf_counter()
-        if not self.sample_arrived(msg.counter, msg.header.stamp):
+        if not self.sample_arrived(msg.counter, msg.header.stamp, started):
             return
         reading = SensorReading(time=to_seconds(msg.header.stamp),
                                 sled_position=np.asarray(msg.sled_position),
@@ -156,7 +184,7 @@ class ControllerNode(LambdaNode):
 
     def on_ground_truth(self, msg: RobotState) -> None:
         started = time.perf_counter()
-        if not self.sample_arrived(msg.counter, msg.header.stamp):
+        if not self.sample_arrived(msg.counter, msg.header.stamp, started):
             return
         converted = time.perf_counter()
         estimate = self.oracle.step(to_seconds(msg.header.stamp), msg.sled_position,
@@ -171,12 +199,20 @@ class ControllerNode(LambdaNode):
             return
         self.answer(msg.counter, msg.header.stamp, estimate, started, converted)
 
-    def sample_arrived(self, counter: int, stamp) -> bool:
+    def sample_arrived(self, counter: int, stamp, started: float) -> bool:
         """Liveness and reset bookkeeping for a new sample; False to skip it."""
+        if not self.configured:         # an event queued before cleanup
+            return False
         self.last_state_wall = time.monotonic()
         if self.stale:
             self.stale = False
             self.get_logger().info('measurement stream active')
+        if counter == self.last_counter and self.last_estimate is not None:
+            # a repeat: lockstep re-announces its first sample until a command answers it
+            # (e.g. while this controller is inactive); the estimator takes each sample once
+            if counter != self.answered:
+                self.answer(counter, stamp, self.last_estimate, started, started)
+            return False
         if counter < self.last_counter:       # the robot was reset: forget hold, goal, health
             self.core.reset()
             if self.observer is not None:
@@ -195,6 +231,7 @@ class ControllerNode(LambdaNode):
         """The command for one estimate (or none when the estimator is unhealthy); started /
         converted: perf_counter when the sample's callback began / its reading was built."""
         estimated = time.perf_counter()
+        self.last_estimate = estimate
         decision = self.core.decide(to_seconds(stamp), estimate)
         decided = time.perf_counter()
         if decision.stopped_now:
@@ -206,6 +243,7 @@ class ControllerNode(LambdaNode):
             cmd.state_counter = counter
             cmd.force = list(decision.force)
             self.command_pub.publish(cmd)
+            self.answered = counter
         published = time.perf_counter()
         if counter % self.estimate_every == 0:       # after the command: off its latency
             self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,
@@ -222,6 +260,8 @@ class ControllerNode(LambdaNode):
             self.status_pub.publish(st)
 
     def on_reference(self, msg: ReferenceChunk) -> None:
+        if not self.configured:
+            return
         result = offer_chunk(self.core, msg, to_seconds(msg.header.stamp))
         if result == ReferenceResult.REJECTED:
             self.rejected_references += 1
@@ -233,6 +273,10 @@ class ControllerNode(LambdaNode):
             self.late_references += 1
             self.warn(f'reference chunk late: its first sample is behind the robot (the '
                       f'trajectory node is behind); {self.late_references} so far')
+        elif result == ReferenceResult.INACTIVE:
+            self.inactive_references += 1
+            self.warn(f'reference chunk refused: the controller is inactive; '
+                      f'{self.inactive_references} so far')
 
     def on_state_deadline(self, _event) -> None:
         self.mark_stale()
@@ -242,7 +286,7 @@ class ControllerNode(LambdaNode):
             self.mark_stale()
 
     def mark_stale(self) -> None:
-        if self.stale:
+        if self.stale or not self.configured:
             return
         self.stale = True
         self.core.release_hold()

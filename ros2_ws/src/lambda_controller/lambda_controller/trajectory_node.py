@@ -6,9 +6,9 @@ ahead of time in chunks (each sample with the time it applies to), sends feedbac
 returns the run's tracking metrics from the decimated ground truth (/lambda/ground_truth_monitor;
 without ground truth, as on hardware, the result says so and carries no metrics, and the tip
 the controller estimates (/lambda/controller_status) serves for the start check and feedback).
-A goal waits for the controller to finish its observer's tare. Cancelling brings the robot to
-rest smoothly (lambda_control.stop: the sleds and the elastic coordinate). The action aborts
-when the robot's streams are lost.
+A goal waits for the controller to finish its observer's tare (and to be active). Cancelling
+brings the robot to rest smoothly (lambda_control.stop: the sleds and the elastic coordinate).
+The action aborts when the robot's streams are lost or the controller is deactivated.
 """
 from __future__ import annotations
 
@@ -152,7 +152,9 @@ class TrajectoryNode(LambdaNode):
                     return ''
                 if st.mode == ControllerStatus.MODE_STOPPED:
                     return f'refused: the controller is stopped ({st.stop_reason})'
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline:     # an inactive one may be activated meanwhile
+                if st is not None and st.mode == ControllerStatus.MODE_INACTIVE:
+                    return 'refused: the controller is inactive (activate it first)'
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
                         'or still calibrating)' if st is None or st.mode ==
                         ControllerStatus.MODE_CALIBRATE else 'refused: no controller status')
@@ -298,6 +300,11 @@ class TrajectoryNode(LambdaNode):
                 self.publish_planned_path(traj.tip)
                 last_marker = time.monotonic()
             if time.monotonic() - last_feedback > 0.1:
+                st = self.status()
+                if st is not None and st.mode == ControllerStatus.MODE_INACTIVE \
+                        and self.fresh(self.last_status_wall):
+                    return self._abort(goal_handle, 'the controller was deactivated (it stops '
+                                                    'the sleds smoothly and holds them)')
                 t_state, tip_x, tip_y = state
                 if t_state >= t_end:
                     return None

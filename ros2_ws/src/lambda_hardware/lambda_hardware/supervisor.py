@@ -16,6 +16,7 @@ class CommandCounts:
     rejected_length: int = 0
     rejected_stale: int = 0
     rejected_future: int = 0
+    not_applied: int = 0          # valid, but the drives were disabled
 
     @property
     def rejected(self) -> int:
@@ -30,6 +31,10 @@ class CommandSupervisor:
     force_limit: |F| in N; watchdog_timeout: s without a valid command before the forces are
     ramped to zero; ramp_time: s of that linear ramp; max_age: oldest state (in samples behind the
     newest published one) a command may still answer.
+
+    Drives disabled (``disable``, a managed simulator that is inactive): the force ramps to
+    zero as the watchdog ramps it, and valid commands still count as answers (``last_counter``:
+    a lockstep clock keeps its pace) but are not applied until ``enable``.
     """
 
     force_limit: float
@@ -39,15 +44,17 @@ class CommandSupervisor:
     counts: CommandCounts = field(default_factory=CommandCounts)
 
     def __post_init__(self):
+        self.enabled = True
         self.reset(0.0)
 
     def reset(self, now: float) -> None:
+        """Forget the command (the robot was reset); the drives stay as they are."""
         self.held = (0.0, 0.0)
         self.last_counter = -1
         self.last_valid_time = now
         self.watchdog_active = False
         self._ramp_start_force = (0.0, 0.0)
-        self._ramp_start_time = None
+        self._ramp_start_time = None if self.enabled else now
 
     def offer(self, counter: int, force, newest_published: int, now: float) -> str:
         """Validate a command answering state ``counter``; '' if accepted, else the reason."""
@@ -64,18 +71,39 @@ class CommandSupervisor:
         if counter <= self.last_counter or counter < newest_published - self.max_age:
             self.counts.rejected_stale += 1
             return f'stale counter {counter} (last accepted {self.last_counter})'
+        self.last_counter = counter
+        if not self.enabled:
+            self.counts.not_applied += 1
+            return ''
         lim = self.force_limit
         self.held = (max(-lim, min(lim, f0)), max(-lim, min(lim, f1)))
-        self.last_counter = counter
         self.last_valid_time = now
         self.counts.accepted += 1
         self.watchdog_active = False
         self._ramp_start_time = None
         return ''
 
+    def disable(self, now: float) -> None:
+        """Drives off from ``now``: the held force ramps to zero over ``ramp_time``."""
+        if self.enabled:
+            self.enabled = False
+            self._ramp_start_time = now
+            self._ramp_start_force = self.held
+
+    def enable(self, now: float) -> None:
+        """Drives on from ``now`` at zero force; the next valid command is applied (the
+        watchdog counts from now)."""
+        if not self.enabled:
+            self.enabled = True
+            self.held = (0.0, 0.0)
+            self.last_valid_time = now
+            self.watchdog_active = False
+            self._ramp_start_time = None
+
     def force_for_step(self, now: float) -> tuple[float, float]:
-        """Force to apply over the step starting at ``now`` (held command or watchdog ramp)."""
-        if now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
+        """Force to apply over the step starting at ``now`` (held command or watchdog ramp,
+        or the ramp to zero of disabled drives)."""
+        if self.enabled and now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
             return self.held
         if self._ramp_start_time is None:
             self.watchdog_active = True

@@ -70,3 +70,30 @@ def test_reset_forgets_the_command(sup):
     sup.reset(0.0)
     assert sup.held == (0.0, 0.0) and sup.last_counter == -1
     assert sup.offer(0, (1.0, 1.0), 0, now=0.0) == ''     # counter 0 is new again
+
+
+def test_disabled_drives_ramp_to_zero_count_answers_and_apply_nothing(sup):
+    sup.offer(0, (30.0, -12.0), 0, now=0.0)
+    sup.disable(0.001)
+    assert sup.force_for_step(0.001) == (30.0, -12.0)           # the ramp starts at the held force
+    assert sup.force_for_step(0.001 + RAMP / 2) == pytest.approx((15.0, -6.0))
+    assert sup.offer(1, (50.0, 50.0), 1, now=0.002) == ''       # an answer, not applied
+    assert sup.last_counter == 1 and sup.counts.not_applied == 1 and sup.counts.accepted == 1
+    assert sup.force_for_step(0.001 + RAMP) == pytest.approx((0.0, 0.0))
+    assert sup.force_for_step(1.0) == (0.0, 0.0)
+    assert 'stale' in sup.offer(1, (1.0, 1.0), 1, now=1.0)      # still validated
+    sup.enable(2.0)
+    assert sup.force_for_step(2.0) == (0.0, 0.0) and not sup.watchdog_active
+    assert sup.offer(2, (4.0, 4.0), 2, now=2.001) == ''
+    assert sup.force_for_step(2.002) == (4.0, 4.0)
+    # enabled without a command: the watchdog counts from the enable
+    sup.disable(3.0)
+    sup.enable(3.0)
+    assert sup.force_for_step(3.0 + TIMEOUT) == (0.0, 0.0) and not sup.watchdog_active
+    sup.force_for_step(3.0 + 2 * TIMEOUT)
+    assert sup.watchdog_active
+    # a reset (the robot's) leaves disabled drives disabled
+    sup.disable(4.0)
+    sup.reset(4.0)
+    assert not sup.enabled and sup.offer(0, (9.0, 9.0), 0, now=4.0) == ''
+    assert sup.force_for_step(4.001) == (0.0, 0.0)

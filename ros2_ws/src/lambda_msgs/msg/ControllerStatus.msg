@@ -12,11 +12,15 @@ string estimator
 # MODE_HOLD: no active reference, holding the sled positions. MODE_TRACK: following references.
 # MODE_STOPPED: no commands are sent: the measurement stream is stale (deadline missed) or the
 # estimator is unhealthy; stop_reason says which. MODE_CALIBRATE: the observer's gauge tare at
-# rest after start-up; the sleds are held and references wait until it ends.
+# rest after start-up; the sleds are held and references wait until it ends. MODE_INACTIVE:
+# the managed controller is inactive: references are refused; after a deactivation it brings
+# the sleds smoothly to rest and holds them (commands sent), before its first activation it
+# sends none.
 uint8 MODE_HOLD=0
 uint8 MODE_TRACK=1
 uint8 MODE_STOPPED=2
 uint8 MODE_CALIBRATE=3
+uint8 MODE_INACTIVE=4
 uint8 mode
 string stop_reason
 

@@ -33,8 +33,9 @@ float64[2] drive_force
 float64[] acceleration
 
 # Drive status, as RobotState.status: 0 ok, 1 watchdog (no valid command: forces ramped to
-# zero), 2 fault (plant stopped).
+# zero), 2 fault (plant stopped), 3 drives off (commands not applied, forces ramped to zero).
 uint8 STATUS_OK=0
 uint8 STATUS_WATCHDOG=1
 uint8 STATUS_FAULT=2
+uint8 STATUS_DRIVES_OFF=3
 uint8 status

@@ -18,9 +18,10 @@ from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import LoopStatistics, RobotState, SensorSample
 
 
-def robot_status(fault: str, watchdog_active: bool) -> int:
+def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True) -> int:
     """RobotState/SensorSample status of the robot."""
     return (RobotState.STATUS_FAULT if fault else
+            RobotState.STATUS_DRIVES_OFF if not drives_enabled else
             RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
 
 

@@ -32,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from lambda_common.node import LambdaNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_stamp
 from lambda_common.topics import (
@@ -110,7 +110,8 @@ class RealTimeClock:
         self.sim = sim
         self.last_tick = None
         self.latched = (0.0, 0.0)       # force for the period after the current sample
-        sim.create_timer(sim.period, self.tick, clock=RclClock(clock_type=ClockType.STEADY_TIME))
+        self.timer = sim.create_timer(sim.period, self.tick,
+                                      clock=RclClock(clock_type=ClockType.STEADY_TIME))
 
     def time_base(self) -> float:
         return time.time()
@@ -118,6 +119,8 @@ class RealTimeClock:
     def tick(self) -> None:
         """Sampling instant t_k: publish sample k, latch the command answering sample k-1."""
         sim, now = self.sim, time.monotonic()
+        if not sim.configured:          # an event queued before cleanup
+            return
         if self.last_tick is not None:
             missed = int((now - self.last_tick) / sim.period + 0.5) - 1
             if missed > 0:
@@ -155,7 +158,7 @@ class LockstepClock:
         self.wait_since = time.monotonic()
         # polls for a late command (wall time) at a tenth of the timeout: a faster poll only
         # costs executor iterations that the states and commands of the loop need
-        sim.create_timer(max(0.001, timeout / 10.0), self.watch)
+        self.timer = sim.create_timer(max(0.001, timeout / 10.0), self.watch)
 
     def time_base(self) -> float:
         return 0.0
@@ -163,6 +166,8 @@ class LockstepClock:
     def watch(self) -> None:
         """Step on timeout when the awaited command does not come."""
         sim = self.sim
+        if not sim.configured:          # an event queued before cleanup
+            return
         if not self.started:
             if time.monotonic() - self.wait_since > 0.2:   # re-announce state 0 until answered
                 sim.publish_state()
@@ -191,9 +196,23 @@ class LockstepClock:
         self.started = False
 
 
-class SimulatorNode(LambdaNode):
+class SimulatorNode(ManagedNode):
+    """The simulated robot as a managed node (the hardware component of ros2_control):
+
+    * configure: robot parameters, plant, sensors, publishers; the loop starts with the drives
+      off (sensors and ground truth published, commands answered but not applied, zero force),
+      as a robot's encoders and gauges report while its drives are disabled;
+    * activate: drives on, the latest valid command is applied;
+    * deactivate: drives off: the force ramps to zero over watchdog_ramp_time (the watchdog's
+      ramp), the plant keeps running (a robot's physics does not pause);
+    * cleanup / shutdown: the loop stops, plant and publishers are released.
+    """
+
     def __init__(self, **kwargs):
         super().__init__('simulator', PARAMS, **kwargs)
+        self.robot = None
+
+    def configure(self) -> None:
         v = self.parameters
         try:
             self.robot_params = load_parameters(v['robot_parameters'] or None)
@@ -207,6 +226,7 @@ class SimulatorNode(LambdaNode):
                                             v['watchdog_ramp_time'],
                                             max_age=max(1, int(v['watchdog_timeout'] /
                                                                self.period)))
+        self.supervisor.disable(0.0)
         self.lock = threading.Lock()
         self.counter = 0
         self.fault = ''
@@ -218,25 +238,27 @@ class SimulatorNode(LambdaNode):
         self.clock_every = max(1, round(rate / v['clock_rate_hz']))
         self.marker_every = max(1, round(rate / v['markers_rate_hz']))
         self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
+        own = self.own
+
+        def pub(*args):
+            return own(self.create_publisher(*args))
         # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
-        self.sensor_pub = self.create_publisher(SensorSample, SENSOR_TOPIC,
-                                                loop_qos(deadline_s=0.002))
+        self.sensor_pub = pub(SensorSample, SENSOR_TOPIC, loop_qos(deadline_s=0.002))
         self.truth = v['publish_ground_truth']
-        self.state_pub = self.create_publisher(RobotState, GROUND_TRUTH_TOPIC,
-                                               loop_qos(deadline_s=0.002)) if self.truth else None
-        self.monitor_pub = self.create_publisher(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
-                                                 slow_qos()) if self.truth else None
-        self.joint_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, slow_qos())
-        self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
-        self.stats_pub = self.create_publisher(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
-        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, clock_qos()) \
-            if lockstep else None
-        self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
-                                 loop_qos(reliability=v['loop_reliability'],
-                                          simulated_time=lockstep))
-        self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset)
+        self.state_pub = pub(RobotState, GROUND_TRUTH_TOPIC,
+                             loop_qos(deadline_s=0.002)) if self.truth else None
+        self.monitor_pub = pub(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
+                               slow_qos()) if self.truth else None
+        self.joint_pub = pub(JointState, JOINT_STATES_TOPIC, slow_qos())
+        self.marker_pub = pub(MarkerArray, MARKERS_TOPIC, slow_qos())
+        self.diag_pub = pub(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
+        self.stats_pub = pub(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
+        self.clock_pub = pub(Clock, CLOCK_TOPIC, clock_qos()) if lockstep else None
+        own(self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
+                                      loop_qos(reliability=v['loop_reliability'],
+                                               simulated_time=lockstep)))
+        own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         self.messages = RobotMessages.for_robot(self.robot, round(10.0 * v['markers_rate_hz']))
         self.stamp = to_stamp(0.0)
         self.sample = self.robot.sample()
@@ -244,11 +266,25 @@ class SimulatorNode(LambdaNode):
         self.integration_time = 0.0
         self.clock = LockstepClock(self, v['lockstep_timeout']) if lockstep \
             else RealTimeClock(self)
+        own(self.clock.timer)
         self.time_base = self.clock.time_base()
         self.publish_state()
         self.get_logger().info(
             f"simulator: {v['clock_mode']} at {rate:.0f} Hz, {self.robot.description}, "
-            f'parameter set {self.robot_params.hash}')
+            f'parameter set {self.robot_params.hash}; drives off until activated')
+
+    def activate(self) -> None:
+        with self.lock:
+            self.supervisor.enable(self.sim_time)
+
+    def deactivate(self) -> None:
+        with self.lock:
+            self.supervisor.disable(self.sim_time)
+
+    def release(self) -> None:
+        if self.robot is not None:
+            self.robot.close()          # ends the exact plant's solver thread
+            self.robot = None
 
     @property
     def sim_time(self) -> float:
@@ -304,6 +340,8 @@ class SimulatorNode(LambdaNode):
 
     def on_command(self, msg: ActuatorCommand) -> None:
         received = time.perf_counter()
+        if not self.configured:         # an event queued before cleanup
+            return
         with self.lock:
             reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
                                            self.sim_time)
@@ -316,6 +354,9 @@ class SimulatorNode(LambdaNode):
         self.clock.command_accepted(msg.state_counter)
 
     def on_reset(self, request, response):
+        if not self.configured:
+            response.success, response.message = False, 'the simulator is not configured'
+            return response
         try:
             with self.lock:
                 self.sample = self.robot.reset(None if request.use_home
@@ -333,17 +374,14 @@ class SimulatorNode(LambdaNode):
         response.success = True
         return response
 
-    def destroy_node(self) -> None:
-        self.robot.close()          # ends the exact plant's solver thread
-        super().destroy_node()
-
     # --- publishing -----------------------------------------------------------------------
 
     def publish_state(self) -> None:
         """The sample of the current instant: sensors first (the loop's input), then the
         ground truth and /clock."""
         stamp = to_stamp(self.time_base + self.sim_time)
-        status = robot_status(self.fault, self.supervisor.watchdog_active)
+        status = robot_status(self.fault, self.supervisor.watchdog_active,
+                              self.supervisor.enabled)
         self.stamp = stamp
         self.monitor.sample_published(self.counter, time.perf_counter())
         self.sensor_pub.publish(self.messages.sensors(self.robot.measure(), self.counter, stamp,
