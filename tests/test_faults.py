@@ -147,7 +147,10 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # every 10th sample); in wall time that is the references' lead (0.3 s + a chunk) plus
     # however far the robot's clock fell behind (overruns)
     hold_after_references_s = hold_stamp - probe.reference_end
-    assert wait_for(lambda: probe.states[-1][0] > killed + at_rest_after + 1.0, 20)
+    if loaded:       # by the stamps: a loaded probe receives the states late
+        assert wait_for(lambda: probe.states[-1][6] > killed_wall + at_rest_after + 1.0, 30)
+    else:
+        assert wait_for(lambda: probe.states[-1][0] > killed + at_rest_after + 1.0, 20)
 
     def speed(t0, t1):
         """Sled speed in [t0, t1] s after the kill: by the states' stamps when the robot's

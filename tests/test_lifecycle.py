@@ -37,17 +37,16 @@ def grows(series, seconds: float = 0.5) -> bool:
 
 
 def mid_motion(probe, path: str):
-    """Send a goal and return its result future once the sleds are in mid-motion (0.6 s into
-    the motion, by the stamps of the controller's TRACK status: the robot's clock is the wall
-    clock)."""
+    """Send a goal and return its result future once the sleds are in mid-motion: the newest
+    state received is stamped 0.6 s into the motion (robot time: over topics the robot's
+    clock lags the wall clock after overruns)."""
     seen = len(probe.status)
     goal = probe.send_goal(path)
     assert goal is not None
     assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
                                 for s in probe.status[seen:]), 30)
     first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
-    while time.time() < first + PRE_ACTUATION + 0.6:
-        time.sleep(0.005)
+    assert wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION + 0.6, 30)
     return goal
 
 

@@ -155,15 +155,20 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
     in_robot, in_control = in_namespace(robot), in_namespace(control)
     reliability = f'loop_reliability:={loop_reliability}'
     # the ffrf plant: the supervisor's timing shows in the forces exactly, 1 kHz holds anywhere
+    # lockstep: a wall-clock timeout long enough that no command is stepped past on a loaded
+    # machine, and a goal start far enough ahead that a loaded trajectory node's first chunk
+    # is never late (the run must be deterministic: it is compared with the offline loop)
     stack.start_node('simulator', 'plant_model:=ffrf',
                      f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
+                     *(('lockstep_timeout:=1.0',) if lockstep else ()),
                      reliability, *params, prefix=in_robot)
     stack.start_node('recorder', f'output:={record}', *sim_time, prefix=in_robot)
     stack.start_node('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
                      reliability, *params, prefix=in_control)
     # in lockstep on the SingleThreadedExecutor, as the experiment runner does (README: an
     # EventsExecutor action server left a lockstep goal unanswered in some runs)
-    stack.start_node('trajectory', *sim_time, *(('executor:=single',) if lockstep else ()),
+    stack.start_node('trajectory', *sim_time,
+                     *(('executor:=single', 'start_delay:=2.0') if lockstep else ()),
                      f'cache_dir:={stack.log_dir}', *params, prefix=in_control)
 
 

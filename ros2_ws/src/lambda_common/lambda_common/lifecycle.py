@@ -6,17 +6,27 @@ import time
 
 from lifecycle_msgs.srv import ChangeState, GetState
 
-TRANSITIONS = ('configure', 'activate', 'deactivate', 'cleanup', 'shutdown')
+# each transition by label, and the state it leads to when it succeeds
+TARGETS = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+           'cleanup': 'unconfigured', 'shutdown': 'finalized'}
+TRANSITIONS = tuple(TARGETS)
+ATTEMPT_S = 2.0         # s before a request without an answer counts as lost
 
 
 class LifecycleError(RuntimeError):
-    """A lifecycle service did not answer, or a transition was refused or failed."""
+    """A lifecycle service did not answer in time."""
 
 
 class LifecycleClient:
     """Lifecycle service clients on ``node`` for managed nodes by name. Another thread spins
     the node (rclpy's service client registers a request's future under its own lock, so no
-    lock against the spinning executor is needed, unlike its action client)."""
+    lock against the spinning executor is needed, unlike its action client).
+
+    A response can be lost: a service counts as ready once the request reaches the server,
+    before its response reaches this client (DDS discovery of the reply path; seen on a
+    loaded machine). So a request without an answer within ATTEMPT_S is sent again, and a
+    transition is confirmed by the state it led to instead of being requested twice.
+    """
 
     def __init__(self, node):
         self.node = node
@@ -29,40 +39,62 @@ class LifecycleClient:
             self._clients[key] = self.node.create_client(kind, service)
         return self._clients[key]
 
-    def _call(self, kind, name: str, request, timeout: float, check=None):
+    def _call(self, kind, name: str, request, end: float, attempt: float, check=None):
+        """The response, or None when none came within ``attempt`` s (LifecycleError at the
+        monotonic time ``end``)."""
         client = self._client(kind, name)
-        end = time.monotonic() + timeout
         while not client.service_is_ready():
             if check is not None:
                 check()
             if time.monotonic() > end:
-                raise LifecycleError(f'{name}: no lifecycle service within {timeout:.0f} s')
+                raise LifecycleError(f'{name}: no lifecycle service')
             time.sleep(0.05)
         future = client.call_async(request)
+        give_up = min(end, time.monotonic() + attempt)
         while not future.done():
             if check is not None:
                 check()
-            if time.monotonic() > end:
-                raise LifecycleError(f'{name}: the lifecycle service did not answer within '
-                                     f'{timeout:.0f} s')
+            if time.monotonic() > give_up:
+                client.remove_pending_request(future)
+                if time.monotonic() > end:
+                    raise LifecycleError(f'{name}: the lifecycle service did not answer')
+                return None
             time.sleep(0.01)
         return future.result()
 
-    def state(self, name: str, timeout: float = 10.0) -> str:
+    def state(self, name: str, timeout: float = 10.0, check=None) -> str:
         """The node's current state label: 'unconfigured', 'inactive', 'active', 'finalized'."""
-        return self._call(GetState, name, GetState.Request(), timeout).current_state.label
+        end = time.monotonic() + timeout
+        while True:
+            response = self._call(GetState, name, GetState.Request(), end, ATTEMPT_S, check)
+            if response is not None:
+                return response.current_state.label
 
     def change(self, name: str, transition: str, timeout: float = 120.0, check=None) -> bool:
-        """Request ``transition`` (one of TRANSITIONS, by label: valid from the state it
-        names); True if it succeeded, False if the node refused it (not valid in its state) or
-        its callback failed. ``check``: called while waiting (e.g. raises if the node's
-        process died); LifecycleError after ``timeout`` s (the service included)."""
-        if transition not in TRANSITIONS:
+        """Request ``transition`` (one of TRANSITIONS, by label); True if the node made it,
+        False if it refused (not valid in its state) or its callback failed. ``check``:
+        called while waiting (e.g. raises if the node's process died); LifecycleError after
+        ``timeout`` s (a transition's callback may take long: configure builds the plant)."""
+        if transition not in TARGETS:
             raise ValueError(f"unknown transition '{transition}' (known: "
                              f"{', '.join(TRANSITIONS)})")
+        end = time.monotonic() + timeout
+        before = self.state(name, timeout, check)
+        if before == TARGETS[transition]:      # no transition leads from a state to itself
+            return False
         request = ChangeState.Request()
         request.transition.label = transition
-        return bool(self._call(ChangeState, name, request, timeout, check).success)
+        while True:
+            # the callback runs in the node's executor: the answer may take a while
+            response = self._call(ChangeState, name, request, end, max(ATTEMPT_S, 30.0),
+                                  check)
+            if response is not None:
+                return bool(response.success)
+            now = self.state(name, end - time.monotonic(), check)
+            if now == TARGETS[transition]:
+                return True
+            if now != before:
+                return False
 
     def destroy(self) -> None:
         for client in self._clients.values():

@@ -222,3 +222,6 @@ class ManagedNode(LambdaNode, LifecycleNode):
     def destroy_node(self) -> None:
         self._release()
         super().destroy_node()
+        # rclpy's LifecycleNode leaves its state machine (and with it the rcl node and the DDS
+        # participant) to the garbage collector, which gc_mode 'freeze' disables; see end_ros
+        self._state_machine.destroy_when_not_in_use()

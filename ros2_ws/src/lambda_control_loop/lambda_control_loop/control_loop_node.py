@@ -256,6 +256,8 @@ class ControlLoopNode(ManagedNode):
                   'references_late': loop.references_late,
                   'references_refused_inactive': loop.references_inactive,
                   'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
+                  'drives_enabled': loop.supervisor.enabled,
+                  'controller_active': loop.controller.active,
                   'loop_priority': loop.priority_error or loop.priority}
         self.rejected_reported = c.rejected
         return values

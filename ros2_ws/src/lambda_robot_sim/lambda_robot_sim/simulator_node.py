@@ -425,6 +425,8 @@ class SimulatorNode(ManagedNode):
             'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
             'watchdog_active': self.supervisor.watchdog_active, 'fault': self.fault,
+            'drives_enabled': self.supervisor.enabled,
+            'commands_not_applied': c.not_applied,
         }
         self.diag_pub.publish(diagnostics('lambda_robot_sim: loop', 'lambda_robot_sim', values,
                                           self.fault, self.supervisor.watchdog_active,
