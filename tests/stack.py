@@ -36,6 +36,7 @@ from lambda_msgs.srv import ResetSimulator
 from ros_helpers import ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
+PRE_ACTUATION = 1.0      # paths.yaml: the motion starts this long after tracking starts
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
           / 'config' / 'lambda.yaml')
 FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
@@ -167,6 +168,28 @@ def wait_result(future, timeout: float):
     return future.result() if wait_for(future.done, timeout) else None
 
 
+def start_motion(probe, path, robot_clock_is_wall=False):
+    """Send a goal and return when the sleds are in mid-motion; returns the result future.
+    ``robot_clock_is_wall``: the robot's clock is the wall clock (the in-process loop), so mid-
+    motion is a wall time, whatever this (loaded) probe has received by then."""
+    seen = len(probe.status)
+    goal = probe.send_goal(path)
+    assert goal is not None
+    # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
+    assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
+                                for s in probe.status[seen:]), 30)
+    if robot_clock_is_wall:
+        first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
+        while time.time() < first + PRE_ACTUATION + 0.6:
+            time.sleep(0.005)
+        return goal
+    # in robot time (the sample counter), not wall time: a loaded machine slows the robot
+    tracking_from = probe.states[-1][1]
+    assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
+        PRE_ACTUATION + 0.6)), 30)
+    return goal
+
+
 @contextlib.contextmanager
 def running_stack(log_dir: pathlib.Path):
     """A Stack and a Probe on a private context; everything stopped afterwards."""
@@ -180,4 +203,5 @@ def running_stack(log_dir: pathlib.Path):
             probe.close()
 
 
-__all__ = ['FORCE_LIMIT', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack', 'wait_result']
+__all__ = ['FORCE_LIMIT', 'PRE_ACTUATION', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack',
+           'start_motion', 'wait_result']

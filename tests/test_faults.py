@@ -18,12 +18,11 @@ from lambda_common.topics import (
 from lambda_msgs.msg import ControllerStatus, RobotState
 from lambda_recording.play import read_messages
 from ros_helpers import ros2_run, wait_for
-from stack import FORCE_LIMIT, ROS2, report, running_stack, wait_result
+from stack import FORCE_LIMIT, ROS2, report, running_stack, start_motion, wait_result
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
-PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after tracking starts
 STATUS_PERIOD = 0.010           # controller: status of every 10th 1 ms sample
 CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference message
 
@@ -41,28 +40,6 @@ def running(tmp_path):
                                                              GROUND_TRUTH_MONITOR_TOPIC))
                         and len(probe.commands) > 100, 90), stack.log('controller')
         yield stack, probe
-
-
-def start_motion(probe, path, robot_clock_is_wall=False):
-    """Send a goal and return when the sleds are in mid-motion; returns the result future.
-    ``robot_clock_is_wall``: the robot's clock is the wall clock (the in-process loop), so mid-
-    motion is a wall time, whatever this (loaded) probe has received by then."""
-    seen = len(probe.status)
-    goal = probe.send_goal(path)
-    assert goal is not None
-    # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
-    assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
-                                for s in probe.status[seen:]), 30)
-    if robot_clock_is_wall:
-        first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
-        while time.time() < first + PRE_ACTUATION + 0.6:
-            time.sleep(0.005)
-        return goal
-    # in robot time (the sample counter), not wall time: a loaded machine slows the robot
-    tracking_from = probe.states[-1][1]
-    assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
-        PRE_ACTUATION + 0.6)), 30)
-    return goal
 
 
 def test_controller_killed_mid_run_then_restarted(running):

@@ -15,12 +15,11 @@ from lambda_common.topics import (
 )
 from lambda_msgs.msg import ControllerStatus, RobotState
 from ros_helpers import ros2_run, wait_for
-from stack import FORCE_LIMIT, ROS2, report, running_stack, wait_result
+from stack import FORCE_LIMIT, ROS2, report, running_stack, start_motion, wait_result
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
-PRE_ACTUATION = 1.0             # paths.yaml: the motion starts this long after tracking starts
 RAMP = 0.02                     # lambda.yaml: watchdog_ramp_time, the drives' ramp to zero
 MANUAL = 'autostart:=false'
 
@@ -34,20 +33,6 @@ def grows(series, seconds: float = 0.5) -> bool:
     """Whether ``series`` (a list something appends to) gets longer within ``seconds``."""
     n = len(series)
     return wait_for(lambda: len(series) > n, seconds)
-
-
-def mid_motion(probe, path: str):
-    """Send a goal and return its result future once the sleds are in mid-motion: the newest
-    state received is stamped 0.6 s into the motion (robot time: over topics the robot's
-    clock lags the wall clock after overruns)."""
-    seen = len(probe.status)
-    goal = probe.send_goal(path)
-    assert goal is not None
-    assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
-                                for s in probe.status[seen:]), 30)
-    first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
-    assert wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION + 0.6, 30)
-    return goal
 
 
 def sled_speed(probe, t0: float, t1: float) -> float:
@@ -160,7 +145,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
                         and len(probe.commands) > 100, 90), stack.log('controller')
         assert lc.state('controller') == 'active' and lc.state('simulator') == 'active'
 
-        goal = mid_motion(probe, 'eight')
+        goal = start_motion(probe, 'eight')
         commanded = len(probe.commands)
         assert lc.change('controller', 'deactivate')
         off = time.monotonic()
@@ -223,7 +208,7 @@ def test_control_loop_through_its_transitions(tmp_path):
         assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC)), 30)
 
-        goal = mid_motion(probe, 'eight')
+        goal = start_motion(probe, 'eight')
         assert lc.change('control_loop', 'deactivate')
         off = time.monotonic()
         result = wait_result(goal, 20)

@@ -19,3 +19,15 @@ def load_controller_config(path=None) -> dict:
         if not isinstance(data, dict) or key not in data:
             raise ValueError(f'{path}: missing key {key!r}')
     return data
+
+
+def load_controller_inputs(robot_file: str = '', settings_file: str = ''):
+    """What a controller is built from: (robot parameters, controllers.yaml settings,
+    observer settings), from the files given or the packages' defaults ('' each);
+    ValueError naming the file and the key."""
+    from lambda_dynamics.parameters import load_parameters
+
+    from .observer import ObserverSettings
+    params = load_parameters(robot_file or None)
+    settings = load_controller_config(settings_file or None)
+    return params, settings, ObserverSettings.from_config(settings)

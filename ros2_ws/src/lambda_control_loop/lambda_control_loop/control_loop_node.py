@@ -34,13 +34,11 @@ from lambda_control.control_laws import LAWS, ControlLaw
 from lambda_control.control_loop import CLOCK_MODES, ControlLoop, DriverEstimator, PostedReference
 from lambda_control.controller import Controller
 from lambda_control.gain_design import design_gains
-from lambda_control.observer import ESTIMATORS, ObserverSettings
-from lambda_control.settings import load_controller_config
+from lambda_control.observer import ESTIMATORS
+from lambda_control.settings import load_controller_inputs
 from lambda_control_loop.publisher_process import PublisherSettings, compact, dumps
 from lambda_control_loop.publisher_process import main as publisher_main
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ParameterError as RobotParameterError
-from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
@@ -119,10 +117,9 @@ class ControlLoopNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            params = load_parameters(v['robot_parameters'] or None)
-            settings = load_controller_config(v['controller_settings'] or None)
-            observer_settings = ObserverSettings.from_config(settings)
-        except (RobotParameterError, ValueError) as error:
+            params, settings, observer_settings = load_controller_inputs(
+                v['robot_parameters'], v['controller_settings'])
+        except ValueError as error:
             raise ParameterError(f'control_loop: {error}') from None
         sys.setswitchinterval(v['gil_switch_interval'])
         rate = params.control_rate

@@ -40,12 +40,10 @@ from lambda_control.closed_loop import make_observer
 from lambda_control.control_laws import LAWS, ControlLaw
 from lambda_control.controller import Controller, ReferenceResult
 from lambda_control.gain_design import design_gains
-from lambda_control.observer import ESTIMATORS, ObserverSettings, OracleEstimator
-from lambda_control.settings import load_controller_config
+from lambda_control.observer import ESTIMATORS, OracleEstimator
+from lambda_control.settings import load_controller_inputs
 from lambda_controller.messages import fill_estimate, fill_status, offer_chunk
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ParameterError as RobotParameterError
-from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import (
     ActuatorCommand,
@@ -109,10 +107,9 @@ class ControllerNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            params = load_parameters(v['robot_parameters'] or None)
-            settings = load_controller_config(v['controller_settings'] or None)
-            observer_settings = ObserverSettings.from_config(settings)
-        except (RobotParameterError, ValueError) as error:
+            params, settings, observer_settings = load_controller_inputs(
+                v['robot_parameters'], v['controller_settings'])
+        except ValueError as error:
             raise ParameterError(f'controller: {error}') from None
         self.params = params
         self.reduced = LambdaModel(params, 'reduced')
