@@ -22,10 +22,11 @@ class LifecycleClient:
     the node (rclpy's service client registers a request's future under its own lock, so no
     lock against the spinning executor is needed, unlike its action client).
 
-    A response can be lost: a service counts as ready once the request reaches the server,
-    before its response reaches this client (DDS discovery of the reply path; seen on a
-    loaded machine). So a request without an answer within ATTEMPT_S is sent again, and a
-    transition is confirmed by the state it led to instead of being requested twice.
+    A request can go unanswered: a service counts as ready once some server has a matched
+    request reader, before the reply path to this client is matched, and a participant left
+    alive without its executor answers nothing. So a request without an answer within
+    ATTEMPT_S is sent again, and a transition is confirmed by the state it led to instead of
+    being requested twice.
     """
 
     def __init__(self, node):
