@@ -107,43 +107,40 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
 def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     """Kill the trajectory node (after the nodes ``also_kill``) in mid-motion; returns
     [(force, status)] of every state after the kill once the robot has held (the sleds at
-    rest 5 s after the kill; 7 s when ``loaded``: a CPU hog beside the in-process loop, whose
-    robot clock is the wall clock)."""
+    rest 5 s after the end of the references; 7 s when ``loaded``: a CPU hog beside the
+    in-process loop, whose robot clock is the wall clock).
+
+    Motion and rest are judged in robot time (the states' stamps), from the end of the
+    references the probe received: a loaded probe receives states late and in bursts, and
+    under a hog the loop's publisher may drop records (counted), so neither receive times
+    nor a fixed window of stamps are reliable."""
     at_rest_after = 7.0 if loaded else 5.0
     start_motion(probe, 'eight', robot_clock_is_wall=loaded)
     for other in also_kill:
         stack.signal(other)
     killed = stack.signal('trajectory')
-    killed_wall = time.time() - (time.monotonic() - killed)
     # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
     status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 10)
-    assert status is not None
+    assert status is not None and probe.reference_end is not None
     hold, _, hold_stamp = status
     hold -= killed
     # in robot time: HOLD from the first sample after the last buffered reference (status
     # every 10th sample); in wall time that is the references' lead (0.3 s + a chunk) plus
     # however far the robot's clock fell behind (overruns)
-    hold_after_references_s = hold_stamp - probe.reference_end
-    if loaded:       # by the stamps: a loaded probe receives the states late
-        assert wait_for(lambda: probe.states[-1][6] > killed_wall + at_rest_after + 1.0, 30)
-    else:
-        assert wait_for(lambda: probe.states[-1][0] > killed + at_rest_after + 1.0, 20)
+    end = probe.reference_end
+    hold_after_references_s = hold_stamp - end
+    assert wait_for(lambda: probe.states[-1][6] > end + at_rest_after + 1.0, 30)
 
-    def speed(t0, t1):
-        """Sled speed in [t0, t1] s after the kill: by the states' stamps when the robot's
-        clock is the wall clock (a loaded probe receives them late, in bursts), else by when
-        they were received."""
-        if loaded:
-            return max(abs(x) for *_, v, _, stamp in probe.states
-                       if t0 < stamp - killed_wall < t1 for x in v)
-        return max(abs(x) for t, _, _, _, v, *_ in probe.states if t0 < t - killed < t1
+    def speed(t0, t1=float('inf')):
+        """Largest sled speed of the states stamped in [end + t0, end + t1]."""
+        return max(abs(x) for *_, v, _, stamp in probe.states if t0 <= stamp - end <= t1
                    for x in v)
+    moving, rest = speed(-1.0, 0.0), speed(at_rest_after)
     after = [(f, st) for t, _, f, st, *_ in probe.states if t > killed]
     watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
     report(name, hold_after_s=hold, hold_after_references_s=hold_after_references_s,
-           sled_speed_first_s_mm_s=1e3 * speed(0, 1),
-           sled_speed_at_rest_mm_s=1e3 * speed(at_rest_after, at_rest_after + 1.0),
-           watchdog_samples=watchdog, samples=len(after))
+           sled_speed_last_second_of_references_mm_s=1e3 * moving,
+           sled_speed_at_rest_mm_s=1e3 * rest, watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
     # sending when it was killed can reach the controller and not the probe (once: 22 ms)
     assert hold_after_references_s > 0.0
@@ -152,10 +149,10 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # (with a CPU hog beside it the probe can miss every chunk in flight at the kill: how long
     # after its last one the loop held is reported, not asserted; 0.36 s measured once)
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
-    rest = speed(at_rest_after, at_rest_after + 1.0)
     # (loaded: the hog makes the loop coast through some periods, so the hold brakes the arm's
     # vibration less; 2.8-26 mm/s measured 5 s after the kill)
-    assert rest < (0.025 if loaded else 0.005) and rest < 0.1 * speed(0, 1)
+    assert moving > 0.05                                            # killed in motion
+    assert rest < (0.025 if loaded else 0.005) and rest < 0.1 * moving
     assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
     assert all(s[5] for s in probe.states)                        # never NaN
     return after
