@@ -257,3 +257,30 @@ def test_the_runner_reports_a_node_that_fails_to_configure_with_its_reason(tmp_p
     assert 'control_loop failed to configure' in result.stderr, result.stderr
     assert 'arm1.tip_mass' in result.stderr
     assert 'Traceback' not in result.stderr
+
+
+def test_an_unexpected_error_in_configure_releases_what_was_built_and_says_why(monkeypatch):
+    """In-process: a failure late in configure (after the publishers exist) leaves the node
+    unconfigured with nothing of it left, the reason kept; a later configure works."""
+    from lambda_common.topics import SENSOR_TOPIC as SENSORS
+    from lambda_robot_sim import simulator_node
+    from lambda_robot_sim.simulator_node import SimulatorNode
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from ros_helpers import make_node, ros_context
+
+    def broken(*_args, **_kwargs):
+        raise RuntimeError('test: messages cannot be built')
+    with ros_context() as ctx:
+        node = make_node(SimulatorNode, ctx, plant_model='ffrf', autostart=False,
+                         gc_mode='default')
+        try:
+            with monkeypatch.context() as patch:
+                patch.setattr(simulator_node.RobotMessages, 'for_robot', broken)
+                assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+            assert 'messages cannot be built' in node.transition_error and not node.configured
+            assert SENSORS not in [p.topic_name for p in node.publishers]
+            assert node.robot is None                    # the plant was released too
+            assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert SENSORS in [p.topic_name for p in node.publishers]
+        finally:
+            node.destroy_node()

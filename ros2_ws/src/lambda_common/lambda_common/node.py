@@ -157,9 +157,10 @@ class ManagedNode(LambdaNode, LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
             self.configure()
-        except ParameterError as error:
-            self.transition_error = str(error)
-            self.get_logger().error(f'configure failed: {error}')
+        except Exception as error:  # noqa: BLE001 - any failure leaves it unconfigured, said why
+            reason = str(error) if isinstance(error, ParameterError) else repr(error)
+            self.transition_error = reason
+            self.get_logger().error(f'configure failed: {reason}')
             self._destroy_owned()
             self.release()
             return TransitionCallbackReturn.FAILURE
@@ -190,7 +191,11 @@ class ManagedNode(LambdaNode, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._release()
+        # a transition's callback raised: release whatever exists, back to unconfigured
+        self.get_logger().error(f'error in a transition from {state.label}: released')
+        self.configured = False
+        self._destroy_owned()
+        self.release()
         return TransitionCallbackReturn.SUCCESS
 
     def _release(self) -> None:
