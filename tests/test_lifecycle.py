@@ -262,10 +262,11 @@ def test_the_runner_reports_a_node_that_fails_to_configure_with_its_reason(tmp_p
 def test_an_unexpected_error_in_configure_releases_what_was_built_and_says_why(monkeypatch):
     """In-process: a failure late in configure (after the publishers exist) leaves the node
     unconfigured with nothing of it left, the reason kept; a later configure works."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+
     from lambda_common.topics import SENSOR_TOPIC as SENSORS
     from lambda_robot_sim import simulator_node
     from lambda_robot_sim.simulator_node import SimulatorNode
-    from rclpy.lifecycle import TransitionCallbackReturn
     from ros_helpers import make_node, ros_context
 
     def broken(*_args, **_kwargs):
