@@ -144,6 +144,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
                                                              GROUND_TRUTH_MONITOR_TOPIC))
                         and len(probe.commands) > 100, 90), stack.log('controller')
         assert lc.state('controller') == 'active' and lc.state('simulator') == 'active'
+        assert lc.connect('controller')          # the deactivation must come in mid-motion
 
         goal = start_motion(probe, 'eight')
         commanded = len(probe.commands)
@@ -156,7 +157,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         assert inactive is not None
         t_off = inactive[2]
         assert wait_for(lambda: probe.states[-1][6] > t_off + 6.0, 20)
-        moving = sled_speed(probe, t_off - 0.2, t_off)
+        moving = sled_speed(probe, t_off - 0.5, t_off)
         stopping = sled_speed(probe, t_off + 0.6, t_off + 1.0)     # stop_time 0.5 s
         resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
@@ -208,6 +209,7 @@ def test_control_loop_through_its_transitions(tmp_path):
         assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC)), 30)
 
+        assert lc.connect('control_loop')
         goal = start_motion(probe, 'eight')
         assert lc.change('control_loop', 'deactivate')
         off = time.monotonic()
@@ -215,7 +217,7 @@ def test_control_loop_through_its_transitions(tmp_path):
         assert result is not None and 'deactivated' in result.result.message
         t_off = probe.first_status(ControllerStatus.MODE_INACTIVE, off, 10)[2]
         assert wait_for(lambda: probe.states[-1][6] > t_off + 6.0, 20)
-        moving = sled_speed(probe, t_off - 0.2, t_off)
+        moving = sled_speed(probe, t_off - 0.5, t_off)
         resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
         report('control loop deactivated mid-motion', sled_speed_mm_s=1e3 * moving,

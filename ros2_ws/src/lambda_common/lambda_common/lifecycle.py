@@ -63,6 +63,17 @@ class LifecycleClient:
             time.sleep(0.01)
         return future.result()
 
+    def connect(self, name: str, timeout: float = 30.0) -> bool:
+        """Create the clients for ``name`` and wait until both services are matched (a new
+        client needs discovery first: call it before a transition must happen at once)."""
+        clients = [self._client(kind, name) for kind in (ChangeState, GetState)]
+        end = time.monotonic() + timeout
+        while not all(c.service_is_ready() for c in clients):
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.05)
+        return True
+
     def state(self, name: str, timeout: float = 10.0, check=None) -> str:
         """The node's current state label: 'unconfigured', 'inactive', 'active', 'finalized'."""
         end = time.monotonic() + timeout
