@@ -172,24 +172,18 @@ class Controller:
             return Decision(Mode.INACTIVE, None, None, None)
         q, qd = estimate.q, estimate.qd
         tracking = self.active and estimate.ready and self.refs.covers(t)
-        zero = np.zeros(self.n)
         if tracking:
             ref, tip_d = self.refs.at(t, self.lead)
             self.hold = None
         elif self.stop is not None and estimate.ready:
-            s, sd, sdd = self.stop.at(t)
-            ref = Reference(q=np.concatenate([s, zero[2:]]), qd=np.concatenate([sd, zero[2:]]),
-                            qdd=np.concatenate([sdd, zero[2:]]), force_ff=np.zeros(2))
-            tip_d = None
+            ref, tip_d = self._sled_reference(*self.stop.at(t)), None
             self.hold = None
             if t >= self.stop.t0 + self.stop.duration:      # at rest: hold there
-                self.hold, self.stop = s, None
+                self.hold, self.stop = ref.q[:2].copy(), None
         else:
             if self.hold is None:       # entering hold: keep the sleds where they are
                 self.hold = np.array(q[:2])
-            ref = Reference(q=np.concatenate([self.hold, np.zeros(self.n - 2)]), qd=zero,
-                            qdd=zero, force_ff=np.zeros(2))
-            tip_d = None
+            ref, tip_d = self._sled_reference(self.hold), None
         if not estimate.ready:    # the tare: the elastic state is not known yet
             force = self.law.safe_command(q.tolist(), qd.tolist(), ref.q.tolist(),
                                           ref.qd.tolist())
@@ -199,6 +193,16 @@ class Controller:
         out = self.law.compute(q, qd, ref)
         mode = Mode.INACTIVE if not self.active else Mode.TRACK if tracking else Mode.HOLD
         return Decision(mode, tuple(out.force), ref, tip_d, out.saturated, out.fallback_reason)
+
+    def _sled_reference(self, s, sd=None, sdd=None) -> Reference:
+        """A reference of the sleds alone (position, velocity, acceleration; None: 0) with the
+        elastic coordinates at 0 and no feedforward: the hold and the smooth stop."""
+        def full(x):
+            out = np.zeros(self.n)
+            if x is not None:
+                out[:2] = x
+            return out
+        return Reference(q=full(s), qd=full(sd), qdd=full(sdd), force_ff=np.zeros(2))
 
     def estimated_tip(self, estimate) -> list[float]:
         """Tip position (m) the estimate implies through the reduced model ([nan, nan] where
