@@ -37,6 +37,8 @@ from ros_helpers import ros_context, wait_for
 
 ROS2 = shutil.which('ros2')
 PRE_ACTUATION = 1.0      # paths.yaml: the motion starts this long after tracking starts
+MID_MOTION_PATH = ('eight', {'duration': 6.0})    # 3x slower than paths.yaml's eight
+INTO_MOTION = 1.5        # s into its motion: the sleds at 180-200 mm/s
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
           / 'config' / 'lambda.yaml')
 FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
@@ -129,12 +131,16 @@ class Probe:
         return (all(self.node.count_publishers(t) >= 1 for t in publishers)
                 and all(self.node.count_subscribers(t) >= 1 for t in subscribers))
 
-    def send_goal(self, path: str):
-        """Sends a goal; returns the future of its result (None if not accepted in 30 s)."""
+    def send_goal(self, path: str, overrides: dict | None = None):
+        """Sends a goal (``overrides``: {path parameter: value}); returns the future of its
+        result (None if not accepted in 30 s)."""
         if not self.action.wait_for_server(timeout_sec=60):
             return None
+        overrides = overrides or {}
+        goal = FollowPath.Goal(path_name=path, parameter_names=list(overrides),
+                               parameter_values=[float(v) for v in overrides.values()])
         with self._spin_lock:
-            future = self.action.send_goal_async(FollowPath.Goal(path_name=path))
+            future = self.action.send_goal_async(goal)
         handle = wait_result(future, 30)
         if handle is None or not handle.accepted:
             return None
@@ -168,25 +174,30 @@ def wait_result(future, timeout: float):
     return future.result() if wait_for(future.done, timeout) else None
 
 
-def start_motion(probe, path, robot_clock_is_wall=False):
-    """Send a goal and return when the sleds are in mid-motion; returns the result future.
-    ``robot_clock_is_wall``: the robot's clock is the wall clock (the in-process loop), so mid-
-    motion is a wall time, whatever this (loaded) probe has received by then."""
+def start_motion(probe, robot_clock_is_wall=False):
+    """Send the slow eight (MID_MOTION_PATH) and return in mid-motion, INTO_MOTION s after its
+    motion started; returns the result future. ``robot_clock_is_wall``: the robot's clock is the
+    wall clock (the in-process loop), so mid-motion is a wall time, whatever this (loaded) probe
+    has received by then.
+
+    A loaded probe receives late and in bursts, so it can act seconds after the instant it
+    aimed at: the slow eight moves for 6 s, the sleds faster than 50 mm/s until its last half
+    second, which leaves that much lateness before "mid-motion" would miss the motion."""
     seen = len(probe.status)
-    goal = probe.send_goal(path)
+    goal = probe.send_goal(*MID_MOTION_PATH)
     assert goal is not None
     # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
     assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
                                 for s in probe.status[seen:]), 30)
     if robot_clock_is_wall:
         first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
-        while time.time() < first + PRE_ACTUATION + 0.6:
+        while time.time() < first + PRE_ACTUATION + INTO_MOTION:
             time.sleep(0.005)
         return goal
     # in robot time (the sample counter), not wall time: a loaded machine slows the robot
     tracking_from = probe.states[-1][1]
     assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
-        PRE_ACTUATION + 0.6)), 30)
+        PRE_ACTUATION + INTO_MOTION)), 30)
     return goal
 
 
@@ -203,5 +214,5 @@ def running_stack(log_dir: pathlib.Path):
             probe.close()
 
 
-__all__ = ['FORCE_LIMIT', 'PRE_ACTUATION', 'Probe', 'ROS2', 'Stack', 'report', 'running_stack',
-           'start_motion', 'wait_result']
+__all__ = ['FORCE_LIMIT', 'INTO_MOTION', 'MID_MOTION_PATH', 'PRE_ACTUATION', 'Probe', 'ROS2',
+           'Stack', 'report', 'running_stack', 'start_motion', 'wait_result']

@@ -44,7 +44,7 @@ def running(tmp_path):
 
 def test_controller_killed_mid_run_then_restarted(running):
     stack, probe = running
-    goal = start_motion(probe, 'eight')
+    goal = start_motion(probe)
     before = [f for _, _, f, *_ in probe.states[-50:]]
     killed = stack.signal('controller')
     assert wait_for(lambda: probe.states and probe.states[-1][0] > killed + 0.5, 10)
@@ -88,7 +88,7 @@ def test_controller_killed_mid_run_then_restarted(running):
 
 def test_simulator_killed_controller_stops_and_goal_aborts(running):
     stack, probe = running
-    goal = start_motion(probe, 'eight')
+    goal = start_motion(probe)
     killed = stack.signal('simulator')
     status = probe.first_status(ControllerStatus.MODE_STOPPED, killed, 5)
     assert status is not None
@@ -115,7 +115,7 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     under a hog the loop's publisher may drop records (counted), so neither receive times
     nor a fixed window of stamps are reliable."""
     at_rest_after = 7.0 if loaded else 5.0
-    start_motion(probe, 'eight', robot_clock_is_wall=loaded)
+    start_motion(probe, robot_clock_is_wall=loaded)
     for other in also_kill:
         stack.signal(other)
     killed = stack.signal('trajectory')

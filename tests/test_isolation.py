@@ -11,7 +11,7 @@ from lambda_common.stamps import to_seconds
 from lambda_common.topics import COMMAND_TOPIC, GROUND_TRUTH_TOPIC, loop_qos
 from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
-from stack import ROS2, Stack
+from stack import ROS2, Stack, report
 
 domain_coordinator = pytest.importorskip('domain_coordinator')
 pytestmark = [pytest.mark.slow,
@@ -53,8 +53,14 @@ def test_two_experiments_on_different_domains_are_isolated(tmp_path):
             end_ros(ctx)
             for stack in stacks.values():
                 stack.stop()
-    steps = sorted(round((b - a) * 1e4) for a, b in zip(stamps[-1000:], stamps[-999:]))
+    # steps between the received stamps in 0.1 ms; each robot stamps sample k at its own start
+    # time + k periods, so our samples lie on one 1 ms grid. A loaded probe may drop samples
+    # (best effort): steps of several periods, counted. A foreign sample would come from another
+    # clock (another start time, 2 ms period): a step back, or off our grid.
+    steps = [round((b - a) * 1e4) for a, b in zip(stamps, stamps[1:])]
+    missed = sum(s // 10 - 1 for s in steps if s > 10)
     # the other domain runs nodes of the same names: a leak would show them twice
     assert publishers == 1 and names.count('simulator') == 1 and names.count('controller') == 1
-    assert steps[len(steps) // 2] == 10                  # 1 ms: only our own 1 kHz robot
-    assert all(s > 0 for s in steps)                      # no interleaved foreign samples
+    report('isolation', samples_received=len(stamps), missed_by_the_probe=missed)
+    assert min(steps) == 10                              # 1 ms: our own 1 kHz robot
+    assert all(s > 0 and s % 10 == 0 for s in steps)    # no interleaved foreign samples

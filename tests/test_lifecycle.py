@@ -146,7 +146,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         assert lc.state('controller') == 'active' and lc.state('simulator') == 'active'
         assert lc.connect('controller')          # the deactivation must come in mid-motion
 
-        goal = start_motion(probe, 'eight')
+        goal = start_motion(probe)
         commanded = len(probe.commands)
         assert lc.change('controller', 'deactivate')
         off = time.monotonic()
@@ -210,7 +210,7 @@ def test_control_loop_through_its_transitions(tmp_path):
                                                              GROUND_TRUTH_MONITOR_TOPIC)), 30)
 
         assert lc.connect('control_loop')
-        goal = start_motion(probe, 'eight')
+        goal = start_motion(probe)
         assert lc.change('control_loop', 'deactivate')
         off = time.monotonic()
         result = wait_result(goal, 20)

@@ -231,6 +231,7 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     report(f'two hosts real time, link 1 ms delay 1 % loss, {loop_reliability}', goal=result,
            tip_rms_mm=analysis['rms_error_mm'], tip_max_mm=analysis['max_error_mm'],
            deadline_misses=loop['deadline_misses'], steps=loop['steps'],
+           statistics_windows=loop['windows'],
            deadline_miss_fraction=loop['deadline_miss_fraction'], latency_us=loop['latency_us'],
            commands_rejected=analysis['loop']['simulator'].get('commands_rejected'),
            link=link_statistics, watchdog_samples_in_goal=[sum(in_goal), len(in_goal)],
@@ -247,7 +248,10 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     report('two hosts real time: recorded share of the goal', recorded=len(counters),
            span=counters[-1] - counters[0] + 1,
            state_counter_gaps=analysis['recorder']['state_counter_gaps'])
-    assert loop['steps'] >= 2000 and counters[-1] - counters[0] + 1 > 3000
+    assert counters[-1] - counters[0] + 1 > 3000
+    # the loop's timing reached the recording (whole 1 s windows inside the goal: up to 3;
+    # under load the recorder has kept one)
+    assert loop['windows'] >= 1 and loop['steps'] == 1000 * loop['windows']
     assert analysis['recorder']['state_counter_gaps'] >= counters[-1] - counters[0] + 1 \
         - len(counters)
     # it followed the path (the figure is 100 mm across) instead of running away; how well is
