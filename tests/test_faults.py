@@ -45,7 +45,7 @@ def running(tmp_path):
 def test_controller_killed_mid_run_then_restarted(running):
     stack, probe = running
     goal = start_motion(probe)
-    before = [f for _, _, f, *_ in probe.states[-50:]]
+    before = probe.states[-50:]
     killed = stack.signal('controller')
     assert wait_for(lambda: probe.states and probe.states[-1][0] > killed + 0.5, 10)
     last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
@@ -53,11 +53,15 @@ def test_controller_killed_mid_run_then_restarted(running):
     counters = [c for _, c, _, _ in after]
     ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
-    report('controller SIGKILL', force_before_n=max(abs(x) for f in before for x in f),
+    force_before = max(abs(x) for _, _, f, *_ in before for x in f)
+    speed_before = max(abs(x) for *_, v, _, _ in before for x in v)
+    report('controller SIGKILL', force_before_n=force_before,
+           sled_speed_before_mm_s=1e3 * speed_before,
            zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start,
            zero_force_samples_after_last_command=zero[1] - last_answered,
            probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters))
-    assert max(abs(x) for f in before for x in f) > 1.0          # it was really pushing
+    # killed in motion, pushing (at rest the hold needs about 0.1 N)
+    assert speed_before > 0.05 and force_before > 0.2
     assert counters == list(range(counters[0], counters[-1] + 1))  # the probe saw every sample
     # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
     # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching);
