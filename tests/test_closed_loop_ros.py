@@ -13,7 +13,7 @@ from lambda_control.inversion import stable_inversion
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_controller.controller_node import ControllerNode
-from lambda_controller.trajectory_node import TrajectoryNode
+from lambda_controller.trajectory_node import TrajectoryNode, monitor_coverage
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
@@ -23,7 +23,8 @@ from ros_helpers import make_node, ros_context, spinning, wait_for
 from stack import FORCE_LIMIT
 
 
-def offline_rms(path_name: str, law: str, plant_model: str = 'exact', params=None) -> float:
+def offline_metrics(path_name: str, law: str, plant_model: str = 'exact', params=None) -> dict:
+    """The metrics of the same run in the offline closed loop."""
     p = params or default_parameters()
     reduced = LambdaModel(p, 'reduced')
     traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
@@ -31,13 +32,20 @@ def offline_rms(path_name: str, law: str, plant_model: str = 'exact', params=Non
     gains = design_gains(reduced, load_controller_config())
     return run_closed_loop(simulated_robot(p, plant_model), reduced,
                            ControlLaw(law, reduced, gains, p.force_limit),
-                           traj).metrics['rms_error_mm']
+                           traj).metrics
 
 
 def action_client(ctx):
     """A node with a FollowPath action client."""
     client_node = rclpy.create_node('test_client', context=ctx)
     return client_node, ActionClient(client_node, FollowPath, FOLLOW_PATH_ACTION)
+
+
+def test_the_goal_metrics_say_how_many_monitor_samples_were_lost():
+    assert monitor_coverage([10, 20, 30, 40]) == (4, 4)
+    assert monitor_coverage([10, 20, 50, 60, 70]) == (5, 7)         # 30 and 40 lost
+    assert monitor_coverage([0, 10, 40, 50, 80, 90]) == (6, 10)     # most steps are 10
+    assert monitor_coverage([5]) == (1, 1) and monitor_coverage([]) == (0, 0)
 
 
 @pytest.mark.slow
@@ -72,7 +80,7 @@ def test_lockstep_line_matches_offline(tmp_path):
     assert ctl.late_references == 0
     # the same loop as the offline closed loop (one-sample delay, same lead); the action's RMS
     # is taken over the 100 Hz monitor samples, the offline one over every sample
-    offline = offline_rms('line', law)
+    offline = offline_metrics('line', law)['rms_error_mm']
     assert res.rms_error_mm == pytest.approx(offline, rel=0.10)
     assert res.peak_force_n < FORCE_LIMIT
 

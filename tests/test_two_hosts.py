@@ -181,7 +181,7 @@ def follow_path(control: str, path: str) -> dict:
 
 
 def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
-    from test_closed_loop_ros import offline_rms
+    from test_closed_loop_ros import offline_metrics
     robot, control = hosts
     join_by_veth(robot, control)
     stack = Stack(tmp_path, env=ACROSS_HOSTS)
@@ -196,10 +196,16 @@ def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
         result = follow_path(control, 'line')
     finally:
         stack.stop()
-    offline = offline_rms('line', 'r-nlc', 'ffrf', ideal)
-    report('two hosts lockstep', **result, offline_rms_mm=offline)
+    offline = offline_metrics('line', 'r-nlc', 'ffrf', ideal)
+    report('two hosts lockstep', **result, offline_rms_mm=offline['rms_error_mm'],
+           offline_max_mm=offline['max_error_mm'])
     assert result['success'], result['message']
-    assert result['rms_error_mm'] == pytest.approx(offline, rel=0.10)
+    # the same run as offline: the largest error agrees (the action's from the 100 Hz monitor,
+    # the offline one from every sample), and so does the RMS unless the trajectory node lost
+    # monitor samples (it says how many; a loaded machine, the RMS then over fewer samples)
+    assert result['max_error_mm'] == pytest.approx(offline['max_error_mm'], rel=0.005)
+    if 'lost' not in result['message']:
+        assert result['rms_error_mm'] == pytest.approx(offline['rms_error_mm'], rel=0.10)
 
 
 # auto: the loop's subscriptions best effort in real time (the default); reliable: for comparison

@@ -67,6 +67,15 @@ def slow_qos() -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def monitor_qos() -> QoSProfile:
+    """The 100 Hz ground-truth monitor (the goal's metrics): reliable, depth 1000 (10 s of
+    samples), so that a reader stalled for seconds (a loaded machine; lockstep running faster
+    than real time) loses none."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def clock_qos() -> QoSProfile:
     """/clock as rclpy's TimeSource subscribes to it (best effort would also match)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

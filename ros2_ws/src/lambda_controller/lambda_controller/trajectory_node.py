@@ -33,6 +33,7 @@ from lambda_common.topics import (
     GROUND_TRUTH_MONITOR_TOPIC,
     MARKERS_TOPIC,
     REFERENCE_TOPIC,
+    monitor_qos,
     reference_qos,
     slow_qos,
 )
@@ -91,7 +92,7 @@ class TrajectoryNode(LambdaNode):
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
         self.create_subscription(RobotState, GROUND_TRUTH_MONITOR_TOPIC, self.on_state,
-                                 slow_qos(), callback_group=group, raw=True)
+                                 monitor_qos(), callback_group=group, raw=True)
         # the controller's status (100 Hz): its readiness, and the tip it estimates
         self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
                                  slow_qos(), callback_group=group, raw=True)
@@ -367,11 +368,14 @@ class TrajectoryNode(LambdaNode):
         for raw in list(self.samples):
             m = self.state(raw)
             rows.append((to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y,
-                         *m.sled_position, *m.joint_angle, *m.applied_force))
+                         *m.sled_position, *m.joint_angle, *m.applied_force, m.counter))
         data = np.array(rows)
         inside = (data[:, 0] >= t_start) & (data[:, 0] <= t_start + traj.t[-1] + 1e-9)
         data = data[inside]
         t_rel = data[:, 0] - t_start
+        received, expected = monitor_coverage(data[:, -1])
+        message = '' if expected == received else (
+            f'metrics from {received} of {expected} monitor samples ({expected - received} lost)')
 
         def desired(values):
             return np.column_stack([np.interp(t_rel, traj.t, v) for v in np.asarray(values).T])
@@ -380,9 +384,23 @@ class TrajectoryNode(LambdaNode):
         phase = np.interp(t_rel, traj.t, traj.phase).round()
         m = run_metrics(self.reduced, t_rel, data[:, 1:3], desired(traj.tip), data[:, 3:7],
                         pose_d, data[:, 7:9], phase)
-        return FollowPath.Result(success=True, message='', **{
+        if message:
+            self.get_logger().warning(message)
+        return FollowPath.Result(success=True, message=message, **{
             k: m[k] for k in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
                               'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
+
+
+def monitor_coverage(counters) -> tuple[int, int]:
+    """(received, published) monitor samples between the first and the last of ``counters``
+    (the sample counters of the decimated states received, ascending; the monitor publishes
+    every n-th sample, n their most common step)."""
+    counters = np.asarray(counters, dtype=int)
+    if counters.size < 2:
+        return int(counters.size), int(counters.size)
+    steps, counts = np.unique(np.diff(counters), return_counts=True)
+    step = max(int(steps[np.argmax(counts)]), 1)
+    return int(counters.size), int((counters[-1] - counters[0]) // step + 1)
 
 
 def main(argv=None) -> int:
