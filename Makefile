@@ -9,7 +9,7 @@ WS_SOURCES := $(shell find ros2_ws/src -type f -not -path '*/__pycache__/*' -not
 IN_ENV := source tools/env.sh &&
 PYTEST_ARGS ?=
 
-.PHONY: setup lint demo test compare bench bench-loop model-report clean
+.PHONY: setup lint demo test compare robustness bench bench-loop model-report clean
 
 setup: $(BUILD_STAMP)
 
@@ -33,6 +33,9 @@ test: lint $(BUILD_STAMP)
 
 compare: $(BUILD_STAMP)
 	$(IN_ENV) ros2 run lambda_bringup compare
+
+robustness: $(BUILD_STAMP)
+	$(IN_ENV) ros2 run lambda_bringup robustness
 
 model-report: $(BUILD_STAMP)
 	$(IN_ENV) ros2 run lambda_bringup model_report --json results/model_report.json

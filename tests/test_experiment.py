@@ -63,9 +63,9 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
     params = ideal_sensors(tmp_path)
     metrics = run_experiment(record, '--deployment', 'separate', '--params', str(params))
-    for key in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
-                'peak_force_n', 'saturated_s'):
-        assert key in metrics
+    from lambda_control.metrics import METRIC_NAMES
+    assert set(METRIC_NAMES) <= set(metrics) and set(METRIC_NAMES) <= set(
+        metrics['action_result'])
     assert metrics['rms_error_mm'] < 1.0
     assert metrics['action_result']['success']
     # the observer's errors against the recorded ground truth (ideal sensors: model error only)
@@ -140,8 +140,8 @@ def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, messa
 
 def report_with(miss_fraction):
     return {'deployment': 'separate', 'rms_error_mm': 3.7, 'max_error_mm': 14.0,
-            'max_oscillation_mm': 13.7, 'residual_vibration_mm': 3.9, 'peak_force_n': 52.0,
-            'saturated_s': 0.0, 'plots': ['run.png'],
+            'max_oscillation_mm': 1.2, 'residual_vibration_mm': 3.9, 'settling_time_s': 0.42,
+            'peak_force_n': 52.0, 'rms_force_n': 12.0, 'saturated_s': 0.0, 'plots': ['run.png'],
             'estimation': {'estimator': 'ekf', 'elastic_rms_mm': 0.15, 'elastic_max_mm': 0.69,
                            'unhealthy_samples': 0},
             'loop_statistics': {'deadline_miss_fraction': miss_fraction, 'steps': 4000,

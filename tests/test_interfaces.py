@@ -79,7 +79,8 @@ def test_service_and_action_types_round_trip():
                            parameter_values=[2.5])
     result = FollowPath.Result(success=True, rms_error_mm=0.4, max_error_mm=1.2,
                                max_oscillation_mm=0.8, residual_vibration_mm=0.1,
-                               peak_force_n=22.0, saturated_s=0.0)
+                               settling_time_s=0.35, raw_peak_deflection_mm=60.0,
+                               peak_force_n=22.0, rms_force_n=8.0, saturated_s=0.0)
     feedback = FollowPath.Feedback(progress=0.5, tracking_error_mm=0.3, time_s=1.2)
     for msg in (req, res, goal, result, feedback):
         assert deserialize_message(serialize_message(msg), type(msg)) == msg

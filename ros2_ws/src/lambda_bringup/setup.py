@@ -25,6 +25,7 @@ setup(
         'console_scripts': [
             'model_report = lambda_bringup.studies.model_report:main',
             'compare = lambda_bringup.studies.compare:main',
+            'robustness = lambda_bringup.studies.robustness:main',
             'experiment = lambda_bringup.experiment:main',
             'composed = lambda_bringup.composed:main',
             'live_view = lambda_bringup.live_view:main',

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import pathlib
 import signal
 import sys
@@ -33,8 +34,6 @@ MANAGED = {'loop': (('control_loop', 'control_loop'),),
            'separate': (('simulator', 'simulator'), ('controller', 'controller')),
            'composed': (('simulator', 'simulator+controller'),
                         ('controller', 'simulator+controller'))}
-RESULT_FIELDS = ('success', 'message', 'rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
-                 'residual_vibration_mm', 'peak_force_n', 'saturated_s')
 
 
 def default_params_file() -> pathlib.Path:
@@ -133,7 +132,7 @@ class GoalClient:
         raise RuntimeError(f'nodes did not connect within {timeout:.0f} s')
 
     def follow(self, path: str, timeout: float, procs: NodeProcesses, feedback=None) -> dict:
-        """Send one goal and wait for its result: {field: value} of RESULT_FIELDS."""
+        """Send one goal and wait for its result: {field: value} of FollowPath's result."""
         with self.spin_lock:
             goal_future = self.client.send_goal_async(self.goal_type(path_name=path),
                                                       feedback_callback=feedback)
@@ -143,7 +142,7 @@ class GoalClient:
         with self.spin_lock:
             result_future = handle.get_result_async()
         result = _wait(result_future, timeout, procs).result
-        return {k: getattr(result, k) for k in RESULT_FIELDS}
+        return {k: getattr(result, k) for k in result.get_fields_and_field_types()}
 
     def close(self) -> None:
         from lambda_common.process import end_ros
@@ -345,11 +344,12 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
     lines = [
         f"experiment: {args.path} with {args.controller} ({args.estimator}), "
         f"{'lockstep' if args.lockstep else 'real time'}, {report['deployment']} deployment",
-        f"  tip error (ground truth)  RMS {report['rms_error_mm']:.3f} mm, max "
-        f"{report['max_error_mm']:.3f} mm, oscillation {report['max_oscillation_mm']:.3f} mm, "
-        f"residual {report['residual_vibration_mm']:.3f} mm",
-        f"  force                     peak {report['peak_force_n']:.1f} N, saturated "
-        f"{report['saturated_s']:.3f} s",
+        f"  tip error (ground truth)  in motion RMS {report['rms_error_mm']:.3f} mm, max "
+        f"{report['max_error_mm']:.3f} mm; oscillation {report['max_oscillation_mm']:.3f} mm",
+        f"  after the path            residual {report['residual_vibration_mm']:.3f} mm, "
+        f"settled {_settling(report['settling_time_s'])}",
+        f"  force                     peak {report['peak_force_n']:.1f} N, RMS in motion "
+        f"{report['rms_force_n']:.1f} N, saturated {report['saturated_s']:.3f} s",
     ]
     if est:
         lines.append(f"  estimate ({est['estimator']})            elastic error RMS "
@@ -369,6 +369,10 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
                      'often came too late, so this run does not show what the controller does '
                      'on time (see docs/realtime.md; --lockstep gives the undisturbed run)')
     return '\n'.join(lines)
+
+
+def _settling(seconds: float) -> str:
+    return 'not within the horizon' if math.isnan(seconds) else f'after {seconds:.3f} s'
 
 
 def _us(value) -> str:

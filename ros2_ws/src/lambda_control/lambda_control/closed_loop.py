@@ -37,7 +37,6 @@ class ClosedLoopRun:
     tip: np.ndarray
     tip_desired: np.ndarray
     deflection: np.ndarray
-    deflection_desired: np.ndarray
     force: np.ndarray
     force_ff: np.ndarray
     saturated: np.ndarray
@@ -160,11 +159,9 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
         saturated[k] = cmd.saturated
         if k < N - 1:
             robot.step(acted, period)
-    pose_d = np.column_stack([traj.q_i[:, :2], traj.beta])
     run = ClosedLoopRun(law=law.name, path=path_name, t=traj.t, tip=out['tip'],
                         tip_desired=traj.tip,
                         deflection=out['tip'] - reduced.rigid_tip_position(poses),
-                        deflection_desired=traj.tip - reduced.rigid_tip_position(pose_d),
                         force=out['force'],
                         force_ff=out['force_ff'], saturated=saturated, elastic=elastic,
                         elastic_observed=observed, elastic_true=elastic_true,
@@ -172,7 +169,7 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
                         nis_mean=nis_mean, observer_healthy=observer.healthy,
                         observer_failed_gauges=tuple(sorted(observer.failed)),
                         phase=traj.phase, fallbacks=fallbacks, compute_time_us=compute)
-    run.metrics = run_metrics(reduced, run.t, run.tip, run.tip_desired, poses, pose_d, run.force,
+    run.metrics = run_metrics(reduced, run.t, run.tip, run.tip_desired, poses, run.force,
                               run.phase)
     run.metrics['estimation'] = estimation_metrics(run.elastic_true, run.elastic_observed,
                                                    run.tip, run.tip_estimated)

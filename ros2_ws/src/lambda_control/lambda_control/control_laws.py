@@ -7,10 +7,17 @@ feedforward force u_ff), and returns the sled forces [F1, F2] in N.
 Sign convention: the tracking error is e = q_i - q_id (measured minus desired), so the feedback
 terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0.
 
-r-nlc (the paper's eq. 6), feedback linearization of Mbar q_i'' = fbar + Bbar u with the
-least-squares left inverse Bbar^+ = (Bbar^T Bbar)^-1 Bbar^T (Bbar is 3x2)::
+The model-based laws are one family: feedback linearization of Mbar q_i'' = fbar + Bbar u
+(Bbar is 3x2) through a weighted left inverse of Bbar::
 
-    u = Bbar^+ ( Mbar (q_id'' - K_P e - K_D e') - fbar )
+    u = (Bbar^T W Bbar)^-1 Bbar^T W ( Mbar v - fbar ),   v = q_id'' - K_P e - K_D e'
+
+r-nlc (the paper's eq. 6) takes W = I, the least-squares inverse Bbar^+ = (Bbar^T Bbar)^-1 Bbar^T.
+nlc takes W = Mbar^-1, the inertia-weighted inverse; with Bbar = [I2; 0] that is collocated
+partial feedback linearization (below), and Bbar^T Mbar^-1 Mbar v = v_s: the elastic rows of v,
+and so every elastic gain, drop out. The two differ by their weighting only: "r-nlc beats nlc"
+means "with elastic feedback beats without". Either takes the active damping term as an
+option (the -lqr laws).
 
 The printed formula omits q_id'' and writes +K_P e; with q_id'' it reduces to the feedforward
 u_ff = Bbar^+ (Mbar q_id'' - fbar) on the trajectory, and with -K_P e positive gains restore.
@@ -22,7 +29,8 @@ nlc: collocated partial feedback linearization on the sleds; the elastic coordin
 own dynamics driven by the sleds: u = Mt (s_d'' - K_P e_s - K_D e_s') - ft, with
 Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e.
 pd: u = u_ff - K_P e_s - K_D e_s' (gains in N/m, N s/m).
-r-nlc-lqr: r-nlc plus u_ad = -K_ad [e_e; e_e'] (LQR-designed active damping of the first mode).
+r-nlc-lqr, nlc-lqr: r-nlc or nlc plus u_ad = -K_ad [e_e; e_e'] (active damping of the first
+mode, designed by LQR on each law's own linearized loop with the same weights).
 ff: the feedforward alone, u = u_ff (no feedback at all: the reduced model's own error).
 
 All laws saturate at the force limit (``saturated``), never return NaN (on a model failure or
@@ -38,26 +46,30 @@ import numpy as np
 
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 
-FEEDBACK_LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'pd')
+FEEDBACK_LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'nlc-lqr', 'pd')
+ACTIVE_DAMPING = {'r-nlc-lqr': 'r-nlc', 'nlc-lqr': 'nlc'}     # law: the law it adds damping to
 LAWS = FEEDBACK_LAWS + ('ff',)          # ff: the feedforward alone, a baseline
 
 
 @dataclass(frozen=True)
 class Gains:
     """Gains of all laws. kp, kd: (n_i,) for r-nlc/nlc (1/s^2, 1/s); pd_kp, pd_kd: (2,) N/m,
-    N s/m; active_damping: (2, 2 n_e) on [e, e'] (N/m, N s/m)."""
+    N s/m; active_damping, active_damping_nlc: (2, 2 n_e) on [e, e'] (N/m, N s/m) of r-nlc-lqr
+    and nlc-lqr."""
 
     kp: tuple
     kd: tuple
     pd_kp: tuple
     pd_kd: tuple
     active_damping: tuple = ()
+    active_damping_nlc: tuple = ()
     meta: dict = field(default_factory=dict, compare=False)
 
     def as_dict(self) -> dict:
         return {'kp': list(self.kp), 'kd': list(self.kd), 'pd_kp': list(self.pd_kp),
                 'pd_kd': list(self.pd_kd),
-                'active_damping': [list(r) for r in self.active_damping]}
+                'active_damping': [list(r) for r in self.active_damping],
+                'active_damping_nlc': [list(r) for r in self.active_damping_nlc]}
 
 
 @dataclass(frozen=True)
@@ -95,8 +107,8 @@ class ControlLaw:
         self._kp = [float(v) for v in gains.kp]
         self._kd = [float(v) for v in gains.kd]
         self._pd = ([float(v) for v in gains.pd_kp], [float(v) for v in gains.pd_kd])
-        self._ad = [[float(v) for v in row] for row in gains.active_damping] \
-            if name == 'r-nlc-lqr' else None
+        ad = {'r-nlc-lqr': gains.active_damping, 'nlc-lqr': gains.active_damping_nlc}.get(name)
+        self._ad = [[float(v) for v in row] for row in ad] if ad is not None else None
         self._mu = model.modal_masses.tolist()
         self._beta = tuple(float(b) for b in model.home()[0][2:4])
 
@@ -152,21 +164,23 @@ class ControlLaw:
             q, qd, self._beta[0], self._beta[1])
         kp, kd = self._kp, self._kd
         v = [rdd[j] - kp[j] * (q[j] - r[j]) - kd[j] * (qd[j] - rd[j]) for j in range(self.n)]
-        if self.name == 'nlc':
-            m00, m01, m11, f0, f1 = a00, a01, a11, fs0, fs1
+        if self.name in ('nlc', 'nlc-lqr'):
+            # W = Mbar^-1: the Schur complement of the elastic block and its bias terms
+            m00, m01, m11, u0, u1 = a00, a01, a11, fs0, fs1
             for j, mu in enumerate(self._mu):
                 m00 -= pa[j] * pa[j] / mu
                 m01 -= pa[j] * pb[j] / mu
                 m11 -= pb[j] * pb[j] / mu
-                f0 -= pa[j] * fe[j] / mu
-                f1 -= pb[j] * fe[j] / mu
-            return (m00 * v[0] + m01 * v[1] - f0, m01 * v[0] + m11 * v[1] - f1), (b1, b2)
-        # r-nlc: Bbar^+ = [I2 0] for Bbar = [I2; 0]: the sled rows of Mbar v - fbar
-        u0 = a00 * v[0] + a01 * v[1] - fs0
-        u1 = a01 * v[0] + a11 * v[1] - fs1
-        for j in range(len(fe)):
-            u0 += pa[j] * v[2 + j]
-            u1 += pb[j] * v[2 + j]
+                u0 -= pa[j] * fe[j] / mu
+                u1 -= pb[j] * fe[j] / mu
+            u0, u1 = m00 * v[0] + m01 * v[1] - u0, m01 * v[0] + m11 * v[1] - u1
+        else:
+            # W = I: Bbar^+ = [I2 0] for Bbar = [I2; 0]: the sled rows of Mbar v - fbar
+            u0 = a00 * v[0] + a01 * v[1] - fs0
+            u1 = a01 * v[0] + a11 * v[1] - fs1
+            for j in range(len(fe)):
+                u0 += pa[j] * v[2 + j]
+                u1 += pb[j] * v[2 + j]
         if self._ad is not None:
             n_e = self.n - 2
             err = [q[2 + j] - r[2 + j] for j in range(n_e)] + \

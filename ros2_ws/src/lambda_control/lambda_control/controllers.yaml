@@ -12,8 +12,8 @@ lqr:                          # LQR on the error dynamics, one design method for
     position_weight: 0.0
     velocity_weight: 1.0e+5
     input_weight: 1.0
-  active_damping:             # r-nlc-lqr: extra force term on [e1, e1'] from LQR on the
-    elastic_weight: 0.0       # linearized r-nlc closed loop (state [s, e, s', e'], input: forces)
+  active_damping:             # r-nlc-lqr, nlc-lqr: extra force term on [e1, e1'] from LQR on the
+    elastic_weight: 0.0       # linearized r-nlc (nlc) closed loop (state [s, e, s', e'], input: forces)
     elastic_rate_weight: 2.0e+4
     sled_weight: 0.0
     input_weight: 1.0
@@ -22,7 +22,8 @@ manual:                       # used when gain_design is 'manual'
   kd: [72.0, 72.0, -60.0]     # 1/s
   pd_kp: [3400.0, 3400.0]     # N/m (pd law)
   pd_kd: [150.0, 150.0]       # N s/m
-  active_damping: [[0.0, 0.0], [0.0, 0.0]]   # N/m, N s/m on [e1, e1'] per sled
+  active_damping: [[0.0, 0.0], [0.0, 0.0]]   # r-nlc-lqr: N/m, N s/m on [e1, e1'] per sled
+  active_damping_nlc: [[0.0, 0.0], [0.0, 0.0]]   # nlc-lqr, the same
 observer:                     # the extended Kalman filter (lambda_control.observer); the reason for each value:
   tare_samples: 200           # 0.2 s at rest averaged for the gauge offsets: 2 ue noise -> 0.14 ue offset error
   rest_tolerance: 5.0e-6      # m the encoders may move during the tare (5 resolution steps)

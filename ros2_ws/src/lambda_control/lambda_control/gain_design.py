@@ -12,8 +12,9 @@ LQR on the error dynamics (scipy.linalg.solve_continuous_are), one method for ev
   sign: k_d > 0 damps, and too much of it destabilizes the sled loop at the 1 kHz sampling
   with one sample of delay. So the elastic gains come from the LQR cost of the whole linearized
   loop, minimized over the diagonal gains r-nlc allows, subject to a stable sampled loop.
-* r-nlc-lqr: the r-nlc closed loop is linearized (numerically, from the law itself) with an
-  extra force input, LQR on that, and the columns on [e, e'] are the active damping gains.
+* r-nlc-lqr, nlc-lqr: the r-nlc (nlc) closed loop is linearized (numerically, from the law
+  itself) with an extra force input, LQR on that with the same weights for both, and the
+  columns on [e, e'] are the active damping gains.
 
 ``sampled_closed_loop`` checks a law on the *plant* (more shape functions, measured through the
 modal projection) with zero-order hold at the sample period and the command delay, at given
@@ -75,10 +76,11 @@ def closed_loop_linearization(model: LambdaModel, law: ControlLaw, q_i, eps: flo
     return A, B
 
 
-def active_damping_gains(model: LambdaModel, rnlc: ControlLaw, q_i, elastic_weight,
+def active_damping_gains(model: LambdaModel, base: ControlLaw, q_i, elastic_weight,
                          elastic_rate_weight, sled_weight, input_weight) -> np.ndarray:
-    """(2, 2 n_e) gain on [e, e'] from LQR on the linearized r-nlc loop with force input."""
-    A, B = closed_loop_linearization(model, rnlc, q_i)
+    """(2, 2 n_e) gain on [e, e'] from LQR on the linearized loop of the ``base`` law (r-nlc
+    or nlc) with force input."""
+    A, B = closed_loop_linearization(model, base, q_i)
     n = model.n_independent
     n_e = n - 2
     q = [sled_weight] * 2 + [elastic_weight] * n_e + [0.0] * 2 + [elastic_rate_weight] * n_e
@@ -137,6 +139,7 @@ def design_gains(model: LambdaModel, config: dict, q_i=None) -> Gains:
         return Gains(kp=tuple(m['kp']), kd=tuple(m['kd']), pd_kp=tuple(m['pd_kp']),
                      pd_kd=tuple(m['pd_kd']),
                      active_damping=tuple(tuple(r) for r in m['active_damping']),
+                     active_damping_nlc=tuple(tuple(r) for r in m['active_damping_nlc']),
                      meta={'method': 'manual'})
     if config['gain_design'] != 'lqr':
         raise ValueError(f"gain_design must be 'lqr' or 'manual', got {config['gain_design']!r}")
@@ -151,13 +154,14 @@ def design_gains(model: LambdaModel, config: dict, q_i=None) -> Gains:
     base = Gains(kp=(kp_s, kp_s, kp_e), kd=(kd_s, kd_s, kd_e),
                  pd_kp=tuple(m_eff * kp_s), pd_kd=tuple(m_eff * kd_s),
                  active_damping=tuple(tuple(r) for r in np.zeros((2, 2 * n_e))))
-    rnlc = ControlLaw('r-nlc', model, base, force_limit=np.inf)
     ad = w['active_damping']
-    K_ad = active_damping_gains(model, rnlc, q_i, ad['elastic_weight'],
-                                ad['elastic_rate_weight'], ad['sled_weight'],
-                                ad['input_weight'])
+    K_ad = {name: active_damping_gains(model, ControlLaw(name, model, base, force_limit=np.inf),
+                                       q_i, ad['elastic_weight'], ad['elastic_rate_weight'],
+                                       ad['sled_weight'], ad['input_weight'])
+            for name in ('r-nlc', 'nlc')}
     return Gains(kp=base.kp, kd=base.kd, pd_kp=base.pd_kp, pd_kd=base.pd_kd,
-                 active_damping=tuple(tuple(float(v) for v in r) for r in K_ad),
+                 active_damping=tuple(tuple(float(v) for v in r) for r in K_ad['r-nlc']),
+                 active_damping_nlc=tuple(tuple(float(v) for v in r) for r in K_ad['nlc']),
                  meta={'method': 'lqr', 'weights': w, 'design_pose_q_i': list(map(float, q_i))})
 
 
@@ -177,7 +181,9 @@ class SampledLoop:
 def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, q_i,
                         period: float | None = None,
                         delay_samples: int | None = None) -> SampledLoop:
-    """Linear analysis of law + plant at rest at the reduced pose q_i (sleds, e1 = 0).
+    """Linear analysis of law + plant at rest at the reduced pose q_i = [s1, s2, e...]: the
+    plant deformed as q_i says (its elastic coordinates the least-squares preimage of e under
+    the modal projection), e.g. as the arm is along a path.
 
     The plant state is measured through the modal projection; the command computed from sample
     k acts from step k + delay_samples on, held over each period (zero-order hold). period (s)
@@ -187,8 +193,9 @@ def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLa
     if delay_samples is None:
         delay_samples = plant.params.command_delay_samples
     n_p, n_r = plant.n_independent, reduced.n_independent
-    q_p = np.zeros(n_p)
-    q_p[:2] = q_i[:2]
+    q_r = np.asarray(q_i, dtype=float)[:n_r]
+    P = modal_projection(plant, reduced)
+    q_p = np.concatenate([q_r[:2], np.linalg.pinv(P) @ q_r[2:]])
     lin = linearize(plant, q_p)
     Minv = np.linalg.inv(lin.mass)
     A = np.block([[np.zeros((n_p, n_p)), np.eye(n_p)],
@@ -201,14 +208,11 @@ def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLa
     E = scipy.linalg.expm(aug)
     Phi, Gam = E[:2 * n_p, :2 * n_p], E[:2 * n_p, 2 * n_p:]
     # measurement: reduced state from plant state
-    P = modal_projection(plant, reduced)
     T = np.zeros((2 * n_r, 2 * n_p))
     for off_r, off_p in ((0, 0), (n_r, n_p)):
         T[off_r:off_r + 2, off_p:off_p + 2] = np.eye(2)
         T[off_r + 2:off_r + n_r, off_p + 2:off_p + n_p] = P
     # controller linearization (numerical, from the law itself)
-    q_r = np.zeros(n_r)
-    q_r[:2] = q_i[:2]
     zero = np.zeros(n_r)
     ref = Reference(q=q_r, qd=zero, qdd=zero, force_ff=np.zeros(2))
     eps = 1e-7
@@ -244,14 +248,18 @@ def first_mode_damping(loop: SampledLoop, period: float, band_hz=(0.5, 5.0)) -> 
 
 
 def stability_along(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, poses) -> dict:
-    """Sampled-loop analysis at each pose (reduced q_i) at the plant's control period and
-    command delay; the worst figures over all poses."""
+    """Sampled-loop analysis at each pose (reduced q_i, deformed as given) at the plant's
+    control period and command delay; the worst figures over all poses, and the pose (index
+    into ``poses``) of the least damped first mode."""
     period = plant.params.control_period
     loops = [sampled_closed_loop(plant, reduced, law, q) for q in poses]
+    first = [first_mode_damping(lp, period) for lp in loops]
+    worst = int(np.nanargmin(first))
     return {
         'poses': len(loops),
         'max_spectral_radius': max(lp.spectral_radius for lp in loops),
         'stable': all(lp.spectral_radius < 1.0 for lp in loops),
         'worst_damping': min(lp.worst_damping for lp in loops),
-        'worst_first_mode_damping': min(first_mode_damping(lp, period) for lp in loops),
+        'worst_first_mode_damping': first[worst],
+        'worst_first_mode_pose': worst,
     }

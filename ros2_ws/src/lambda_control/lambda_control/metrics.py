@@ -1,59 +1,132 @@
-"""Tracking metrics of one run, shared by the offline comparison and the ROS experiments.
+"""Tracking metrics of one run: one implementation for the offline comparison, the ROS
+experiments (the trajectory node's result, recording analysis) and the robustness study.
 
-Inputs are time series over the whole horizon (pre-actuation, motion, post-actuation):
-tip error e_tip(t) = |y(t) - y_d(t)|; elastic tip deflection d(t) = deformed minus rigid tip
-position of the same pose, and d_d(t) the deflection the feedforward planned (the inversion
-deflects the arm on purpose, so the raw deflection would not tell controllers apart).
+Inputs are time series over the whole horizon (pre-actuation, motion, post-actuation), told
+apart by the trajectory's phase codes. The metrics separate what happens during the motion
+(path start to path end) from what is left after it:
+
+* rms_error_mm, max_error_mm: tip error e(t) = |y(t) - y_d(t)| over the motion only (the rest
+  before and after would dilute the RMS).
+* max_oscillation_mm: the largest amplitude of the tip error's component around the arm's first
+  natural frequency f1 (zero-phase Butterworth band-pass, order 4, f1/sqrt(2) to f1*sqrt(2)),
+  over motion and post-actuation. The tip error of these laws is mostly quasi-static: the
+  deflection the arm takes along the path differs from the planned one, at the path's own
+  frequencies, and that part makes the max error. The vibration the laws differ in (active
+  damping acts on it) is the first mode's; the band-pass keeps it and drops the slow part.
+  The path's own components below the band are cut (the eight's 0.5 Hz entirely, its 1 Hz
+  by a power gain of 0.011); the rest-to-rest blend's harmonics near f1 pass, so on a perfectly
+  damped arm the measure is small, not zero. A band this narrow rings: a vibration that lasts
+  only the 2 s of a motion reads about 10 % above its amplitude (the same for every law).
+* residual_vibration_mm: the largest tip error after the path ended (post-actuation).
+* settling_time_s: from the path's end until the tip error stays within 2 % of the path's
+  largest displacement from its start point (the eight: 71 mm, band 1.4 mm; the line: 150 mm,
+  band 3 mm); NaN when it is still outside at the horizon's end (not settled).
+* raw_peak_deflection_mm: the largest elastic tip deflection (deformed minus rigid tip).
+* peak_force_n, rms_force_n: the largest |F| over the run; the RMS over the motion of the sled
+  force, the larger of the two sleds. saturated_s: time at the force limit.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numpy as np
+import scipy.signal
+
+from lambda_dynamics.linear_analysis import natural_frequencies
 from lambda_dynamics.model import LambdaModel
 
-METRIC_NAMES = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'raw_peak_deflection_mm',
-                'residual_vibration_mm', 'peak_force_n', 'saturated_s')
+from .paths import PHASE_MOTION, PHASE_POST
+
+METRIC_NAMES = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
+                'settling_time_s', 'raw_peak_deflection_mm', 'peak_force_n', 'rms_force_n',
+                'saturated_s')
+SETTLING_BAND = 0.02                                 # of the path's largest displacement
+OSCILLATION_BAND = (1 / math.sqrt(2), math.sqrt(2))  # x f1
+OSCILLATION_ORDER = 4
 
 
-def tracking_metrics(t, tip, tip_desired, deflection, deflection_desired, force, saturated,
-                     phase, post_phase: int = 2) -> dict:
-    """Metrics (see METRIC_NAMES). Arrays over N samples: t (N,), tip, tip_desired, deflection,
-    deflection_desired, force (N, 2) in SI units, saturated (N,) bool, phase (N,) as the
-    trajectory's phase codes. Lengths in mm, forces in N, times in s.
-
-    residual_vibration_mm: the largest tip error after the motion ended (post-actuation phase).
-    saturated_s: time during which the command was saturated.
-    """
+def tracking_metrics(t, tip, tip_desired, deflection, force, saturated, phase,
+                     first_mode_hz: float) -> dict:
+    """Metrics (see METRIC_NAMES and the module docstring). Arrays over N samples at a fixed
+    step: t (N,) s, tip, tip_desired, deflection (N, 2) m, force (N, 2) N, saturated (N,)
+    bool, phase (N,) phase codes; first_mode_hz: the arm's first natural frequency (Hz).
+    Lengths in mm, forces in N, times in s. ValueError on mismatched shapes or no motion."""
     t = np.asarray(t, dtype=float)
-    err = np.linalg.norm(np.asarray(tip) - np.asarray(tip_desired), axis=1)
-    osc = np.linalg.norm(np.asarray(deflection) - np.asarray(deflection_desired), axis=1)
-    post = np.asarray(phase) == post_phase
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    tip, tip_desired = np.asarray(tip, dtype=float), np.asarray(tip_desired, dtype=float)
+    force, phase = np.asarray(force, dtype=float), np.asarray(phase)
+    n = t.size
+    shapes = {'tip': (tip.shape, (n, 2)), 'tip_desired': (tip_desired.shape, (n, 2)),
+              'deflection': (np.shape(deflection), (n, 2)), 'force': (force.shape, (n, 2)),
+              'saturated': (np.shape(saturated), (n,)), 'phase': (phase.shape, (n,))}
+    for name, (shape, expected) in shapes.items():
+        if shape != expected:
+            raise ValueError(f'metrics: {name} has shape {shape}, expected {expected}')
+    motion, post = phase == PHASE_MOTION, phase == PHASE_POST
+    if not motion.any():
+        raise ValueError('metrics: no sample of the motion phase')
+    dt = float(np.median(np.diff(t))) if n > 1 else 0.0
+    error_xy = tip - tip_desired
+    err = np.linalg.norm(error_xy, axis=1)
+    extent = float(np.linalg.norm(tip_desired - tip_desired[0], axis=1).max())
     return {
-        'rms_error_mm': float(1e3 * np.sqrt(np.mean(err ** 2))),
-        'max_error_mm': float(1e3 * err.max()),
-        'max_oscillation_mm': float(1e3 * osc.max()),
-        'raw_peak_deflection_mm': float(1e3 * np.linalg.norm(deflection, axis=1).max()),
+        'rms_error_mm': float(1e3 * np.sqrt(np.mean(err[motion] ** 2))),
+        'max_error_mm': float(1e3 * err[motion].max()),
+        'max_oscillation_mm': 1e3 * oscillation_amplitude(error_xy, dt, first_mode_hz,
+                                                          motion | post),
         'residual_vibration_mm': float(1e3 * err[post].max()) if post.any() else 0.0,
+        'settling_time_s': settling_time(t, err, post, SETTLING_BAND * extent),
+        'raw_peak_deflection_mm': float(1e3 * np.linalg.norm(deflection, axis=1).max()),
         'peak_force_n': float(np.abs(force).max()),
+        'rms_force_n': float(np.sqrt(np.mean(force[motion] ** 2, axis=0)).max()),
         'saturated_s': float(np.count_nonzero(saturated) * dt),
     }
 
 
-def run_metrics(model: LambdaModel, t, tip, tip_desired, pose, pose_desired, force,
-                phase) -> dict:
+def oscillation_amplitude(error_xy, dt: float, first_mode_hz: float, inside) -> float:
+    """Largest |band-passed tip error| (m) over the samples ``inside`` (N,) bool; error_xy
+    (N, 2) m at step dt s; the band is OSCILLATION_BAND around first_mode_hz."""
+    if not (first_mode_hz > 0 and dt > 0 and first_mode_hz * OSCILLATION_BAND[1] < 0.5 / dt):
+        raise ValueError(f'metrics: first mode {first_mode_hz} Hz at step {dt} s')
+    sos = scipy.signal.butter(OSCILLATION_ORDER, [first_mode_hz * b for b in OSCILLATION_BAND],
+                              btype='bandpass', fs=1.0 / dt, output='sos')
+    # odd extension by the whole series: the filter's start-up transient lasts seconds
+    band = scipy.signal.sosfiltfilt(sos, error_xy, axis=0, padlen=len(error_xy) - 1)
+    return float(np.linalg.norm(band[inside], axis=1).max())
+
+
+def settling_time(t, err, post, band: float) -> float:
+    """Seconds from the first post-actuation sample until ``err`` (N,) stays within ``band``;
+    0 when it never leaves it, NaN when it is outside at the last sample."""
+    if not post.any():
+        return math.nan
+    t_post, e_post = t[post], err[post]
+    outside = np.flatnonzero(e_post > band)
+    if outside.size == 0:
+        return 0.0
+    if outside[-1] == e_post.size - 1:
+        return math.nan
+    return float(t_post[outside[-1] + 1] - t_post[0])
+
+
+def first_mode_hz(model: LambdaModel) -> float:
+    """The arm's first natural frequency (Hz) at home with the sleds held (the controllers hold
+    them far stiffer than the arm)."""
+    return float(natural_frequencies(model)[0])
+
+
+def run_metrics(model: LambdaModel, t, tip, tip_desired, pose, force, phase) -> dict:
     """Metrics of one run from what every consumer has: the measured and desired tip (N, 2),
-    the measured and desired pose as rows [s1, s2, beta1, ...] (N, k >= 3, m and rad; the
-    deflections are the tips minus ``model.rigid_tip_position`` of these poses), the applied
-    force (N, 2) in N (saturated where |F| reaches the model's force limit) and the phase codes
-    (N,). The one builder of the offline loop, the trajectory node and recording analysis."""
-    tip, tip_desired = np.asarray(tip, dtype=float), np.asarray(tip_desired, dtype=float)
+    the measured pose as rows [s1, s2, beta1, ...] (N, k >= 3, m and rad; the deflection is the
+    tip minus ``model.rigid_tip_position`` of the pose), the applied force (N, 2) in N
+    (saturated where |F| reaches the model's force limit) and the phase codes (N,). The one
+    builder of the offline loop, the trajectory node, recording analysis and the robustness
+    study."""
+    tip = np.asarray(tip, dtype=float)
     force = np.asarray(force, dtype=float)
     limit = model.params.force_limit
     saturated = np.any(np.abs(force) >= limit * (1 - 1e-9), axis=1)
-    return tracking_metrics(t, tip, tip_desired, tip - model.rigid_tip_position(pose),
-                            tip_desired - model.rigid_tip_position(pose_desired), force,
-                            saturated, phase)
+    return tracking_metrics(t, tip, tip_desired, tip - model.rigid_tip_position(pose), force,
+                            saturated, phase, first_mode_hz(model))
 
 
 def estimation_metrics(elastic_true, elastic_estimated, tip, tip_estimated) -> dict:

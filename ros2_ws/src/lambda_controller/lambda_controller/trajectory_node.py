@@ -38,7 +38,7 @@ from lambda_common.topics import (
     slow_qos,
 )
 from lambda_control.inversion import InfeasiblePathError, compute_feedforward
-from lambda_control.metrics import run_metrics
+from lambda_control.metrics import METRIC_NAMES, run_metrics
 from lambda_control.paths import PathError, load_path_config, make_path
 from lambda_control.stop import plan_stop
 from lambda_dynamics.model import LambdaModel
@@ -233,11 +233,8 @@ class TrajectoryNode(LambdaNode):
             goal_handle.succeed()
             message = 'done; no ground truth published: no tracking metrics'
             self.get_logger().info(f'goal {goal_id} {message}')
-            nan = math.nan
-            return FollowPath.Result(success=True, message=message, rms_error_mm=nan,
-                                     max_error_mm=nan, max_oscillation_mm=nan,
-                                     residual_vibration_mm=nan, peak_force_n=nan,
-                                     saturated_s=nan)
+            return FollowPath.Result(success=True, message=message,
+                                     **dict.fromkeys(METRIC_NAMES, math.nan))
         result = self._metrics(traj, t_start)
         goal_handle.succeed()
         self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
@@ -380,15 +377,13 @@ class TrajectoryNode(LambdaNode):
         def desired(values):
             return np.column_stack([np.interp(t_rel, traj.t, v) for v in np.asarray(values).T])
 
-        pose_d = desired(np.column_stack([traj.q_i[:, :2], traj.beta]))
         phase = np.interp(t_rel, traj.t, traj.phase).round()
         m = run_metrics(self.reduced, t_rel, data[:, 1:3], desired(traj.tip), data[:, 3:7],
-                        pose_d, data[:, 7:9], phase)
+                        data[:, 7:9], phase)
         if message:
             self.get_logger().warning(message)
-        return FollowPath.Result(success=True, message=message, **{
-            k: m[k] for k in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
-                              'residual_vibration_mm', 'peak_force_n', 'saturated_s')})
+        return FollowPath.Result(success=True, message=message,
+                                 **{k: m[k] for k in METRIC_NAMES})
 
 
 def monitor_coverage(counters) -> tuple[int, int]:

@@ -123,7 +123,7 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     truth = [m for _, m in data[GROUND_TRUTH_TOPIC]]
     series = _tracking_series(path, truth, reference)
     metrics = run_metrics(reduced, series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
-                          series[:, 5:9], series[:, 9:12], series[:, 12:14], series[:, 14])
+                          series[:, 5:9], series[:, 9:11], series[:, 11])
     estimation, elastic = _estimation_report(reduced, truth,
                                              [m for _, m in data[ESTIMATE_TOPIC]], reference)
     report = {
@@ -143,7 +143,6 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
 class _GoalReference:
     buffer: ReferenceBuffer
     times: np.ndarray           # (M,) s, robot time
-    beta1: np.ndarray           # (M,) rad, desired chord angle of arm 1
     phases: np.ndarray          # (M,) phase codes
     goals_time: tuple           # (first, last) reference time of all goals, s
 
@@ -158,34 +157,31 @@ def _last_goal_reference(path, chunks) -> _GoalReference:
     goal = chunks[-1].goal_id
     buf = ReferenceBuffer(chunks[-1].n_coordinates,
                           capacity=sum(len(m.time_offset) for m in chunks) + 1)
-    beta1, phases, times = [], [], []
+    phases, times = [], []
     for t0, m in zip(starts, chunks):
         if m.goal_id != goal or ReferenceChunk.PHASE_STOP in m.phase:
             continue
         chunk_times = t0 + np.asarray(m.time_offset)
         if buf.extend(chunk_times, m.q, m.qd, m.qdd, m.force_ff, m.tip_position):
-            beta1.extend(np.asarray(m.joint_angle)[0::2])
             phases.extend(m.phase)
             times.extend(chunk_times)
     if not times:
         raise ValueError(f'{path}: no usable reference chunk of the last goal')
-    return _GoalReference(buf, np.array(times), np.array(beta1), np.array(phases), goals_time)
+    return _GoalReference(buf, np.array(times), np.array(phases), goals_time)
 
 
 def _tracking_series(path, states, ref: _GoalReference) -> np.ndarray:
     """Rows per state inside the reference: t, tip (2), desired tip (2), pose [s1, s2, beta1,
-    beta2], desired pose [s1, s2, beta1], applied force (2), phase."""
+    beta2], applied force (2), phase."""
     rows = []
     for m in states:
         t = to_seconds(m.header.stamp)
         if not ref.buffer.covers(t):
             continue
-        r, tip_d = ref.buffer.at(t)
+        _, tip_d = ref.buffer.at(t)
         k = int(np.clip(np.searchsorted(ref.times, t), 0, len(ref.phases) - 1))
         rows.append([t, m.tip_position.x, m.tip_position.y, tip_d[0], tip_d[1],
-                     *m.sled_position, *m.joint_angle, r.q[0], r.q[1],
-                     float(np.interp(t, ref.times, ref.beta1)), *m.applied_force,
-                     ref.phases[k]])
+                     *m.sled_position, *m.joint_angle, *m.applied_force, ref.phases[k]])
     if not rows:
         raise ValueError(f'{path}: no state sample inside the reference horizon')
     return np.array(rows)

@@ -1,6 +1,6 @@
 """`ros2 run lambda_bringup compare` (also `make compare`): the offline controller comparison.
 
-{nlc, r-nlc, r-nlc-lqr, pd} x {line, eight} on the simulated robot (the exact plant by
+{nlc, r-nlc, nlc-lqr, r-nlc-lqr, pd} x {line, eight} on the simulated robot (the exact plant by
 default, `--plant ffrf` for the floating-frame one; no ROS transport, deterministic), plus two
 baselines: pd with the naive rigid feedforward, and the feedforward alone (ff: no feedback at
 all, the reduced model's own error), for every robustness case in compare.yaml. Prints a table,
@@ -32,8 +32,9 @@ from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 
 DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent / 'compare.yaml'
+FIGURE_LAWS = ('nlc', 'r-nlc', 'nlc-lqr', 'r-nlc-lqr')    # the family (control_laws)
 TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
-              'peak_force_n', 'saturated_s')
+              'settling_time_s', 'peak_force_n', 'rms_force_n', 'saturated_s')
 
 
 def case_parameters(case: dict):
@@ -83,6 +84,16 @@ def run_one(spec: dict) -> dict:
     return result
 
 
+def stability_report(plant, reduced, law, traj, every_s: float = 0.1) -> dict:
+    """stability_along the poses of ``traj`` every ``every_s`` (the arm deformed as the
+    feedforward plans it), with the time of the least damped first mode."""
+    step = max(1, round(every_s / float(traj.t[1] - traj.t[0])))
+    picks = range(0, len(traj), step)
+    result = stability_along(plant, reduced, law, [traj.q_i[k] for k in picks])
+    result['worst_first_mode_t_s'] = float(traj.t[picks[result.pop('worst_first_mode_pose')]])
+    return result
+
+
 def format_table(rows: list) -> str:
     head = f'{"case":<24}{"path":<7}{"controller":<16}' + ''.join(f'{k:>24}' for k in TABLE_KEYS)
     lines = [head]
@@ -100,19 +111,27 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
     files = []
     nominal = [r for r in rows if r['case'] == 'nominal' and r['feedforward'] == 'stable'
                and r['controller'] != 'ff']
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    metrics = [('rms_error_mm', 'RMS tip error (mm)'), ('max_error_mm', 'max tip error (mm)'),
-               ('max_oscillation_mm', 'max oscillation (mm)')]
-    for ax, (key, label) in zip(axes, metrics):
-        for i, ctrl in enumerate(('nlc', 'r-nlc')):
-            vals = [next(r[key] for r in nominal if r['path'] == p and r['controller'] == ctrl)
-                    for p in ('line', 'eight')]
-            ax.bar(np.arange(2) + (i - 0.5) * 0.35, vals, 0.35, label=ctrl)
-        ax.set_xticks(range(2), ['line', 'eight'])
-        ax.set_title(label)
-    axes[0].legend()
-    fig.suptitle(f"nlc vs r-nlc on the {rows[0]['plant']} plant (nominal), cf. the paper's "
-                 'Figure 2')
+    metrics = [('rms_error_mm', 'RMS tip error in motion (mm)'),
+               ('max_error_mm', 'max tip error in motion (mm)'),
+               ('max_oscillation_mm', 'first-mode oscillation (mm)')]
+    panels = [('nominal', f"{rows[0]['plant']} plant, observer (ekf): the nominal case")]
+    if any(r['case'] == 'oracle' for r in rows):
+        panels.append(('oracle', f"{rows[0]['plant']} plant, true state (oracle): research case"))
+    fig, axes = plt.subplots(len(panels), 3, figsize=(12, 3.4 * len(panels)), squeeze=False)
+    for row_axes, (case, title) in zip(axes, panels):
+        chosen = [r for r in rows if r['case'] == case and r['feedforward'] == 'stable']
+        for ax, (key, label) in zip(row_axes, metrics):
+            laws = [c for c in FIGURE_LAWS if any(r['controller'] == c for r in chosen)]
+            width = 0.8 / len(laws)
+            for i, ctrl in enumerate(laws):
+                vals = [next(r[key] for r in chosen if r['path'] == p and r['controller'] == ctrl)
+                        for p in ('line', 'eight')]
+                ax.bar(np.arange(2) + (i - (len(laws) - 1) / 2) * width, vals, width, label=ctrl)
+            ax.set_xticks(range(2), ['line', 'eight'])
+            ax.set_title(label, fontsize=9)
+        row_axes[0].set_ylabel(title, fontsize=8)
+        row_axes[0].legend(fontsize=7)
+    fig.suptitle("nlc vs r-nlc (and each with active damping), cf. the paper's Figure 2")
     fig.tight_layout()
     files.append(out_dir / 'compare_figure2.png')
     fig.savefig(files[-1], dpi=110)
@@ -182,11 +201,10 @@ def main(argv=None) -> int:
             bar.update(i, last=f"{row['case']} {row['path']} {row['controller']} "
                                f"{row['rms_error_mm']:.3f} mm")
     bar.close()
-    poses = [t.q_i[k] for p in ff.values() for t in (p['stable'],) for k in range(0, len(t), 200)]
     plant = LambdaModel(default_parameters(), 'plant')
-    stability = {law: stability_along(plant, reduced, ControlLaw(law, reduced, gains,
-                                                                 plant.params.force_limit), poses)
-                 for law in cfg['controllers']}
+    stability = {law: {path: stability_report(plant, reduced, ControlLaw(
+        law, reduced, gains, plant.params.force_limit), ff[path]['stable'])
+        for path in cfg['paths']} for law in cfg['controllers']}
     args.out.mkdir(parents=True, exist_ok=True)
     files = plot(rows, args.out)
     for r in rows:
@@ -210,10 +228,13 @@ def main(argv=None) -> int:
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(rows))
-    print('stability along both paths (ffrf plant linearized, 1 kHz, one sample delay):')
-    for law, s in stability.items():
-        print(f'  {law:<10} stable {s["stable"]}  worst damping {s["worst_damping"]:.4f}  '
-              f'first mode {s["worst_first_mode_damping"]:.4f}')
+    print('stability along the paths (ffrf plant linearized at every 0.1 s of the path, arm '
+          'deformed as planned; 1 kHz, one sample delay):')
+    for law, by_path in stability.items():
+        for path, s in by_path.items():
+            print(f'  {law:<10} {path:<6} stable {s["stable"]}  worst damping '
+                  f'{s["worst_damping"]:.4f}  first mode {s["worst_first_mode_damping"]:.4f} '
+                  f'(at t = {s["worst_first_mode_t_s"]:.1f} s)')
     print(f'wrote {args.out / "compare.json"} and ' + ', '.join(map(str, files)))
     print(f'finished in {time.perf_counter() - started:.1f} s')
     return 0

@@ -4,7 +4,7 @@
 # case runs with the observer (estimator ekf) unless it says otherwise.
 plant_model: exact            # the simulated robot: exact (the hardware stand-in) or ffrf
 paths: [line, eight]
-controllers: [nlc, r-nlc, r-nlc-lqr, pd]
+controllers: [nlc, r-nlc, nlc-lqr, r-nlc-lqr, pd]
 cases:
   nominal: {}
   without_friction:            # the exact plant with its sled friction off: the model error alone
