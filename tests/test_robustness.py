@@ -33,6 +33,8 @@ def test_robots_are_drawn_per_index_from_the_seed_within_the_ranges(config):
     robots = [draw_robot(config, i) for i in range(500)]
     assert draw_robot(config, 7) == robots[7]                 # the same robot, whatever N
     assert draw_robot(dict(config, seed=config['seed'] + 1), 7) != robots[7]
+    reordered = dict(config, draws=dict(reversed(list(config['draws'].items()))))
+    assert draw_robot(reordered, 7) == robots[7]              # whatever the order of the draws
     mass = np.array([r['arm1.tip_mass'] for r in robots]) / nominal['arm1']['tip_mass']
     assert 0.8 <= mass.min() < 0.82 and 1.18 < mass.max() <= 1.2
     ratio = {r['sleds.friction.coulomb'] / nominal['sleds']['friction']['coulomb']

@@ -22,6 +22,7 @@ import os
 import pathlib
 import sys
 import time
+import zlib
 
 import numpy as np
 import yaml
@@ -45,7 +46,7 @@ def load_config(path: pathlib.Path) -> dict:
     known distribution."""
     from lambda_control.control_laws import FEEDBACK_LAWS
     from lambda_control.paths import load_path_config
-    from lambda_dynamics.parameters import ParameterError, default_parameters
+    from lambda_dynamics.parameters import default_parameters
     try:
         cfg = yaml.safe_load(pathlib.Path(path).read_text())
     except (OSError, yaml.YAMLError) as error:
@@ -68,21 +69,23 @@ def load_config(path: pathlib.Path) -> dict:
                              'uniform, integer, choice')
         if kinds[0] == 'choice' and len(draw.get('p', ())) != len(draw['choice']):
             raise StudyError(f'{path}: draw {name!r}: p needs one probability per choice')
-        try:
-            nominal.with_overrides({k: 0 for k in draw['keys']})
-        except ParameterError as error:
-            raise StudyError(f'{path}: draw {name!r}: {error}') from None
+        for key in draw['keys']:
+            try:
+                _lookup(nominal.data, key)
+            except (KeyError, TypeError):
+                raise StudyError(f'{path}: draw {name!r}: {key}: unknown parameter') from None
     return cfg
 
 
 def draw_robot(cfg: dict, sample: int) -> dict:
-    """{dotted key: value} of robot ``sample``, drawn from the generator seeded (seed, sample):
-    robot i is the same whatever N, so a study can grow or resume."""
+    """{dotted key: value} of robot ``sample``; each draw from its own generator, seeded
+    (seed, sample, CRC-32 of the draw's name): robot i is the same whatever N (a study can grow
+    or resume), and whatever the order of the draws or which others there are."""
     from lambda_dynamics.parameters import default_parameters
     nominal = default_parameters().data
-    rng = np.random.default_rng([int(cfg['seed']), int(sample)])
     values = {}
-    for draw in cfg['draws'].values():
+    for name, draw in cfg['draws'].items():
+        rng = np.random.default_rng([int(cfg['seed']), int(sample), zlib.crc32(name.encode())])
         if 'scale' in draw:
             factor = rng.uniform(*draw['scale'])
             for key in draw['keys']:
