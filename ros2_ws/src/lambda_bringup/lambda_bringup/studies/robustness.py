@@ -228,8 +228,8 @@ def plot(rows: list, cfg: dict, out: pathlib.Path) -> pathlib.Path:
             ax.set_yscale('log')
             ax.set_title(f'{path}: {label}', fontsize=9)
     n = len({r['sample'] for r in rows})
-    fig.suptitle(f"{n} drawn robots, {cfg['plant_model']} plant, {cfg['estimator']} "
-                 f"(failed runs left out)")
+    fig.suptitle(f"{n} drawn robot{'s' * (n != 1)}, {cfg['plant_model']} plant, "
+                 f"{cfg['estimator']} (failed runs left out)")
     fig.tight_layout()
     file = out / 'robustness.png'
     fig.savefig(file, dpi=100)
