@@ -14,6 +14,7 @@ from lambda_bringup.studies.robustness import (
     draw_robot,
     judge,
     load_config,
+    paired,
     read_rows,
     summarize,
 )
@@ -91,6 +92,17 @@ def test_summary_statistics_and_failures():
     assert s['failure_reasons'] == ['saturated 0.5 s of the 1.0 s motion']
     assert s['rms_error_mm'] == {'median': 5.5, 'p90': pytest.approx(9.1)}
     assert s['not_settled'] == 1 and s['settling_time_s']['median'] == pytest.approx(0.2)
+
+
+def test_paired_comparison_counts_the_robots_where_a_law_is_better():
+    def row(i, law, rms, failed=False):
+        return {'sample': i, 'controller': law, 'path': 'eight', 'failed': failed,
+                'rms_error_mm': rms, 'max_error_mm': 1.0, 'max_oscillation_mm': 1.0,
+                'residual_vibration_mm': 1.0}
+    rows = [row(0, 'r-nlc', 1.0), row(0, 'nlc', 2.0), row(1, 'r-nlc', 3.0), row(1, 'nlc', 2.0),
+            row(2, 'r-nlc', 1.0), row(2, 'nlc', 9.0, failed=True)]
+    p = paired(rows)['r-nlc vs nlc/eight']
+    assert p['robots'] == 2 and p['rms_error_mm_lower'] == 1 and p['max_error_mm_lower'] == 0
 
 
 def test_results_of_another_study_or_a_damaged_file_are_refused(tmp_path):

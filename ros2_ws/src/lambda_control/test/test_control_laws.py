@@ -57,6 +57,35 @@ def test_zero_error_gives_the_feedforward(law, models, gains, trajectories):
         assert not out.saturated and out.fallback_reason == ''
 
 
+@pytest.mark.parametrize('law, weighting', [('r-nlc', 'identity'), ('nlc', 'inverse inertia'),
+                                             ('r-nlc-lqr', 'identity'),
+                                             ('nlc-lqr', 'inverse inertia')])
+def test_the_laws_are_one_family_of_weighted_left_inverses(law, weighting, models, gains):
+    """u = (B^T W B)^-1 B^T W (M v - f) - u_ad, evaluated with numpy from the loop-free form
+    at an off-reference state, equals the law's closed-form command."""
+    reduced = models[1]
+    q_d = reduced.home()[0][reduced.independent]
+    ref = Reference(q=q_d, qd=np.zeros(3), qdd=np.array([0.3, -0.2, 0.5]),
+                    force_ff=np.zeros(2))
+    q, qd = q_d + [0.002, -0.001, 0.0005], np.array([0.01, 0.02, -0.03])
+    d = reduced.loop_free(q, qd)
+    M, f, B = d.mass, d.force, d.input_matrix
+    e, ed = q - ref.q, qd - ref.qd
+    v = ref.qdd - np.asarray(gains.kp) * e - np.asarray(gains.kd) * ed
+    W = np.eye(3) if weighting == 'identity' else np.linalg.inv(M)
+    u = np.linalg.solve(B.T @ W @ B, B.T @ W @ (M @ v - f))
+    ad = {'r-nlc-lqr': gains.active_damping, 'nlc-lqr': gains.active_damping_nlc}.get(law)
+    if ad is not None:
+        u -= np.asarray(ad) @ np.array([e[2], ed[2]])
+    out = ControlLaw(law, reduced, gains, force_limit=1e9).compute(q, qd, ref)
+    np.testing.assert_allclose(out.force, u, rtol=1e-9, atol=1e-9)
+    if law == 'nlc':       # the inertia weighting drops every elastic gain
+        other = Gains(kp=(*gains.kp[:2], 0.0), kd=(*gains.kd[:2], 0.0), pd_kp=gains.pd_kp,
+                      pd_kd=gains.pd_kd)
+        again = ControlLaw(law, reduced, other, force_limit=1e9).compute(q, qd, ref)
+        np.testing.assert_allclose(again.force, out.force, rtol=1e-12)
+
+
 def test_feedback_acts_against_the_error(models, gains):
     reduced = models[1]
     q = reduced.home()[0][reduced.independent]
@@ -95,9 +124,13 @@ def test_designed_gains_are_stable_along_both_paths(models, gains, trajectories)
                            poses)
     lqr = stability_along(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT),
                           poses)
-    # the elastic gains of r-nlc add damping to the first mode, active damping adds more
-    assert rnlc['worst_first_mode_damping'] > 0.02
+    nlc, nlc_lqr = (stability_along(plant, reduced, ControlLaw(name, reduced, gains, FORCE_LIMIT),
+                                    poses) for name in ('nlc', 'nlc-lqr'))
+    # the elastic gains of r-nlc add damping to the first mode, active damping adds more, to
+    # either law
+    assert rnlc['worst_first_mode_damping'] > 0.02 > nlc['worst_first_mode_damping']
     assert lqr['worst_first_mode_damping'] > rnlc['worst_first_mode_damping']
+    assert nlc_lqr['worst_first_mode_damping'] > rnlc['worst_first_mode_damping']
 
 
 def test_equal_positive_gains_do_not_damp_the_first_mode(models):

@@ -197,6 +197,26 @@ def summarize(rows: list) -> dict:
     return summary
 
 
+PAIRS = (('r-nlc', 'nlc'), ('r-nlc-lqr', 'nlc-lqr'), ('r-nlc', 'r-nlc-lqr'))
+
+
+def paired(rows: list) -> dict:
+    """Per 'a vs b/path' and metric: on how many of the robots where neither run failed law
+    a's value is below law b's (the same robot, so the robot's own spread cancels)."""
+    by = {(r['sample'], r['controller'], r['path']): r for r in rows if not r['failed']}
+    out, robots = {}, sorted({r['sample'] for r in rows})
+    for a, b in PAIRS:
+        for path in sorted({r['path'] for r in rows}):
+            both = [(by[(i, a, path)], by[(i, b, path)]) for i in robots
+                    if (i, a, path) in by and (i, b, path) in by]
+            if both:
+                out[f'{a} vs {b}/{path}'] = {'robots': len(both), **{
+                    f'{m}_lower': sum(x[m] < y[m] for x, y in both)
+                    for m in ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm',
+                              'residual_vibration_mm')}}
+    return out
+
+
 def format_summary(summary: dict) -> str:
     head = f'{"law/path":<18}{"runs":>5}{"failed":>7}' + ''.join(
         f'{m + " p50/p90":>34}' for m in SUMMARY_METRICS[:4])
@@ -305,6 +325,7 @@ def main(argv=None) -> int:
     (args.out / 'summary.json').write_text(json.dumps(
         {'samples': samples, 'seed': cfg['seed'], 'plant': cfg['plant_model'],
          'estimator': cfg['estimator'], 'draws': cfg['draws'], 'summary': summary,
+         'paired': paired(rows),
          'wall_time_s': time.perf_counter() - started}, indent=1) + '\n')
     figure = plot(rows, cfg, args.out)
     print(format_summary(summary))
