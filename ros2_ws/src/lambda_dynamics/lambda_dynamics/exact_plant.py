@@ -255,9 +255,10 @@ class ExactPlant:
         exu, _ = _exudyn()
         ss = exu.SimulationSettings()
         ti = ss.timeIntegration
-        horizon = 1.0e6
-        ti.endTime = horizon
-        ti.numberOfSteps = int(round(horizon / self.step))
+        # the solver's step is endTime / numberOfSteps, and numberOfSteps is a 32-bit int
+        # (1e6 s at 0.25 ms overflowed it: Newton failed at t = 0)
+        ti.numberOfSteps = 2 ** 30
+        ti.endTime = self.step * ti.numberOfSteps
         ti.adaptiveStep = False
         ti.verboseMode = 0
         ti.newton.relativeTolerance = self.params.exact['newton_relative_tolerance']

@@ -183,3 +183,19 @@ def test_locked_sleds_stay_and_a_reset_rebuilds_the_same_plant():
         plant.close()
     assert tips[0][1] < P.arm1_length * math.sin(math.radians(60)) - 1e-4   # it sags
     np.testing.assert_allclose(tips[1], tips[0], atol=1e-12)
+
+
+def test_a_finer_step_integrates_to_the_same_motion():
+    """Any step the parameter set allows runs (a 0.25 ms step once overflowed the solver's step
+    count and failed at t = 0), and halving it changes the motion by less than 1 %."""
+    tips = []
+    for step in (P.step, P.step / 2):
+        plant = ExactPlant(P.with_overrides({'simulation.step': step}), friction=False,
+                           drives=False)
+        for _ in range(100):
+            plant.advance((5.0, -5.0), 0.001)
+        assert plant.time == pytest.approx(0.1)
+        tips.append(plant.state().tip)
+        plant.close()
+    moved = np.linalg.norm(tips[0] - ExactPlant(P, friction=False, drives=False).state().tip)
+    assert moved > 1e-3 and np.linalg.norm(tips[1] - tips[0]) < 0.01 * moved   # 0.3 %
