@@ -159,3 +159,20 @@ def test_bad_arguments_fail_clearly(tmp_path):
     assert done.returncode == 2 and '--samples must be at least 1' in done.stderr
     done = robustness('--controllers', 'lqg', '--out', str(tmp_path), timeout=60)
     assert done.returncode == 2 and 'not in the study: lqg' in done.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
+def test_the_study_runs_on_the_scheduler_it_is_given(tmp_path, config):
+    from dask.distributed import LocalCluster
+    cfg = dict(config, plant_model='ffrf', controllers=['pd'], paths=['line'])
+    (tmp_path / 'study.yaml').write_text(yaml.safe_dump(cfg))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        done = robustness('--samples', '1', '--config', str(tmp_path / 'study.yaml'),
+                          '--out', str(tmp_path / 'out'), '--scheduler',
+                          cluster.scheduler_address)
+        workers = set(cluster.scheduler_info['workers'])
+    assert done.returncode == 0, done.stderr
+    rows = [json.loads(line) for line in (tmp_path / 'out' / 'runs.jsonl').open()]
+    assert len(rows) == 1 and not rows[0]['failed'] and rows[0]['worker'] in workers

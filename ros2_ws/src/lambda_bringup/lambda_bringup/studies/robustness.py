@@ -131,7 +131,17 @@ def run_task(task: dict) -> dict:
         duration = load_path_config()['paths'][task['path']]['duration']
         row['failed'], row['failure'] = judge(metrics, duration, task['max_saturated_fraction'])
     row['wall_time_s'] = time.perf_counter() - started
+    row['worker'] = _worker_address()
     return row
+
+
+def _worker_address() -> str:
+    """The Dask worker running this task ('' outside one)."""
+    from distributed import get_worker
+    try:
+        return get_worker().address
+    except ValueError:
+        return ''
 
 
 def judge(metrics: dict, motion_s: float, max_saturated_fraction: float) -> tuple[bool, str]:
