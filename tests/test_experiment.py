@@ -127,7 +127,8 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
 
 @pytest.mark.parametrize('flags, message', [
     (['--path', 'circle'], "unknown path 'circle' (known: eight, line)"),
-    (['--controller', 'foo'], "unknown controller 'foo' (known: r-nlc, r-nlc-lqr, nlc, pd, ff)"),
+    (['--controller', 'foo'],
+     "unknown controller 'foo' (known: r-nlc, r-nlc-lqr, nlc, nlc-lqr, pd, ff)"),
 ])
 def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, message):
     record = tmp_path / 'never.mcap'

@@ -60,3 +60,4 @@ live_view:                      # experiment --live: the Foxglove WebSocket serv
     port: 8765
     max_rate_hz: 50.0             # per topic; the 1 kHz topics are decimated for the viewer
     executor: events
+    nice: 10                      # the viewer yields the CPU to the loop when they compete

@@ -218,7 +218,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
     parser.add_argument('--path', default='eight', help='path name (line, eight)')
     parser.add_argument('--controller', default='r-nlc',
-                        help='control law: r-nlc, r-nlc-lqr, nlc, pd, ff')
+                        help='control law: r-nlc, r-nlc-lqr, nlc, nlc-lqr, pd, ff')
     parser.add_argument('--estimator', default='ekf',
                         help='state estimator: ekf (the observer on the sensors) or oracle (the '
                              'true state: a research comparison)')

@@ -68,9 +68,11 @@ def slow_qos() -> QoSProfile:
 
 
 def monitor_qos() -> QoSProfile:
-    """The 100 Hz ground-truth monitor (the goal's metrics): reliable, depth 1000 (10 s of
-    samples), so that a reader stalled for seconds (a loaded machine; lockstep running faster
-    than real time) loses none."""
+    """Subscriptions to the 100 Hz ground-truth monitor (the goal's metrics): reliable, depth
+    1000 (10 s of samples), so that a reader whose executor stalls for seconds (a loaded
+    machine; lockstep faster than real time) loses none. The publisher keeps slow_qos's depth
+    10: over a lossy link a lost sample is given up after 10 newer ones instead of holding the
+    stream back for seconds while it is repaired (depth is not part of QoS matching)."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)

@@ -142,7 +142,7 @@ class LoopTopics:
         self.sensor_pub = pub(SensorSample, t.SENSOR_TOPIC, t.loop_qos())
         self.state_pub = pub(RobotState, t.GROUND_TRUTH_TOPIC, t.loop_qos()) \
             if st.publish_ground_truth else None
-        self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.monitor_qos()) \
+        self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.slow_qos()) \
             if st.publish_ground_truth else None
         self.command_pub = pub(ActuatorCommand, t.COMMAND_TOPIC, t.loop_qos())
         self.status_pub = pub(ControllerStatus, t.CONTROLLER_STATUS_TOPIC, t.loop_qos())

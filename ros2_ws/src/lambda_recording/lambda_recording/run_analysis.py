@@ -122,8 +122,10 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     reference = _last_goal_reference(path, [m for _, m in data[REFERENCE_TOPIC]])
     truth = [m for _, m in data[GROUND_TRUTH_TOPIC]]
     series = _tracking_series(path, truth, reference)
-    metrics = run_metrics(reduced, series[:, 0] - series[0, 0], series[:, 1:3], series[:, 3:5],
-                          series[:, 5:9], series[:, 9:11], series[:, 11])
+    c = SERIES_COLUMNS
+    metrics = run_metrics(reduced, series[:, c['t']] - series[0, c['t']], series[:, c['tip']],
+                          series[:, c['tip_desired']], series[:, c['pose']],
+                          series[:, c['force']], series[:, c['phase']])
     estimation, elastic = _estimation_report(reduced, truth,
                                              [m for _, m in data[ESTIMATE_TOPIC]], reference)
     report = {
@@ -170,9 +172,14 @@ def _last_goal_reference(path, chunks) -> _GoalReference:
     return _GoalReference(buf, np.array(times), np.array(phases), goals_time)
 
 
+# columns of _tracking_series' rows
+SERIES_COLUMNS = {'t': 0, 'tip': slice(1, 3), 'tip_desired': slice(3, 5), 'pose': slice(5, 9),
+                  'force': slice(9, 11), 'phase': 11}
+
+
 def _tracking_series(path, states, ref: _GoalReference) -> np.ndarray:
-    """Rows per state inside the reference: t, tip (2), desired tip (2), pose [s1, s2, beta1,
-    beta2], applied force (2), phase."""
+    """Rows per state inside the reference (SERIES_COLUMNS): t, tip (2), desired tip (2),
+    pose [s1, s2, beta1, beta2], applied force (2), phase."""
     rows = []
     for m in states:
         t = to_seconds(m.header.stamp)
@@ -277,8 +284,9 @@ def _plot(path: pathlib.Path, a: np.ndarray, elastic=None) -> pathlib.Path:
     axes[0].legend()
     axes[1].plot(t, 1e3 * np.hypot(a[:, 1] - a[:, 3], a[:, 2] - a[:, 4]))
     axes[1].set_title('tip error (mm)')
-    axes[2].plot(t, a[:, 12], label='F1')
-    axes[2].plot(t, a[:, 13], label='F2')
+    force = a[:, SERIES_COLUMNS['force']]
+    axes[2].plot(t, force[:, 0], label='F1')
+    axes[2].plot(t, force[:, 1], label='F2')
     axes[2].set_title('applied forces (N)')
     axes[2].legend()
     if elastic is not None:

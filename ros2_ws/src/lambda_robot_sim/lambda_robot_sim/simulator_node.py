@@ -49,7 +49,6 @@ from lambda_common.topics import (
     SENSOR_TOPIC,
     clock_qos,
     loop_qos,
-    monitor_qos,
     slow_qos,
 )
 from lambda_dynamics.parameters import ParameterError as RobotParameterError
@@ -250,7 +249,7 @@ class SimulatorNode(ManagedNode):
         self.state_pub = pub(RobotState, GROUND_TRUTH_TOPIC,
                              loop_qos(deadline_s=0.002)) if self.truth else None
         self.monitor_pub = pub(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
-                               monitor_qos()) if self.truth else None
+                               slow_qos()) if self.truth else None
         self.joint_pub = pub(JointState, JOINT_STATES_TOPIC, slow_qos())
         self.marker_pub = pub(MarkerArray, MARKERS_TOPIC, slow_qos())
         self.diag_pub = pub(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
