@@ -102,3 +102,13 @@ def test_loop_subscriptions_best_effort_in_real_time_reliable_on_simulated_time(
             == ReliabilityPolicy.BEST_EFFORT)
     with pytest.raises(ValueError, match='reliability must be one of'):
         loop_qos(reliability='sometimes')
+
+
+def test_the_monitor_is_read_deep_on_simulated_time_only():
+    from rclpy.qos import ReliabilityPolicy
+
+    from lambda_common.topics import monitor_qos, slow_qos
+    assert monitor_qos(simulated_time=True).depth == 1000        # lockstep: lose no sample
+    assert monitor_qos().depth == slow_qos().depth == 10         # real time: never held back
+    assert {monitor_qos(True).reliability, monitor_qos().reliability} == {
+        ReliabilityPolicy.RELIABLE}

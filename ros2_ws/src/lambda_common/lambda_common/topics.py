@@ -67,13 +67,14 @@ def slow_qos() -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def monitor_qos() -> QoSProfile:
-    """Subscriptions to the 100 Hz ground-truth monitor (the goal's metrics): reliable, depth
-    1000 (10 s of samples), so that a reader whose executor stalls for seconds (a loaded
-    machine; lockstep faster than real time) loses none. The publisher keeps slow_qos's depth
-    10: over a lossy link a lost sample is given up after 10 newer ones instead of holding the
-    stream back for seconds while it is repaired (depth is not part of QoS matching)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+def monitor_qos(simulated_time: bool = False) -> QoSProfile:
+    """Subscriptions to the 100 Hz ground-truth monitor (the goal's metrics, liveness):
+    reliable. On simulated time depth 1000 (10 s of samples): lockstep outpaces real time and a
+    reader whose executor stalls must lose none (determinism). In real time depth 10, as
+    slow_qos: over a lossy link a deep reliable reader holds every newer sample back behind a
+    lost one until it is repaired (seconds), and the stream looks dead.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000 if simulated_time else 10,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 

@@ -92,7 +92,8 @@ class TrajectoryNode(LambdaNode):
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
         self.create_subscription(RobotState, GROUND_TRUTH_MONITOR_TOPIC, self.on_state,
-                                 monitor_qos(), callback_group=group, raw=True)
+                                 monitor_qos(self.get_parameter('use_sim_time').value),
+                                 callback_group=group, raw=True)
         # the controller's status (100 Hz): its readiness, and the tip it estimates
         self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
                                  slow_qos(), callback_group=group, raw=True)
