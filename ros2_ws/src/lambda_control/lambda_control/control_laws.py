@@ -47,7 +47,6 @@ import numpy as np
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 
 FEEDBACK_LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'nlc-lqr', 'pd')
-ACTIVE_DAMPING = {'r-nlc-lqr': 'r-nlc', 'nlc-lqr': 'nlc'}     # law: the law it adds damping to
 LAWS = FEEDBACK_LAWS + ('ff',)          # ff: the feedforward alone, a baseline
 
 
