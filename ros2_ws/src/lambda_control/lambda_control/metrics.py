@@ -27,6 +27,7 @@ apart by the trajectory's phase codes. The metrics separate what happens during 
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -108,9 +109,10 @@ def settling_time(t, err, post, band: float) -> float:
     return float(t_post[outside[-1] + 1] - t_post[0])
 
 
+@functools.cache
 def first_mode_hz(model: LambdaModel) -> float:
     """The arm's first natural frequency (Hz) at home with the sleds held (the controllers hold
-    them far stiffer than the arm)."""
+    them far stiffer than the arm); once per model."""
     return float(natural_frequencies(model)[0])
 
 

@@ -86,18 +86,16 @@ class RobotParameters:
                                  f"(known: {', '.join(sorted(models))})")
         return ModelConfig(name=name, **models[name])
 
+    def value(self, dotted: str) -> Any:
+        """The value of a dotted key, e.g. 'arm1.tip_mass'; ParameterError if unknown."""
+        node, leaf = _parent(self.data, dotted)
+        return node[leaf]
+
     def with_overrides(self, overrides: Mapping[str, Any]) -> RobotParameters:
         """A new parameter set with dotted keys replaced, e.g. {'arm1.tip_mass': 0.12}."""
         data = copy.deepcopy(self.data)
         for dotted, value in overrides.items():
-            node = data
-            *path, leaf = dotted.split('.')
-            for key in path:
-                if not isinstance(node, dict) or key not in node:
-                    raise ParameterError(f'{dotted}: unknown parameter')
-                node = node[key]
-            if not isinstance(node, dict) or leaf not in node:
-                raise ParameterError(f'{dotted}: unknown parameter')
+            node, leaf = _parent(data, dotted)
             node[leaf] = value
         return RobotParameters(data)
 
@@ -106,6 +104,19 @@ class RobotParameters:
         """SHA-256 (first 16 hex digits) of the canonical JSON of the whole parameter set."""
         text = json.dumps(self.data, sort_keys=True, separators=(',', ':'))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _parent(data: dict, dotted: str) -> tuple[dict, str]:
+    """(the mapping holding a dotted key's leaf, the leaf's name); ParameterError if unknown."""
+    node = data
+    *path, leaf = dotted.split('.')
+    for key in path:
+        if not isinstance(node, dict) or key not in node:
+            raise ParameterError(f'{dotted}: unknown parameter')
+        node = node[key]
+    if not isinstance(node, dict) or leaf not in node:
+        raise ParameterError(f'{dotted}: unknown parameter')
+    return node, leaf
 
 
 def load_parameters(path=None, overrides: Mapping[str, Any] | None = None) -> RobotParameters:

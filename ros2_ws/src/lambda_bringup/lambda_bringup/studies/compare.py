@@ -39,12 +39,8 @@ TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vi
 
 def case_parameters(case: dict):
     params = default_parameters()
-    overrides = {}
-    for dotted, factor in case.get('plant_scale', {}).items():
-        node = params.data
-        for key in dotted.split('.'):
-            node = node[key]
-        overrides[dotted] = node * factor
+    overrides = {dotted: params.value(dotted) * factor
+                 for dotted, factor in case.get('plant_scale', {}).items()}
     overrides.update(case.get('plant_set', {}))
     return params.with_overrides(overrides) if overrides else params
 

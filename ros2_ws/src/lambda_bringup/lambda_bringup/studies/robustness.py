@@ -46,7 +46,7 @@ def load_config(path: pathlib.Path) -> dict:
     known distribution."""
     from lambda_control.control_laws import FEEDBACK_LAWS
     from lambda_control.paths import load_path_config
-    from lambda_dynamics.parameters import default_parameters
+    from lambda_dynamics.parameters import ParameterError, default_parameters
     try:
         cfg = yaml.safe_load(pathlib.Path(path).read_text())
     except (OSError, yaml.YAMLError) as error:
@@ -71,9 +71,9 @@ def load_config(path: pathlib.Path) -> dict:
             raise StudyError(f'{path}: draw {name!r}: p needs one probability per choice')
         for key in draw['keys']:
             try:
-                _lookup(nominal.data, key)
-            except (KeyError, TypeError):
-                raise StudyError(f'{path}: draw {name!r}: {key}: unknown parameter') from None
+                nominal.value(key)
+            except ParameterError as error:
+                raise StudyError(f'{path}: draw {name!r}: {error}') from None
     return cfg
 
 
@@ -82,14 +82,14 @@ def draw_robot(cfg: dict, sample: int) -> dict:
     (seed, sample, CRC-32 of the draw's name): robot i is the same whatever N (a study can grow
     or resume), and whatever the order of the draws or which others there are."""
     from lambda_dynamics.parameters import default_parameters
-    nominal = default_parameters().data
+    nominal = default_parameters()
     values = {}
     for name, draw in cfg['draws'].items():
         rng = np.random.default_rng([int(cfg['seed']), int(sample), zlib.crc32(name.encode())])
         if 'scale' in draw:
             factor = rng.uniform(*draw['scale'])
             for key in draw['keys']:
-                values[key] = float(_lookup(nominal, key) * factor)
+                values[key] = float(nominal.value(key) * factor)
         elif 'uniform' in draw:
             value = float(rng.uniform(*draw['uniform']))
             values.update(dict.fromkeys(draw['keys'], value))
@@ -100,12 +100,6 @@ def draw_robot(cfg: dict, sample: int) -> dict:
             value = draw['choice'][int(rng.choice(len(draw['choice']), p=draw['p']))]
             values.update(dict.fromkeys(draw['keys'], value))
     return values
-
-
-def _lookup(data: dict, dotted: str):
-    for key in dotted.split('.'):
-        data = data[key]
-    return data
 
 
 def run_task(task: dict) -> dict:
