@@ -32,6 +32,7 @@ from lambda_dynamics.linear_analysis import linearize, modal_projection
 from lambda_dynamics.model import LambdaModel
 
 from .control_laws import ControlLaw, Gains, Reference
+from .observer import KalmanObserver
 
 
 def lqr(A, B, Q, R) -> np.ndarray:
@@ -180,14 +181,19 @@ class SampledLoop:
 
 def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, q_i,
                         period: float | None = None,
-                        delay_samples: int | None = None) -> SampledLoop:
+                        delay_samples: int | None = None,
+                        observer: KalmanObserver | None = None) -> SampledLoop:
     """Linear analysis of law + plant at rest at the reduced pose q_i = [s1, s2, e...]: the
     plant deformed as q_i says (its elastic coordinates the least-squares preimage of e under
     the modal projection), e.g. as the arm is along a path.
 
-    The plant state is measured through the modal projection; the command computed from sample
-    k acts from step k + delay_samples on, held over each period (zero-order hold). period (s)
-    and delay_samples default to the plant's (robot.yaml, control:).
+    Without ``observer`` the law reads the plant's state through the modal projection (the
+    oracle). With it the law reads the observer's estimate (``observer.linearized`` at q_i):
+    the encoders read the plant's sleds and the gauges its strain (all its shape functions:
+    spillover) through the anti-alias filter of the observer's sensor layout, and the filter
+    predicts with the force the drives applied. The command computed from sample k acts from
+    step k + delay_samples on, held over each period (zero-order hold). period (s) and
+    delay_samples default to the plant's (robot.yaml, control:).
     """
     period = plant.params.control_period if period is None else period
     if delay_samples is None:
@@ -221,38 +227,98 @@ def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLa
         (np.array(law.compute((x0 + eps * e)[:n_r], (x0 + eps * e)[n_r:], ref).force)
          - np.array(law.compute((x0 - eps * e)[:n_r], (x0 - eps * e)[n_r:], ref).force))
         / (2 * eps) for e in np.eye(2 * n_r)])
-    # closed loop with delay: z = [x_k, u_{k-1}, ..., u_{k-d}]
-    nx, d = 2 * n_p, max(int(delay_samples), 0)
-    if d == 0:
-        F = Phi - Gam @ K @ T
+    if observer is None:
+        F = _loop_with_delay(Phi, Gam, -K @ T, delay_samples)
     else:
-        F = np.zeros((nx + 2 * d, nx + 2 * d))
-        F[:nx, :nx] = Phi
-        F[:nx, nx + 2 * (d - 1):] = Gam               # the oldest command acts now
-        F[nx:nx + 2, :nx] = -K @ T                      # newest command from this sample
-        for j in range(1, d):
-            F[nx + 2 * j:nx + 2 * j + 2, nx + 2 * (j - 1):nx + 2 * j] = np.eye(2)
+        F = _loop_with_observer(Phi, Gam, K, observer, plant, q_r, period, delay_samples)
     poles = np.linalg.eigvals(F)
-    s = np.log(poles.astype(complex)) / period
-    mag = np.abs(s)
-    damping = np.where(mag > 1e-9, -s.real / np.maximum(mag, 1e-300), 1.0)
+    with np.errstate(divide='ignore', invalid='ignore'):     # poles at 0: deadbeat, damped
+        s = np.log(poles.astype(complex)) / period
+        mag = np.abs(s)
+        damping = np.where(np.isfinite(mag) & (mag > 1e-9), -s.real / mag, 1.0)
     return SampledLoop(poles=poles, damping=damping, spectral_radius=float(np.abs(poles).max()))
+
+
+def _delay_line(d: int) -> tuple[np.ndarray, np.ndarray]:
+    """Commands u_k, ..., u_{k-d+1} in a state of 2 d: (shift (2d, 2d), newest-entry (2d, 2)).
+    The oldest, u_{k-d}, is the last block of the state before the shift."""
+    shift = np.zeros((2 * d, 2 * d))
+    for j in range(1, d):
+        shift[2 * j:2 * j + 2, 2 * (j - 1):2 * j] = np.eye(2)
+    entry = np.zeros((2 * d, 2))
+    entry[:2] = np.eye(2)
+    return shift, entry
+
+
+def _loop_with_delay(Phi, Gam, feedback, delay_samples) -> np.ndarray:
+    """z = [x_k, u_{k-1}, ..., u_{k-d}] with u_k = feedback @ x_k."""
+    nx, d = Phi.shape[0], max(int(delay_samples), 0)
+    if d == 0:
+        return Phi + Gam @ feedback
+    shift, entry = _delay_line(d)
+    F = np.zeros((nx + 2 * d, nx + 2 * d))
+    F[:nx, :nx] = Phi
+    F[:nx, nx + 2 * (d - 1):] = Gam               # the oldest command acts now
+    F[nx:, :nx] = entry @ feedback                 # newest command from this sample
+    F[nx:, nx:] = shift
+    return F
+
+
+def _loop_with_observer(Phi, Gam, K, observer, plant, q_r, period, delay_samples) -> np.ndarray:
+    """z = [x_k (plant), f_{k-1} (filtered strain), xp_k (observer prior), u_{k-1}..u_{k-d}]
+    with u_k = -K x_k|k, x_k|k the observer's estimate from the reading of sample k."""
+    lin = observer.linearized(q_r)
+    n_p, nx = plant.n_independent, Phi.shape[0]
+    n_o, g = lin.transition.shape[0], len(lin.gauges)
+    d = max(int(delay_samples), 0)
+    alpha = observer.layout.filter_gain(period)
+    C_p = observer.layout.strain_matrix(plant)[list(lin.gauges)]       # (g, n_p - 2)
+    o_f, o_x, o_u = nx, nx + g, nx + g + n_o                             # offsets in z
+    n_z = o_u + 2 * d
+    # reading of sample k: encoders, and the filter's output f_k = (1 - a) f_{k-1} + a C_p e_k
+    filtered = np.zeros((g, n_z))
+    filtered[:, 2:n_p] = alpha * C_p
+    filtered[:, o_f:o_x] = (1.0 - alpha) * np.eye(g)
+    reading = np.zeros((2 + g, n_z))
+    reading[:2, :2] = np.eye(2)
+    reading[2:] = filtered
+    prior = np.zeros((n_o, n_z))
+    prior[:, o_x:o_u] = np.eye(n_o)
+    estimate = prior + lin.gain @ (reading - lin.output_matrix @ prior)
+    command = -K @ estimate                                             # u_k (2, n_z)
+    if d == 0:
+        applied = command
+    else:
+        applied = np.zeros((2, n_z))
+        applied[:, n_z - 2:] = np.eye(2)                                  # u_{k-d}
+    F = np.zeros((n_z, n_z))
+    F[:nx, :nx] = Phi
+    F[:nx] += Gam @ applied
+    F[o_f:o_x] = filtered
+    F[o_x:o_u] = lin.transition @ estimate + lin.input_matrix @ applied
+    if d:
+        shift, entry = _delay_line(d)
+        F[o_u:] = entry @ command
+        F[o_u:, o_u:] += shift
+    return F
 
 
 def first_mode_damping(loop: SampledLoop, period: float, band_hz=(0.5, 5.0)) -> float:
     """Smallest damping ratio among the poles in band_hz (the first elastic mode's band)."""
-    s = np.log(loop.poles.astype(complex)) / period
-    f = np.abs(s) / (2 * np.pi)
+    with np.errstate(divide='ignore'):
+        f = np.abs(np.log(loop.poles.astype(complex)) / period) / (2 * np.pi)
     sel = (f > band_hz[0]) & (f < band_hz[1])
     return float(loop.damping[sel].min()) if sel.any() else float('nan')
 
 
-def stability_along(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, poses) -> dict:
+def stability_along(plant: LambdaModel, reduced: LambdaModel, law: ControlLaw, poses,
+                    observer: KalmanObserver | None = None) -> dict:
     """Sampled-loop analysis at each pose (reduced q_i, deformed as given) at the plant's
-    control period and command delay; the worst figures over all poses, and the pose (index
-    into ``poses``) of the least damped first mode."""
+    control period and command delay, the law reading ``observer``'s estimate (default: the
+    true state); the worst figures over all poses, and the pose (index into ``poses``) of the
+    least damped first mode."""
     period = plant.params.control_period
-    loops = [sampled_closed_loop(plant, reduced, law, q) for q in poses]
+    loops = [sampled_closed_loop(plant, reduced, law, q, observer=observer) for q in poses]
     first = [first_mode_damping(lp, period) for lp in loops]
     worst = int(np.nanargmin(first))
     return {

@@ -15,10 +15,12 @@ sample (several periods when samples were skipped), and the robot's sensors
 Why an EKF and not a UKF: the measurement model is linear, and over one 1 ms period the
 dynamics are close to linear, so the EKF's first-order covariance propagation loses nothing a
 UKF would keep, at a fraction of the cost (a UKF needs 2n + 1 = 13 model evaluations per period,
-the EKF 2). The mean is propagated with the full nonlinear model (semi-implicit Euler); the
-Jacobian of the accelerations is refreshed by finite differences one column per period (all six
-every six periods: the pose moves by millimetres in that time, the Jacobian by a fraction of a
-percent), which keeps the cost per period constant.
+the EKF 2). The mean is propagated with the full nonlinear model, the acceleration held over the
+period (exact for a held force; a semi-implicit Euler step would bias the velocity estimate by
+half a period's acceleration against the encoders); the Jacobian of the accelerations is
+refreshed by finite differences one column per period (all six every six periods: the pose
+moves by millimetres in that time, the Jacobian by a fraction of a percent), which keeps the
+cost per period constant.
 
 Gauge offsets are removed at start-up while the robot is at rest (a tare, as strain-gauge
 amplifiers are zeroed): the first ``tare_samples`` readings are averaged, with the sleds checked
@@ -53,8 +55,9 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
-from lambda_dynamics.linear_analysis import modal_projection
+from lambda_dynamics.linear_analysis import linearize, modal_projection
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 from lambda_dynamics.parameters import ModelConfig
 from lambda_hardware.sensors import SensorLayout, SensorReading
@@ -132,6 +135,23 @@ class Estimate:
     reason: str
 
 
+@dataclass(frozen=True)
+class LinearObserver:
+    """The observer as a linear system at one pose (``KalmanObserver.linearized``).
+
+    With the prior x_pri (2 n_i,) at a sample and the measurements y = [s1, s2, strain of
+    ``gauges``] (2 + G_used,): the estimate x = x_pri + gain (y - output_matrix x_pri), and the
+    next prior transition @ x + input_matrix @ u, u (2,) the drives' force over the period (N).
+    """
+
+    transition: np.ndarray       # (2 n_i, 2 n_i)
+    input_matrix: np.ndarray     # (2 n_i, 2)
+    output_matrix: np.ndarray    # (2 + G_used, 2 n_i)
+    gain: np.ndarray             # (2 n_i, 2 + G_used)
+    covariance: np.ndarray       # (2 n_i, 2 n_i) of the estimate, steady state
+    gauges: tuple                # the layout's gauge indices in y[2:]
+
+
 class KalmanObserver:
     """Extended Kalman filter on the reduced model (see the module docstring).
 
@@ -151,12 +171,7 @@ class KalmanObserver:
         n_i = reduced.n_independent
         self.n_i, self.n_x = n_i, 2 * n_i
         n_e = n_i - 2
-        rows = np.zeros((layout.n_gauges, n_e))      # strain per elastic coordinate
-        for arm, sl in ((reduced.arm1, reduced.eta1), (reduced.arm2, reduced.eta2)):
-            on = layout.gauges_on(int(arm.name[-1]))
-            if on.size and arm.n_modes:
-                rows[on, sl.start - 4:sl.stop - 4] = layout.half_thickness * \
-                    arm.curvature_matrix(np.array(layout.gauge_x)[on])
+        rows = layout.strain_matrix(reduced)           # strain per elastic coordinate
         nonzero = np.any(rows != 0.0, axis=1)
         #: indices of the gauges the model can use, and of those it cannot (zero rows)
         self.gauges = tuple(int(g) for g in np.flatnonzero(nonzero))
@@ -294,8 +309,9 @@ class KalmanObserver:
             column[j - n_i] += 1.0
         self._F[n_i:, j] = column
         self._A_col = (j + 1) % self.n_x
+        # the acceleration held over the period, as the drives hold the force: exact for it
         qd = [v + h * ai for v, ai in zip(x[n_i:], a)]
-        self.x = np.array([v + h * w for v, w in zip(x[:n_i], qd)] + qd)
+        self.x = np.array([p + 0.5 * h * (v + w) for p, v, w in zip(x[:n_i], x[n_i:], qd)] + qd)
         F = self._F
         self.P = F @ self.P @ F.T + self.Q
 
@@ -470,6 +486,37 @@ class KalmanObserver:
         total = samples.var(axis=0)
         white = np.diff(samples, axis=0).var(axis=0) / 2.0
         return bool(np.all(total <= 2.0 * white + (0.5e-6) ** 2))
+
+    def linearized(self, q_i) -> LinearObserver:
+        """The filter in steady state, linearized at rest at the reduced pose q_i (n_i,), for
+        the linear analysis of the loop (gain_design.sampled_closed_loop).
+
+        The mean's step (acceleration held over the period) and the covariance's transition
+        use the reduced model's Jacobian there; the gain is the steady-state Kalman gain of
+        that transition with this filter's Q and R (discrete Riccati equation), for the
+        encoders and the gauges the model uses, all accepted (no gating). The update with the
+        gauges' least-squares combination (``_update``) is a sufficient statistic of the
+        gauges: the same gain.
+        """
+        n_i, h = self.n_i, self.h
+        lin = linearize(self.model, np.asarray(q_i, dtype=float)[:n_i])
+        Minv = np.linalg.inv(lin.mass)
+        A21, A22, B2 = -Minv @ lin.stiffness, -Minv @ lin.damping, Minv @ lin.input_matrix
+        eye = np.eye(n_i)
+        # qd+ = qd + h (A21 q + A22 qd + B2 u); q+ = q + h (qd + qd+) / 2
+        g = 0.5 * h * h
+        mean = np.block([[eye + g * A21, h * eye + g * A22], [h * A21, eye + h * A22]])
+        mean_input = np.vstack([g * B2, h * B2])
+        covariance = np.block([[eye, h * eye], [h * A21, eye + h * A22]])
+        H = np.zeros((2 + len(self.gauges), self.n_x))
+        H[:2, :2] = np.eye(2)
+        H[2:, 2:n_i] = self.C
+        R = np.diag([self.r_encoder] * 2 + [self.r_gauge] * len(self.gauges))
+        prior = scipy.linalg.solve_discrete_are(covariance.T, H.T, self.Q, R)
+        gain = prior @ H.T @ np.linalg.inv(H @ prior @ H.T + R)
+        return LinearObserver(transition=mean, input_matrix=mean_input, output_matrix=H,
+                              gain=gain, covariance=(np.eye(self.n_x) - gain @ H) @ prior,
+                              gauges=self.gauges)
 
     def rest_deflection(self, sled_position) -> np.ndarray:
         """The elastic coordinates (m) of the reduced model at rest with the sleds at

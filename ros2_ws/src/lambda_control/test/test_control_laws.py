@@ -1,12 +1,16 @@
 """Control laws: zero feedback on the reference, closed loop against the plant, saturation,
 fallbacks, determinism, stability of the designed gains along both paths."""
+import dataclasses
+
 import numpy as np
 import pytest
+import scipy.optimize
 
-from lambda_control.closed_loop import run_closed_loop
+from lambda_control.closed_loop import make_observer, run_closed_loop
 from lambda_control.control_laws import FEEDBACK_LAWS, LAWS, ControlLaw, Gains, Reference
-from lambda_control.gain_design import design_gains, stability_along
+from lambda_control.gain_design import design_gains, sampled_closed_loop, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
+from lambda_control.observer import ObserverSettings
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.model import LambdaModel
@@ -131,6 +135,68 @@ def test_designed_gains_are_stable_along_both_paths(models, gains, trajectories)
     assert rnlc['worst_first_mode_damping'] > 0.02 > nlc['worst_first_mode_damping']
     assert lqr['worst_first_mode_damping'] > rnlc['worst_first_mode_damping']
     assert nlc_lqr['worst_first_mode_damping'] > rnlc['worst_first_mode_damping']
+
+
+def test_with_the_observer_every_law_is_stable_along_both_paths(models, gains, trajectories):
+    """The law reading the observer's estimate (the filter linearized in steady state) on the
+    plant, whose gauges see all its shape functions: stable for every law with margin, and
+    the first mode as damped as with the true state."""
+    plant, reduced = models
+    observer = make_observer(reduced)
+    poses = [traj.q_i[k] for traj, _ in trajectories.values() for k in range(0, len(traj), 400)]
+    for name in FEEDBACK_LAWS:
+        law = ControlLaw(name, reduced, gains, FORCE_LIMIT)
+        observed = stability_along(plant, reduced, law, poses, observer=observer)
+        true_state = stability_along(plant, reduced, law, poses)
+        print(f"\n{name}: with the observer worst damping {observed['worst_damping']:.4f}, "
+              f"first mode {observed['worst_first_mode_damping']:.4f} (true state "
+              f"{true_state['worst_first_mode_damping']:.4f})")
+        assert observed['stable'] and observed['worst_damping'] > 0.003, name
+        assert observed['worst_first_mode_damping'] == pytest.approx(
+            true_state['worst_first_mode_damping'], rel=0.05), name
+
+
+def test_on_its_own_model_the_observer_keeps_the_designed_poles(models, gains):
+    """Separation: with the reduced model as the plant and ideal sensors, the loop with the
+    observer has the designed loop's poles, the observer's error poles and a zero per gauge
+    (its filter state, ideal: none)."""
+    reduced = models[1]
+    observer = make_observer(reduced)
+    ideal = type(observer)(reduced, dataclasses.replace(observer.layout, ideal=True),
+                           observer.settings, observer.h)
+    q = reduced.home()[0][reduced.independent]
+    lin = ideal.linearized(q)
+    error = np.linalg.eigvals(lin.transition @ (np.eye(6) - lin.gain @ lin.output_matrix))
+    for name in FEEDBACK_LAWS:
+        law = ControlLaw(name, reduced, gains, FORCE_LIMIT)
+        expected = np.concatenate([sampled_closed_loop(reduced, reduced, law, q).poles, error,
+                                   np.zeros(len(lin.gauges))])
+        observed = sampled_closed_loop(reduced, reduced, law, q, observer=ideal).poles
+        assert len(observed) == len(expected)
+        distance = np.abs(observed[:, None] - expected[None, :])
+        rows, cols = scipy.optimize.linear_sum_assignment(distance)
+        assert distance[rows, cols].max() < 1e-4, name
+
+
+def test_a_fast_elastic_estimate_destabilizes_the_active_damping(models, gains):
+    """Observation spillover, the reason for the observer's tuning (controllers.yaml): a filter
+    that follows the gauges faster passes the plant's 45 Hz mode into e1', and the active
+    damping of r-nlc-lqr drives that mode unstable; r-nlc, with its smaller elastic gains,
+    stays stable."""
+    plant, reduced = models
+    fast = make_observer(reduced, dataclasses.replace(
+        ObserverSettings.from_config(CONFIG), elastic_acceleration_noise=5.0,
+        gauge_model_noise=1e-6))
+    q = reduced.home()[0][reduced.independent]
+    period = plant.params.control_period
+    lqr = sampled_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains,
+                                                        FORCE_LIMIT), q, observer=fast)
+    unstable = lqr.poles[np.abs(lqr.poles) > 1.0]
+    hz = np.abs(np.log(unstable.astype(complex)) / period) / (2 * np.pi)
+    assert unstable.size and np.all((hz > 40) & (hz < 50)), hz
+    rnlc = sampled_closed_loop(plant, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
+                               q, observer=fast)
+    assert rnlc.spectral_radius < 1.0
 
 
 def test_equal_positive_gains_do_not_damp_the_first_mode(models):

@@ -257,6 +257,27 @@ def test_unused_gauges_are_named(reduced):
     assert observer.gauges == (0, 1, 2) and observer.unused_gauges == (3,)
 
 
+def test_the_linearized_filter_is_the_running_filter_in_steady_state(reduced):
+    """``linearized`` (the linear analysis's observer) gives the covariance the running filter
+    settles at, at rest with ideal readings: the same transition, Q, R and gauge rows."""
+    layout = dataclasses.replace(SensorLayout.from_parameters(PARAMS), ideal=True)
+    observer = KalmanObserver(reduced, layout, SETTINGS, PARAMS.control_period)
+    q = reduced.home()[0][reduced.independent]
+    observer.reset(q[:2])
+    rest = SensorReading(time=0.0, sled_position=q[:2], strain=np.zeros(layout.n_gauges),
+                         acceleration=np.zeros(0), drive_force=np.zeros(2))
+    for k in range(SETTINGS.tare_samples + 3000):
+        estimate = observer.step(dataclasses.replace(rest, time=k * PARAMS.control_period))
+    assert estimate.healthy and observer.ready
+    lin = observer.linearized(q)
+    scale = np.sqrt(np.diag(lin.covariance))
+    # relative to the standard deviations: position and velocity variances differ by 1e6
+    np.testing.assert_allclose(observer.P / np.outer(scale, scale),
+                               lin.covariance / np.outer(scale, scale), atol=1e-5)
+    # the estimate follows the encoders within their quantization, the gauges by a fraction
+    assert lin.gain[0, 0] > 0.9 and 0.0 < lin.gain[2, 2:].max()
+
+
 # --- the closed loop with the observer --------------------------------------------------------
 
 @pytest.mark.slow

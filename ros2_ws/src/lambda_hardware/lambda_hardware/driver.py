@@ -86,14 +86,7 @@ class SimulatedRobot:
         m = self.model
         self.sensor_layout = layout = SensorLayout.from_parameters(params)
         self.sensors = SensorModel(layout, params.control_period, params.gravity)
-        # surface strain per elastic coordinate at each gauge, (G, n - 4)
-        self._strain_map = np.zeros((layout.n_gauges, m.n - 4))
-        for arm, sl in ((m.arm1, m.eta1), (m.arm2, m.eta2)):
-            rows = layout.gauges_on(int(arm.name[-1]))
-            if rows.size and arm.n_modes:
-                x = np.array(layout.gauge_x)[rows]
-                self._strain_map[rows, sl.start - 4:sl.stop - 4] = \
-                    layout.half_thickness * arm.curvature_matrix(x)
+        self._strain_map = layout.strain_matrix(m)          # (G, n - 4)
         self._tip_slope = m.arm1.shapes[m.arm1.fe.dof(m.arm1.length, THETA)]   # (n1,)
         self._sense(reset=True)
 

@@ -72,6 +72,25 @@ class SensorLayout:
         """Indices of the gauges on ``arm`` (1 or 2)."""
         return np.array([k for k, a in enumerate(self.gauge_arm) if a == arm], dtype=int)
 
+    def filter_gain(self, period: float) -> float:
+        """alpha of the gauges' anti-alias filter at ``period`` (s): filtered += alpha (strain -
+        filtered) once per sample; 1 (no filter) for ideal sensors."""
+        if self.ideal:
+            return 1.0
+        return 1.0 - math.exp(-2.0 * math.pi * self.filter_corner_hz * period)
+
+    def strain_matrix(self, model) -> np.ndarray:
+        """(G, n_e) surface strain per elastic coordinate of a floating-frame model
+        (lambda_dynamics.model.LambdaModel; its coordinates q[4:]) at each gauge: strain =
+        strain_matrix @ q[4:]. A gauge on an arm without shape functions gets a zero row."""
+        rows = np.zeros((self.n_gauges, model.n - 4))
+        for arm, sl in ((model.arm1, model.eta1), (model.arm2, model.eta2)):
+            on = self.gauges_on(int(arm.name[-1]))
+            if on.size and arm.n_modes:
+                rows[on, sl.start - 4:sl.stop - 4] = \
+                    self.half_thickness * arm.curvature_matrix(np.array(self.gauge_x)[on])
+        return rows
+
 
 @dataclass(frozen=True)
 class SensorReading:
@@ -100,8 +119,7 @@ class SensorModel:
         self.layout = layout
         self.period = float(period)
         self.gravity = np.asarray(gravity, dtype=float)
-        self._alpha = 1.0 if layout.ideal \
-            else 1.0 - math.exp(-2.0 * math.pi * layout.filter_corner_hz * self.period)
+        self._alpha = layout.filter_gain(self.period)
         self.reset(np.zeros(layout.n_gauges))
 
     def reset(self, strain) -> None:

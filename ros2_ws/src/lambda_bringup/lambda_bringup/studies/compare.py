@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from lambda_common.progress import Progress
-from lambda_control.closed_loop import run_closed_loop
+from lambda_control.closed_loop import make_observer, run_closed_loop
 from lambda_control.control_laws import ControlLaw
 from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import compute_feedforward
@@ -80,14 +80,19 @@ def run_one(spec: dict) -> dict:
     return result
 
 
-def stability_report(plant, reduced, law, traj, every_s: float = 0.1) -> dict:
+def stability_report(plant, reduced, law, traj, observer, every_s: float = 0.1) -> dict:
     """stability_along the poses of ``traj`` every ``every_s`` (the arm deformed as the
-    feedforward plans it), with the time of the least damped first mode."""
+    feedforward plans it) with the law reading ``observer``'s estimate, with the time of the
+    least damped first mode; ``true_state``: the same with the law reading the true state."""
     step = max(1, round(every_s / float(traj.t[1] - traj.t[0])))
     picks = range(0, len(traj), step)
-    result = stability_along(plant, reduced, law, [traj.q_i[k] for k in picks])
-    result['worst_first_mode_t_s'] = float(traj.t[picks[result.pop('worst_first_mode_pose')]])
-    return result
+    poses = [traj.q_i[k] for k in picks]
+    result = {}
+    for key, estimator in (('observer', observer), ('true_state', None)):
+        r = stability_along(plant, reduced, law, poses, observer=estimator)
+        r['worst_first_mode_t_s'] = float(traj.t[picks[r.pop('worst_first_mode_pose')]])
+        result[key] = r
+    return {**result.pop('observer'), **result}
 
 
 def format_table(rows: list) -> str:
@@ -198,8 +203,9 @@ def main(argv=None) -> int:
                                f"{row['rms_error_mm']:.3f} mm")
     bar.close()
     plant = LambdaModel(default_parameters(), 'plant')
+    observer = make_observer(reduced)
     stability = {law: {path: stability_report(plant, reduced, ControlLaw(
-        law, reduced, gains, plant.params.force_limit), ff[path]['stable'])
+        law, reduced, gains, plant.params.force_limit), ff[path]['stable'], observer)
         for path in cfg['paths']} for law in cfg['controllers']}
     args.out.mkdir(parents=True, exist_ok=True)
     files = plot(rows, args.out)
@@ -225,12 +231,15 @@ def main(argv=None) -> int:
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(rows))
     print('stability along the paths (ffrf plant linearized at every 0.1 s of the path, arm '
-          'deformed as planned; 1 kHz, one sample delay):')
+          'deformed as planned; 1 kHz, one sample delay; the law reading the observer, and in '
+          'brackets the true state):')
     for law, by_path in stability.items():
         for path, s in by_path.items():
-            print(f'  {law:<10} {path:<6} stable {s["stable"]}  worst damping '
-                  f'{s["worst_damping"]:.4f}  first mode {s["worst_first_mode_damping"]:.4f} '
-                  f'(at t = {s["worst_first_mode_t_s"]:.1f} s)')
+            t = s['true_state']
+            print(f'  {law:<10} {path:<6} stable {s["stable"]} ({t["stable"]})  worst damping '
+                  f'{s["worst_damping"]:.4f} ({t["worst_damping"]:.4f})  first mode '
+                  f'{s["worst_first_mode_damping"]:.4f} ({t["worst_first_mode_damping"]:.4f}) '
+                  f'at t = {s["worst_first_mode_t_s"]:.1f} s')
     print(f'wrote {args.out / "compare.json"} and ' + ', '.join(map(str, files)))
     print(f'finished in {time.perf_counter() - started:.1f} s')
     return 0
