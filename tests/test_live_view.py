@@ -10,7 +10,12 @@ import pytest
 from rclpy.serialization import deserialize_message
 
 from lambda_bringup.live_view import LiveViewNode
-from lambda_common.topics import GROUND_TRUTH_TOPIC
+from lambda_common.topics import (
+    GROUND_TRUTH_MONITOR_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    SENSOR_MONITOR_TOPIC,
+    SENSOR_TOPIC,
+)
 from lambda_msgs.msg import RobotState
 from lambda_recording.mcap_writer import message_definition
 from lambda_robot_sim.simulator_node import SimulatorNode
@@ -59,9 +64,14 @@ def test_a_client_subscribes_and_decodes_the_ground_truth():
         sim = make_node(SimulatorNode, ctx, plant_model='ffrf', gc_mode='default')
         view = make_node(LiveViewNode, ctx, port=port, max_rate_hz=50.0, gc_mode='default')
         with spinning(ctx, sim, view):
-            assert wait_for(lambda: GROUND_TRUTH_TOPIC in view.channels, 20)
+            assert wait_for(lambda: {GROUND_TRUTH_TOPIC, SENSOR_TOPIC} <= set(view.channels), 20)
             channel, received = asyncio.run(watch(port, GROUND_TRUTH_TOPIC, 25, 60.0))
+            subscribed = {name for name, _ in
+                          view.get_subscriber_names_and_types_by_node('live_view', '/')}
         view.shutdown_hook()
+    # the 1 kHz streams never reach the viewer: it takes their 100 Hz twins
+    assert {GROUND_TRUTH_MONITOR_TOPIC, SENSOR_MONITOR_TOPIC} <= subscribed, subscribed
+    assert not subscribed & {GROUND_TRUTH_TOPIC, SENSOR_TOPIC}, subscribed
     assert channel['encoding'] == 'cdr' and channel['schemaEncoding'] == 'ros2msg'
     assert channel['schemaName'] == 'lambda_msgs/msg/RobotState'
     assert channel['schema'] == message_definition('lambda_msgs/msg/RobotState')
@@ -69,10 +79,25 @@ def test_a_client_subscribes_and_decodes_the_ground_truth():
     counters = [m.counter for m in states]
     assert len(states) == 25 and counters == sorted(counters)
     assert all(m.header.frame_id == 'rail' and len(m.elastic_position) == 6 for m in states)
-    # decimated to 50 per second: forwarded messages at least 20 ms apart (the stream is 1 kHz);
+    # decimated to 50 per second: forwarded messages at least 20 ms apart (the twin is 100 Hz);
     # a bound that load cannot break, unlike a count per window
     gaps_ms = [(b - a) / 1e6 for (a, _), (b, _) in zip(received, received[1:])]
     assert min(gaps_ms) >= 19.0, gaps_ms
+
+
+def test_a_twin_is_taken_only_when_it_can_stand_for_its_topic():
+    from types import SimpleNamespace
+    source_of = LiveViewNode.source_of
+    both = {SENSOR_TOPIC: ['lambda_msgs/msg/SensorSample'],
+            SENSOR_MONITOR_TOPIC: ['lambda_msgs/msg/SensorSample']}
+    view = SimpleNamespace(full_rate=set())
+    assert source_of(view, SENSOR_TOPIC, both) == SENSOR_MONITOR_TOPIC
+    assert source_of(view, SENSOR_TOPIC, {SENSOR_TOPIC: both[SENSOR_TOPIC]}) == SENSOR_TOPIC
+    assert source_of(view, SENSOR_TOPIC, {}) is None
+    assert source_of(view, SENSOR_TOPIC, dict(both, **{SENSOR_MONITOR_TOPIC: ['x/msg/Y']})) \
+        == SENSOR_TOPIC                                 # a twin of another type is not one
+    assert source_of(SimpleNamespace(full_rate={SENSOR_TOPIC}), SENSOR_TOPIC, both) \
+        == SENSOR_TOPIC                                 # full rate on request
 
 
 def test_the_committed_layout_is_the_generated_one_and_names_real_fields():

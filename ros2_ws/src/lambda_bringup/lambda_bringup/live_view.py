@@ -6,8 +6,12 @@ Every configured topic becomes a channel as soon as it appears, advertised with 
 ``ros2msg`` (the complete definition, as the recorder writes it into an MCAP) and message
 encoding ``cdr``; the bytes are forwarded from raw subscriptions without re-serializing. The
 subscriptions are best effort and each topic is decimated to ``max_rate_hz`` (a viewer must
-never slow the 1 kHz loop; ``full_rate_topics`` are forwarded whole). Listens on 127.0.0.1 unless
-``address`` says otherwise.
+never slow the 1 kHz loop; ``full_rate_topics`` are forwarded whole). A 1 kHz topic with a
+decimated twin (lambda_common.topics.MONITOR_TWINS, 100 Hz) is taken from its twin whenever the
+twin is there and served under the topic's own name, so that the same layout opens a recording:
+the 1 kHz stream never reaches this process (taking every sample into Python just to drop most
+of them cost the loop's machine a fifth of a core). Listens on 127.0.0.1 unless ``address`` says
+otherwise.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
+from lambda_common.topics import MONITOR_TWINS
 from lambda_recording.mcap_writer import message_definition
 from lambda_recording.record import DEFAULT_TOPICS, message_class
 
@@ -50,17 +55,35 @@ class LiveViewNode(LambdaNode):
         self.full_rate = {t for t in v['full_rate_topics'] if t}
         self.min_interval = 1.0 / v['max_rate_hz'] if v['max_rate_hz'] > 0 else 0.0
         self.channels, self.subs, self.forwarded = {}, {}, {}
+        self.sources = {}           # topic -> the topic its messages are taken from
+        self.classes = {}
         self.create_timer(0.5, self.discover)
         self.discover()
         self.get_logger().info(f"live view on ws://{v['address']}:{self.server.port} "
                                f"({', '.join(self.wanted)})")
 
+    def source_of(self, topic: str, types: dict) -> str | None:
+        """Where ``topic``'s messages come from: its decimated twin when it has one of the same
+        type in the graph (and the topic is not wanted at full rate), else itself; None while
+        neither is there."""
+        twin = MONITOR_TWINS.get(topic)
+        if twin is not None and topic not in self.full_rate and twin in types and \
+                (topic not in types or types[twin] == types[topic]):
+            return twin
+        return topic if topic in types else None
+
     def discover(self) -> None:
         types = dict(self.get_topic_names_and_types())
-        for topic in self.wanted:
-            if topic in self.subs or topic not in types:
+        for topic in list(self.wanted):
+            source = self.source_of(topic, types)
+            if source is None or self.sources.get(topic) == source:
                 continue
-            type_name = types[topic][0]
+            if topic in self.subs:                      # the twin appeared after the topic
+                self.destroy_subscription(self.subs.pop(topic))
+                self.sources[topic] = source
+                self.subs[topic] = self._subscribe(topic, source)
+                continue
+            type_name = types[source][0]
             try:
                 cls = message_class(type_name)
                 schema = self._foxglove.Schema(name=type_name, encoding='ros2msg',
@@ -73,11 +96,16 @@ class LiveViewNode(LambdaNode):
                                                           message_encoding='cdr',
                                                           context=self.fox_context)
             self.forwarded[topic] = 0
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                             reliability=ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.VOLATILE)
-            self.subs[topic] = self.create_subscription(cls, topic, self._forwarder(topic), qos,
-                                                        raw=True)
+            self.classes[topic] = cls
+            self.sources[topic] = source
+            self.subs[topic] = self._subscribe(topic, source)
+
+    def _subscribe(self, topic: str, source: str):
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+        return self.create_subscription(self.classes[topic], source, self._forwarder(topic), qos,
+                                        raw=True)
 
     def _forwarder(self, topic):
         channel = self.channels[topic]

@@ -9,10 +9,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 SENSOR_TOPIC = '/lambda/sensors'             # SensorSample: the controllers' input
 GROUND_TRUTH_TOPIC = '/lambda/ground_truth'  # RobotState: the true state, evaluation only
-# every Nth ground truth sample (default 100 Hz) for monitoring: trajectory feedback, dashboards
-GROUND_TRUTH_MONITOR_TOPIC = '/lambda/ground_truth_monitor'
 ESTIMATE_TOPIC = '/lambda/estimate'          # StateEstimate: the controller's estimate
 COMMAND_TOPIC = '/lambda/command'
+# every Nth sample of a 1 kHz topic (default 100 Hz), the same message type, for monitoring:
+# trajectory feedback, dashboards, the live view (which then never takes the 1 kHz stream)
+GROUND_TRUTH_MONITOR_TOPIC = '/lambda/ground_truth_monitor'
+SENSOR_MONITOR_TOPIC = '/lambda/sensors_monitor'
+COMMAND_MONITOR_TOPIC = '/lambda/command_monitor'
+MONITOR_TWINS = {GROUND_TRUTH_TOPIC: GROUND_TRUTH_MONITOR_TOPIC,
+                 SENSOR_TOPIC: SENSOR_MONITOR_TOPIC,
+                 COMMAND_TOPIC: COMMAND_MONITOR_TOPIC}
 REFERENCE_TOPIC = '/lambda/reference'
 CONTROLLER_STATUS_TOPIC = '/lambda/controller_status'
 LOOP_STATISTICS_TOPIC = '/lambda/loop_statistics'

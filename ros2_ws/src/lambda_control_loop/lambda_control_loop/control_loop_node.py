@@ -80,7 +80,9 @@ PARAMS = (
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
     Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
-    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor', 1.0, 1000.0),
+    Param('monitor_rate_hz', 100.0, 'rate of the decimated twins of the 1 kHz topics '
+          '(/lambda/ground_truth_monitor, /lambda/sensors_monitor, /lambda/command_monitor)',
+          1.0, 1000.0),
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
     Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
           0.1, 10.0),

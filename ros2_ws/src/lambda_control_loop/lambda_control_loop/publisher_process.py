@@ -140,11 +140,13 @@ class LoopTopics:
         self.st = st
         pub = node.create_publisher
         self.sensor_pub = pub(SensorSample, t.SENSOR_TOPIC, t.loop_qos())
+        self.sensor_monitor_pub = pub(SensorSample, t.SENSOR_MONITOR_TOPIC, t.slow_qos())
         self.state_pub = pub(RobotState, t.GROUND_TRUTH_TOPIC, t.loop_qos()) \
             if st.publish_ground_truth else None
         self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.slow_qos()) \
             if st.publish_ground_truth else None
         self.command_pub = pub(ActuatorCommand, t.COMMAND_TOPIC, t.loop_qos())
+        self.command_monitor_pub = pub(ActuatorCommand, t.COMMAND_MONITOR_TOPIC, t.slow_qos())
         self.status_pub = pub(ControllerStatus, t.CONTROLLER_STATUS_TOPIC, t.loop_qos())
         self.estimate_pub = pub(StateEstimate, t.ESTIMATE_TOPIC, t.loop_qos())
         self.joint_pub = pub(JointState, t.JOINT_STATES_TOPIC, t.slow_qos())
@@ -166,18 +168,24 @@ class LoopTopics:
         sample = RobotSample(time=s[0], q=np.asarray(s[1]), qd=np.asarray(s[2]),
                              tip=np.asarray(s[3]), tip_velocity=np.asarray(s[4]),
                              applied_force=s[5])
-        self.sensor_pub.publish(self.messages.sensors(reading, k, stamp, code))
+        monitored = k % st.every['monitor'] == 0
+        m = self.messages.sensors(reading, k, stamp, code)
+        self.sensor_pub.publish(m)
+        if monitored:
+            self.sensor_monitor_pub.publish(m)
         if self.clock_pub is not None and k % st.every['clock'] == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.state_pub is not None:
             m = self.messages.ground_truth(sample, k, stamp, code)
             self.state_pub.publish(m)
-            if k % st.every['monitor'] == 0:
+            if monitored:
                 self.monitor_pub.publish(m)
         if force is not None:
             c = self.command
             c.header.stamp, c.state_counter, c.force = stamp, k, list(force)
             self.command_pub.publish(c)
+            if monitored:
+                self.command_monitor_pub.publish(c)
         estimate = None if est is None else Estimate(
             est[0], np.asarray(est[1]), np.asarray(est[2]), np.asarray(est[3]), *est[4:])
         if estimate is not None and k % st.estimate_every == 0:

@@ -26,6 +26,7 @@ from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
+    COMMAND_MONITOR_TOPIC,
     COMMAND_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     ESTIMATE_TOPIC,
@@ -35,6 +36,7 @@ from lambda_common.topics import (
     SENSOR_TOPIC,
     loop_qos,
     reference_qos,
+    slow_qos,
 )
 from lambda_control.closed_loop import make_observer
 from lambda_control.control_laws import LAWS, ControlLaw
@@ -75,6 +77,9 @@ PARAMS = (
     Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples (100 Hz '
           'by default: for monitoring and recording; each 1 kHz topic costs the loop and the '
           'network)', 1, 1000),
+    Param('monitor_decimation', 10, 'publish /lambda/command_monitor (the decimated twin of '
+          '/lambda/command, for monitoring and the live view) every this many samples',
+          1, 1000),
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
     Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
@@ -133,6 +138,8 @@ class ControllerNode(ManagedNode):
         self.inactive_references = 0
         own = self.own
         self.command_pub = own(self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()))
+        self.command_monitor_pub = own(self.create_publisher(ActuatorCommand,
+                                                             COMMAND_MONITOR_TOPIC, slow_qos()))
         self.status_pub = own(self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
                                                     loop_qos()))
         self.estimate_pub = own(self.create_publisher(StateEstimate, ESTIMATE_TOPIC,
@@ -143,6 +150,7 @@ class ControllerNode(ManagedNode):
         state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         self.status_every = v['status_decimation']
         self.estimate_every = v['estimate_decimation']
+        self.monitor_every = v['monitor_decimation']
         events = SubscriptionEventCallbacks(deadline=self.on_state_deadline)
         if self.observer is not None:
             own(self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors,
@@ -241,6 +249,8 @@ class ControllerNode(ManagedNode):
             cmd.force = list(decision.force)
             self.command_pub.publish(cmd)
             self.answered = counter
+            if counter % self.monitor_every == 0:
+                self.command_monitor_pub.publish(cmd)
         published = time.perf_counter()
         if counter % self.estimate_every == 0:       # after the command: off its latency
             self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,

@@ -46,6 +46,7 @@ from lambda_common.topics import (
     LOOP_STATISTICS_TOPIC,
     MARKERS_TOPIC,
     RESET_SERVICE,
+    SENSOR_MONITOR_TOPIC,
     SENSOR_TOPIC,
     clock_qos,
     loop_qos,
@@ -76,8 +77,8 @@ PARAMS = (
           'of the state samples)', 1.0, 5000.0),
     Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
           'decimated monitor); false: only what a real robot has, its sensors'),
-    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor (decimated ground '
-          'truth)', 1.0, 1000.0),
+    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor and '
+          '/lambda/sensors_monitor (the decimated twins of the 1 kHz topics)', 1.0, 1000.0),
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
     Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
           0.1, 10.0),
@@ -245,6 +246,7 @@ class SimulatorNode(ManagedNode):
         # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
         self.sensor_pub = pub(SensorSample, SENSOR_TOPIC, loop_qos(deadline_s=0.002))
+        self.sensor_monitor_pub = pub(SensorSample, SENSOR_MONITOR_TOPIC, slow_qos())
         self.truth = v['publish_ground_truth']
         self.state_pub = pub(RobotState, GROUND_TRUTH_TOPIC,
                              loop_qos(deadline_s=0.002)) if self.truth else None
@@ -384,15 +386,18 @@ class SimulatorNode(ManagedNode):
                               self.supervisor.enabled)
         self.stamp = stamp
         self.monitor.sample_published(self.counter, time.perf_counter())
-        self.sensor_pub.publish(self.messages.sensors(self.robot.measure(), self.counter, stamp,
-                                                      status))
+        monitored = self.counter % self.monitor_every == 0
+        sensors = self.messages.sensors(self.robot.measure(), self.counter, stamp, status)
+        self.sensor_pub.publish(sensors)
+        if monitored:
+            self.sensor_monitor_pub.publish(sensors)
         if self.clock_pub is not None and self.counter % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.state_pub is None:
             return
         m = self.messages.ground_truth(self.sample, self.counter, stamp, status)
         self.state_pub.publish(m)
-        if self.counter % self.monitor_every == 0:
+        if monitored:
             self.monitor_pub.publish(m)
 
     def publish_joint_states(self) -> None:
