@@ -189,15 +189,15 @@ def start_motion(probe, robot_clock_is_wall=False):
     # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
     assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
                                 for s in probe.status[seen:]), 30)
+    first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
     if robot_clock_is_wall:
-        first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
         while time.time() < first + PRE_ACTUATION + INTO_MOTION:
             time.sleep(0.005)
         return goal
-    # in robot time (the sample counter), not wall time: a loaded machine slows the robot
-    tracking_from = probe.states[-1][1]
-    assert wait_for(lambda: probe.states[-1][1] >= tracking_from + round(1000 * (
-        PRE_ACTUATION + INTO_MOTION)), 30)
+    # in robot time (the stamps), not wall time: a loaded machine slows the robot; from the
+    # TRACK status's own stamp, not from the newest state this probe happened to hold (under
+    # load that one can be a second old, and "mid-motion" then came before the motion)
+    assert wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION + INTO_MOTION, 30)
     return goal
 
 

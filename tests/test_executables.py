@@ -33,7 +33,9 @@ def start(*args, **kw):
                             stderr=subprocess.STDOUT, text=True, **kw)
 
 
-def stop(proc, timeout=15):
+def stop(proc, timeout=60):
+    """SIGINT, then the exit code and output; a process still running after ``timeout`` s
+    hangs (a loaded machine has held a clean shutdown past 15 s)."""
     proc.send_signal(signal.SIGINT)
     try:
         out, _ = proc.communicate(timeout=timeout)

@@ -101,13 +101,16 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert composed['deployment'] == 'composed'
     assert set(composed['cpu_percent']) == {'recorder', 'simulator+controller', 'trajectory'}
     # lockstep is deterministic: one process or two, the same run, sample by sample (not just
-    # the RMS, which differs when a recorder lost samples)
+    # the RMS, which differs when a recorder lost samples). The goal starts after a rest whose
+    # length depends on discovery (1.2-1.6 s of simulated time), so the runs start from rest
+    # states that agree to round-off, not bit for bit (up to 6e-11 m seen): within 1 nm. A
+    # command acting one period late (a few mN off) moves the tip by about 0.1 um in 0.1 s
     separate_run = tip_by_goal_time(record, metrics['goals_time_s'])
     composed_run = tip_by_goal_time(composed_record, composed['goals_time_s'])
     common = separate_run.keys() & composed_run.keys()
     assert len(common) > 0.9 * max(len(separate_run), len(composed_run)) > 2000
     assert max(abs(separate_run[k][i] - composed_run[k][i]) for k in common for i in (0, 1)) \
-        < 1e-12
+        < 1e-9
     # the in-process loop (no topics inside the loop) is the same run too
     loop_record = tmp_path / 'line_pd_loop.mcap'
     loop = run_experiment(loop_record, '--params', str(params))
@@ -122,7 +125,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     common = separate_run.keys() & loop_run.keys()
     assert len(common) > 0.9 * max(len(separate_run), len(loop_run)) > 2000
     assert max(abs(separate_run[k][i] - loop_run[k][i]) for k in common for i in (0, 1)) \
-        < 1e-12
+        < 1e-9
 
 
 @pytest.mark.parametrize('flags, message', [

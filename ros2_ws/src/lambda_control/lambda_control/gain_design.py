@@ -16,9 +16,12 @@ LQR on the error dynamics (scipy.linalg.solve_continuous_are), one method for ev
   itself) with an extra force input, LQR on that with the same weights for both, and the
   columns on [e, e'] are the active damping gains.
 
-``sampled_closed_loop`` checks a law on the *plant* (more shape functions, measured through the
-modal projection) with zero-order hold at the sample period and the command delay, at given
-poses; it returns the discrete poles and their damping ratios.
+``sampled_closed_loop`` checks a law on the *plant* (more shape functions), reading either the
+plant's state through the modal projection or the observer's estimate (the filter linearized in
+steady state, its gauges seeing every plant mode), with zero-order hold at the sample period and
+the command delay, at given poses; it returns the discrete poles and their damping ratios. The
+design is LQG in structure: the gains assume the state, the observer is the Kalman filter of its
+noise model, and on the reduced model the two separate (tested).
 """
 from __future__ import annotations
 
