@@ -86,6 +86,7 @@ class Probe:
                                                                     to_seconds(m.header.stamp))),
                                       qos)
         self.reference_end = None      # robot time (s) of the last reference sample received
+        self.reference_starts = []     # robot time (s) of each chunk's first sample
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
                                       reference_qos())
         self.action = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
@@ -109,7 +110,9 @@ class Probe:
 
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
-            self.reference_end = to_seconds(m.header.stamp) + m.time_offset[-1]
+            t = to_seconds(m.header.stamp)
+            self.reference_starts.append(t + m.time_offset[0])
+            self.reference_end = t + m.time_offset[-1]
 
     def _state(self, m: RobotState) -> None:
         values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
@@ -183,20 +186,29 @@ def start_motion(probe, robot_clock_is_wall=False):
     A loaded probe receives late and in bursts, so it can act seconds after the instant it
     aimed at: the slow eight moves for 6 s, the sleds faster than 50 mm/s until its last half
     second, which leaves that much lateness before "mid-motion" would miss the motion."""
-    seen = len(probe.status)
+    seen, chunks, earlier_end = len(probe.status), len(probe.reference_starts), \
+        probe.reference_end
     goal = probe.send_goal(*MID_MOTION_PATH)
     assert goal is not None
     # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
     assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
                                 for s in probe.status[seen:]), 30)
-    first = next(s[2] for s in probe.status[seen:] if s[1] == ControllerStatus.MODE_TRACK)
+
+    def new_goal_start():
+        """Robot time of this goal's first reference sample: the first chunk starting after
+        every earlier goal's references (a loaded probe still receives the last goal's
+        statuses and chunks after sending this one; anchored on those, "mid-motion" came
+        before the motion)."""
+        return next((t for t in probe.reference_starts[chunks:]
+                     if earlier_end is None or t > earlier_end), None)
+    assert wait_for(lambda: new_goal_start() is not None, 30)
+    first = new_goal_start()
     if robot_clock_is_wall:
         while time.time() < first + PRE_ACTUATION + INTO_MOTION:
             time.sleep(0.005)
         return goal
     # in robot time (the stamps), not wall time: a loaded machine slows the robot; from the
-    # TRACK status's own stamp, not from the newest state this probe happened to hold (under
-    # load that one can be a second old, and "mid-motion" then came before the motion)
+    # goal's own references, not from the newest state this probe happened to hold
     assert wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION + INTO_MOTION, 30)
     return goal
 
