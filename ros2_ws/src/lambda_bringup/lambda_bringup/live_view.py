@@ -80,25 +80,28 @@ class LiveViewNode(LambdaNode):
                 continue
             if topic in self.subs:                      # the twin appeared after the topic
                 self.destroy_subscription(self.subs.pop(topic))
-                self.sources[topic] = source
-                self.subs[topic] = self._subscribe(topic, source)
+            elif not self._advertise(topic, types[source][0]):
                 continue
-            type_name = types[source][0]
-            try:
-                cls = message_class(type_name)
-                schema = self._foxglove.Schema(name=type_name, encoding='ros2msg',
-                                               data=message_definition(type_name).encode())
-            except (ImportError, AttributeError, OSError, ValueError, LookupError) as error:
-                self.get_logger().warning(f'not serving {topic} ({type_name}): {error}')
-                self.wanted.remove(topic)
-                continue
-            self.channels[topic] = self._foxglove.Channel(topic, schema=schema,
-                                                          message_encoding='cdr',
-                                                          context=self.fox_context)
-            self.forwarded[topic] = 0
-            self.classes[topic] = cls
             self.sources[topic] = source
             self.subs[topic] = self._subscribe(topic, source)
+
+    def _advertise(self, topic: str, type_name: str) -> bool:
+        """The topic's channel (complete ros2msg schema, cdr); False (and no longer wanted)
+        when its type cannot be served."""
+        try:
+            cls = message_class(type_name)
+            schema = self._foxglove.Schema(name=type_name, encoding='ros2msg',
+                                           data=message_definition(type_name).encode())
+        except (ImportError, AttributeError, OSError, ValueError, LookupError) as error:
+            self.get_logger().warning(f'not serving {topic} ({type_name}): {error}')
+            self.wanted.remove(topic)
+            return False
+        self.channels[topic] = self._foxglove.Channel(topic, schema=schema,
+                                                      message_encoding='cdr',
+                                                      context=self.fox_context)
+        self.forwarded[topic] = 0
+        self.classes[topic] = cls
+        return True
 
     def _subscribe(self, topic: str, source: str):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

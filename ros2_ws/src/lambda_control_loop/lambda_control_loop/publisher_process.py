@@ -169,10 +169,10 @@ class LoopTopics:
                              tip=np.asarray(s[3]), tip_velocity=np.asarray(s[4]),
                              applied_force=s[5])
         monitored = k % st.every['monitor'] == 0
-        m = self.messages.sensors(reading, k, stamp, code)
-        self.sensor_pub.publish(m)
+        sensors = self.messages.sensors(reading, k, stamp, code)
+        self.sensor_pub.publish(sensors)
         if monitored:
-            self.sensor_monitor_pub.publish(m)
+            self.sensor_monitor_pub.publish(sensors)
         if self.clock_pub is not None and k % st.every['clock'] == 0:
             self.clock_pub.publish(Clock(clock=stamp))
         if self.state_pub is not None:
