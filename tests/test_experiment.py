@@ -74,6 +74,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert est['elastic_max_mm'] < 1.0
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
+    assert metrics['robot_fault'] == {'samples': 0, 'first_at_s': None, 'reason': ''}
     # the run's own timing statistics are in the recording
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']
@@ -164,3 +165,23 @@ def test_the_summary_says_plainly_when_the_loop_missed_deadlines(tmp_path):
     for text in (on_time, late):
         assert 'RMS 3.700 mm' in text and 'elastic error RMS 0.150 mm' in text
         assert len(text.splitlines()) <= 11
+
+
+def test_the_summary_says_plainly_when_the_robot_faulted_or_the_loop_is_unmeasured(tmp_path):
+    from lambda_bringup.experiment import parse_args, summary
+    args = parse_args(['--path', 'eight'])
+    faulted = report_with(0.004)
+    faulted['robot_fault'] = {'samples': 812, 'first_at_s': 3.2144,
+                              'reason': 'limit switch: sled 2 at 0.7003 m left the rail travel'}
+    text = summary(faulted, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert ('WARNING: the robot stopped with a fault at t = 3.214 s: limit switch: sled 2'
+            in text)
+    unmeasured = report_with(0.0)
+    unmeasured['loop_statistics'] = {'deadline_miss_fraction': None}
+    text = summary(unmeasured, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'WARNING: no loop statistics window reached the recording' in text
+    assert 'deadline misses' not in text
+    # on simulated time there are no deadlines to miss
+    lockstep = summary(unmeasured, parse_args(['--path', 'eight', '--lockstep']),
+                       tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'WARNING' not in lockstep

@@ -335,8 +335,9 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
 
 
 def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path) -> str:
-    """The few lines the experiment ends with (the whole report is in the metrics file), and a
-    plain warning when the loop missed more than 1 % of its deadlines."""
+    """The few lines the experiment ends with (the whole report is in the metrics file), and
+    plain warnings when the robot stopped with a fault, when the loop missed more than 1 % of
+    its deadlines, or when no loop statistics reached the recording (real time)."""
     loop = report.get('loop_statistics', {})
     est = report.get('estimation') or {}
     latency = loop.get('latency_us') or {}
@@ -364,10 +365,18 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
         lines.append(f'  recorder                  {gaps} samples lost')
     lines += [f'  recording {record}', f'  metrics   {metrics_file}',
               f"  plots     {', '.join(report.get('plots', []))}"]
+    fault = report.get('robot_fault') or {}
+    if fault.get('samples'):
+        lines.append(f"WARNING: the robot stopped with a fault at t = {fault['first_at_s']:.3f} s"
+                     f"{': ' + fault['reason'] if fault.get('reason') else ''}; the metrics "
+                     'include the stopped part of the run')
     if miss is not None and miss > 0.01:
         lines.append(f'WARNING: the loop missed {100 * miss:.1f} % of its deadlines: commands '
                      'often came too late, so this run does not show what the controller does '
                      'on time (see docs/realtime.md; --lockstep gives the undisturbed run)')
+    elif miss is None and not args.lockstep:
+        lines.append('WARNING: no loop statistics window reached the recording, so how many '
+                     'deadlines this run missed is unknown')
     return '\n'.join(lines)
 
 

@@ -307,6 +307,8 @@ class ControlLoop:
                 self.driver.step(force, periods * self.period)
             except PlantFault as error:
                 self.fault = str(error)
+        if self.fault:                     # a stopped plant applies no force
+            force = (0.0, 0.0)
         t5 = clock()
         self.counter += 1
         self.ticks += periods

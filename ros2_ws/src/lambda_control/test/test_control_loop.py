@@ -84,6 +84,59 @@ def test_tare_then_tracking_the_line_from_posted_references(reduced, line):
                if cmds[k - 1] is not None and not taken[k].watchdog_active)
 
 
+@dataclasses.dataclass
+class Shifted:
+    """A trajectory moved along the rail by ``shift`` m (both sleds and the tip)."""
+
+    t: np.ndarray
+    q_i: np.ndarray
+    qd_i: np.ndarray
+    qdd_i: np.ndarray
+    force: np.ndarray
+    tip: np.ndarray
+
+    @classmethod
+    def of(cls, traj, shift: float):
+        q, tip = traj.q_i.copy(), traj.tip.copy()
+        q[:, :2] += shift
+        tip[:, 0] += shift
+        return cls(traj.t, q, traj.qd_i, traj.qdd_i, traj.force, tip)
+
+    def __len__(self):
+        return len(self.t)
+
+
+def test_a_reference_past_the_rail_end_trips_the_limit_switch(reduced, line):
+    """The loop does not check references (the trajectory node does): one that ends 3 mm past
+    the rail's end drives sled 2 there, and the limit switch stops the plant in the period it
+    crosses; from then on the plant stays where it stopped and applies no force."""
+    hi = PARAMS.travel[1]
+    shift = hi - float(line.q_i[:, 1].max()) + 0.003
+    loop = make_loop(reduced, estimator='oracle', outbox_size=100000)
+    done = loop.request_reset(line.q_i[0, :2] + shift)
+    loop.step()
+    assert done.is_set() and loop.reset_error == ''
+    for _ in range(100):
+        loop.step()
+    post(loop, Shifted.of(line, shift), (loop.counter + 100) * loop.period)
+    for _ in range(len(line) + 300):
+        loop.step()
+    records = loop.take_records(0.0)
+    faulted = [r for r in records if r.fault]
+    assert faulted, 'the sled never reached the end of the rail'
+    assert faulted[0].fault.startswith('limit switch: sled 2 at')
+    # the record of a period holds the sample at its start: the first faulted period started
+    # inside the travel and crossed the end
+    assert all(r.sample.q[1] <= hi for r in records if r.counter <= faulted[0].counter)
+    stopped_at = faulted[1].sample.q[1]
+    assert hi < stopped_at < hi + 1e-3
+    assert all(r.sample.q[1] == stopped_at for r in faulted[1:])
+    assert all(r.applied_force == (0.0, 0.0) for r in faulted)
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+    assert all(np.all(np.isfinite(r.sample.q)) for r in records)
+
+
 class Failing:
     """An estimator that turns unhealthy from sample ``at`` on."""
 

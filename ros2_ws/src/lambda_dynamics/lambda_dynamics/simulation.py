@@ -23,7 +23,8 @@ from .model import LambdaModel, LoopClosureError, SingularConfigurationError
 
 
 class PlantFault(RuntimeError):
-    """The model failed numerically (singular loop, non-finite or diverging state)."""
+    """The plant stopped: the model failed numerically (singular loop, non-finite or diverging
+    state), or a robot driver's limit switch tripped."""
 
 
 # A state beyond these bounds is a diverging integration, not a robot (m, m/s).

@@ -65,6 +65,18 @@ def simulated_robot(params: RobotParameters, plant_model: str = 'exact') -> Robo
     raise ValueError(f"unknown plant model '{plant_model}' (known: {', '.join(PLANT_MODELS)})")
 
 
+def check_limit_switches(params: RobotParameters, sled_position, time: float) -> None:
+    """The rail's limit switches: a sled beyond the travel stops the robot (PlantFault), as a
+    real rail's switches cut the drives before its end stops; the state stays where they
+    tripped."""
+    lo, hi = params.travel
+    for k in (0, 1):
+        s = float(sled_position[k])
+        if not lo <= s <= hi:
+            raise PlantFault(f'limit switch: sled {k + 1} at {s:.4f} m left the rail travel '
+                             f'[{lo}, {hi}] m at t = {time:.3f} s')
+
+
 def _check_travel(params: RobotParameters, sled_position) -> tuple:
     s = tuple(params.home) if sled_position is None else tuple(float(v) for v in sled_position)
     lo, hi = params.travel
@@ -111,10 +123,12 @@ class SimulatedRobot:
         return self._sample
 
     def step(self, force, period: float) -> RobotSample:
-        """Advance by ``period`` with ``force`` held; raises PlantFault on numerical failure."""
+        """Advance by ``period`` with ``force`` held; raises PlantFault on numerical failure or
+        when a sled leaves the rail travel."""
         self.integrator.advance(force, period)
         self._force = (float(force[0]), float(force[1]))
         self._sense()
+        check_limit_switches(self.model.params, self._sample.q, self._sample.time)
         return self._sample
 
     def reset(self, sled_position=None) -> RobotSample:
@@ -193,10 +207,11 @@ class ExactRobot:
 
     def step(self, force, period: float) -> RobotSample:
         """Advance by ``period`` with the force command held at the drives; PlantFault when the
-        solver fails."""
+        solver fails or a sled leaves the rail travel."""
         self.plant.advance(force, period)
         self._sample = self._read()
         self._sense()
+        check_limit_switches(self.plant.params, self._sample.q, self._sample.time)
         return self._sample
 
     def reset(self, sled_position=None) -> RobotSample:
@@ -217,4 +232,4 @@ class ExactRobot:
 
 
 __all__ = ['PLANT_MODELS', 'ExactRobot', 'PlantFault', 'RobotDriver', 'RobotSample',
-           'SensorReading', 'SimulatedRobot', 'simulated_robot']
+           'SensorReading', 'SimulatedRobot', 'check_limit_switches', 'simulated_robot']

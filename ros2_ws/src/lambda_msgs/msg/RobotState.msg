@@ -43,7 +43,8 @@ float64[2] applied_force
 # Plant status.
 uint8 STATUS_OK=0
 uint8 STATUS_WATCHDOG=1   # no valid command within the timeout: forces ramped towards zero
-uint8 STATUS_FAULT=2      # numerical failure (singular loop, diverging step): plant stopped
+uint8 STATUS_FAULT=2      # plant stopped: numerical failure (singular loop, diverging step) or
+                          # a sled beyond the rail travel (limit switch)
 uint8 STATUS_DRIVES_OFF=3 # drives disabled (managed simulator inactive): commands not applied,
                           # forces ramped to zero
 uint8 status

@@ -1,7 +1,8 @@
 """`ros2 run lambda_recording play FILE.mcap`: replays a recording onto its topics.
 
 Messages go out with the recorded timing (log_time, scaled by --rate), as the raw recorded CDR
-bytes, with the QoS the recording names (offered_qos_profiles) or reliable depth 10. Options:
+bytes, with the reliability and durability the recording names (offered_qos_profiles; reliable
+by default) and a history of at least REPLAY_DEPTH samples. Options:
 topic filter, /clock from the recorded times. A corrupt or truncated file is reported and the
 readable part before the damage is still played (exit code 3); a missing file is refused (exit
 code 2).
@@ -53,8 +54,16 @@ def read_messages(path, topics=None):
     return out, error
 
 
+# A reliable writer can repair only what its history still holds: a subscriber that matches the
+# player some ms after the player matched it (a recorder subscribes when it discovers the
+# player), or that loses packets while loaded, gets back only the last `depth` samples. With
+# the recording's depth (10 for the 1 kHz topics) a loaded replay lost about 20 samples per
+# topic; a replay keeps as many as a recorder subscribes with.
+REPLAY_DEPTH = 1000
+
+
 def _qos(text: str) -> QoSProfile:
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REPLAY_DEPTH,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
     try:
@@ -63,7 +72,7 @@ def _qos(text: str) -> QoSProfile:
         profiles = None
     if profiles:
         p = profiles[0]
-        qos.depth = max(int(p.get('depth', 10)), 10)
+        qos.depth = max(int(p.get('depth', 0)), REPLAY_DEPTH)
         if p.get('reliability') == 'best_effort':
             qos.reliability = ReliabilityPolicy.BEST_EFFORT
         if p.get('durability') == 'transient_local':

@@ -225,8 +225,8 @@ def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReferen
 
 
 def _loop_report(path, data, goals_time) -> dict:
-    """'loop' (as the recorder saw it), 'loop_statistics' (the simulator's windows inside the
-    goals) and 'recorder' (its counts and the exact loss of state samples)."""
+    """'robot_fault', 'loop' (as the recorder saw it), 'loop_statistics' (the simulator's
+    windows inside the goals) and 'recorder' (its counts and the exact loss of state samples)."""
     # receive times of sample k (the loop's input: the sensors, or the ground truth when the
     # controller used the oracle and no sensors were recorded) and of its command
     loop_input = SENSOR_TOPIC if data[SENSOR_TOPIC] else GROUND_TRUTH_TOPIC
@@ -251,7 +251,12 @@ def _loop_report(path, data, goals_time) -> dict:
         for st in m.status:
             if st.name.startswith(('lambda_robot_sim', 'lambda_control_loop')):
                 diag = {kv.key: kv.value for kv in st.values}
+    faulted = [to_seconds(m.header.stamp) for _, m in data[GROUND_TRUTH_TOPIC]
+               if m.status == RobotState.STATUS_FAULT]
     return {
+        # the plant stopped (limit switch, numerical failure): when, and why if diagnosed
+        'robot_fault': {'samples': len(faulted), 'first_at_s': faulted[0] if faulted else None,
+                        'reason': diag.get('fault', '')},
         'loop': {
             'steps': len(counters),
             'state_to_command_latency_us_at_recorder': percentiles(latency),
