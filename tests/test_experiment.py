@@ -74,7 +74,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert est['elastic_max_mm'] < 1.0
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
-    assert metrics['robot_fault'] == {'samples': 0, 'first_at_s': None, 'reason': ''}
+    assert metrics['robot_fault'] == {'samples': 0, 'after_goal_start_s': None, 'reason': ''}
     # the run's own timing statistics are in the recording
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']
@@ -171,11 +171,11 @@ def test_the_summary_says_plainly_when_the_robot_faulted_or_the_loop_is_unmeasur
     from lambda_bringup.experiment import parse_args, summary
     args = parse_args(['--path', 'eight'])
     faulted = report_with(0.004)
-    faulted['robot_fault'] = {'samples': 812, 'first_at_s': 3.2144,
+    faulted['robot_fault'] = {'samples': 812, 'after_goal_start_s': 3.2144,
                               'reason': 'limit switch: sled 2 at 0.7003 m left the rail travel'}
     text = summary(faulted, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
-    assert ('WARNING: the robot stopped with a fault at t = 3.214 s: limit switch: sled 2'
-            in text)
+    assert ('WARNING: the robot stopped with a fault 3.214 s after the goal started: limit '
+            'switch: sled 2' in text)
     unmeasured = report_with(0.0)
     unmeasured['loop_statistics'] = {'deadline_miss_fraction': None}
     text = summary(unmeasured, args, tmp_path / 'r.mcap', tmp_path / 'r.json')

@@ -367,7 +367,8 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
               f"  plots     {', '.join(report.get('plots', []))}"]
     fault = report.get('robot_fault') or {}
     if fault.get('samples'):
-        lines.append(f"WARNING: the robot stopped with a fault at t = {fault['first_at_s']:.3f} s"
+        lines.append(f"WARNING: the robot stopped with a fault "
+                     f"{fault['after_goal_start_s']:.3f} s after the goal started"
                      f"{': ' + fault['reason'] if fault.get('reason') else ''}; the metrics "
                      'include the stopped part of the run')
     if miss is not None and miss > 0.01:

@@ -254,8 +254,10 @@ def _loop_report(path, data, goals_time) -> dict:
     faulted = [to_seconds(m.header.stamp) for _, m in data[GROUND_TRUTH_TOPIC]
                if m.status == RobotState.STATUS_FAULT]
     return {
-        # the plant stopped (limit switch, numerical failure): when, and why if diagnosed
-        'robot_fault': {'samples': len(faulted), 'first_at_s': faulted[0] if faulted else None,
+        # the plant stopped (limit switch, numerical failure): when (s after the goals' first
+        # reference), and why if diagnosed
+        'robot_fault': {'samples': len(faulted),
+                        'after_goal_start_s': faulted[0] - goals_time[0] if faulted else None,
                         'reason': diag.get('fault', '')},
         'loop': {
             'steps': len(counters),
