@@ -68,7 +68,11 @@ class Stack(NodeProcesses):
 
 class Probe:
     """Records states, commands and controller status (with the monotonic receive time); sends
-    goals and resets."""
+    goals, resets and lifecycle requests.
+
+    Two nodes, each with its own executor thread: the data node takes 2 kHz of samples and a
+    loaded machine leaves it seconds behind; the request node's answers (actions, services)
+    would otherwise wait behind that backlog (lifecycle requests timed out after 120 s)."""
 
     def __init__(self, ctx):
         self.node = rclpy.create_node('fault_probe', context=ctx)
@@ -89,24 +93,47 @@ class Probe:
         self.reference_starts = []     # robot time (s) of each chunk's first sample
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
                                       reference_qos())
-        self.action = ActionClient(self.node, FollowPath, FOLLOW_PATH_ACTION)
-        self.reset_client = self.node.create_client(ResetSimulator, RESET_SERVICE)
-        # one C++ thread keeps up with 2 kHz of callbacks (a Python executor would drop states)
-        self.executor = EventsExecutor(context=ctx)
-        self.executor.add_node(self.node)
+        self.requests = rclpy.create_node('fault_probe_client', context=ctx)
+        self.action = ActionClient(self.requests, FollowPath, FOLLOW_PATH_ACTION)
+        self.reset_client = self.requests.create_client(ResetSimulator, RESET_SERVICE)
+        self.lifecycle = LifecycleClient(self.requests)
         self._stop = threading.Event()
-        # requests are sent only while the executor does not spin: rclpy's action client
+        # requests are sent only while their executor does not spin: rclpy's action client
         # registers a future after sending, so a fast response could be lost (ros2/rclpy#1123)
         self._spin_lock = threading.Lock()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-        self.lifecycle = LifecycleClient(self.node)
+        self._request_waiting = threading.Event()
+        # one C++ thread keeps up with 2 kHz of callbacks (a Python executor would drop states)
+        self._executors = []
+        for node, lock in ((self.node, None), (self.requests, self._spin_lock)):
+            executor = EventsExecutor(context=ctx)
+            executor.add_node(node)
+            thread = threading.Thread(target=self._spin, args=(executor, lock), daemon=True)
+            self._executors.append((executor, thread))
+            thread.start()
 
-    def _spin(self):
+    def _spin(self, executor, lock):
         never = Future()
         while not self._stop.is_set():
+            if lock is None:
+                executor.spin_until_future_complete(never, timeout_sec=0.05)
+                continue
+            if self._request_waiting.is_set():
+                time.sleep(0.001)
+                continue
+            with lock:
+                executor.spin_until_future_complete(never, timeout_sec=0.05)
+
+    @contextlib.contextmanager
+    def _paused(self):
+        """The request executor paused while a request is sent. Python's Lock is not fair: a
+        spin loop that takes it again at once starved the sending thread for up to 200 s under
+        load."""
+        self._request_waiting.set()
+        try:
             with self._spin_lock:
-                self.executor.spin_until_future_complete(never, timeout_sec=0.05)
+                yield
+        finally:
+            self._request_waiting.clear()
 
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
@@ -142,28 +169,30 @@ class Probe:
         overrides = overrides or {}
         goal = FollowPath.Goal(path_name=path, parameter_names=list(overrides),
                                parameter_values=[float(v) for v in overrides.values()])
-        with self._spin_lock:
+        with self._paused():
             future = self.action.send_goal_async(goal)
         handle = wait_result(future, 30)
         if handle is None or not handle.accepted:
             return None
-        with self._spin_lock:
+        with self._paused():
             return handle.get_result_async()
 
     def reset(self) -> bool:
         if not self.reset_client.wait_for_service(timeout_sec=20):
             return False
-        with self._spin_lock:
+        with self._paused():
             future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
         response = wait_result(future, 20)
         return response is not None and response.success
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(5)
+        for executor, thread in self._executors:
+            thread.join(5)
+            executor.shutdown(timeout_sec=1.0)
         self.lifecycle.destroy()
-        self.executor.shutdown(timeout_sec=1.0)
         self.action.destroy()            # destroy_node leaves action clients alive
+        self.requests.destroy_node()
         self.node.destroy_node()
 
 

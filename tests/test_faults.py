@@ -46,15 +46,25 @@ def test_controller_killed_mid_run_then_restarted(running):
     stack, probe = running
     goal = start_motion(probe)
     before = probe.states[-50:]
+    received = len(probe.states)
     killed = stack.signal('controller')
-    assert wait_for(lambda: probe.states and probe.states[-1][0] > killed + 0.5, 10)
+
+    def zero_force_sample():
+        """Counter of the first zero-force watchdog sample received since the kill."""
+        return next((c for _, c, f, st, *_ in probe.states[received:]
+                     if st == RobotState.STATUS_WATCHDOG and f == (0.0, 0.0)), None)
+    # judged by the samples' counters (robot time): a loaded probe receives them late and in
+    # bursts, so a receive time tells nothing about when the robot got there
+    assert wait_for(lambda: zero_force_sample() is not None
+                    and probe.states[-1][1] > zero_force_sample() + 500, 60)
     last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
-    after = [(t, c, f, st) for t, c, f, st, *_ in probe.states if t > killed]
+    after = [(t, c, f, st) for t, c, f, st, *_ in probe.states[received:]]
     counters = [c for _, c, _, _ in after]
     ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
     force_before = max(abs(x) for _, _, f, *_ in before for x in f)
     speed_before = max(abs(x) for *_, v, _, _ in before for x in v)
+    seen = {c for _, c, *_ in probe.states}
     report('controller SIGKILL', force_before_n=force_before,
            sled_speed_before_mm_s=1e3 * speed_before,
            zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start,
@@ -62,7 +72,9 @@ def test_controller_killed_mid_run_then_restarted(running):
            probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters))
     # killed in motion, pushing (at rest the hold needs about 0.1 N)
     assert speed_before > 0.05 and force_before > 0.2
-    assert counters == list(range(counters[0], counters[-1] + 1))  # the probe saw every sample
+    # the probe saw every sample from the last command to zero force: the ramp is measured on
+    # them (elsewhere a loaded probe may lose samples: its reliable writer keeps only 10)
+    assert all(c in seen for c in range(last_answered, zero[1] + 1))
     # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
     # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching);
     # the timeout runs from when that command arrived, up to 3 periods after its sample (the
@@ -72,9 +84,10 @@ def test_controller_killed_mid_run_then_restarted(running):
     # (the wall time at this probe, reported, adds transport and this test process's own
     # scheduling: once 1 s when the machine was loaded)
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
-               for t, _, f, st in after if t > zero[0])
+               for _, c, f, st in after if zero[1] < c <= zero[1] + 500)
     assert all(s[5] for s in probe.states)                        # never NaN
-    # the coasting robot (the simulated rail has no end stops) is put back home, then a
+    # the coasting robot (the ffrf rail has no friction: it would coast to the limit
+    # switches) is put back home, then a
     # restarted controller takes over and the next goal tracks as before
     assert probe.reset()
     restarted = time.monotonic()
@@ -94,15 +107,20 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
     stack, probe = running
     goal = start_motion(probe)
     killed = stack.signal('simulator')
-    status = probe.first_status(ControllerStatus.MODE_STOPPED, killed, 5)
+    status = probe.first_status(ControllerStatus.MODE_STOPPED, killed, 30)
     assert status is not None
-    stopped = status[0] - killed
-    result = wait_result(goal, 15)
+    result = wait_result(goal, 30)
     assert result is not None
     aborted = time.monotonic() - killed
-    late_commands = [c for t, c, _ in probe.commands if t > killed + 0.1]
-    report('simulator SIGKILL', controller_stopped_after_s=stopped, goal_aborted_within_s=aborted,
-           commands_after_kill=len(late_commands))
+    # timed from the simulator's last sample as this probe received it: a loaded probe
+    # receives everything late, by about the same lag
+    assert wait_for(lambda: time.monotonic() - probe.states[-1][0] > 1.0, 60)
+    last_sample = probe.states[-1][0]
+    stopped = status[0] - last_sample
+    late_commands = [c for t, c, _ in probe.commands if t > last_sample + 0.1]
+    report('simulator SIGKILL', controller_stopped_after_last_sample_s=stopped,
+           goal_aborted_within_s=aborted, commands_after_kill=len(late_commands),
+           probe_lag_at_kill_s=last_sample - killed)
     assert stopped < 0.05 + 0.5           # state_timeout 50 ms plus scheduling and transport
     assert not late_commands
     assert not result.result.success and 'state stream lost' in result.result.message
@@ -123,8 +141,9 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     for other in also_kill:
         stack.signal(other)
     killed = stack.signal('trajectory')
-    # (wall time only bounds the wait: on a loaded machine the robot's clock lags; once 1.7 s)
-    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 10)
+    # (wall time only bounds the wait: on a loaded machine the robot's clock lags, once 1.7 s,
+    # and the probe receives seconds late)
+    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 30)
     assert status is not None and probe.reference_end is not None
     hold, _, hold_stamp = status
     hold -= killed
@@ -149,7 +168,11 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # sending when it was killed can reach the controller and not the probe (once: 22 ms)
     assert hold_after_references_s > 0.0
     if not loaded:
-        assert hold_after_references_s <= STATUS_PERIOD + 0.001 + CHUNK_DURATION
+        # tracked no longer than the references: judged by the last TRACK status, as a
+        # loaded probe can lose statuses (their writer keeps 10) and so see HOLD late
+        last_track = max(stamp for _, mode, stamp in probe.status
+                         if mode == ControllerStatus.MODE_TRACK)
+        assert last_track - end <= 0.001 + CHUNK_DURATION
     # (with a CPU hog beside it the probe can miss every chunk in flight at the kill: how long
     # after its last one the loop held is reported, not asserted; 0.36 s measured once)
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)

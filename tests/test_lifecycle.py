@@ -29,6 +29,19 @@ def states_after(probe, t):
     return [(stamp, f, st) for rx, _, f, st, _, _, stamp in probe.states if rx > t]
 
 
+def from_first(probe, received: int, status: int):
+    """(stamp, force, status) of the states from the first one in ``status`` among those
+    received after the first ``received`` ([] until there is one)."""
+    states = [(stamp, f, st) for _, _, f, st, _, _, stamp in probe.states[received:]]
+    first = next((i for i, (_, _, st) in enumerate(states) if st == status), None)
+    return [] if first is None else states[first:]
+
+
+def quiet(series, seconds: float) -> bool:
+    """Whether nothing was received (receive time first in each entry) for ``seconds``."""
+    return not series or time.monotonic() - series[-1][0] > seconds
+
+
 def grows(series, seconds: float = 0.5) -> bool:
     """Whether ``series`` (a list something appends to) gets longer within ``seconds``."""
     n = len(series)
@@ -72,22 +85,25 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert all(st == RobotState.STATUS_DRIVES_OFF and f == (0.0, 0.0)
                    for _, f, st in states_after(probe, activated))
 
-        # activate the robot: drives on, the controller's commands act
+        # activate the robot: drives on, the controller's commands act (judged from the
+        # first sample with the drives on: a loaded probe receives late, in bursts)
+        received = len(probe.states)
         assert lc.change('simulator', 'activate') and lc.state('simulator') == 'active'
-        drives_on = time.monotonic()
-        assert wait_for(lambda: len(states_after(probe, drives_on)) > 200, 30)
-        late = states_after(probe, drives_on)[100:]
+        assert wait_for(lambda: len(from_first(probe, received, RobotState.STATUS_OK)) > 200,
+                        30)
+        late = from_first(probe, received, RobotState.STATUS_OK)[100:]
         assert sum(st == RobotState.STATUS_OK for _, _, st in late) > 0.9 * len(late)
         # a second activation is not a transition of an active node: refused, nothing changes
         assert not lc.change('controller', 'activate') and lc.state('controller') == 'active'
         assert not lc.change('simulator', 'activate') and lc.state('simulator') == 'active'
 
         # deactivate the robot: the force ramps to zero, commands are answered, not applied
+        received = len(probe.states)
         assert lc.change('simulator', 'deactivate') and lc.state('simulator') == 'inactive'
-        off = time.monotonic()
-        assert wait_for(lambda: len(states_after(probe, off)) > 100, 30)
-        after = states_after(probe, off)
-        first_off = next(stamp for stamp, _, st in after if st == RobotState.STATUS_DRIVES_OFF)
+        assert wait_for(lambda: len(from_first(probe, received, RobotState.STATUS_DRIVES_OFF))
+                        > 100, 30)
+        after = from_first(probe, received, RobotState.STATUS_DRIVES_OFF)
+        first_off = after[0][0]
         assert all(st == RobotState.STATUS_DRIVES_OFF for stamp, _, st in after
                    if stamp >= first_off)
         assert all(f == (0.0, 0.0) for stamp, f, _ in after if stamp > first_off + RAMP + 0.002)
@@ -106,11 +122,8 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert lc.change('controller', 'cleanup') and lc.state('controller') == 'unconfigured'
         cleaned = time.monotonic()
         assert wait_for(lambda: any(st == RobotState.STATUS_WATCHDOG
-                                    for _, _, st in states_after(probe, cleaned)), 10)
-        time.sleep(0.2)
-        n = len(probe.commands)
-        time.sleep(0.5)
-        assert len(probe.commands) == n
+                                    for _, _, st in states_after(probe, cleaned)), 30)
+        assert wait_for(lambda: quiet(probe.commands, 0.5), 30)
         # configured and activated again, it commands again
         assert lc.change('controller', 'configure') and lc.change('controller', 'activate')
         assert grows(probe.commands, 30)
@@ -120,10 +133,8 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert lc.change('simulator', 'deactivate') and lc.change('simulator', 'cleanup')
         assert lc.state('simulator') == 'unconfigured'
         assert wait_for(lambda: probe.node.count_publishers(GROUND_TRUTH_TOPIC) == 0, 10)
-        time.sleep(0.2)
+        assert wait_for(lambda: quiet(probe.states, 0.5), 30)
         n = len(probe.states)
-        time.sleep(0.5)
-        assert len(probe.states) == n
         # and it comes back from the start
         assert lc.change('simulator', 'configure') and lc.change('simulator', 'activate')
         assert wait_for(lambda: len(probe.states) > n + 100, 30)
