@@ -297,9 +297,11 @@ class ControllerNode(ManagedNode):
             return
         self.stale = True
         self.core.release_hold()
+        # an inactive controller stays INACTIVE (it commands nothing either way)
+        mode = ControllerStatus.MODE_STOPPED if self.core.active else \
+            ControllerStatus.MODE_INACTIVE
         st = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
-                              mode=ControllerStatus.MODE_STOPPED,
-                              stop_reason='measurement stream stale')
+                              mode=mode, stop_reason='measurement stream stale')
         st.header.stamp = self.get_clock().now().to_msg()
         self.status_pub.publish(st)
         self.get_logger().warning('measurement stream stale: no commands until it returns')
