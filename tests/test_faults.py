@@ -23,7 +23,6 @@ from stack import FORCE_LIMIT, ROS2, report, running_stack, start_motion, wait_r
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
-STATUS_PERIOD = 0.010           # controller: status of every 10th 1 ms sample
 CHUNK_DURATION = 0.02           # trajectory node: s of samples per reference message
 
 
