@@ -14,6 +14,7 @@ import time
 import rclpy
 from rclpy.action import ActionClient
 from rclpy.experimental import EventsExecutor
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
 from lambda_bringup.processes import NodeProcesses
@@ -66,6 +67,36 @@ class Stack(NodeProcesses):
         return self.start(name, package, executable, args, prefix)
 
 
+class Received:
+    """Messages of one topic taken raw: the executor thread only keeps the receive time and
+    the bytes, so a loaded test process keeps up with 1 kHz topics (decoded messages cost it
+    enough to fall seconds behind and overflow the reader's queue); decoded into rows, by
+    ``row(receive time, message)``, when read."""
+
+    def __init__(self, msg_type, row):
+        self.msg_type, self.row = msg_type, row
+        self.raw: list[tuple[float, bytes]] = []
+        self.decoded: list = []
+        self.lock = threading.Lock()
+
+    def __call__(self, data: bytes) -> None:
+        self.raw.append((time.monotonic(), data))      # list.append is atomic under the GIL
+
+    def rows(self) -> list:
+        with self.lock:
+            for t, data in self.raw[len(self.decoded):]:
+                self.decoded.append(self.row(t, deserialize_message(data, self.msg_type)))
+            return self.decoded
+
+
+def _state_row(t: float, m: RobotState) -> tuple:
+    values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
+              *m.elastic_position, *m.elastic_velocity, m.tip_position.x, m.tip_position.y,
+              *m.applied_force]
+    return (t, m.counter, tuple(m.applied_force), m.status, tuple(m.sled_velocity),
+            all(math.isfinite(v) for v in values), to_seconds(m.header.stamp))
+
+
 class Probe:
     """Records states, commands and controller status (with the monotonic receive time); sends
     goals, resets and lifecycle requests.
@@ -76,19 +107,20 @@ class Probe:
 
     def __init__(self, ctx):
         self.node = rclpy.create_node('fault_probe', context=ctx)
-        self.states, self.commands, self.status = [], [], []
         # deep queues: the middleware keeps receiving while this (test) process's Python
         # stalls, so a stall delays the probe's receive times but loses no sample
         qos = loop_qos()
-        qos.depth = 2000
-        self.node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self._state, qos)
-        self.node.create_subscription(
-            ActuatorCommand, COMMAND_TOPIC, lambda m: self.commands.append(
-                (time.monotonic(), m.state_counter, tuple(m.force))), qos)
-        self.node.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC,
-                                      lambda m: self.status.append((time.monotonic(), m.mode,
-                                                                    to_seconds(m.header.stamp))),
-                                      qos)
+        qos.depth = 10000
+        self._states = Received(RobotState, _state_row)
+        self._commands = Received(ActuatorCommand, lambda t, m: (t, m.state_counter,
+                                                                  tuple(m.force)))
+        self._status = Received(ControllerStatus, lambda t, m: (t, m.mode,
+                                                                 to_seconds(m.header.stamp)))
+        for msg_type, topic, received in ((RobotState, GROUND_TRUTH_TOPIC, self._states),
+                                          (ActuatorCommand, COMMAND_TOPIC, self._commands),
+                                          (ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                           self._status)):
+            self.node.create_subscription(msg_type, topic, received, qos, raw=True)
         self.reference_end = None      # robot time (s) of the last reference sample received
         self.reference_starts = []     # robot time (s) of each chunk's first sample
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
@@ -141,14 +173,21 @@ class Probe:
             self.reference_starts.append(t + m.time_offset[0])
             self.reference_end = t + m.time_offset[-1]
 
-    def _state(self, m: RobotState) -> None:
-        values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
-                  *m.elastic_position, *m.elastic_velocity, m.tip_position.x, m.tip_position.y,
-                  *m.applied_force]
-        # (receive time, counter, force, status, sled velocity, all finite, stamp in s)
-        self.states.append((time.monotonic(), m.counter, tuple(m.applied_force), m.status,
-                            tuple(m.sled_velocity), all(math.isfinite(v) for v in values),
-                            to_seconds(m.header.stamp)))
+    @property
+    def states(self) -> list:
+        """(receive time, counter, force, status, sled velocity, all finite, stamp in s) per
+        ground-truth sample, in the order received."""
+        return self._states.rows()
+
+    @property
+    def commands(self) -> list:
+        """(receive time, state counter, force) per command."""
+        return self._commands.rows()
+
+    @property
+    def status(self) -> list:
+        """(receive time, mode, stamp in s) per controller status."""
+        return self._status.rows()
 
     def first_status(self, mode: int, after: float, timeout: float):
         """The first status (receive time, mode, stamp) in ``mode`` received after monotonic

@@ -1,8 +1,10 @@
 # Source this file (bash) to use the project's venv and ROS 2 workspace in a shell:
 #   source tools/env.sh
 # It activates .venv, sources ros2_ws/install/setup.bash when built, keeps the venv's own ament
-# index on AMENT_PREFIX_PATH (a colcon overlay can hide it) and restricts DDS discovery to this
-# host unless ROS_AUTOMATIC_DISCOVERY_RANGE is already set.
+# index on AMENT_PREFIX_PATH (a colcon overlay can hide it), restricts DDS discovery to this
+# host unless ROS_AUTOMATIC_DISCOVERY_RANGE is already set, and makes Fast DDS use UDP only
+# unless FASTDDS_BUILTIN_TRANSPORTS is already set (docs/known-issues.md: with its shared-memory
+# transport a node restarted after a crash can stay deaf to the running nodes).
 _lambda_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 _lambda_venv="$_lambda_root/.venv"
 if [ ! -x "$_lambda_venv/bin/python" ]; then
@@ -29,5 +31,6 @@ if [ -f "$_lambda_root/ros2_ws/install/setup.bash" ]; then
 fi
 unset ROS_LOCALHOST_ONLY  # deprecated in Jazzy; when set it overrides the variable below
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+export FASTDDS_BUILTIN_TRANSPORTS=${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}
 export LAMBDA_ROOT="$_lambda_root"
 unset _lambda_root _lambda_venv
