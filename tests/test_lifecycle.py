@@ -42,10 +42,11 @@ def quiet(series, seconds: float) -> bool:
     return not series or time.monotonic() - series[-1][0] > seconds
 
 
-def grows(series, seconds: float = 0.5) -> bool:
-    """Whether ``series`` (a list something appends to) gets longer within ``seconds``."""
-    n = len(series)
-    return wait_for(lambda: len(series) > n, seconds)
+def grows(read, seconds: float = 0.5) -> bool:
+    """Whether the list ``read()`` returns (e.g. the probe's commands) gets longer within
+    ``seconds``."""
+    n = len(read())
+    return wait_for(lambda: len(read()) > n, seconds)
 
 
 def sled_speed(probe, t0: float, t1: float) -> float:
@@ -107,7 +108,7 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert all(st == RobotState.STATUS_DRIVES_OFF for stamp, _, st in after
                    if stamp >= first_off)
         assert all(f == (0.0, 0.0) for stamp, f, _ in after if stamp > first_off + RAMP + 0.002)
-        assert grows(probe.commands)
+        assert grows(lambda: probe.commands)
         assert lc.change('simulator', 'activate')
         on_again = time.monotonic()
         assert wait_for(lambda: sum(st == RobotState.STATUS_OK for _, _, st in
@@ -117,7 +118,7 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert lc.change('controller', 'deactivate') and lc.state('controller') == 'inactive'
         held = time.monotonic()
         assert probe.first_status(ControllerStatus.MODE_INACTIVE, held, 10) is not None
-        assert grows(probe.commands)
+        assert grows(lambda: probe.commands)
         # clean it up: no more commands; the robot's watchdog takes over
         assert lc.change('controller', 'cleanup') and lc.state('controller') == 'unconfigured'
         cleaned = time.monotonic()
@@ -126,7 +127,7 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert wait_for(lambda: quiet(probe.commands, 0.5), 30)
         # configured and activated again, it commands again
         assert lc.change('controller', 'configure') and lc.change('controller', 'activate')
-        assert grows(probe.commands, 30)
+        assert grows(lambda: probe.commands, 30)
 
         # the robot: cleanup needs it inactive; then nothing is published
         assert not lc.change('simulator', 'cleanup')
@@ -216,7 +217,7 @@ def test_control_loop_through_its_transitions(tmp_path):
         assert all(s[1] == ControllerStatus.MODE_INACTIVE for s in probe.status)
         assert not probe.commands
         assert lc.change('control_loop', 'activate')
-        assert grows(probe.commands, 10)
+        assert grows(lambda: probe.commands, 10)
         assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC)), 30)
 
@@ -245,7 +246,7 @@ def test_control_loop_through_its_transitions(tmp_path):
         assert len(probe.states) == n
         assert lc.change('control_loop', 'configure') and lc.change('control_loop', 'activate')
         assert wait_for(lambda: len(probe.states) > n + 200, 30)
-        assert grows(probe.commands, 10)
+        assert grows(lambda: probe.commands, 10)
         codes = stack.stop()
         assert codes['control_loop'] == 0, stack.log('control_loop')
 
