@@ -285,7 +285,8 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # robot: FAULT), and when the link went down it held the end of the path (the eight ends
     # where it starts). How well it tracked is reported, not asserted: over this link it depends
     # on the machine's load (max 0.1-0.5 mm on a quiet one, 7.6 mm with reliable loop QoS while
-    # another job used a core; in some loaded runs the robot stayed at the start: 62.5 mm)
+    # another job used a core, up to 62 mm, the eight's largest distance from its start, on a
+    # loaded one)
     assert not any(m.status == RobotState.STATUS_FAULT for m in states)
     end_tip = last_desired_tip(record)
     held = states[cut - 1].tip_position
