@@ -158,18 +158,24 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         assert lc.state('controller') == 'active' and lc.state('simulator') == 'active'
         assert lc.connect('controller')          # the deactivation must come in mid-motion
 
-        goal = start_motion(probe)
-        commanded = len(probe.commands)
-        assert lc.change('controller', 'deactivate')
-        off = time.monotonic()
-        result = wait_result(goal, 20)
-        assert result is not None and not result.result.success
-        assert 'deactivated' in result.result.message
-        inactive = probe.first_status(ControllerStatus.MODE_INACTIVE, off, 10)
-        assert inactive is not None
-        t_off = inactive[2]
-        assert wait_for(lambda: probe.states[-1][6] > t_off + 6.0, 20)
-        moving = sled_speed(probe, t_off - 0.5, t_off)
+        for _ in range(3):
+            goal = start_motion(probe)
+            commanded = len(probe.commands)
+            assert lc.change('controller', 'deactivate')
+            off = time.monotonic()
+            result = wait_result(goal, 20)
+            inactive = probe.first_status(ControllerStatus.MODE_INACTIVE, off, 10)
+            assert result is not None and inactive is not None
+            t_off = inactive[2]
+            assert wait_for(lambda t_off=t_off: probe.states[-1][6] > t_off + 6.0, 20)
+            moving = sled_speed(probe, t_off - 0.5, t_off)
+            if moving > 0.05:                  # it came in motion, as it must for this test
+                break
+            # a loaded machine can answer the lifecycle requests seconds late, after the
+            # motion: again, from home
+            assert lc.change('controller', 'activate') and probe.reset()
+            time.sleep(0.5)
+        assert not result.result.success and 'deactivated' in result.result.message
         stopping = sled_speed(probe, t_off + 0.6, t_off + 1.0)     # stop_time 0.5 s
         resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
@@ -177,7 +183,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         report('controller deactivated mid-motion', sled_speed_mm_s=1e3 * moving,
                speed_0_6_to_1_s_mm_s=1e3 * stopping, speed_5_to_6_s_mm_s=1e3 * resting,
                watchdog_samples=watchdog, samples=len(after))
-        assert moving > 0.05                   # it was in motion
+        assert moving > 0.05, 'no deactivation came in motion in 3 goals'
         # stopped: the sleds at rest after stop_time, held there (commands went on)
         assert stopping < 0.25 * moving and resting < 0.005
         assert len(probe.commands) > commanded + 3000
