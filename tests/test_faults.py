@@ -154,14 +154,16 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     assert wait_for(lambda: probe.states[-1][6] > end + at_rest_after + 1.0, 30)
 
     def speed(t0, t1=float('inf')):
-        """Largest sled speed of the states stamped in [end + t0, end + t1]."""
-        return max(abs(x) for *_, v, _, stamp in probe.states if t0 <= stamp - end <= t1
-                   for x in v)
-    moving, rest = speed(-1.0, 0.0), speed(at_rest_after)
+        """Largest sled speed of the states stamped in [end + t0, end + t1] (0 if none)."""
+        return max((abs(x) for *_, v, _, stamp in probe.states if t0 <= stamp - end <= t1
+                    for x in v), default=0.0)
+    # the last 2 s of references: under a hog the in-process loop's publisher drops records
+    # (counted), once every state of the last second
+    moving, rest = speed(-2.0, 0.0), speed(at_rest_after)
     after = [(f, st) for t, _, f, st, *_ in probe.states if t > killed]
     watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
     report(name, hold_after_s=hold, hold_after_references_s=hold_after_references_s,
-           sled_speed_last_second_of_references_mm_s=1e3 * moving,
+           sled_speed_last_2_s_of_references_mm_s=1e3 * moving,
            sled_speed_at_rest_mm_s=1e3 * rest, watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
     # sending when it was killed can reach the controller and not the probe (once: 22 ms)
@@ -177,7 +179,8 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     # (loaded: the hog makes the loop coast through some periods, so the hold brakes the arm's
     # vibration less; 2.8-26 mm/s measured 5 s after the kill)
-    assert moving > 0.05                                            # killed in motion
+    assert moving > 0.05, (f'not killed in motion: {moving} m/s at most in the last 2 s of '
+                           'references received (0: none of those states received)')
     assert rest < (0.025 if loaded else 0.005) and rest < 0.1 * moving
     assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
     assert all(s[5] for s in probe.states)                        # never NaN

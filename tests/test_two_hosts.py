@@ -29,7 +29,7 @@ import pytest
 import yaml
 
 from lambda_common.stamps import to_seconds
-from lambda_common.topics import GROUND_TRUTH_TOPIC, REFERENCE_TOPIC
+from lambda_common.topics import GROUND_TRUTH_TOPIC, REFERENCE_TOPIC, SENSOR_TOPIC
 from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
 from lambda_recording.run_analysis import analyse_recording, read_topics
@@ -272,7 +272,9 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # recorder missed is accounted: over the lossy link on a loaded machine it can lose many,
     # whole seconds of states (the counter's gaps say how many)
     assert end - start > 3.0
-    counters = [m.counter for m in states if start <= to_seconds(m.header.stamp) <= end]
+    # on the topic the analysis checks exactly: the sensors (the ground truth loses other samples)
+    sensors = [m for _, m in read_topics(record, (SENSOR_TOPIC,))[SENSOR_TOPIC]]
+    counters = [m.counter for m in sensors if start <= to_seconds(m.header.stamp) <= end]
     report('two hosts real time: recorded share of the goal', recorded=len(counters),
            span=counters[-1] - counters[0] + 1,
            state_counter_gaps=analysis['recorder']['state_counter_gaps'])
