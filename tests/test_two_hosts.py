@@ -172,13 +172,6 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
                      f'cache_dir:={stack.log_dir}', *params, prefix=in_control)
 
 
-def last_desired_tip(record: pathlib.Path) -> tuple[float, float]:
-    """The last desired tip (m) the recording's references hold."""
-    chunks = read_topics(record, (REFERENCE_TOPIC,))[REFERENCE_TOPIC]
-    tip = chunks[-1][1].tip_position
-    return tip[-2], tip[-1]
-
-
 def follow_path(control: str, path: str) -> dict:
     done = subprocess.run([*in_namespace(control), sys.executable, '-c', GOAL_SCRIPT, path],
                           capture_output=True, text=True, timeout=240,
@@ -233,7 +226,8 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
             stack.stop()
     analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
     loop = analysis['loop_statistics']
-    states = [m for _, m in read_topics(record, (GROUND_TRUTH_TOPIC,))[GROUND_TRUTH_TOPIC]]
+    recorded = read_topics(record, (GROUND_TRUTH_TOPIC, SENSOR_TOPIC, REFERENCE_TOPIC))
+    states = [m for _, m in recorded[GROUND_TRUTH_TOPIC]]
     watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
     start, end = analysis['goals_time_s']
     in_goal = [w for m, w in zip(states, watchdog) if start <= to_seconds(m.header.stamp) <= end]
@@ -273,8 +267,8 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # whole seconds of states (the counter's gaps say how many)
     assert end - start > 3.0
     # on the topic the analysis checks exactly: the sensors (the ground truth loses other samples)
-    sensors = [m for _, m in read_topics(record, (SENSOR_TOPIC,))[SENSOR_TOPIC]]
-    counters = [m.counter for m in sensors if start <= to_seconds(m.header.stamp) <= end]
+    counters = [m.counter for _, m in recorded[SENSOR_TOPIC]
+                if start <= to_seconds(m.header.stamp) <= end]
     report('two hosts real time: recorded share of the goal', recorded=len(counters),
            span=counters[-1] - counters[0] + 1,
            state_counter_gaps=analysis['recorder']['state_counter_gaps'])
@@ -290,7 +284,7 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # another job used a core, up to 62 mm, the eight's largest distance from its start, on a
     # loaded one)
     assert not any(m.status == RobotState.STATUS_FAULT for m in states)
-    end_tip = last_desired_tip(record)
+    end_tip = recorded[REFERENCE_TOPIC][-1][1].tip_position[-2:]     # the last desired tip
     held = states[cut - 1].tip_position
     assert math.hypot(held.x - end_tip[0], held.y - end_tip[1]) < 2e-3
     # after the cut: forces ramped to zero within the ramp, and zero from then on
