@@ -93,6 +93,9 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     gaps = counters[-1] - counters[0] + 1 - len(counters)
     assert metrics['recorder']['state_counter_gaps'] == gaps
     assert gaps < 0.05 * len(counters)
+    # the goal's references, whole (reliable and kept for the recorder: none may be lost)
+    assert metrics['recorder']['reference_samples_missing'] == 0
+    assert metrics['recorder']['reference_ends_at_rest']
     assert set(metrics['cpu_percent']) == {'recorder', 'simulator', 'controller', 'trajectory'}
     assert record.exists() and not record.with_name(record.name + '.tmp').exists()
     leftover = subprocess.run(['pgrep', '-f', str(record)], capture_output=True, text=True)
@@ -152,7 +155,8 @@ def report_with(miss_fraction):
             'loop_statistics': {'deadline_miss_fraction': miss_fraction, 'steps': 4000,
                                 'deadline_misses': int(4000 * miss_fraction),
                                 'latency_us': {'p50': 540.0, 'p99': 960.0}},
-            'recorder': {'state_counter_gaps': 0}}
+            'recorder': {'state_counter_gaps': 0, 'reference_samples_missing': 0,
+                         'reference_ends_at_rest': True}}
 
 
 def test_the_summary_says_plainly_when_the_loop_missed_deadlines(tmp_path):
@@ -165,6 +169,11 @@ def test_the_summary_says_plainly_when_the_loop_missed_deadlines(tmp_path):
     for text in (on_time, late):
         assert 'RMS 3.700 mm' in text and 'elastic error RMS 0.150 mm' in text
         assert len(text.splitlines()) <= 11
+    assert '0 samples lost; references whole' in on_time
+    lossy = report_with(0.004)
+    lossy['recorder'].update(reference_samples_missing=60, reference_ends_at_rest=False)
+    text = summary(lossy, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert "60 reference samples missing, cut off before the goal's end" in text
 
 
 def test_the_summary_says_plainly_when_the_robot_faulted_or_the_loop_is_unmeasured(tmp_path):

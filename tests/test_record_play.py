@@ -29,7 +29,7 @@ def publish_run(ctx, n=N):
     pubs = {GROUND_TRUTH_TOPIC: node.create_publisher(RobotState, GROUND_TRUTH_TOPIC, loop_qos()),
             COMMAND_TOPIC: node.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()),
             REFERENCE_TOPIC: node.create_publisher(ReferenceChunk, REFERENCE_TOPIC,
-                                                   reference_qos())}
+                                                   reference_qos(writer=True))}
     return node, pubs
 
 
@@ -49,6 +49,24 @@ def send(pubs, n=N):
                            tip_velocity=[0.0, 0.0])
         pubs[REFERENCE_TOPIC].publish(r)
         time.sleep(0.002)
+
+
+def test_references_sent_before_the_recorder_matched_are_recorded(tmp_path):
+    """The references' writer keeps its history for a late recorder (a match over a lossy
+    link can come seconds after the goal started); the 1 kHz topics are not kept."""
+    path = tmp_path / 'late.mcap'
+    with ros_context() as ctx:
+        src, pubs = publish_run(ctx)
+        send(pubs, n=50)
+        rec = make_node(RecorderNode, ctx, output=str(path), topics=[REFERENCE_TOPIC],
+                        gc_mode='default')
+        with spinning(ctx, rec, src):
+            assert wait_for(lambda: rec.out.counts.get(REFERENCE_TOPIC, 0) >= 50, 20), \
+                rec.out.counts
+            rec.shutdown_hook()
+    _, _, _, decoded = read(path)
+    assert [m.q[2] for _, m in decoded[REFERENCE_TOPIC]] == pytest.approx(
+        [1e-3 * k for k in range(50)])
 
 
 def read(path):
@@ -82,7 +100,9 @@ def test_record_then_play_then_record_again(tmp_path):
     for channel in summary.channels.values():
         assert channel.message_encoding == 'cdr'
         qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
-        assert qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
+        assert qos[0]['reliability'] == 'reliable'
+        assert qos[0]['durability'] == ('transient_local' if channel.topic == REFERENCE_TOPIC
+                                        else 'volatile')
         assert qos[0]['history'] in ('keep_last', 'unknown')   # discovery carries no history
     state_schema = next(s for s in summary.schemas.values()
                         if s.name == 'lambda_msgs/msg/RobotState')

@@ -17,6 +17,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import shutil
 import signal
 import subprocess
@@ -219,15 +220,34 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
             start_across(stack, robot, control, record, lockstep=False,
                          loop_reliability=loop_reliability)
             result = follow_path(control, 'eight')
-            # the robot holds the end of the path; now the link goes down
+            # the robot holds the end of the path (long enough for the last repairs of the
+            # reliable streams: heartbeats every 100 ms); now the link goes down
+            time.sleep(1.0)
             os.killpg(link.pid, signal.SIGUSR1)
             time.sleep(1.0)
         finally:
             stack.stop()
-    analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
-    loop = analysis['loop_statistics']
     recorded = read_topics(record, (GROUND_TRUTH_TOPIC, SENSOR_TOPIC, REFERENCE_TOPIC))
     states = [m for _, m in recorded[GROUND_TRUTH_TOPIC]]
+    assert link_statistics['dropped'][0] > 0 and link_statistics['dropped'][1] > 0
+    assert all(math.isfinite(v) for m in states
+               for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))
+    assert all(abs(f) <= FORCE_LIMIT for m in states for f in m.applied_force)
+    if 'estimator unhealthy' in stack.log('controller'):
+        # reliable loop QoS only: a lost sample holds the newer ones back until it is repaired,
+        # they reach the controller in bursts, and across such a gap the observer can miss the
+        # encoders by more than its glitch gate (the drives' force changed meanwhile); after
+        # 20 rejected readings it stops the controller (docs/known-issues.md), at any point of
+        # the goal. Safe: from the robot's last commanded sample on the watchdog ramps the
+        # force to zero and holds it there (the frictionless ffrf rail then lets the sleds coast)
+        report(f'two hosts real time, link 1 ms delay 1 % loss, {loop_reliability}', goal=result,
+               observer_stopped=True, link=link_statistics)
+        assert loop_reliability == 'reliable', stack.log('controller')
+        last_ok = max(i for i, m in enumerate(states) if m.status == RobotState.STATUS_OK)
+        assert all(tuple(m.applied_force) == (0, 0) for m in states[last_ok + RAMP_SAMPLES + 2:])
+        return
+    analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
+    loop = analysis['loop_statistics']
     watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
     start, end = analysis['goals_time_s']
     in_goal = [w for m, w in zip(states, watchdog) if start <= to_seconds(m.header.stamp) <= end]
@@ -235,9 +255,8 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # RAMP_SAMPLES later
     cut = max(i for i in range(1, len(states)) if watchdog[i] and not watchdog[i - 1])
     zero = next(i for i in range(cut, len(states)) if tuple(states[i].applied_force) == (0, 0))
-    stopped = 'estimator unhealthy' in stack.log('controller')
     report(f'two hosts real time, link 1 ms delay 1 % loss, {loop_reliability}', goal=result,
-           observer_stopped=stopped,
+           observer_stopped=False,
            tip_rms_mm=analysis['rms_error_mm'], tip_max_mm=analysis['max_error_mm'],
            deadline_misses=loop['deadline_misses'], steps=loop['steps'],
            statistics_windows=loop['windows'],
@@ -245,21 +264,6 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
            commands_rejected=analysis['loop']['simulator'].get('commands_rejected'),
            link=link_statistics, watchdog_samples_in_goal=[sum(in_goal), len(in_goal)],
            watchdog_to_zero_samples=zero - cut)
-    assert link_statistics['dropped'][0] > 0 and link_statistics['dropped'][1] > 0
-    assert all(math.isfinite(v) for m in states
-               for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))
-    assert all(abs(f) <= FORCE_LIMIT for m in states for f in m.applied_force)
-    if stopped:
-        # reliable loop QoS only: a lost sample holds the newer ones back until it is repaired,
-        # they reach the controller in bursts, and across such a gap the observer can miss the
-        # encoders by more than its glitch gate (the drives' force changed meanwhile); after
-        # 20 rejected readings it stops the controller (docs/known-issues.md). Safe: from the
-        # robot's last commanded sample on the watchdog ramps the force to zero and holds it
-        # there (the frictionless ffrf rail then lets the sleds coast)
-        assert loop_reliability == 'reliable', stack.log('controller')
-        last_ok = max(i for i, m in enumerate(states) if m.status == RobotState.STATUS_OK)
-        assert all(tuple(m.applied_force) == (0, 0) for m in states[last_ok + RAMP_SAMPLES + 2:])
-        return
     assert result['success'], result['message']
     assert result['peak_force_n'] <= FORCE_LIMIT
     # the goal ran (its references span 3 s: rest, the 2 s eight, rest) and every sample the
@@ -274,6 +278,12 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
            state_counter_gaps=analysis['recorder']['state_counter_gaps'])
     assert analysis['recorder']['state_counter_gaps'] >= counters[-1] - counters[0] + 1 \
         - len(counters)
+    # the goal's references crossed the link whole: reliable, kept for a recorder that matched
+    # late, repaired before the cut (every sample the trajectory node planned)
+    planned = int(re.search(r"path 'eight', (\d+) samples", stack.log('trajectory')).group(1))
+    assert analysis['recorder']['reference_samples'] == planned
+    assert analysis['recorder']['reference_samples_missing'] == 0
+    assert analysis['recorder']['reference_ends_at_rest']
     # the loop's timing in the recording comes in whole 1 s windows (inside the goal: up to 3;
     # a starved recorder keeps fewer, or none)
     assert loop['steps'] == 1000 * loop['windows']

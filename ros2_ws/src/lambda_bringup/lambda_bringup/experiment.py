@@ -360,9 +360,14 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
         lines.append(f"  loop                      deadline misses {100 * miss:.2f} % "
                      f"({loop['deadline_misses']} of {loop['steps']}), latency p50 "
                      f"{_us(latency.get('p50'))}, p99 {_us(latency.get('p99'))}")
-    gaps = report.get('recorder', {}).get('state_counter_gaps')
+    recorder = report.get('recorder', {})
+    gaps = recorder.get('state_counter_gaps')
     if gaps is not None:
-        lines.append(f'  recorder                  {gaps} samples lost')
+        missing = recorder.get('reference_samples_missing')
+        references = f'{missing} reference samples missing' if missing else 'references whole'
+        if not recorder.get('reference_ends_at_rest'):
+            references += ", cut off before the goal's end"
+        lines.append(f'  recorder                  {gaps} samples lost; {references}')
     lines += [f'  recording {record}', f'  metrics   {metrics_file}',
               f"  plots     {', '.join(report.get('plots', []))}"]
     fault = report.get('robot_fault') or {}

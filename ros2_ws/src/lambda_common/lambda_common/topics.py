@@ -59,11 +59,16 @@ def loop_qos(deadline_s: float | None = None, reliability: str = 'reliable',
     return qos
 
 
-def reference_qos() -> QoSProfile:
-    """Reference samples arrive in bursts ahead of time: reliable and deep enough for a burst."""
+def reference_qos(writer: bool = False) -> QoSProfile:
+    """Reference samples arrive in bursts ahead of time: reliable and deep enough for a burst
+    (1000 chunks: 20 s of references). The writer (``writer``) keeps them TRANSIENT_LOCAL, so
+    a recorder whose match came late (discovery over a lossy link takes seconds) still gets
+    the whole goal: the recorder mirrors the writer's durability, as rosbag2 does. The readers
+    that steer the robot stay VOLATILE: after a restart they must not take past references."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if writer
+                      else DurabilityPolicy.VOLATILE)
 
 
 def slow_qos() -> QoSProfile:

@@ -86,7 +86,8 @@ class TrajectoryNode(LambdaNode):
         self.reduced = LambdaModel(self.params, 'reduced')
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
-        self.ref_pub = self.create_publisher(ReferenceChunk, REFERENCE_TOPIC, reference_qos())
+        self.ref_pub = self.create_publisher(ReferenceChunk, REFERENCE_TOPIC,
+                                            reference_qos(writer=True))
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, slow_qos())
         # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream

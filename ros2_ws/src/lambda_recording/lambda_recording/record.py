@@ -1,7 +1,9 @@
 """`ros2 run lambda_recording record`: records topics to an MCAP file rosbag2 can read.
 
 Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
-graph. A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
+graph, with the reliability and durability their publishers offer (as rosbag2 does: the
+references' transient local history reaches a recorder that matched after they were sent).
+A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
 SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
 <output>.tmp to <output>. The messages received per topic go into the file's rosbag2 metadata
 (custom_data "messages_received") and are printed at the end. The default topics include
@@ -22,7 +24,7 @@ import importlib
 import json
 
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
@@ -86,11 +88,17 @@ class RecorderNode(LambdaNode):
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue
+            # as rosbag2: reliable and transient local where every publisher offers it (a
+            # transient local writer's history then reaches a recorder that matched late)
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                            for i in infos)
+            kept = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                       for i in infos)
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                              reliability=ReliabilityPolicy.RELIABLE if reliable
-                             else ReliabilityPolicy.BEST_EFFORT)
+                             else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if kept
+                             else DurabilityPolicy.VOLATILE)
             try:
                 self.out.add_topic(topic, type_name, qos_yaml([i.qos_profile for i in infos]))
             except (OSError, ValueError, LookupError) as error:

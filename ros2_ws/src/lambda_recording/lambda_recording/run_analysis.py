@@ -121,6 +121,11 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     reduced = LambdaModel(default_parameters(), 'reduced')
     reference = _last_goal_reference(path, [m for _, m in data[REFERENCE_TOPIC]])
     truth = [m for _, m in data[GROUND_TRUTH_TOPIC]]
+    if ReferenceChunk.PHASE_MOTION not in reference.phases:
+        raise ValueError(f'{path}: the recorded references of the last goal hold no sample of '
+                         f'its motion ({len(reference.times)} samples recorded, '
+                         f'{reference.samples_missing} missing between them: the recorder lost '
+                         'reference chunks)')
     series = _tracking_series(path, truth, reference)
     c = SERIES_COLUMNS
     metrics = run_metrics(reduced, series[:, c['t']] - series[0, c['t']], series[:, c['tip']],
@@ -132,7 +137,7 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
         'path': path_name, 'controller': controller, **metrics,
         'estimation': estimation,
         'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
-        **_loop_report(path, data, reference.goals_time),
+        **_loop_report(path, data, reference),
         'topics': {t: len(v) for t, v in data.items()},
         'recording': str(path),
     }
@@ -147,6 +152,8 @@ class _GoalReference:
     times: np.ndarray           # (M,) s, robot time
     phases: np.ndarray          # (M,) phase codes
     goals_time: tuple           # (first, last) reference time of all goals, s
+    samples_missing: int        # between the recorded chunks (chunks the recorder lost)
+    ends_at_rest: bool          # the last recorded sample is post-actuation (not truncated)
 
 
 def _last_goal_reference(path, chunks) -> _GoalReference:
@@ -169,7 +176,19 @@ def _last_goal_reference(path, chunks) -> _GoalReference:
             times.extend(chunk_times)
     if not times:
         raise ValueError(f'{path}: no usable reference chunk of the last goal')
-    return _GoalReference(buf, np.array(times), np.array(phases), goals_time)
+    times = np.array(times)
+    return _GoalReference(buf, times, np.array(phases), goals_time, missing_samples(times),
+                          bool(phases[-1] == ReferenceChunk.PHASE_POST))
+
+
+def missing_samples(times) -> int:
+    """Samples missing from ``times`` (N,) s, increasing, a series that is contiguous at one
+    step (its median step): each larger step counts the samples that would fill it."""
+    steps = np.diff(np.asarray(times, dtype=float))
+    if steps.size == 0:
+        return 0
+    step = float(np.median(steps))
+    return int(np.sum(np.round(steps[steps > 1.5 * step] / step) - 1)) if step > 0 else 0
 
 
 # columns of _tracking_series' rows
@@ -224,9 +243,11 @@ def _estimation_report(reduced: LambdaModel, truth, estimates, ref: _GoalReferen
     return report, rows
 
 
-def _loop_report(path, data, goals_time) -> dict:
+def _loop_report(path, data, reference: _GoalReference) -> dict:
     """'robot_fault', 'loop' (as the recorder saw it), 'loop_statistics' (the simulator's
-    windows inside the goals) and 'recorder' (its counts and the exact loss of state samples)."""
+    windows inside the goals) and 'recorder' (its counts, the exact loss of state samples and
+    the completeness of the last goal's references)."""
+    goals_time = reference.goals_time
     # receive times of sample k (the loop's input: the sensors, or the ground truth when the
     # controller used the oracle and no sensors were recorded) and of its command
     loop_input = SENSOR_TOPIC if data[SENSOR_TOPIC] else GROUND_TRUTH_TOPIC
@@ -241,6 +262,9 @@ def _loop_report(path, data, goals_time) -> dict:
     # exact loss check on the one topic with a contiguous sequence: the sample counter
     recorder['state_counter_gaps'] = int(sum(b - a - 1 for a, b in zip(counters, counters[1:])
                                              if b > a))
+    recorder['reference_samples'] = len(reference.times)
+    recorder['reference_samples_missing'] = reference.samples_missing
+    recorder['reference_ends_at_rest'] = reference.ends_at_rest
     compute = [1e6 * m.compute_time for _, m in data[CONTROLLER_STATUS_TOPIC]]
     phases: dict = {}
     for _, m in data[CONTROLLER_STATUS_TOPIC]:

@@ -1,9 +1,11 @@
-"""Loop statistics of recorded windows: the figures over a time range, from known windows."""
+"""Loop statistics of recorded windows (the figures over a time range, from known windows) and
+the count of samples missing from a recorded series."""
+import numpy as np
 import pytest
 
 from lambda_common.stamps import to_stamp
 from lambda_msgs.msg import LoopStatistics
-from lambda_recording.run_analysis import loop_statistics, percentiles
+from lambda_recording.run_analysis import loop_statistics, missing_samples, percentiles
 
 
 def window(t, first, last, latency, misses=0, overruns=0, rejected=0, dropped=0,
@@ -38,3 +40,10 @@ def test_only_windows_inside_the_range_count():
     assert list(s['phase_us']) == ['estimate', 'integrate']
     empty = loop_statistics(windows, 10.0, 11.0)
     assert empty['steps'] == 0 and empty['deadline_miss_fraction'] is None
+
+
+def test_missing_samples_are_counted_from_the_series_step():
+    t = np.arange(400) * 1e-3                        # 20-sample chunks at 1 ms
+    assert missing_samples(t) == 0 and missing_samples(t[:1]) == 0
+    kept = np.r_[t[:40], t[80:300], t[320:]]          # two chunks, then one, lost
+    assert missing_samples(kept) == 60
