@@ -189,12 +189,21 @@ class Probe:
         """(receive time, mode, stamp in s) per controller status."""
         return self._status.rows()
 
-    def first_status(self, mode: int, after: float, timeout: float):
+    def first_status(self, mode: int, after: float, timeout: float,
+                     stamped_after: float = -math.inf):
         """The first status (receive time, mode, stamp) in ``mode`` received after monotonic
-        time ``after``, waiting up to ``timeout`` s; None if none came."""
+        time ``after`` and stamped after ``stamped_after`` (robot time, s), waiting up to
+        ``timeout`` s; None if none came."""
         def found():
-            return next((s for s in self.status if s[0] > after and s[1] == mode), None)
+            return next((s for s in self.status
+                         if s[0] > after and s[1] == mode and s[2] > stamped_after), None)
         return found() if wait_for(lambda: found() is not None, timeout) else None
+
+    def reference_readers(self) -> set:
+        """Endpoint ids of the reference readers in the graph, as this probe sees it (its own
+        reader among them)."""
+        return {bytes(i.endpoint_gid)
+                for i in self.node.get_subscriptions_info_by_topic(REFERENCE_TOPIC)}
 
     def connected(self, publishers=(GROUND_TRUTH_TOPIC,), subscribers=()) -> bool:
         return (all(self.node.count_publishers(t) >= 1 for t in publishers)
@@ -245,15 +254,18 @@ def wait_result(future, timeout: float):
     return future.result() if wait_for(future.done, timeout) else None
 
 
-def start_motion(probe, robot_clock_is_wall=False):
+def start_motion(probe):
     """Send the slow eight (MID_MOTION_PATH) and return in mid-motion, INTO_MOTION s after its
-    motion started; returns the result future. ``robot_clock_is_wall``: the robot's clock is the
-    wall clock (the in-process loop), so mid-motion is a wall time, whatever this (loaded) probe
-    has received by then.
+    motion started; returns the result future.
 
-    A loaded probe receives late and in bursts, so it can act seconds after the instant it
-    aimed at: the slow eight moves for 6 s, the sleds faster than 50 mm/s until its last half
-    second, which leaves that much lateness before "mid-motion" would miss the motion."""
+    Mid-motion is a wall time: in real time the robot stamps its samples with the wall clock,
+    and a loaded probe receives them late and in bursts (seconds behind, at times), so the
+    newest state it holds is no measure of where the robot is. The goal's first reference
+    sample gives the instant (its stamp, whenever it arrives). A robot whose clock fell behind
+    the wall clock under load is given up to 2 s more to start the motion, as far as the
+    states received show it (a probe that is far behind as well does not wait longer). The
+    slow eight moves for 6 s, the sleds faster than 50 mm/s from its first half second to its
+    last: that much lateness is left before "mid-motion" would miss the motion."""
     seen, chunks, earlier_end = len(probe.status), len(probe.reference_starts), \
         probe.reference_end
     goal = probe.send_goal(*MID_MOTION_PATH)
@@ -271,13 +283,9 @@ def start_motion(probe, robot_clock_is_wall=False):
                      if earlier_end is None or t > earlier_end), None)
     assert wait_for(lambda: new_goal_start() is not None, 30)
     first = new_goal_start()
-    if robot_clock_is_wall:
-        while time.time() < first + PRE_ACTUATION + INTO_MOTION:
-            time.sleep(0.005)
-        return goal
-    # in robot time (the stamps), not wall time: a loaded machine slows the robot; from the
-    # goal's own references, not from the newest state this probe happened to hold
-    assert wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION + INTO_MOTION, 30)
+    while time.time() < first + PRE_ACTUATION + INTO_MOTION:
+        time.sleep(0.005)
+    wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION, 2.0)
     return goal
 
 

@@ -18,7 +18,15 @@ from lambda_common.topics import (
 from lambda_msgs.msg import ControllerStatus, RobotState
 from lambda_recording.play import read_messages
 from ros_helpers import ros2_run, wait_for
-from stack import FORCE_LIMIT, ROS2, report, running_stack, start_motion, wait_result
+from stack import (
+    FORCE_LIMIT,
+    INTO_MOTION,
+    ROS2,
+    report,
+    running_stack,
+    start_motion,
+    wait_result,
+)
 
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
@@ -35,16 +43,18 @@ def running(tmp_path):
         stack.start_node('simulator', 'plant_model:=ffrf')
         stack.start_node('controller')
         stack.start_node('trajectory', f'cache_dir:={tmp_path}')
+        # the controller's reference reader too (the probe's own is the other)
         assert wait_for(lambda: probe.connected(subscribers=(SENSOR_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC))
+                        and len(probe.reference_readers()) >= 2
                         and len(probe.commands) > 100, 90), stack.log('controller')
         yield stack, probe
 
 
 def test_controller_killed_mid_run_then_restarted(running):
     stack, probe = running
+    sent = len(probe.states)
     goal = start_motion(probe)
-    before = probe.states[-50:]
     received = len(probe.states)
     killed = stack.signal('controller')
 
@@ -57,7 +67,11 @@ def test_controller_killed_mid_run_then_restarted(running):
     assert wait_for(lambda: zero_force_sample() is not None
                     and probe.states[-1][1] > zero_force_sample() + 500, 60)
     last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
-    after = [(t, c, f, st) for t, c, f, st, *_ in probe.states[received:]]
+    # the 50 samples before its last command, by counter (robot time): the newest states a
+    # loaded probe held at the kill can be seconds old
+    before = [s for s in probe.states[sent:] if last_answered - 50 < s[1] <= last_answered]
+    assert before, 'none of the 50 samples before the last command received'
+    after = [(t, c, f, st) for t, c, f, st, *_ in probe.states[received:] if c > last_answered]
     counters = [c for _, c, _, _ in after]
     ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
@@ -89,9 +103,15 @@ def test_controller_killed_mid_run_then_restarted(running):
     # switches) is put back home, then a
     # restarted controller takes over and the next goal tracks as before
     assert probe.reset()
+    readers = probe.reference_readers()
     restarted = time.monotonic()
     stack.start_node('controller')
     assert wait_for(lambda: any(t > restarted for t, *_ in probe.commands), 60)
+    # the new controller commands once its sensor reader has matched; its reference reader is
+    # another endpoint, discovered on its own (on a loaded machine seconds later), and a
+    # reference sent before that never reaches it: the next goal waits for it
+    assert wait_for(lambda: probe.reference_readers() - readers, 60)
+    time.sleep(1.0)                                   # the writer's side of the match
     first = [f for t, _, f in probe.commands if t > restarted][:200]
     assert max(abs(x) for f in first for x in f) <= FORCE_LIMIT
     assert wait_result(goal, 30) is not None                      # the old goal ended
@@ -131,18 +151,22 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     rest 5 s after the end of the references; 7 s when ``loaded``: a CPU hog beside the
     in-process loop, whose robot clock is the wall clock).
 
-    Motion and rest are judged in robot time (the states' stamps), from the end of the
-    references the probe received: a loaded probe receives states late and in bursts, and
-    under a hog the loop's publisher may drop records (counted), so neither receive times
-    nor a fixed window of stamps are reliable."""
+    Motion and rest are judged in robot time (the states' stamps), from the controller's
+    switch to HOLD (its status stamp: where its references ended): a loaded probe receives
+    states late and in bursts, its own references can end earlier (a sample lost on a loaded
+    machine is repaired by the writer, and the killed writer repairs nothing), and under a
+    hog the loop's publisher may drop records (counted), so neither receive times, nor a
+    fixed window of stamps, nor the references this probe received are reliable."""
     at_rest_after = 7.0 if loaded else 5.0
-    start_motion(probe, robot_clock_is_wall=loaded)
+    start_motion(probe)
     for other in also_kill:
         stack.signal(other)
-    killed = stack.signal('trajectory')
+    killed, killed_wall = stack.signal('trajectory'), time.time()
     # (wall time only bounds the wait: on a loaded machine the robot's clock lags, once 1.7 s,
-    # and the probe receives seconds late)
-    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 30)
+    # and the probe receives seconds late, the statuses from before the goal too: the HOLD
+    # sought is stamped after the motion started, which was more than 1 s before the kill)
+    status = probe.first_status(ControllerStatus.MODE_HOLD, killed, 30,
+                                stamped_after=killed_wall - INTO_MOTION)
     assert status is not None and probe.reference_end is not None
     hold, _, hold_stamp = status
     hold -= killed
@@ -151,19 +175,19 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # however far the robot's clock fell behind (overruns)
     end = probe.reference_end
     hold_after_references_s = hold_stamp - end
-    assert wait_for(lambda: probe.states[-1][6] > end + at_rest_after + 1.0, 30)
+    assert wait_for(lambda: probe.states[-1][6] > hold_stamp + at_rest_after + 1.0, 30)
 
     def speed(t0, t1=float('inf')):
-        """Largest sled speed of the states stamped in [end + t0, end + t1] (0 if none)."""
-        return max((abs(x) for *_, v, _, stamp in probe.states if t0 <= stamp - end <= t1
-                    for x in v), default=0.0)
-    # the last 2 s of references: under a hog the in-process loop's publisher drops records
+        """Largest sled speed of the states stamped in [hold + t0, hold + t1] (0 if none)."""
+        return max((abs(x) for *_, v, _, stamp in probe.states
+                    if t0 <= stamp - hold_stamp <= t1 for x in v), default=0.0)
+    # the last 2 s before the hold: under a hog the in-process loop's publisher drops records
     # (counted), once every state of the last second
     moving, rest = speed(-2.0, 0.0), speed(at_rest_after)
     after = [(f, st) for t, _, f, st, *_ in probe.states if t > killed]
     watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
     report(name, hold_after_s=hold, hold_after_references_s=hold_after_references_s,
-           sled_speed_last_2_s_of_references_mm_s=1e3 * moving,
+           sled_speed_last_2_s_before_hold_mm_s=1e3 * moving,
            sled_speed_at_rest_mm_s=1e3 * rest, watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
     # sending when it was killed can reach the controller and not the probe (once: 22 ms)
@@ -179,8 +203,8 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
     # held: the sleds come to rest (the arm's 1 %-damped vibration decays under the controller)
     # (loaded: the hog makes the loop coast through some periods, so the hold brakes the arm's
     # vibration less; 2.8-26 mm/s measured 5 s after the kill)
-    assert moving > 0.05, (f'not killed in motion: {moving} m/s at most in the last 2 s of '
-                           'references received (0: none of those states received)')
+    assert moving > 0.05, (f'not killed in motion: {moving} m/s at most in the last 2 s '
+                           'before the hold (0: none of those states received)')
     assert rest < (0.025 if loaded else 0.005) and rest < 0.1 * moving
     assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
     assert all(s[5] for s in probe.states)                        # never NaN

@@ -390,14 +390,20 @@ class TrajectoryNode(LambdaNode):
 
 def monitor_coverage(counters) -> tuple[int, int]:
     """(received, published) monitor samples between the first and the last of ``counters``
-    (the sample counters of the decimated states received, ascending; the monitor publishes
-    every n-th sample, n their most common step)."""
+    (the sample counters of the decimated states received, in order; the monitor publishes
+    every n-th sample, n their most common step). A reset of the robot restarts its counter:
+    each ascending run is counted on its own."""
     counters = np.asarray(counters, dtype=int)
     if counters.size < 2:
         return int(counters.size), int(counters.size)
-    steps, counts = np.unique(np.diff(counters), return_counts=True)
+    diffs = np.diff(counters)
+    ascending = diffs[diffs > 0]
+    if ascending.size == 0:
+        return int(counters.size), int(counters.size)
+    steps, counts = np.unique(ascending, return_counts=True)
     step = max(int(steps[np.argmax(counts)]), 1)
-    return int(counters.size), int((counters[-1] - counters[0]) // step + 1)
+    runs = np.split(counters, np.flatnonzero(diffs <= 0) + 1)
+    return int(counters.size), int(sum((r[-1] - r[0]) // step + 1 for r in runs))
 
 
 def main(argv=None) -> int:
