@@ -124,8 +124,8 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     if ReferenceChunk.PHASE_MOTION not in reference.phases:
         raise ValueError(f'{path}: the recorded references of the last goal hold no sample of '
                          f'its motion ({len(reference.times)} samples recorded, '
-                         f'{reference.samples_missing} missing between them: the recorder lost '
-                         'reference chunks)')
+                         f'{reference.samples_missing} missing between them: its motion\'s '
+                         'chunks never reached the recorder)')
     series = _tracking_series(path, truth, reference)
     c = SERIES_COLUMNS
     metrics = run_metrics(reduced, series[:, c['t']] - series[0, c['t']], series[:, c['tip']],
