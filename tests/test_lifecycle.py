@@ -161,10 +161,14 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         for _ in range(3):
             goal = start_motion(probe)
             commanded = len(probe.commands)
+            # the first INACTIVE status since the request (a loaded machine can take seconds
+            # to confirm the transition; statuses received by then are not the switch), and not
+            # one of an earlier attempt that a lagging probe receives late
+            requested, requested_wall = time.monotonic(), time.time()
             assert lc.change('controller', 'deactivate')
-            off = time.monotonic()
             result = wait_result(goal, 20)
-            inactive = probe.first_status(ControllerStatus.MODE_INACTIVE, off, 10)
+            inactive = probe.first_status(ControllerStatus.MODE_INACTIVE, requested, 10,
+                                          stamped_after=requested_wall - 1.0)
             assert result is not None and inactive is not None
             t_off = inactive[2]
             assert wait_for(lambda t_off=t_off: probe.states[-1][6] > t_off + 6.0, 20)
@@ -175,7 +179,6 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
             # motion: again, from home
             assert lc.change('controller', 'activate') and probe.reset()
             time.sleep(0.5)
-        assert not result.result.success and 'deactivated' in result.result.message
         stopping = sled_speed(probe, t_off + 0.6, t_off + 1.0)     # stop_time 0.5 s
         resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
@@ -184,6 +187,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
                speed_0_6_to_1_s_mm_s=1e3 * stopping, speed_5_to_6_s_mm_s=1e3 * resting,
                watchdog_samples=watchdog, samples=len(after))
         assert moving > 0.05, 'no deactivation came in motion in 3 goals'
+        assert not result.result.success and 'deactivated' in result.result.message
         # stopped: the sleds at rest after stop_time, held there (commands went on)
         assert stopping < 0.25 * moving and resting < 0.005
         assert len(probe.commands) > commanded + 3000
@@ -229,11 +233,11 @@ def test_control_loop_through_its_transitions(tmp_path):
 
         assert lc.connect('control_loop')
         goal = start_motion(probe)
+        requested = time.monotonic()           # the first INACTIVE since the request
         assert lc.change('control_loop', 'deactivate')
-        off = time.monotonic()
         result = wait_result(goal, 20)
         assert result is not None and 'deactivated' in result.result.message
-        t_off = probe.first_status(ControllerStatus.MODE_INACTIVE, off, 10)[2]
+        t_off = probe.first_status(ControllerStatus.MODE_INACTIVE, requested, 10)[2]
         assert wait_for(lambda: probe.states[-1][6] > t_off + 6.0, 20)
         moving = sled_speed(probe, t_off - 0.5, t_off)
         resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
