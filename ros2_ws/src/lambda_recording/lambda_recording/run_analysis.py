@@ -152,8 +152,16 @@ class _GoalReference:
     times: np.ndarray           # (M,) s, robot time
     phases: np.ndarray          # (M,) phase codes
     goals_time: tuple           # (first, last) reference time of all goals, s
-    samples_missing: int        # between the recorded chunks (chunks the recorder lost)
-    ends_at_rest: bool          # the last recorded sample is post-actuation (not truncated)
+
+    @property
+    def samples_missing(self) -> int:
+        """Samples missing between the recorded chunks (chunks the recorder lost)."""
+        return missing_samples(self.times)
+
+    @property
+    def ends_at_rest(self) -> bool:
+        """The last recorded sample is post-actuation (the goal's end was not cut off)."""
+        return bool(self.phases[-1] == ReferenceChunk.PHASE_POST)
 
 
 def _last_goal_reference(path, chunks) -> _GoalReference:
@@ -176,9 +184,7 @@ def _last_goal_reference(path, chunks) -> _GoalReference:
             times.extend(chunk_times)
     if not times:
         raise ValueError(f'{path}: no usable reference chunk of the last goal')
-    times = np.array(times)
-    return _GoalReference(buf, times, np.array(phases), goals_time, missing_samples(times),
-                          bool(phases[-1] == ReferenceChunk.PHASE_POST))
+    return _GoalReference(buf, np.array(times), np.array(phases), goals_time)
 
 
 def missing_samples(times) -> int:
