@@ -122,13 +122,13 @@ class Probe:
                                            self._status)):
             self.node.create_subscription(msg_type, topic, received, qos, raw=True)
         self.reference_end = None      # robot time (s) of the last reference sample received
-        self.reference_starts = []     # robot time (s) of each chunk's first sample
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
                                       reference_qos())
         self.requests = rclpy.create_node('fault_probe_client', context=ctx)
         self.action = ActionClient(self.requests, FollowPath, FOLLOW_PATH_ACTION)
         self.reset_client = self.requests.create_client(ResetSimulator, RESET_SERVICE)
         self.lifecycle = LifecycleClient(self.requests)
+        self.goal_times = []     # (monotonic receive time, s into the horizon): last goal's
         self._stop = threading.Event()
         # requests are sent only while their executor does not spin: rclpy's action client
         # registers a future after sending, so a fast response could be lost (ros2/rclpy#1123)
@@ -169,9 +169,7 @@ class Probe:
 
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
-            t = to_seconds(m.header.stamp)
-            self.reference_starts.append(t + m.time_offset[0])
-            self.reference_end = t + m.time_offset[-1]
+            self.reference_end = to_seconds(m.header.stamp) + m.time_offset[-1]
 
     @property
     def states(self) -> list:
@@ -211,14 +209,19 @@ class Probe:
 
     def send_goal(self, path: str, overrides: dict | None = None):
         """Sends a goal (``overrides``: {path parameter: value}); returns the future of its
-        result (None if not accepted in 30 s)."""
+        result (None if not accepted in 30 s). Its feedback's ``time_s`` (s into the goal's
+        horizon, by the newest robot state the trajectory node holds) is kept in
+        ``goal_times``, with the monotonic time it arrived."""
         if not self.action.wait_for_server(timeout_sec=60):
             return None
         overrides = overrides or {}
         goal = FollowPath.Goal(path_name=path, parameter_names=list(overrides),
                                parameter_values=[float(v) for v in overrides.values()])
+        times = self.goal_times = []
         with self._paused():
-            future = self.action.send_goal_async(goal)
+            future = self.action.send_goal_async(
+                goal, feedback_callback=lambda m: times.append((time.monotonic(),
+                                                                m.feedback.time_s)))
         handle = wait_result(future, 30)
         if handle is None or not handle.accepted:
             return None
@@ -258,34 +261,18 @@ def start_motion(probe):
     """Send the slow eight (MID_MOTION_PATH) and return in mid-motion, INTO_MOTION s after its
     motion started; returns the result future.
 
-    Mid-motion is a wall time: in real time the robot stamps its samples with the wall clock,
-    and a loaded probe receives them late and in bursts (seconds behind, at times), so the
-    newest state it holds is no measure of where the robot is. The goal's first reference
-    sample gives the instant (its stamp, whenever it arrives). A robot whose clock fell behind
-    the wall clock under load is given up to 2 s more to start the motion, as far as the
-    states received show it (a probe that is far behind as well does not wait longer). The
-    slow eight moves for 6 s, the sleds faster than 50 mm/s from its first half second to its
-    last: that much lateness is left before "mid-motion" would miss the motion."""
-    seen, chunks, earlier_end = len(probe.status), len(probe.reference_starts), \
-        probe.reference_end
+    Mid-motion is judged on the robot's side: by the goal's feedback, the time into the
+    horizon of the newest state the trajectory node holds (it takes the robot's 100 Hz
+    monitor beside the robot). This probe's own states and references cannot tell: under
+    load it falls seconds behind the robot (more than 7 s, under two CPU hogs), and its
+    request node, which receives the feedback, is not queued behind that backlog. The slow
+    eight moves for 6 s, the sleds faster than 50 mm/s from its first half second to its
+    last: 4 s are left for the feedback's lag before "mid-motion" would miss the motion."""
     goal = probe.send_goal(*MID_MOTION_PATH)
     assert goal is not None
-    # any TRACK status since the goal (a probe slowed by load receives them late, in bursts)
-    assert wait_for(lambda: any(s[1] == ControllerStatus.MODE_TRACK
-                                for s in probe.status[seen:]), 30)
-
-    def new_goal_start():
-        """Robot time of this goal's first reference sample: the first chunk starting after
-        every earlier goal's references (a loaded probe still receives the last goal's
-        statuses and chunks after sending this one; anchored on those, "mid-motion" came
-        before the motion)."""
-        return next((t for t in probe.reference_starts[chunks:]
-                     if earlier_end is None or t > earlier_end), None)
-    assert wait_for(lambda: new_goal_start() is not None, 30)
-    first = new_goal_start()
-    while time.time() < first + PRE_ACTUATION + INTO_MOTION:
-        time.sleep(0.005)
-    wait_for(lambda: probe.states[-1][6] >= first + PRE_ACTUATION, 2.0)
+    times = probe.goal_times
+    assert wait_for(lambda: times and times[-1][1] >= PRE_ACTUATION + INTO_MOTION, 60), \
+        f'no feedback of the goal in mid-motion (last: {times[-1:]})'
     return goal
 
 

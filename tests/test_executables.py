@@ -12,6 +12,8 @@ import time
 
 import pytest
 import rclpy
+import rclpy.task
+from std_msgs.msg import Header
 
 from lambda_common.topics import (
     COMMAND_TOPIC,
@@ -81,6 +83,58 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
         results = [stop(ctl), stop(trj)]
     for code, out in results:
         assert code == 0, out
+
+
+def test_a_goal_waits_until_the_controller_hears_the_references(tmp_path):
+    """A controller that reports HOLD but has no reference reader matched (a node's endpoints
+    are discovered one by one): the goal is refused with the reason, not streamed to nobody.
+    Once a 'controller' node reads the references, the same goal passes that check (and is
+    refused by the next one: the tip it reports is not at the path's start)."""
+    from rclpy.action import ActionClient
+    from rclpy.executors import SingleThreadedExecutor
+
+    from lambda_common.stamps import to_stamp
+    from lambda_common.topics import CONTROLLER_STATUS_TOPIC, reference_qos, slow_qos
+    from lambda_msgs.action import FollowPath
+    from lambda_msgs.msg import ControllerStatus, ReferenceChunk
+    trj = start('lambda_controller', 'trajectory', '--ros-args', '-p', f'cache_dir:={tmp_path}',
+                '-p', 'feedforward:=rigid', '-p', 'controller_ready_timeout:=3.0')
+    with ros_context() as ctx:
+        status_node = rclpy.create_node('status_only', context=ctx)
+        status_pub = status_node.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
+                                                  slow_qos())
+        status_node.create_timer(0.02, lambda: status_pub.publish(ControllerStatus(
+            header=Header(stamp=to_stamp(time.time())), mode=ControllerStatus.MODE_HOLD)))
+        client = ActionClient(status_node, FollowPath, FOLLOW_PATH_ACTION)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(status_node)
+
+        def follow() -> str:
+            """The goal's result message."""
+            goal = client.send_goal_async(FollowPath.Goal(path_name='line'))
+            executor.spin_until_future_complete(goal, timeout_sec=30)
+            assert goal.done() and goal.result().accepted
+            result = goal.result().get_result_async()
+            executor.spin_until_future_complete(result, timeout_sec=60)
+            assert result.done()
+            return result.result().result.message
+        try:
+            assert wait_for(client.server_is_ready, 40)
+            unheard = follow()
+            controller = rclpy.create_node('controller', context=ctx)
+            controller.create_subscription(ReferenceChunk, REFERENCE_TOPIC, lambda _: None,
+                                           reference_qos())
+            executor.add_node(controller)
+            executor.spin_until_future_complete(rclpy.task.Future(), timeout_sec=1.0)
+            heard = follow()
+        finally:
+            code, out = stop(trj)
+            client.destroy()
+            executor.shutdown(timeout_sec=1.0)
+            status_node.destroy_node()
+    assert 'the controller does not hear the references' in unheard, unheard
+    assert 'does not hear' not in heard and 'from the start of path' in heard, heard
+    assert code == 0, out
 
 
 def _group_alive(pgid: int) -> bool:

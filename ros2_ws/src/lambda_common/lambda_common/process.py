@@ -2,6 +2,7 @@
 niceness, real-time priority, garbage collector), a common main() and a clean end of ROS."""
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -94,6 +95,9 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     composition); the first node's executor and process options apply to the process.
     """
     factories = list(factory) if isinstance(factory, (list, tuple)) else [factory]
+    # a crash in the middleware (SIGSEGV, SIGABRT) leaves the Python stacks of every thread
+    # in the node's log instead of a bare exit code
+    faulthandler.enable(all_threads=True)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -199,7 +199,7 @@ def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
 
 @pytest.mark.parametrize('drain', [True, False])
 def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain):
-    """Real time on the ffrf plant for 0.5 s: invariants only (a loaded machine may miss
+    """Real time on the ffrf plant for 120 periods or more: invariants only (a loaded machine may miss
     deadlines; what is timing goes to bench/loop.py)."""
     loop = make_loop(reduced, clock_mode='realtime', statistics_every=100, outbox_size=50)
     taken, stop = [], threading.Event()
@@ -211,7 +211,10 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
     if consumer:
         consumer.start()
     loop.start()
-    time.sleep(0.5)
+    # at least 120 periods, however long a loaded machine takes for them
+    give_up = time.monotonic() + 60.0
+    while loop.counter < 120 and loop.running and time.monotonic() < give_up:
+        time.sleep(0.05)
     loop.stop()
     stop.set()
     if consumer:
@@ -221,7 +224,7 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
     counters = [r.counter for r in taken]
     assert counters == sorted(counters) and len(set(counters)) == len(counters)
     # nothing lost silently: every period is a record taken or a drop counted
-    assert len(taken) + loop.monitor.total_dropped == loop.counter > 10
+    assert len(taken) + loop.monitor.total_dropped == loop.counter >= 120
     if not drain:
         assert len(taken) == 50 and counters[-1] == loop.counter - 1     # the newest kept
     forces = np.array([r.applied_force for r in taken])

@@ -69,7 +69,10 @@ PARAMS = (
           'for lockstep pauses',
           0.01, 60.0),
     Param('controller_ready_timeout', 60.0, 'wall s a goal waits for the controller to finish '
-          'its start-up tare before it is refused', 0.0, 600.0),
+          'its start-up tare (and to hear the references) before it is refused', 0.0, 600.0),
+    Param('controller_nodes', ['controller', 'control_loop'], 'names of the nodes that steer '
+          'the robot by the references: a goal streams only once a reference reader of one of '
+          'them is in the graph and every reader there has matched this node'),
 )
 
 
@@ -151,17 +154,37 @@ class TrajectoryNode(LambdaNode):
         while True:
             st = self.status()
             if st is not None and self.fresh(self.last_status_wall):
-                if st.mode in (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK):
+                if st.mode in (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK) \
+                        and self.controller_hears_references():
                     return ''
                 if st.mode == ControllerStatus.MODE_STOPPED:
                     return f'refused: the controller is stopped ({st.stop_reason})'
             if time.monotonic() > deadline:     # an inactive one may be activated meanwhile
                 if st is not None and st.mode == ControllerStatus.MODE_INACTIVE:
                     return 'refused: the controller is inactive (activate it first)'
+                if st is not None and st.mode in (ControllerStatus.MODE_HOLD,
+                                                  ControllerStatus.MODE_TRACK):
+                    readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
+                    nodes = ', '.join(self.v['controller_nodes'])
+                    return (f'refused: the controller does not hear the references (no reader '
+                            f'of {nodes} in the graph, or '
+                            f'{self.ref_pub.get_subscription_count()} of {len(readers)} readers '
+                            'matched)')
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
                         'or still calibrating)' if st is None or st.mode ==
                         ControllerStatus.MODE_CALIBRATE else 'refused: no controller status')
             time.sleep(0.01)
+
+    def controller_hears_references(self) -> bool:
+        """Whether the controller's reference reader is in the graph and every reader there
+        has matched this node's writer. A node's endpoints are discovered one by one: a
+        (re)started controller can command while its reference reader is still unmatched,
+        seconds on a loaded machine, and the readers that steer the robot are volatile, so a
+        goal streamed before the match would never reach it (the robot would just hold)."""
+        readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
+        controller = set(self.v['controller_nodes'])
+        return (any(i.node_name in controller for i in readers)
+                and self.ref_pub.get_subscription_count() >= len(readers))
 
     # --- action -----------------------------------------------------------------------------
 
