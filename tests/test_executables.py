@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections import Counter
 
 import pytest
 import rclpy
@@ -23,6 +24,7 @@ from lambda_common.topics import (
     REFERENCE_TOPIC,
     SENSOR_TOPIC,
 )
+from lambda_recording.play import read_messages
 from lambda_recording.run_analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
 
@@ -184,6 +186,36 @@ def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
     # the middleware's loss events are counted only on request (they can deadlock the recorder)
     assert ('lost (middleware events): 0' in out) == count_lost
     assert ('messages_lost' in recorder_statistics(out_file)) == count_lost
+
+
+def test_recorder_takes_its_backlog_before_it_closes(tmp_path):
+    """A burst the recorder has not taken yet when SIGINT comes (what a recorder starved on a
+    loaded machine holds in the middleware): every message of it is in the file (the sender
+    stays alive until the recorder has ended, so the reliable streams are whole in the
+    middleware). With drain_time:=0 the file ends where the recorder was at the signal."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    topics = [f'/drain_test_{i}' for i in range(8)]
+    out_file = tmp_path / 'run.mcap'
+    proc = start('lambda_recording', 'record', '--ros-args', '-p', f'output:={out_file}',
+                 '-p', f'topics:={json.dumps(topics)}')            # drain_time: its default
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    with ros_context() as ctx:
+        node = rclpy.create_node('burst', context=ctx)
+        pubs = [node.create_publisher(String, t, qos) for t in topics]
+        try:
+            assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 40)
+            time.sleep(0.5)                          # the writers' side of every match
+            message = String(data='x' * 2000)
+            for _ in range(1000):
+                for p in pubs:
+                    p.publish(message)
+            code, out = stop(proc)
+        finally:
+            node.destroy_node()
+    assert code == 0, out
+    counts = Counter(m[0] for m in read_messages(out_file)[0])
+    assert counts == dict.fromkeys(topics, 1000), out
 
 
 @pytest.mark.parametrize('args, key', [

@@ -2,7 +2,9 @@
 everything stopped (no orphans), metrics, the estimator's errors and loop statistics computed
 from the recording; the composed deployment (simulator and controller in one process) and the
 in-process control loop (the default) give the same run, sample for sample."""
+import ast
 import json
+import re
 import shutil
 import subprocess
 
@@ -21,6 +23,9 @@ def run_experiment(record, *flags):
     result = ros2_run('lambda_bringup', 'experiment', '--path', 'line', '--controller', 'pd',
                       '--lockstep', '--record', str(record), *flags, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    # every node ended on the runner's SIGINT (none had to be killed)
+    codes = ast.literal_eval(re.search(r'exit codes (\{.*?\})', result.stdout).group(1))
+    assert set(codes.values()) == {0}, codes
     # a short summary on stdout (the whole report is in the metrics file), progress in quarters
     assert 'tip error (ground truth)' in result.stdout and '"topics"' not in result.stdout
     assert len(result.stdout.splitlines()) < 30, result.stdout

@@ -81,7 +81,7 @@ class NodeProcesses:
                 out[name] += (int(fields[11]) + int(fields[12])) / tick   # utime + stime
         return out
 
-    def stop(self, names: Sequence[str] | None = None, timeout: float = 10.0) -> dict:
+    def stop(self, names: Sequence[str] | None = None, timeout: float = 20.0) -> dict:
         """Stop the named children (default: all) together: SIGINT and up to ``timeout`` s,
         then SIGTERM, then SIGKILL. Returns {name: exit code}."""
         procs = {n: self.children[n] for n in (list(self.children) if names is None else names)}

@@ -91,7 +91,9 @@ class LambdaNode(Node):
     bad parameter file (ParameterError, exit code 2 in ``process.run_node``). ``parameters``
     holds the declared values, ``process_options`` the ones ``run_node`` applies to the process.
     ``exit_code`` is the code the process ends with (a node that fails for good sets it and
-    stops the process); ``shutdown_hook`` runs before the node is destroyed.
+    stops the process); ``shutdown_hook`` runs before the node is destroyed. A node that must
+    take what the middleware still holds for it when asked to stop (the recorder) sets
+    ``drain_time`` (s) and answers ``draining``.
     """
 
     def __init__(self, name: str, params: Sequence[Param], **kwargs):
@@ -99,6 +101,12 @@ class LambdaNode(Node):
         self.parameters = declare_all(self, tuple(COMMON_PARAMS) + tuple(params))
         self.process_options = self.parameters
         self.exit_code = 0
+        self.drain_time = 0.0
+
+    def draining(self) -> bool:
+        """Asked by ``run_node`` after each slice of spinning once a stop was requested:
+        whether the node still took messages since it last answered (up to ``drain_time``)."""
+        return False
 
     def shutdown_hook(self) -> None:
         """Called once by ``run_node`` when the process stops, before ``destroy_node``."""

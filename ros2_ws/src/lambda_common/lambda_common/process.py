@@ -7,7 +7,7 @@ import gc
 import os
 import signal
 import sys
-import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -84,6 +84,19 @@ def end_ros(context: rclpy.Context | None = None) -> None:
     ctx.destroy()
 
 
+def drain(executor, nodes, slice_time: float = 0.05) -> None:
+    """After a stop request, spin on while a node still takes messages, for up to the largest
+    ``drain_time`` of ``nodes``. A recorder starved on a loaded machine holds a backlog in the
+    middleware that closing at once would lose; with its publishers stopped first (the
+    experiment runner) it ends as soon as it is idle."""
+    end = time.monotonic() + max(node.drain_time for node in nodes)
+    never = Future()
+    while time.monotonic() < end and rclpy.ok():
+        executor.spin_until_future_complete(never, timeout_sec=slice_time)
+        if not any([node.draining() for node in nodes]):     # every node asked
+            return
+
+
 def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None) -> int:
     """Create the node(s) (refusing bad parameters with exit code 2), configure and activate
     the managed ones with ``autostart`` (a failed configure: exit code 2 with its reason) and
@@ -98,9 +111,16 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     # a crash in the middleware (SIGSEGV, SIGABRT) leaves the Python stacks of every thread
     # in the node's log instead of a bare exit code
     faulthandler.enable(all_threads=True)
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    # SIGINT/SIGTERM complete ``stopped``: a spinning EventsExecutor returns at once. Its
+    # timeout alone does not end a spin while events keep coming (a composed lockstep
+    # simulator and controller feed each other without a pause: the process never saw the
+    # signal and was killed).
+    stopped = Future()
+
+    def request_stop(*_):
+        if not stopped.done():
+            stopped.set_result(True)
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         rclpy.init(args=argv if argv is not None else sys.argv,
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -135,13 +155,13 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     for node in nodes:
         executor.add_node(node)
     configure_process(options, nodes[0].get_logger())
-    never = Future()
     try:
-        # spin in slices of 0.1 s: the signal handlers run and the loop sees ``stop`` (a
-        # blocking spin would hold them off, and waking a spinning EventsExecutor from another
-        # thread can deadlock on shutdown); spin_once would cost an rclpy.ok() per event
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_until_future_complete(never, timeout_sec=0.1)
+        # spin in slices of 0.1 s (a Python signal handler runs only between Python calls, and
+        # waking a spinning EventsExecutor from another thread can deadlock on shutdown);
+        # spin_once would cost an rclpy.ok() per event
+        while not stopped.done() and rclpy.ok():
+            executor.spin_until_future_complete(stopped, timeout_sec=0.1)
+        drain(executor, nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

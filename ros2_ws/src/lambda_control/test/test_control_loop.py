@@ -199,8 +199,8 @@ def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
 
 @pytest.mark.parametrize('drain', [True, False])
 def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain):
-    """Real time on the ffrf plant for 120 periods or more: invariants only (a loaded machine may miss
-    deadlines; what is timing goes to bench/loop.py)."""
+    """Real time on the ffrf plant for 120 periods or more: invariants only (a loaded machine
+    may miss deadlines; what is timing goes to bench/loop.py)."""
     loop = make_loop(reduced, clock_mode='realtime', statistics_every=100, outbox_size=50)
     taken, stop = [], threading.Event()
 

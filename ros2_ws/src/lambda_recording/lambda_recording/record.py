@@ -5,9 +5,11 @@ graph, with the reliability and durability their publishers offer (as rosbag2 do
 references' transient local history reaches a recorder that matched after they were sent).
 A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
 SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
-<output>.tmp to <output>. The messages received per topic go into the file's rosbag2 metadata
-(custom_data "messages_received") and are printed at the end. The default topics include
-/lambda/loop_statistics, so every recording carries the timing of its own run.
+<output>.tmp to <output>, once the recorder has taken what the middleware still held for it
+(up to drain_time; a starved recorder's backlog). The messages received per topic go into
+the file's rosbag2 metadata (custom_data "messages_received") and are printed at the end. The
+default topics include /lambda/loop_statistics, so every recording carries the timing of its
+own run.
 
 With count_lost_messages, the messages the middleware reports lost (a publisher's history
 overwrote a sample before the recorder had it, or a best-effort gap) are counted per topic, as
@@ -56,6 +58,8 @@ PARAMS = (
     Param('chunk_size', 65536, 'bytes: chunk size (small chunks keep writes short)',
           1024, 16777216),
     Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
+    Param('drain_time', 1.0, 's the recorder goes on taking what the middleware still holds for '
+          'it after SIGINT/SIGTERM, until it is idle (a backlog on a loaded machine)', 0.0, 30.0),
     Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
           '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
 )
@@ -74,6 +78,8 @@ class RecorderNode(LambdaNode):
         self.lost: dict[str, int] | None = {} if v['count_lost_messages'] else None
         self.closed = False
         self.error = ''
+        self.drain_time = v['drain_time']
+        self._taken_at_last_ask = -1
         self.create_timer(0.2, self.discover)
         self.create_timer(v['flush_period'], self.flush)
         self.discover()
@@ -129,6 +135,11 @@ class RecorderNode(LambdaNode):
             except OSError as error:          # disk full: stop cleanly, keep what is written
                 self.fail(f'write failed: {error}')
         return callback
+
+    def draining(self) -> bool:
+        taken = sum(self.out.counts.values())
+        busy, self._taken_at_last_ask = taken != self._taken_at_last_ask, taken
+        return busy and not self.closed
 
     def flush(self) -> None:
         if self.closed:
