@@ -58,8 +58,9 @@ PARAMS = (
     Param('chunk_size', 65536, 'bytes: chunk size (small chunks keep writes short)',
           1024, 16777216),
     Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
-    Param('drain_time', 1.0, 's the recorder goes on taking what the middleware still holds for '
-          'it after SIGINT/SIGTERM, until it is idle (a backlog on a loaded machine)', 0.0, 30.0),
+    Param('drain_time', 2.0, 's the recorder goes on taking what the middleware still holds for '
+          'it after SIGINT/SIGTERM, until it is idle (a backlog on a loaded machine; publishers '
+          'that still run keep it busy for all of it)', 0.0, 60.0),
     Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
           '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
 )
@@ -137,6 +138,9 @@ class RecorderNode(LambdaNode):
         return callback
 
     def draining(self) -> bool:
+        if self._taken_at_last_ask < 0:
+            self.get_logger().info(f'stopping: taking what the middleware still holds (up to '
+                                   f'{self.drain_time} s, until idle)')
         taken = sum(self.out.counts.values())
         busy, self._taken_at_last_ask = taken != self._taken_at_last_ask, taken
         return busy and not self.closed
