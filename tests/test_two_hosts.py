@@ -163,7 +163,10 @@ def start_across(stack: Stack, robot: str, control: str, record: pathlib.Path, l
                      f"clock_mode:={'lockstep' if lockstep else 'realtime'}",
                      *(('lockstep_timeout:=1.0',) if lockstep else ()),
                      reliability, *params, prefix=in_robot)
-    stack.start_node('recorder', f'output:={record}', *sim_time, prefix=in_robot)
+    # stopped with the others, the recorder takes its backlog (a loaded machine leaves it
+    # seconds behind; the references are reliable and must be recorded whole) once they are gone
+    stack.start_node('recorder', f'output:={record}', 'drain_time:=20.0', *sim_time,
+                     prefix=in_robot)
     stack.start_node('controller', *sim_time, *(('state_timeout:=1.0',) if lockstep else ()),
                      reliability, *params, prefix=in_control)
     # in lockstep on the SingleThreadedExecutor, as the experiment runner does (README: an

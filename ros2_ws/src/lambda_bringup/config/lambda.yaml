@@ -53,9 +53,6 @@ recorder:
     flush_period: 0.2
     chunk_size: 65536
     compression: zstd
-    # stopped after the other nodes, it takes its whole backlog (a loaded machine can leave it
-    # seconds behind) and ends as soon as it is idle
-    drain_time: 20.0
     executor: events
 live_view:                      # experiment --live: the Foxglove WebSocket server (ws://localhost:8765)
   ros__parameters:

@@ -28,6 +28,7 @@ from .processes import NodeProcesses
 
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
 DEPLOYMENTS = ('loop', 'separate', 'composed')
+RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
 # managed nodes per deployment, in activation order (the robot before its controller), and
 # the process each runs in
 MANAGED = {'loop': (('control_loop', 'control_loop'),),
@@ -287,8 +288,11 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     trajectory node."""
     common = ['--params-file', str(params)]
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
+    # stopped after the other nodes, the recorder takes its whole backlog (a loaded machine
+    # can leave it seconds behind) and ends as soon as it is idle
     procs.start('recorder', 'lambda_recording', 'record',
-                common + ['-r', '__node:=recorder', '-p', f'output:={record}'] + sim_time)
+                common + ['-r', '__node:=recorder', '-p', f'output:={record}',
+                          '-p', f'drain_time:={RECORDER_DRAIN_TIME}'] + sim_time)
     # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
     # command), so the controller's wall-clock stale-state deadline must be much longer
     sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
