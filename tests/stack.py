@@ -40,6 +40,7 @@ ROS2 = shutil.which('ros2')
 PRE_ACTUATION = 1.0      # paths.yaml: the motion starts this long after tracking starts
 MID_MOTION_PATH = ('eight', {'duration': 6.0})    # 3x slower than paths.yaml's eight
 INTO_MOTION = 1.5        # s into its motion: the sleds at 180-200 mm/s
+LATE_BY = 2.0            # s after INTO_MOTION at most (the sleds still fast)
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
           / 'config' / 'lambda.yaml')
 FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
@@ -257,23 +258,30 @@ def wait_result(future, timeout: float):
     return future.result() if wait_for(future.done, timeout) else None
 
 
-def start_motion(probe):
+def start_motion(probe, attempts: int = 3):
     """Send the slow eight (MID_MOTION_PATH) and return in mid-motion, INTO_MOTION s after its
-    motion started; returns the result future.
+    motion started (up to LATE_BY later); returns the result future.
 
     Mid-motion is judged on the robot's side: by the goal's feedback, the time into the
     horizon of the newest state the trajectory node holds (it takes the robot's 100 Hz
     monitor beside the robot). This probe's own states and references cannot tell: under
     load it falls seconds behind the robot (more than 7 s, under two CPU hogs), and its
-    request node, which receives the feedback, is not queued behind that backlog. The slow
-    eight moves for 6 s, the sleds faster than 50 mm/s from its first half second to its
-    last: 4 s are left for the feedback's lag before "mid-motion" would miss the motion."""
-    goal = probe.send_goal(*MID_MOTION_PATH)
-    assert goal is not None
-    times = probe.goal_times
-    assert wait_for(lambda: times and times[-1][1] >= PRE_ACTUATION + INTO_MOTION, 60), \
-        f'no feedback of the goal in mid-motion (last: {times[-1:]})'
-    return goal
+    request node, which receives the feedback, is not queued behind that backlog. The
+    feedback reader is an endpoint of its own, matched on a loaded machine seconds after the
+    others: a goal whose first feedback arrives after the moment runs its course, and the
+    next one is sent (the eight ends where it starts). The slow eight moves for 6 s; from
+    INTO_MOTION to INTO_MOTION + LATE_BY into it the faster sled is above 125 mm/s in every
+    0.2 s (52 mm/s at the slowest instant, where the sleds turn)."""
+    for _ in range(attempts):
+        goal = probe.send_goal(*MID_MOTION_PATH)
+        assert goal is not None
+        times = probe.goal_times
+        assert wait_for(lambda times=times: times and times[-1][1] >= PRE_ACTUATION
+                        + INTO_MOTION, 60), f'no feedback of the goal in mid-motion ({times[-1:]})'
+        if times[-1][1] <= PRE_ACTUATION + INTO_MOTION + LATE_BY:
+            return goal
+        assert wait_result(goal, 60) is not None
+    raise AssertionError(f'the feedback of {attempts} goals came after their mid-motion')
 
 
 @contextlib.contextmanager

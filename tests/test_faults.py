@@ -67,10 +67,12 @@ def test_controller_killed_mid_run_then_restarted(running):
     assert wait_for(lambda: zero_force_sample() is not None
                     and probe.states[-1][1] > zero_force_sample() + 500, 60)
     last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
-    # the 50 samples before its last command, by counter (robot time): the newest states a
-    # loaded probe held at the kill can be seconds old
-    before = [s for s in probe.states[sent:] if last_answered - 50 < s[1] <= last_answered]
-    assert before, 'none of the 50 samples before the last command received'
+    # the 200 samples before its last command, by counter (robot time): the newest states a
+    # loaded probe held at the kill can be seconds old. (The slow eight's sleds slow down to
+    # 52 mm/s for an instant where they turn, in the window start_motion kills in; over 0.2 s
+    # they exceed 125 mm/s throughout it.)
+    before = [s for s in probe.states[sent:] if last_answered - 200 < s[1] <= last_answered]
+    assert before, 'none of the 200 samples before the last command received'
     after = [(t, c, f, st) for t, c, f, st, *_ in probe.states[received:] if c > last_answered]
     counters = [c for _, c, _, _ in after]
     ramp_start = next(c for _, c, _, st in after if st == RobotState.STATUS_WATCHDOG)
