@@ -148,43 +148,41 @@ class TrajectoryNode(LambdaNode):
         return None
 
     def wait_for_controller(self) -> str:
-        """'' once the controller commands from a finished tare, else why the goal cannot
-        start."""
+        """'' once the controller commands from a finished tare and hears the references, else
+        why the goal cannot start."""
         deadline = time.monotonic() + self.v['controller_ready_timeout']
+        ready = (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK)
         while True:
             st = self.status()
             if st is not None and self.fresh(self.last_status_wall):
-                if st.mode in (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK) \
-                        and self.controller_hears_references():
+                if st.mode in ready and self.references_heard()[0]:
                     return ''
                 if st.mode == ControllerStatus.MODE_STOPPED:
                     return f'refused: the controller is stopped ({st.stop_reason})'
             if time.monotonic() > deadline:     # an inactive one may be activated meanwhile
                 if st is not None and st.mode == ControllerStatus.MODE_INACTIVE:
                     return 'refused: the controller is inactive (activate it first)'
-                if st is not None and st.mode in (ControllerStatus.MODE_HOLD,
-                                                  ControllerStatus.MODE_TRACK):
-                    readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
-                    nodes = ', '.join(self.v['controller_nodes'])
-                    return (f'refused: the controller does not hear the references (no reader '
-                            f'of {nodes} in the graph, or '
-                            f'{self.ref_pub.get_subscription_count()} of {len(readers)} readers '
-                            'matched)')
+                if st is not None and st.mode in ready:
+                    return f'refused: {self.references_heard()[1]}'
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
                         'or still calibrating)' if st is None or st.mode ==
                         ControllerStatus.MODE_CALIBRATE else 'refused: no controller status')
             time.sleep(0.01)
 
-    def controller_hears_references(self) -> bool:
-        """Whether the controller's reference reader is in the graph and every reader there
-        has matched this node's writer. A node's endpoints are discovered one by one: a
-        (re)started controller can command while its reference reader is still unmatched,
-        seconds on a loaded machine, and the readers that steer the robot are volatile, so a
-        goal streamed before the match would never reach it (the robot would just hold)."""
+    def references_heard(self) -> tuple[bool, str]:
+        """(whether the controller's reference reader is in the graph and every reader there
+        has matched this node's writer, what is missing otherwise). A node's endpoints are
+        discovered one by one: a (re)started controller can command while its reference
+        reader is still unmatched, seconds on a loaded machine, and the readers that steer the
+        robot are volatile, so a goal streamed before the match would never reach it (the
+        robot would just hold)."""
         readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
-        controller = set(self.v['controller_nodes'])
-        return (any(i.node_name in controller for i in readers)
-                and self.ref_pub.get_subscription_count() >= len(readers))
+        controllers = self.v['controller_nodes']
+        matched = self.ref_pub.get_subscription_count()
+        heard = any(i.node_name in controllers for i in readers) and matched >= len(readers)
+        return heard, (f"the controller does not hear the references (no reader of "
+                       f"{', '.join(controllers)} in the graph, or {matched} of {len(readers)} "
+                       'readers matched)')
 
     # --- action -----------------------------------------------------------------------------
 
