@@ -4,6 +4,7 @@ from the recording; the composed deployment (simulator and controller in one pro
 in-process control loop (the default) give the same run, sample for sample."""
 import ast
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -84,20 +85,18 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']
     assert loop['deadline_misses'] == 0 and loop['latency_us']['p50'] > 0
-    # loss is accounted (lockstep does not wait for the recorder, so a starved recorder can
-    # lose samples on a loaded machine): exactly, by the gaps of the state counter; the
-    # recorder's own counts (file metadata) match what the file holds
+    # nothing is lost (in lockstep the simulator waits for its readers, the recorder too),
+    # and the recorder's own counts (file metadata) match what the file holds
     received = metrics['recorder']['messages_received']
     assert {'/lambda/sensors', '/lambda/ground_truth', '/lambda/estimate', '/lambda/command',
             '/lambda/loop_statistics'} <= set(received)
     assert received['/lambda/sensors'] == metrics['loop']['steps']
-    # the gap count is the one an independent reading of the file gives, and small
+    # the gap count is the one an independent reading of the file gives
     from lambda_common.topics import SENSOR_TOPIC
     from lambda_recording.run_analysis import read_topics
     counters = sorted({m.counter for _, m in read_topics(record, (SENSOR_TOPIC,))[SENSOR_TOPIC]})
     gaps = counters[-1] - counters[0] + 1 - len(counters)
-    assert metrics['recorder']['state_counter_gaps'] == gaps
-    assert gaps < 0.05 * len(counters)
+    assert metrics['recorder']['state_counter_gaps'] == gaps == 0
     # the goal's references, whole (reliable and kept for the recorder: none may be lost)
     assert metrics['recorder']['reference_samples_missing'] == 0
     assert metrics['recorder']['reference_ends_at_rest']
@@ -109,8 +108,9 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     composed = run_experiment(composed_record, '--composed', '--params', str(params))
     assert composed['deployment'] == 'composed'
     assert set(composed['cpu_percent']) == {'recorder', 'simulator+controller', 'trajectory'}
+    assert composed['recorder']['state_counter_gaps'] == 0
     # lockstep is deterministic: one process or two, the same run, sample by sample (not just
-    # the RMS, which differs when a recorder lost samples). The goal starts after a rest whose
+    # the RMS). The goal starts after a rest whose
     # length depends on discovery (1.2-1.6 s of simulated time), so the runs start from rest
     # states that agree to round-off, not bit for bit (up to 6e-11 m seen): within 1 nm. A
     # command acting one period late (a few mN off) moves the tip by about 0.1 um in 0.1 s
@@ -137,6 +137,54 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
         < 1e-9
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize('deployment', ['loop', 'separate'])
+def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
+    """The recorder frozen (SIGSTOP) for 3 s while the robot runs in lockstep: the loop (the
+    simulator in the separate deployment) waits for it, and the recording is whole. Without
+    that wait the writers overwrite what the frozen recorder has not acknowledged (3 s of
+    lockstep: thousands of samples lost)."""
+    import signal
+    import time
+    record = tmp_path / 'frozen_recorder.mcap'
+    # the trajectory node aborts a goal after 2 s (wall) without a robot state: a stall
+    # longer than the freeze, so that the goal outlasts it
+    params = yaml.safe_load(PARAMS.read_text())
+    params['trajectory']['ros__parameters']['state_timeout'] = 10.0
+    params_file = tmp_path / 'lambda.yaml'
+    params_file.write_text(yaml.safe_dump(params))
+    runner = subprocess.Popen(
+        [ROS2, 'run', 'lambda_bringup', 'experiment', '--path', 'line', '--controller', 'pd',
+         '--lockstep', '--deployment', deployment, '--record', str(record),
+         '--params', str(params_file)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out = []
+        for line in runner.stdout:          # the nodes are up once the goal is sent
+            out.append(line)
+            if 'sending goal' in line:
+                break
+        recorders = subprocess.run(['pgrep', '-f', f'lambda_recording.*{record}'],
+                                   capture_output=True, text=True).stdout.split()
+        assert len(recorders) == 1, (recorders, out)
+        recorder = int(recorders[0])
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(3.0)
+        os.kill(recorder, signal.SIGCONT)
+        out += runner.stdout.readlines()
+        assert runner.wait(timeout=300) == 0, ''.join(out)[-3000:]
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+    metrics = json.loads(record.with_suffix('.metrics.json').read_text())
+    assert metrics['deployment'] == deployment and metrics['action_result']['success']
+    recorded = metrics['recorder']
+    assert recorded['state_counter_gaps'] == 0 and recorded['reference_samples_missing'] == 0
+    # the recording spans the freeze: the loop went on after it (the whole goal is there)
+    assert recorded['messages_received']['/lambda/sensors'] == metrics['loop']['steps'] > 3000
+    assert metrics['loop_statistics']['records_dropped'] == 0
+
+
 @pytest.mark.parametrize('flags, message', [
     (['--path', 'circle'], "unknown path 'circle' (known: eight, line)"),
     (['--controller', 'foo'],
@@ -149,6 +197,28 @@ def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, messa
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
     assert not record.with_suffix('.logs').exists()         # no node was started
+
+
+def test_a_recording_without_the_goal_is_reported_not_raised(tmp_path, capsys):
+    """A goal aborted before its references reached the recorder: the runner says why and
+    keeps the file (no traceback, exit code 1)."""
+    from rclpy.serialization import serialize_message
+
+    from lambda_bringup.experiment import parse_args, write_report
+    from lambda_common.topics import SENSOR_TOPIC
+    from lambda_msgs.msg import SensorSample
+    from lambda_recording.mcap_writer import McapRecordingWriter
+    record = tmp_path / 'aborted.mcap'
+    out = McapRecordingWriter(record)
+    out.add_topic(SENSOR_TOPIC, 'lambda_msgs/msg/SensorSample')
+    out.write(SENSOR_TOPIC, serialize_message(SensorSample()), 1)
+    out.close()
+    result = {'success': False, 'message': 'goal aborted: state stream lost', 'cpu_percent': {}}
+    assert write_report(record, result, parse_args(['--path', 'line', '--lockstep'])) == 1
+    err = capsys.readouterr().err
+    assert 'no reference samples recorded' in err and 'state stream lost' in err
+    assert 'Traceback' not in err and record.exists()
+    assert not record.with_suffix('.metrics.json').exists()
 
 
 def report_with(miss_fraction):

@@ -326,7 +326,14 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
 def write_report(record: pathlib.Path, result: dict, args) -> int:
     """Metrics from the recording, CPU and action result; <name>.metrics.json and plots."""
     from lambda_recording.run_analysis import analyse_recording
-    report = analyse_recording(record, args.path, args.controller)
+    try:
+        report = analyse_recording(record, args.path, args.controller)
+    except ValueError as error:         # e.g. a goal aborted before its references were sent
+        goal = 'the goal succeeded' if result.get('success') else \
+            f"the goal failed: {result.get('message') or 'no reason given'}"
+        print(f'experiment: the recording cannot be analysed ({error}); {goal}. The recording '
+              f'is kept: {record}', file=sys.stderr)
+        return 1
     report['cpu_percent'] = result.pop('cpu_percent')
     report['action_result'] = result
     report['lockstep'] = args.lockstep

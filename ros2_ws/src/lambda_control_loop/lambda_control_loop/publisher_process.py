@@ -10,7 +10,9 @@ deployment's nodes). When it falls behind, the pipe fills, the forwarding thread
 (without the GIL) and the loop drops the oldest records of its bounded outbox (counted). It
 ends when the pipe closes (the loop's process stopped or died), after publishing everything it
 received; SIGINT and SIGTERM are the loop process's to handle. In lockstep nothing is dropped:
-each batch is acknowledged once published, and the loop waits when it is a few records ahead.
+each batch is acknowledged once published, and the loop waits when it is a few records ahead;
+the readers hold this process back in turn (lambda_common.pacing), so a recorder that falls behind
+slows the run down instead of losing samples.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common import topics as t
+from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.stamps import to_stamp
 from lambda_control.control_laws import Reference
 from lambda_control.control_loop import PeriodRecord
@@ -117,15 +120,19 @@ def main(connection, acknowledge, settings: PublisherSettings) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     node = rclpy.create_node('control_loop_publisher')
     topics = LoopTopics(node, settings)
+    pacing = ReaderPacing(topics.publishers(), node.get_logger()) \
+        if acknowledge is not None else None
     try:
         while True:
             try:
                 data = connection.recv_bytes()
             except (EOFError, OSError):
                 break
-            for item in pickle.loads(data):
+            batch = pickle.loads(data)
+            for item in batch:
                 topics.publish(item)
-            if acknowledge is not None:
+            if pacing is not None:
+                pacing.published(len(batch))
                 acknowledge.send_bytes(b'1')
     finally:
         node.destroy_node()
@@ -134,31 +141,50 @@ def main(connection, acknowledge, settings: PublisherSettings) -> None:
 
 class LoopTopics:
     """The loop's publishers and reusable messages: what the simulator and the controller
-    node publish in the separate deployment, filled by the same code."""
+    node publish in the separate deployment, filled by the same code. In lockstep each writer
+    keeps what the pacing may have outstanding."""
 
     def __init__(self, node, st: PublisherSettings):
         self.st = st
-        pub = node.create_publisher
+        lockstep = st.clock_mode == 'lockstep'
+
+        def pub(message_type, topic, qos, every=1):
+            return node.create_publisher(message_type, topic,
+                                         lockstep_depth(qos, every) if lockstep else qos)
+
+        monitor, stats = st.every['monitor'], st.every['diagnostics']
         self.sensor_pub = pub(SensorSample, t.SENSOR_TOPIC, t.loop_qos())
-        self.sensor_monitor_pub = pub(SensorSample, t.SENSOR_MONITOR_TOPIC, t.slow_qos())
+        self.sensor_monitor_pub = pub(SensorSample, t.SENSOR_MONITOR_TOPIC, t.slow_qos(),
+                                      monitor)
         self.state_pub = pub(RobotState, t.GROUND_TRUTH_TOPIC, t.loop_qos()) \
             if st.publish_ground_truth else None
-        self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.slow_qos()) \
-            if st.publish_ground_truth else None
+        self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.slow_qos(),
+                               monitor) if st.publish_ground_truth else None
         self.command_pub = pub(ActuatorCommand, t.COMMAND_TOPIC, t.loop_qos())
-        self.command_monitor_pub = pub(ActuatorCommand, t.COMMAND_MONITOR_TOPIC, t.slow_qos())
+        self.command_monitor_pub = pub(ActuatorCommand, t.COMMAND_MONITOR_TOPIC, t.slow_qos(),
+                                       monitor)
+        # a stop publishes the status at once: the status topic as deep as a loop-rate one
         self.status_pub = pub(ControllerStatus, t.CONTROLLER_STATUS_TOPIC, t.loop_qos())
-        self.estimate_pub = pub(StateEstimate, t.ESTIMATE_TOPIC, t.loop_qos())
-        self.joint_pub = pub(JointState, t.JOINT_STATES_TOPIC, t.slow_qos())
-        self.marker_pub = pub(MarkerArray, t.MARKERS_TOPIC, t.slow_qos())
-        self.diag_pub = pub(DiagnosticArray, t.DIAGNOSTICS_TOPIC, t.slow_qos())
-        self.stats_pub = pub(LoopStatistics, t.LOOP_STATISTICS_TOPIC, t.slow_qos())
-        self.clock_pub = pub(Clock, t.CLOCK_TOPIC, t.clock_qos()) \
-            if st.clock_mode == 'lockstep' else None
+        self.estimate_pub = pub(StateEstimate, t.ESTIMATE_TOPIC, t.loop_qos(),
+                                st.estimate_every)
+        self.joint_pub = pub(JointState, t.JOINT_STATES_TOPIC, t.slow_qos(),
+                             st.every['joint_states'])
+        self.marker_pub = pub(MarkerArray, t.MARKERS_TOPIC, t.slow_qos(), st.every['markers'])
+        self.diag_pub = pub(DiagnosticArray, t.DIAGNOSTICS_TOPIC, t.slow_qos(), stats)
+        self.stats_pub = pub(LoopStatistics, t.LOOP_STATISTICS_TOPIC, t.slow_qos(), stats)
+        self.clock_pub = pub(Clock, t.CLOCK_TOPIC, t.clock_qos(), st.every['clock']) \
+            if lockstep else None
         self.messages = RobotMessages(st.gauge_arm, st.gauge_x, st.elastic_arm, st.trail_points)
         self.command = ActuatorCommand()
         self.status = ControllerStatus(control_law=st.control_law, estimator=st.estimator)
         self.estimate = StateEstimate(estimator=st.estimator)
+
+    def publishers(self) -> list:
+        return [p for p in (self.sensor_pub, self.sensor_monitor_pub, self.state_pub,
+                            self.monitor_pub, self.command_pub, self.command_monitor_pub,
+                            self.status_pub, self.estimate_pub, self.joint_pub,
+                            self.marker_pub, self.diag_pub, self.stats_pub, self.clock_pub)
+                if p is not None]
 
     def publish(self, item: tuple) -> None:
         k, stamp_s, (watchdog, drives), fault, rd, s, force, est, status, window, arms = item

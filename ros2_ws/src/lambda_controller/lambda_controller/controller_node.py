@@ -23,6 +23,7 @@ import numpy as np
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from lambda_common.node import ManagedNode, Param, ParameterError
+from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
@@ -137,20 +138,25 @@ class ControllerNode(ManagedNode):
         self.rejected_states = 0
         self.inactive_references = 0
         own = self.own
-        self.command_pub = own(self.create_publisher(ActuatorCommand, COMMAND_TOPIC, loop_qos()))
-        self.command_monitor_pub = own(self.create_publisher(ActuatorCommand,
-                                                             COMMAND_MONITOR_TOPIC, slow_qos()))
-        self.status_pub = own(self.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
-                                                    loop_qos()))
-        self.estimate_pub = own(self.create_publisher(StateEstimate, ESTIMATE_TOPIC,
-                                                      loop_qos()))
         sim_time = self.get_parameter('use_sim_time').value
-        state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
-                             simulated_time=sim_time)
-        state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         self.status_every = v['status_decimation']
         self.estimate_every = v['estimate_decimation']
         self.monitor_every = v['monitor_decimation']
+
+        def pub(message_type, topic, qos, every=1):
+            # lockstep: as deep as the simulator's writers (lambda_common.pacing). The
+            # controller does not wait for its readers itself (the simulator would time out
+            # waiting for its command); the simulator's pacing holds both
+            return own(self.create_publisher(message_type, topic, lockstep_depth(qos, every)
+                                             if sim_time else qos))
+        self.command_pub = pub(ActuatorCommand, COMMAND_TOPIC, loop_qos())
+        self.command_monitor_pub = pub(ActuatorCommand, COMMAND_MONITOR_TOPIC, slow_qos(),
+                                       self.monitor_every)
+        self.status_pub = pub(ControllerStatus, CONTROLLER_STATUS_TOPIC, loop_qos())
+        self.estimate_pub = pub(StateEstimate, ESTIMATE_TOPIC, loop_qos(), self.estimate_every)
+        state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
+                             simulated_time=sim_time)
+        state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         events = SubscriptionEventCallbacks(deadline=self.on_state_deadline)
         if self.observer is not None:
             own(self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors,

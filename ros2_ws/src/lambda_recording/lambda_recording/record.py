@@ -2,7 +2,9 @@
 
 Raw subscriptions (the CDR bytes as received); topics are picked up as soon as they appear in the
 graph, with the reliability and durability their publishers offer (as rosbag2 does: the
-references' transient local history reaches a recorder that matched after they were sent).
+references' transient local history reaches a recorder that matched after they were sent),
+keeping all it has not taken yet: a writer that waits for its readers (lockstep,
+lambda_common.pacing) is then held back by a recorder that fell behind, instead of overwriting.
 A chunk is flushed at least every flush_period, so a killed recorder loses at most that;
 SIGINT/SIGTERM close the file properly (summary, indexes, statistics) and rename it from
 <output>.tmp to <output>, once the recorder has taken what the middleware still held for it
@@ -15,8 +17,8 @@ With count_lost_messages, the messages the middleware reports lost (a publisher'
 overwrote a sample before the recorder had it, or a best-effort gap) are counted per topic, as
 rosbag2 does with the same QoS event (custom_data "messages_lost"). It is off by default:
 rmw_fastrtps 8.4.3 (Jazzy) takes that event and reports a lost sample under two mutexes in
-opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so when samples were lost (lossy
-link, or lockstep with a slow recorder) the recorder deadlocked and its file was lost (caught
+opposite orders (fixed upstream in ros2/rmw_fastrtps#890), so when samples were lost (over a
+lossy link) the recorder deadlocked and its file was lost (caught
 twice in 16 runs of the two-hosts tests). Loss is then seen, exactly, in the gaps of the state
 counter (lambda_recording.run_analysis).
 """
@@ -96,12 +98,16 @@ class RecorderNode(LambdaNode):
             if not infos:
                 continue
             # as rosbag2: reliable and transient local where every publisher offers it (a
-            # transient local writer's history then reaches a recorder that matched late)
+            # transient local writer's history then reaches a recorder that matched late).
+            # Keep all: a sample is acknowledged once it is in this history, so a full one
+            # (a recorder that fell behind) is not overwritten but holds back a writer that
+            # waits for its readers (the control loop in lockstep) and costs only the
+            # samples a writer's own history dropped.
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
                            for i in infos)
             kept = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                        for i in infos)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+            qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                              reliability=ReliabilityPolicy.RELIABLE if reliable
                              else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if kept

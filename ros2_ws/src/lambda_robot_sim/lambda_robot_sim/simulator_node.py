@@ -33,6 +33,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common.node import ManagedNode, Param, ParameterError
+from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.process import run_node
 from lambda_common.stamps import to_stamp
 from lambda_common.topics import (
@@ -212,6 +213,7 @@ class SimulatorNode(ManagedNode):
     def __init__(self, **kwargs):
         super().__init__('simulator', PARAMS, **kwargs)
         self.robot = None
+        self.pacing = None
 
     def configure(self) -> None:
         v = self.parameters
@@ -241,22 +243,32 @@ class SimulatorNode(ManagedNode):
         self.diag_every = max(1, round(rate / v['diagnostics_rate_hz']))
         own = self.own
 
-        def pub(*args):
-            return own(self.create_publisher(*args))
+        def pub(message_type, topic, qos, every=1):
+            # lockstep: deep enough for the readers' pacing (lambda_common.pacing)
+            return own(self.create_publisher(message_type, topic, lockstep_depth(qos, every)
+                                             if lockstep else qos))
         # offer a deadline (a subscriber's requested deadline must not be shorter): 2 ms, the
         # shortest state_timeout a controller accepts
         self.sensor_pub = pub(SensorSample, SENSOR_TOPIC, loop_qos(deadline_s=0.002))
-        self.sensor_monitor_pub = pub(SensorSample, SENSOR_MONITOR_TOPIC, slow_qos())
+        self.sensor_monitor_pub = pub(SensorSample, SENSOR_MONITOR_TOPIC, slow_qos(),
+                                      self.monitor_every)
         self.truth = v['publish_ground_truth']
         self.state_pub = pub(RobotState, GROUND_TRUTH_TOPIC,
                              loop_qos(deadline_s=0.002)) if self.truth else None
-        self.monitor_pub = pub(RobotState, GROUND_TRUTH_MONITOR_TOPIC,
-                               slow_qos()) if self.truth else None
-        self.joint_pub = pub(JointState, JOINT_STATES_TOPIC, slow_qos())
-        self.marker_pub = pub(MarkerArray, MARKERS_TOPIC, slow_qos())
-        self.diag_pub = pub(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos())
-        self.stats_pub = pub(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos())
-        self.clock_pub = pub(Clock, CLOCK_TOPIC, clock_qos()) if lockstep else None
+        self.monitor_pub = pub(RobotState, GROUND_TRUTH_MONITOR_TOPIC, slow_qos(),
+                               self.monitor_every) if self.truth else None
+        self.joint_pub = pub(JointState, JOINT_STATES_TOPIC, slow_qos(), self.joint_every)
+        self.marker_pub = pub(MarkerArray, MARKERS_TOPIC, slow_qos(), self.marker_every)
+        self.diag_pub = pub(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos(), self.diag_every)
+        self.stats_pub = pub(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos(), self.diag_every)
+        self.clock_pub = pub(Clock, CLOCK_TOPIC, clock_qos(), self.clock_every) \
+            if lockstep else None
+        # lockstep: a recorder that falls behind holds the simulator back (and the controller
+        # with it), instead of losing samples
+        self.pacing = ReaderPacing([p for p in (
+            self.sensor_pub, self.sensor_monitor_pub, self.state_pub, self.monitor_pub,
+            self.joint_pub, self.marker_pub, self.diag_pub, self.stats_pub, self.clock_pub)
+            if p is not None], self.get_logger()) if lockstep else None
         own(self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
                                       loop_qos(reliability=v['loop_reliability'],
                                                simulated_time=lockstep)))
@@ -287,6 +299,7 @@ class SimulatorNode(ManagedNode):
         if self.robot is not None:
             self.robot.close()          # ends the exact plant's solver thread
             self.robot = None
+        self.pacing = None              # its publishers are released with the node's own
 
     @property
     def sim_time(self) -> float:
@@ -393,12 +406,13 @@ class SimulatorNode(ManagedNode):
             self.sensor_monitor_pub.publish(sensors)
         if self.clock_pub is not None and self.counter % self.clock_every == 0:
             self.clock_pub.publish(Clock(clock=stamp))
-        if self.state_pub is None:
-            return
-        m = self.messages.ground_truth(self.sample, self.counter, stamp, status)
-        self.state_pub.publish(m)
-        if monitored:
-            self.monitor_pub.publish(m)
+        if self.state_pub is not None:
+            m = self.messages.ground_truth(self.sample, self.counter, stamp, status)
+            self.state_pub.publish(m)
+            if monitored:
+                self.monitor_pub.publish(m)
+        if self.pacing is not None:
+            self.pacing.published()
 
     def publish_joint_states(self) -> None:
         self.joint_pub.publish(self.messages.joint_states(self.sample, self.stamp))
