@@ -9,7 +9,7 @@ import threading
 import time
 
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from lambda_common.node import LambdaNode, ManagedNode, ParameterError
@@ -47,30 +47,46 @@ def make_node(cls, ctx, **params):
 
 
 @contextlib.contextmanager
-def spinning(ctx, *nodes, threads: int = 4):
-    """Spin the nodes in a background multi-threaded executor."""
-    executor = MultiThreadedExecutor(num_threads=threads, context=ctx)
-    for n in nodes:
-        executor.add_node(n)
+def spinning(ctx, *nodes):
+    """Spin each node on its own thread with a single-threaded executor, as a node process
+    does. On exit every thread is joined before the nodes are destroyed: rclpy's
+    MultiThreadedExecutor.shutdown does not wait for the callbacks in its pool (Jazzy), so a
+    node destroyed under a running callback raised InvalidHandle there, and the pool's task
+    kept it unread ("The following exception was never retrieved" at exit). An exception in a
+    callback is raised here at the end."""
     stop = threading.Event()
+    errors = []
+    spinners = []
 
-    def run():
-        while not stop.is_set() and ctx.ok():
-            executor.spin_once(timeout_sec=0.05)
+    def run(executor):
+        try:
+            while not stop.is_set() and ctx.ok():
+                executor.spin_once(timeout_sec=0.05)
+        except Exception as error:  # noqa: BLE001 - raised again on exit, in the test
+            errors.append(error)
 
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
+    for n in nodes:
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(n)
+        thread = threading.Thread(target=run, args=(executor,), daemon=True,
+                                  name=f'spin_{n.get_name()}')
+        thread.start()
+        spinners.append((executor, thread))
     try:
-        yield executor
+        yield
     finally:
         stop.set()
-        thread.join(timeout=5)
+        for _, thread in spinners:
+            thread.join(timeout=60)       # a callback under way ends first
         for n in nodes:
             if isinstance(n, LambdaNode):
                 n.shutdown_hook()
-        executor.shutdown(timeout_sec=1.0)
+        for executor, _ in spinners:
+            executor.shutdown(timeout_sec=1.0)
         for n in nodes:
             n.destroy_node()
+    if errors:
+        raise errors[0]
 
 
 def wait_for(predicate, timeout: float, period: float = 0.02) -> bool:
