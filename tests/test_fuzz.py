@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import serialize_message
 
+from lambda_common.cdr import decode_actuator_command, decode_sensor_sample
 from lambda_controller.controller_node import ControllerNode
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, SensorSample
 from lambda_robot_sim.simulator_node import SimulatorNode
@@ -51,7 +53,7 @@ def test_simulator_survives_any_command(nodes, force, counter):
     before = (c.accepted, c.rejected)
     msg = ActuatorCommand(state_counter=max(0, min(2 ** 64 - 1, sim.counter + counter)
                                             if counter < 2 ** 63 else counter), force=force)
-    sim.on_command(msg)
+    sim.on_command(serialize_message(msg))
     assert (c.accepted + c.rejected) - sum(before) == 1           # every message counted
     valid = (len(force) == 2 and all(math.isfinite(f) for f in force)
              and msg.state_counter <= sim.counter)
@@ -61,6 +63,34 @@ def test_simulator_survives_any_command(nodes, force, counter):
     assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.clock.latched)
     assert finite_state(sim) or sim.fault                          # a fault stops the plant
     if sim.fault:                                                  # e.g. 60 N held too long:
+        sim.on_reset(type('R', (), {'use_home': True})(), type('S', (), {})())
+
+
+@SETTINGS
+@given(data=st.binary(max_size=300))
+def test_bytes_that_are_no_message_are_refused_and_counted(nodes, data):
+    """The loop topics are taken as raw CDR bytes: anything that is not a well-formed message
+    is refused and counted, and never reaches the plant or the estimator."""
+    sim, ctl, published = nodes
+    c = sim.supervisor.counts
+    accepted, rejected = c.accepted, c.rejected
+    states = ctl.rejected_states
+    del published[:]
+    sim.on_command(data)
+    ctl.on_sensors(data)
+    if len(data) < 12 or data[:2] != b'\x00\x01':       # not even the CDR header
+        assert c.rejected == rejected + 1 and c.rejected_malformed >= 1
+        assert c.accepted == accepted
+        assert ctl.rejected_states == states + 1 and not published
+    else:                     # counted either way: accepted, or refused with a reason
+        assert (c.accepted + c.rejected) - (accepted + rejected) == 1
+        for command in published:         # bytes that happen to decode: a bounded answer
+            assert all(math.isfinite(f) and abs(f) <= LIMIT
+                       for f in decode_actuator_command(command).force)
+    sim.clock.tick()
+    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.clock.latched)
+    assert finite_state(sim) or sim.fault
+    if sim.fault:
         sim.on_reset(type('R', (), {'use_home': True})(), type('S', (), {})())
 
 
@@ -98,9 +128,10 @@ def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, valu
         assert ctl.rejected_references == rejected + 1 and len(ctl.core.refs) <= held
     del published[:]
     sim.clock.tick()                               # a new, good sample is still answered
-    ctl.on_sensors(sim.messages.sensor)
+    ctl.on_sensors(sim.messages.last_sensors)
     assert len(published) == 1
-    assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
+    assert all(math.isfinite(f) and abs(f) <= LIMIT
+               for f in decode_actuator_command(published[0]).force)
 
 
 @SETTINGS
@@ -111,15 +142,17 @@ def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, count
     controller answers with finite forces within the limit or not at all (an estimator
     that cannot go on stops the commands and says why)."""
     sim, ctl, published = nodes
-    m = SensorSample(counter=counter, strain_arm=list(sim.messages.sensor.strain_arm),
-                     strain_position=list(sim.messages.sensor.strain_position))
-    m.header.stamp = sim.messages.sensor.header.stamp
+    m = SensorSample(counter=counter, strain_arm=list(sim.messages.strain_arm),
+                     strain_position=list(sim.messages.strain_position))
+    latest = decode_sensor_sample(sim.messages.last_sensors)
+    m.header.stamp.sec, m.header.stamp.nanosec = latest.sec, latest.nanosec
     m.sled_position = values[0:2]
     m.strain = (values[2:6] * 2)[:gauges]
     del published[:]
-    ctl.on_sensors(m)
+    ctl.on_sensors(serialize_message(m))
     if published:
-        assert all(math.isfinite(f) and abs(f) <= LIMIT for f in published[0].force)
+        assert all(math.isfinite(f) and abs(f) <= LIMIT
+                   for f in decode_actuator_command(published[0]).force)
     if not ctl.observer.healthy:
         assert ctl.core.stop_reason.startswith('estimator unhealthy')
         assert ctl.observer.reason
@@ -128,8 +161,9 @@ def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, count
 def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
     sim, ctl, _ = nodes
     sim.clock.tick()
-    ctl.on_sensors(sim.messages.sensor)
-    now = sim.messages.sensor.header.stamp.sec + sim.messages.sensor.header.stamp.nanosec * 1e-9
+    ctl.on_sensors(sim.messages.last_sensors)
+    latest = decode_sensor_sample(sim.messages.last_sensors)
+    now = latest.sec + latest.nanosec * 1e-9
     late = ctl.late_references
     ahead = chunk(2, 3, [0.0], [0.0, 0.001], int(now) + 2, 7, (0, 0))
     ctl.on_reference(ahead)                         # streamed ahead, as it should be

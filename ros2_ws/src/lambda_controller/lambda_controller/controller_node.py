@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
+from builtin_interfaces.msg import Time
 from rclpy.event_handler import SubscriptionEventCallbacks
 
+from lambda_common.cdr import ActuatorCommandEncoder, CdrError, decode_sensor_sample
 from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
@@ -158,9 +159,9 @@ class ControllerNode(ManagedNode):
                              simulated_time=sim_time)
         state_qos.depth = v['state_queue_depth'] or (10 if sim_time else 1)
         events = SubscriptionEventCallbacks(deadline=self.on_state_deadline)
-        if self.observer is not None:
+        if self.observer is not None:       # raw: the numbers read from the CDR bytes
             own(self.create_subscription(SensorSample, SENSOR_TOPIC, self.on_sensors,
-                                         state_qos, event_callbacks=events))
+                                         state_qos, event_callbacks=events, raw=True))
         else:
             own(self.create_subscription(RobotState, GROUND_TRUTH_TOPIC, self.on_ground_truth,
                                          state_qos, event_callbacks=events))
@@ -168,7 +169,7 @@ class ControllerNode(ManagedNode):
                                      reference_qos()))
         # backs up the QoS deadline
         own(self.create_timer(self.state_timeout, self.check_stale))
-        self.command = ActuatorCommand()
+        self.command = ActuatorCommandEncoder()
         self.status = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
                                        phase_names=['convert', 'estimate', 'law', 'publish'])
         self.estimate_msg = StateEstimate(estimator=self.estimator_name)
@@ -180,18 +181,24 @@ class ControllerNode(ManagedNode):
 
     # --- measurement ------------------------------------------------------------------------
 
-    def on_sensors(self, msg: SensorSample) -> None:
+    def on_sensors(self, data: bytes) -> None:
+        """A SensorSample's CDR bytes (lambda_common.cdr: no message object)."""
         started = time.perf_counter()
-        if not self.sample_arrived(msg.counter, msg.header.stamp, started):
+        try:
+            m = decode_sensor_sample(data)
+        except CdrError as error:
+            self.rejected_states += 1
+            self.warn(f'sensor sample rejected: {error}; {self.rejected_states} so far')
             return
-        reading = SensorReading(time=to_seconds(msg.header.stamp),
-                                sled_position=np.asarray(msg.sled_position),
-                                strain=np.asarray(msg.strain),
-                                acceleration=np.asarray(msg.acceleration),
-                                drive_force=np.asarray(msg.drive_force))
+        stamp = Time(sec=m.sec, nanosec=m.nanosec)
+        if not self.sample_arrived(m.counter, stamp, started):
+            return
+        reading = SensorReading(time=to_seconds(stamp), sled_position=m.sled_position,
+                                strain=m.strain, acceleration=m.acceleration,
+                                drive_force=m.drive_force)
         converted = time.perf_counter()
         estimate = self.observer.step(reading)
-        self.answer(msg.counter, msg.header.stamp, estimate, started, converted)
+        self.answer(m.counter, stamp, estimate, started, converted)
 
     def on_ground_truth(self, msg: RobotState) -> None:
         started = time.perf_counter()
@@ -249,10 +256,7 @@ class ControllerNode(ManagedNode):
             self.get_logger().error(f'{self.core.stop_reason}; no commands until the robot is '
                                     'reset')
         if decision.force is not None:
-            cmd = self.command
-            cmd.header.stamp = stamp
-            cmd.state_counter = counter
-            cmd.force = list(decision.force)
+            cmd = self.command.encode(stamp.sec, stamp.nanosec, counter, decision.force)
             self.command_pub.publish(cmd)
             self.answered = counter
             if counter % self.monitor_every == 0:

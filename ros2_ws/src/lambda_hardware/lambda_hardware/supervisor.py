@@ -16,12 +16,13 @@ class CommandCounts:
     rejected_length: int = 0
     rejected_stale: int = 0
     rejected_future: int = 0
+    rejected_malformed: int = 0   # bytes that are no ActuatorCommand (counted by the receiver)
     not_applied: int = 0          # valid, but the drives were disabled
 
     @property
     def rejected(self) -> int:
         return (self.rejected_non_finite + self.rejected_length + self.rejected_stale
-                + self.rejected_future)
+                + self.rejected_future + self.rejected_malformed)
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """The robot's messages filled from the driver's readings: one implementation for the simulator
 node and the in-process control loop node. Message objects are built once and reused (a
-message per sample would cost the loop its allocation)."""
+message per sample would cost the loop its allocation); the 1 kHz SensorSample is written as
+CDR bytes into a template (lambda_common.cdr)."""
 from __future__ import annotations
 
 import collections
@@ -11,11 +12,12 @@ from geometry_msgs.msg import Point
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
+from lambda_common.cdr import SensorSampleEncoder
 from lambda_common.topics import JOINT_NAMES
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
 from lambda_hardware.sensors import SensorReading
-from lambda_msgs.msg import LoopStatistics, RobotState, SensorSample
+from lambda_msgs.msg import LoopStatistics, RobotState
 
 
 def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True) -> int:
@@ -30,8 +32,9 @@ class RobotMessages:
     each elastic coordinate; ``tip_trail_points``: length of the markers' trail."""
 
     def __init__(self, gauge_arm, gauge_x, elastic_arm, tip_trail_points: int = 300):
-        self.sensor = SensorSample(strain_arm=list(gauge_arm), strain_position=list(gauge_x))
-        self.sensor.header.frame_id = 'rail'
+        self.strain_arm, self.strain_position = list(gauge_arm), list(gauge_x)
+        self._sensor_encoder = SensorSampleEncoder(self.strain_arm, self.strain_position, 0)
+        self.last_sensors = b''         # the newest SensorSample's bytes
         self.state = RobotState()
         self.state.header.frame_id = 'rail'
         self.state.elastic_arm = list(elastic_arm)
@@ -43,16 +46,16 @@ class RobotMessages:
         return cls(layout.gauge_arm, layout.gauge_x, robot.elastic_arm.tolist(),
                    tip_trail_points)
 
-    def sensors(self, reading: SensorReading, counter: int, stamp, status: int) -> SensorSample:
-        sm = self.sensor
-        sm.header.stamp = stamp
-        sm.counter = counter
-        sm.sled_position = reading.sled_position
-        sm.strain = reading.strain.tolist()
-        sm.acceleration = reading.acceleration.tolist()
-        sm.drive_force = reading.drive_force
-        sm.status = status
-        return sm
+    def sensors(self, reading: SensorReading, counter: int, stamp, status: int) -> bytes:
+        """The SensorSample's CDR bytes (lambda_common.cdr), for a raw publish."""
+        acceleration = reading.acceleration
+        if len(acceleration) != self._sensor_encoder.n_acceleration:   # the robot's, once
+            self._sensor_encoder = SensorSampleEncoder(self.strain_arm, self.strain_position,
+                                                       len(acceleration))
+        self.last_sensors = self._sensor_encoder.encode(
+            stamp.sec, stamp.nanosec, counter, reading.sled_position, reading.strain,
+            reading.drive_force, acceleration, status)
+        return self.last_sensors
 
     def ground_truth(self, s: RobotSample, counter: int, stamp, status: int) -> RobotState:
         m = self.state

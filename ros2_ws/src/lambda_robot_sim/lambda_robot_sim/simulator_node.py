@@ -32,6 +32,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from lambda_common.cdr import CdrError, decode_actuator_command
 from lambda_common.node import ManagedNode, Param, ParameterError
 from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.process import run_node
@@ -271,7 +272,7 @@ class SimulatorNode(ManagedNode):
             if p is not None], self.get_logger()) if lockstep else None
         own(self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
                                       loop_qos(reliability=v['loop_reliability'],
-                                               simulated_time=lockstep)))
+                                               simulated_time=lockstep), raw=True))
         own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         self.messages = RobotMessages.for_robot(self.robot, round(10.0 * v['markers_rate_hz']))
         self.stamp = to_stamp(0.0)
@@ -353,13 +354,21 @@ class SimulatorNode(ManagedNode):
 
     # --- ROS callbacks --------------------------------------------------------------------
 
-    def on_command(self, msg: ActuatorCommand) -> None:
+    def on_command(self, data: bytes) -> None:
+        """An ActuatorCommand's CDR bytes (lambda_common.cdr: no message object)."""
         received = time.perf_counter()
         if not self.configured:         # an event queued before cleanup
             return
-        with self.lock:
-            reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
-                                           self.sim_time)
+        try:
+            msg = decode_actuator_command(data)
+        except CdrError as error:
+            reason = str(error)
+            with self.lock:
+                self.supervisor.counts.rejected_malformed += 1
+        else:
+            with self.lock:
+                reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
+                                               self.sim_time)
         if reason:
             self.get_logger().warning(f'command rejected: {reason} (total rejected '
                                       f'{self.supervisor.counts.rejected})',
@@ -442,6 +451,7 @@ class SimulatorNode(ManagedNode):
             'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
             'commands_accepted': c.accepted, 'commands_rejected': c.rejected,
             'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
+            'rejected_malformed': c.rejected_malformed,
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
             'watchdog_active': self.supervisor.watchdog_active, 'fault': self.fault,
             'drives_enabled': self.supervisor.enabled,

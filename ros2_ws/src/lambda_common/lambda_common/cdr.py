@@ -1,0 +1,255 @@
+"""The loop's two per-period messages as CDR bytes, without rclpy message objects.
+
+Over topics every period carries a SensorSample (robot -> controller) and an ActuatorCommand
+(controller -> robot). rclpy builds a Python message object for each sample it takes and
+serializes one for each it publishes: about 15-35 us per message on a small machine, several
+times the work of reading the numbers. These codecs read the numbers straight from the CDR
+buffer of a raw subscription (numpy views, no copy) and write a message's bytes into a
+template whose layout is fixed per robot (its gauges and accelerometer), for a raw publish.
+
+The encoding is what rmw_fastrtps writes for these types (plain CDR, little endian, 4-byte
+encapsulation header; each field aligned to its size, up to 8, from the end of the header; an
+empty sequence is its length alone). rclpy's serializer appends 4 bytes to a message with an
+empty float64 sequence (its size counts an alignment it does not write); readers ignore them,
+and these encoders do not write them. Written here, not taken from a library: the one pure-
+Python CDR library at hand (rosbags) rejects those 4 bytes (docs/known-issues.md), and a
+generic one would cost what is to be saved.
+``tests`` compare every field both ways with rclpy.serialization.
+
+Shapes and units as in lambda_msgs (SensorSample.msg, ActuatorCommand.msg).
+"""
+from __future__ import annotations
+
+import struct
+from typing import NamedTuple
+
+import numpy as np
+
+CDR_LE = b'\x00\x01\x00\x00'     # encapsulation: CDR, little endian, no options
+_HEADER = 4
+_TIME = struct.Struct('<iI')     # builtin_interfaces/Time: sec, nanosec
+_U32 = struct.Struct('<I')
+_U64 = struct.Struct('<Q')
+_F64 = np.dtype('<f8')
+_EMPTY = np.zeros(0, _F64)
+_EMPTY.flags.writeable = False
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed message of the expected type."""
+
+
+def _align(offset: int, size: int) -> int:
+    """``offset`` (from the buffer's start) moved to the next multiple of ``size`` counted
+    from the end of the encapsulation header."""
+    return _HEADER + (offset - _HEADER + size - 1) // size * size
+
+
+class SensorFields(NamedTuple):
+    """A SensorSample's fields: stamp (s, ns), counter, numpy arrays (read-only views of the
+    buffer: float64 sled_position (2,), strain (G,), strain_position (G,), drive_force (2,),
+    acceleration (0 or 2,); uint8 strain_arm (G,)) and status."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    counter: int
+    sled_position: np.ndarray
+    strain: np.ndarray
+    strain_arm: np.ndarray
+    strain_position: np.ndarray
+    drive_force: np.ndarray
+    acceleration: np.ndarray
+    status: int
+
+
+class CommandFields(NamedTuple):
+    """An ActuatorCommand's fields: stamp (s, ns), frame_id, state_counter, force (N,) in N
+    (read-only view of the buffer)."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    state_counter: int
+    force: np.ndarray
+
+
+class _Reader:
+    def __init__(self, data: bytes, type_name: str):
+        if len(data) < _HEADER + 8 or data[:2] != CDR_LE[:2]:
+            raise CdrError(f'{type_name}: not little-endian CDR ({len(data)} bytes)')
+        self.data, self.p, self.type_name = data, _HEADER, type_name
+
+    def stamp_and_frame(self) -> tuple[int, int, str]:
+        sec, nanosec = _TIME.unpack_from(self.data, self.p)
+        n = self.u32(self.p + 8)
+        start = self.p + 12
+        if n < 1 or start + n > len(self.data):
+            raise CdrError(f'{self.type_name}: frame_id of {n} bytes in a message of '
+                           f'{len(self.data)}')
+        frame_id = self.data[start:start + n - 1].decode('utf-8', 'replace')
+        self.p = start + n
+        return sec, nanosec, frame_id
+
+    def u32(self, at: int) -> int:
+        try:
+            return _U32.unpack_from(self.data, at)[0]
+        except struct.error:
+            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}') from None
+
+    def u64(self) -> int:
+        self.p = _align(self.p, 8)
+        try:
+            value = _U64.unpack_from(self.data, self.p)[0]
+        except struct.error:
+            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}') from None
+        self.p += 8
+        return value
+
+    def doubles(self, n: int | None = None) -> np.ndarray:
+        """A float64[n] array, or with ``n`` None a float64 sequence (length first)."""
+        if n is None:
+            self.p = _align(self.p, 4)
+            n = self.u32(self.p)
+            self.p += 4
+            if n == 0:
+                return _EMPTY
+        self.p = _align(self.p, 8)
+        end = self.p + 8 * n
+        if end > len(self.data):
+            raise CdrError(f'{self.type_name}: {n} float64 past the end of '
+                           f'{len(self.data)} bytes')
+        values = np.frombuffer(self.data, _F64, n, self.p)
+        self.p = end
+        return values
+
+    def octets(self) -> np.ndarray:
+        self.p = _align(self.p, 4)
+        n = self.u32(self.p)
+        start, end = self.p + 4, self.p + 4 + n
+        if end > len(self.data):
+            raise CdrError(f'{self.type_name}: {n} bytes past the end of {len(self.data)}')
+        self.p = end
+        return np.frombuffer(self.data, np.uint8, n, start)
+
+    def octet(self) -> int:
+        if self.p >= len(self.data):
+            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}')
+        self.p += 1
+        return self.data[self.p - 1]
+
+
+def decode_sensor_sample(data: bytes) -> SensorFields:
+    """A SensorSample's CDR bytes (a raw subscription's) -> its fields. CdrError if malformed."""
+    r = _Reader(data, 'SensorSample')
+    sec, nanosec, frame_id = r.stamp_and_frame()
+    counter = r.u64()
+    sled = r.doubles(2)
+    strain = r.doubles()
+    strain_arm = r.octets()
+    strain_position = r.doubles()
+    drive = r.doubles(2)
+    acceleration = r.doubles()
+    return SensorFields(sec, nanosec, frame_id, counter, sled, strain, strain_arm,
+                        strain_position, drive, acceleration, r.octet())
+
+
+def decode_actuator_command(data: bytes) -> CommandFields:
+    """An ActuatorCommand's CDR bytes -> its fields. CdrError if malformed."""
+    r = _Reader(data, 'ActuatorCommand')
+    sec, nanosec, frame_id = r.stamp_and_frame()
+    return CommandFields(sec, nanosec, frame_id, r.u64(), r.doubles())
+
+
+class _Template:
+    """A message's bytes with a fixed layout; fields written in place at known offsets."""
+
+    def __init__(self, frame_id: str):
+        frame = frame_id.encode() + b'\0'
+        self.buf = bytearray(CDR_LE + bytes(8) + _U32.pack(len(frame)) + frame)
+
+    def pad_to(self, size: int) -> None:
+        self.buf += bytes(_align(len(self.buf), size) - len(self.buf))
+
+    def doubles(self, n: int, sequence: bool) -> int:
+        """Room for n float64 (after their length if ``sequence``); their offset."""
+        if sequence:
+            self.pad_to(4)
+            self.buf += _U32.pack(n)
+            if n == 0:
+                return len(self.buf)
+        self.pad_to(8)
+        at = len(self.buf)
+        self.buf += bytes(8 * n)
+        return at
+
+    def u64(self) -> int:
+        self.pad_to(8)
+        at = len(self.buf)
+        self.buf += bytes(8)
+        return at
+
+
+class SensorSampleEncoder:
+    """SensorSample bytes for one robot: ``strain_arm`` and ``strain_position`` (G gauges) and
+    the accelerometer's ``n_acceleration`` (0 or 2) are fixed; ``encode`` writes the rest."""
+
+    def __init__(self, strain_arm, strain_position, n_acceleration: int,
+                 frame_id: str = 'rail'):
+        arms, positions = list(strain_arm), [float(x) for x in strain_position]
+        if len(arms) != len(positions):
+            raise ValueError(f'{len(arms)} gauge arms for {len(positions)} gauge positions')
+        t = _Template(frame_id)
+        self.n_strain, self.n_acceleration = len(arms), n_acceleration
+        self._counter = t.u64()
+        self._sled = t.doubles(2, sequence=False)
+        self._strain = t.doubles(self.n_strain, sequence=True)
+        t.pad_to(4)
+        t.buf += _U32.pack(len(arms)) + bytes(arms)
+        at = t.doubles(len(positions), sequence=True)
+        t.buf[at:at + 8 * len(positions)] = np.asarray(positions, _F64).tobytes()
+        self._drive = t.doubles(2, sequence=False)
+        self._acceleration = t.doubles(n_acceleration, sequence=True)
+        self._status = len(t.buf)
+        t.buf += b'\0'
+        self.buf = t.buf
+        # one view per array field: writing the numbers is a numpy assignment
+        self._arrays = {name: np.ndarray((n,), _F64, self.buf, at) for name, n, at in (
+            ('sled', 2, self._sled), ('strain', self.n_strain, self._strain),
+            ('drive', 2, self._drive),
+            ('acceleration', n_acceleration, self._acceleration))}
+
+    def encode(self, sec: int, nanosec: int, counter: int, sled_position, strain,
+               drive_force, acceleration, status: int) -> bytes:
+        """The message's bytes (a new bytes object; the template is reused)."""
+        a = self._arrays
+        if len(strain) != self.n_strain or len(acceleration) != self.n_acceleration:
+            raise ValueError(f'{len(strain)} strains and {len(acceleration)} accelerations for '
+                             f'an encoder of {self.n_strain} and {self.n_acceleration}')
+        _TIME.pack_into(self.buf, _HEADER, sec, nanosec)
+        _U64.pack_into(self.buf, self._counter, counter)
+        a['sled'][:] = sled_position
+        a['strain'][:] = strain
+        a['drive'][:] = drive_force
+        a['acceleration'][:] = acceleration
+        self.buf[self._status] = status
+        return bytes(self.buf)
+
+
+class ActuatorCommandEncoder:
+    """ActuatorCommand bytes with ``n_force`` forces (2 for the lambda robot)."""
+
+    def __init__(self, n_force: int = 2, frame_id: str = ''):
+        t = _Template(frame_id)
+        self.n_force = n_force
+        self._counter = t.u64()
+        self._force = np.ndarray((n_force,), _F64, t.buf, t.doubles(n_force, sequence=True))
+        self.buf = t.buf
+
+    def encode(self, sec: int, nanosec: int, state_counter: int, force) -> bytes:
+        if len(force) != self.n_force:
+            raise ValueError(f'{len(force)} forces for an encoder of {self.n_force}')
+        _TIME.pack_into(self.buf, _HEADER, sec, nanosec)
+        _U64.pack_into(self.buf, self._counter, state_counter)
+        self._force[:] = force
+        return bytes(self.buf)

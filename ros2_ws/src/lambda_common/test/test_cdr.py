@@ -1,0 +1,84 @@
+"""The loop messages' CDR codecs against rclpy's own serializer, both ways, and malformed bytes
+refused with a clear error."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from lambda_common.cdr import (
+    ActuatorCommandEncoder,
+    CdrError,
+    SensorSampleEncoder,
+    decode_actuator_command,
+    decode_sensor_sample,
+)
+from lambda_msgs.msg import ActuatorCommand, SensorSample
+
+
+def sensor_sample(rng, gauges: int, accelerations: int) -> SensorSample:
+    m = SensorSample()
+    m.header.frame_id = 'rail'
+    m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(-2**31, 2**31)), 999_999_999
+    m.counter = 2 ** 40 + int(rng.integers(0, 1000))
+    m.sled_position = rng.normal(size=2)
+    m.strain = rng.normal(size=gauges).tolist()
+    m.strain_arm = [int(a) for a in rng.integers(1, 3, gauges)]
+    m.strain_position = rng.random(gauges).tolist()
+    m.drive_force = rng.normal(size=2) * 50
+    m.acceleration = rng.normal(size=accelerations).tolist()
+    m.status = SensorSample.STATUS_DRIVES_OFF
+    return m
+
+
+@pytest.mark.parametrize('gauges, accelerations', [(6, 2), (6, 0), (0, 0), (3, 2), (1, 0)])
+def test_sensor_sample_both_ways(gauges, accelerations):
+    rng = np.random.default_rng(gauges * 10 + accelerations)
+    m = sensor_sample(rng, gauges, accelerations)
+    f = decode_sensor_sample(serialize_message(m))
+    assert (f.sec, f.nanosec, f.frame_id, f.counter, f.status) == (
+        m.header.stamp.sec, m.header.stamp.nanosec, 'rail', m.counter, m.status)
+    for name in ('sled_position', 'strain', 'strain_arm', 'strain_position', 'drive_force',
+                 'acceleration'):
+        assert np.array_equal(getattr(f, name), np.asarray(getattr(m, name))), name
+    encoder = SensorSampleEncoder(m.strain_arm, m.strain_position, accelerations)
+    data = encoder.encode(m.header.stamp.sec, m.header.stamp.nanosec, m.counter,
+                          m.sled_position, m.strain, m.drive_force, m.acceleration, m.status)
+    assert deserialize_message(data, SensorSample) == m
+    # the encoder's template is reused: a second sample does not keep the first's numbers
+    m2 = sensor_sample(rng, gauges, accelerations)
+    m2.strain_arm, m2.strain_position = m.strain_arm, m.strain_position
+    data2 = encoder.encode(m2.header.stamp.sec, m2.header.stamp.nanosec, m2.counter,
+                           m2.sled_position, m2.strain, m2.drive_force, m2.acceleration,
+                           m2.status)
+    assert deserialize_message(data2, SensorSample) == m2
+    assert deserialize_message(data, SensorSample) == m        # bytes already returned stay
+
+
+def test_actuator_command_both_ways():
+    c = ActuatorCommand(state_counter=2 ** 33 + 5, force=[12.5, -60.0])
+    c.header.stamp.sec, c.header.stamp.nanosec = 17, 250_000_000
+    f = decode_actuator_command(serialize_message(c))
+    assert (f.sec, f.nanosec, f.frame_id, f.state_counter) == (17, 250_000_000, '', c.state_counter)
+    assert list(f.force) == [12.5, -60.0]
+    data = ActuatorCommandEncoder().encode(17, 250_000_000, c.state_counter, (12.5, -60.0))
+    assert deserialize_message(data, ActuatorCommand) == c
+    # what a fuzzed command may carry (any length, NaN) is decoded as sent, judged later
+    odd = ActuatorCommand(state_counter=1, force=[float('nan')] * 5)
+    assert np.isnan(decode_actuator_command(serialize_message(odd)).force).sum() == 5
+
+
+def test_malformed_bytes_are_refused_with_the_reason():
+    good = serialize_message(sensor_sample(np.random.default_rng(0), 6, 2))
+    with pytest.raises(CdrError, match='not little-endian CDR'):
+        decode_sensor_sample(b'\x00\x00\x00\x00' + good[4:])     # big endian
+    for cut in (3, 20, 60, len(good) - 1):
+        with pytest.raises(CdrError, match='SensorSample'):
+            decode_sensor_sample(good[:cut])
+    huge = bytearray(serialize_message(ActuatorCommand(force=[1.0, 2.0])))
+    huge[28:32] = (2 ** 31).to_bytes(4, "little")     # the force sequence's length
+    with pytest.raises(CdrError, match='float64 past the end'):
+        decode_actuator_command(bytes(huge))
+    with pytest.raises(ValueError, match='strains'):
+        SensorSampleEncoder([1, 2], [0.1, 0.2], 2).encode(0, 0, 0, (0, 0), [1.0], (0, 0),
+                                                          (0, 0), 0)
+    with pytest.raises(ValueError, match='gauge arms'):
+        SensorSampleEncoder([1, 2], [0.1], 0)
