@@ -1,11 +1,12 @@
-"""The loop's two per-period messages as CDR bytes, without rclpy message objects.
+"""The per-period messages as CDR bytes, without rclpy message objects.
 
-Over topics every period carries a SensorSample (robot -> controller) and an ActuatorCommand
-(controller -> robot). rclpy builds a Python message object for each sample it takes and
-serializes one for each it publishes: about 15-35 us per message on a small machine, several
-times the work of reading the numbers. These codecs read the numbers straight from the CDR
-buffer of a raw subscription (numpy views, no copy) and write a message's bytes into a
-template whose layout is fixed per robot (its gauges and accelerometer), for a raw publish.
+Over topics every period carries a SensorSample (robot -> controller), an ActuatorCommand
+(controller -> robot) and the ground truth, a RobotState (robot -> recorder). rclpy builds a
+Python message object for each sample it takes and serializes one for each it publishes: about
+15-35 us per message on a small machine, several times the work of reading the numbers.
+These codecs read the numbers straight from the CDR buffer of a raw subscription (numpy views,
+no copy) and write a message's bytes into a template whose layout is fixed per robot (its
+gauges, accelerometer and elastic coordinates), for a raw publish.
 
 The encoding is what rmw_fastrtps writes for these types (plain CDR, little endian, 4-byte
 encapsulation header; each field aligned to its size, up to 8, from the end of the header; an
@@ -16,7 +17,7 @@ Python CDR library at hand (rosbags) rejects those 4 bytes (docs/known-issues.md
 generic one would cost what is to be saved.
 ``tests`` compare every field both ways with rclpy.serialization.
 
-Shapes and units as in lambda_msgs (SensorSample.msg, ActuatorCommand.msg).
+Shapes and units as in lambda_msgs (SensorSample.msg, ActuatorCommand.msg, RobotState.msg).
 """
 from __future__ import annotations
 
@@ -252,4 +253,53 @@ class ActuatorCommandEncoder:
         _TIME.pack_into(self.buf, _HEADER, sec, nanosec)
         _U64.pack_into(self.buf, self._counter, state_counter)
         self._force[:] = force
+        return bytes(self.buf)
+
+
+class RobotStateEncoder:
+    """RobotState (ground truth) bytes for one robot: ``elastic_arm`` (the arm, 1 or 2, of each
+    elastic coordinate) is fixed; ``encode`` writes the rest."""
+
+    def __init__(self, elastic_arm, frame_id: str = 'rail'):
+        arms = [int(a) for a in elastic_arm]
+        t = _Template(frame_id)
+        self.n_elastic = n = len(arms)
+        at = {'counter': t.u64()}
+        for name in ('sled_position', 'sled_velocity', 'joint_angle', 'joint_rate'):
+            at[name] = (t.doubles(2, sequence=False), 2)
+        at['elastic_position'] = (t.doubles(n, sequence=True), n)
+        at['elastic_velocity'] = (t.doubles(n, sequence=True), n)
+        t.pad_to(4)
+        t.buf += _U32.pack(n) + bytes(arms)
+        # geometry_msgs Point and Vector3: x, y, z; z stays 0 (planar robot)
+        at['tip_position'] = (t.doubles(3, sequence=False), 2)
+        at['tip_velocity'] = (t.doubles(3, sequence=False), 2)
+        at['applied_force'] = (t.doubles(2, sequence=False), 2)
+        self._counter = at.pop('counter')
+        self._status = len(t.buf)
+        t.buf += b'\0'
+        self.buf = t.buf
+        self._arrays = {name: np.ndarray((size,), _F64, self.buf, offset)
+                        for name, (offset, size) in at.items()}
+
+    def encode(self, sec: int, nanosec: int, counter: int, q, qd, tip, tip_velocity,
+               applied_force, status: int) -> bytes:
+        """q, qd: (4 + E,) [s1, s2, beta1, beta2, elastic...] in m, rad (per s); tip,
+        tip_velocity: (2,) m, m/s; applied_force: (2,) N. A new bytes object each call."""
+        a = self._arrays
+        if len(q) != 4 + self.n_elastic or len(qd) != 4 + self.n_elastic:
+            raise ValueError(f'q of {len(q)} and qd of {len(qd)} for an encoder of '
+                             f'{4 + self.n_elastic} coordinates')
+        _TIME.pack_into(self.buf, _HEADER, sec, nanosec)
+        _U64.pack_into(self.buf, self._counter, counter)
+        a['sled_position'][:] = q[0:2]
+        a['sled_velocity'][:] = qd[0:2]
+        a['joint_angle'][:] = q[2:4]
+        a['joint_rate'][:] = qd[2:4]
+        a['elastic_position'][:] = q[4:]
+        a['elastic_velocity'][:] = qd[4:]
+        a['tip_position'][:] = tip[:2]
+        a['tip_velocity'][:] = tip_velocity[:2]
+        a['applied_force'][:] = applied_force
+        self.buf[self._status] = status
         return bytes(self.buf)

@@ -7,11 +7,12 @@ from rclpy.serialization import deserialize_message, serialize_message
 from lambda_common.cdr import (
     ActuatorCommandEncoder,
     CdrError,
+    RobotStateEncoder,
     SensorSampleEncoder,
     decode_actuator_command,
     decode_sensor_sample,
 )
-from lambda_msgs.msg import ActuatorCommand, SensorSample
+from lambda_msgs.msg import ActuatorCommand, RobotState, SensorSample
 
 
 def sensor_sample(rng, gauges: int, accelerations: int) -> SensorSample:
@@ -82,3 +83,35 @@ def test_malformed_bytes_are_refused_with_the_reason():
                                                           (0, 0), 0)
     with pytest.raises(ValueError, match='gauge arms'):
         SensorSampleEncoder([1, 2], [0.1], 0)
+    with pytest.raises(ValueError, match='coordinates'):
+        RobotStateEncoder([1, 2]).encode(0, 0, 0, np.zeros(5), np.zeros(6), (0, 0), (0, 0),
+                                         (0, 0), 0)
+
+
+@pytest.mark.parametrize('elastic', [6, 1, 0])
+def test_robot_state_written_as_rclpy_reads_it(elastic):
+    rng = np.random.default_rng(elastic)
+    arms = [int(a) for a in rng.integers(1, 3, elastic)]
+    encoder = RobotStateEncoder(arms)
+
+    def check(sec):
+        q, qd = rng.normal(size=4 + elastic), rng.normal(size=4 + elastic)
+        tip, tip_velocity, force = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)
+        data = encoder.encode(sec, 999_999_999, 2 ** 40 + sec, q, qd, tip, tip_velocity,
+                              tuple(force), RobotState.STATUS_WATCHDOG)
+        m = deserialize_message(data, RobotState)
+        assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id, m.counter,
+                m.status) == (sec, 999_999_999, 'rail', 2 ** 40 + sec, RobotState.STATUS_WATCHDOG)
+        for name, value in (('sled_position', q[:2]), ('sled_velocity', qd[:2]),
+                            ('joint_angle', q[2:4]), ('joint_rate', qd[2:4]),
+                            ('elastic_position', q[4:]), ('elastic_velocity', qd[4:]),
+                            ('applied_force', force)):
+            assert np.array_equal(np.asarray(getattr(m, name)), value), name
+        assert list(m.elastic_arm) == arms
+        assert (m.tip_position.x, m.tip_position.y, m.tip_position.z) == (*tip, 0.0)
+        assert (m.tip_velocity.x, m.tip_velocity.y, m.tip_velocity.z) == (*tip_velocity, 0.0)
+        return data, m
+
+    first, m = check(-7)
+    check(12)                     # the template reused: the bytes returned before stay
+    assert deserialize_message(first, RobotState) == m

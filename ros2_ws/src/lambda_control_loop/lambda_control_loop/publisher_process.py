@@ -27,6 +27,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common import topics as t
+from lambda_common.cdr import ActuatorCommandEncoder
 from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.stamps import to_stamp
 from lambda_control.control_laws import Reference
@@ -175,7 +176,7 @@ class LoopTopics:
         self.clock_pub = pub(Clock, t.CLOCK_TOPIC, t.clock_qos(), st.every['clock']) \
             if lockstep else None
         self.messages = RobotMessages(st.gauge_arm, st.gauge_x, st.elastic_arm, st.trail_points)
-        self.command = ActuatorCommand()
+        self.command = ActuatorCommandEncoder()
         self.status = ControllerStatus(control_law=st.control_law, estimator=st.estimator)
         self.estimate = StateEstimate(estimator=st.estimator)
 
@@ -207,8 +208,7 @@ class LoopTopics:
             if monitored:
                 self.monitor_pub.publish(m)
         if force is not None:
-            c = self.command
-            c.header.stamp, c.state_counter, c.force = stamp, k, list(force)
+            c = self.command.encode(stamp.sec, stamp.nanosec, k, force)
             self.command_pub.publish(c)
             if monitored:
                 self.command_monitor_pub.publish(c)

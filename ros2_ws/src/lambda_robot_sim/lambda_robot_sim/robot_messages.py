@@ -1,7 +1,7 @@
 """The robot's messages filled from the driver's readings: one implementation for the simulator
 node and the in-process control loop node. Message objects are built once and reused (a
-message per sample would cost the loop its allocation); the 1 kHz SensorSample is written as
-CDR bytes into a template (lambda_common.cdr)."""
+message per sample would cost the loop its allocation); the 1 kHz SensorSample and
+RobotState are written as CDR bytes into templates (lambda_common.cdr)."""
 from __future__ import annotations
 
 import collections
@@ -12,7 +12,7 @@ from geometry_msgs.msg import Point
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from lambda_common.cdr import SensorSampleEncoder
+from lambda_common.cdr import RobotStateEncoder, SensorSampleEncoder
 from lambda_common.topics import JOINT_NAMES
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
@@ -35,9 +35,7 @@ class RobotMessages:
         self.strain_arm, self.strain_position = list(gauge_arm), list(gauge_x)
         self._sensor_encoder = SensorSampleEncoder(self.strain_arm, self.strain_position, 0)
         self.last_sensors = b''         # the newest SensorSample's bytes
-        self.state = RobotState()
-        self.state.header.frame_id = 'rail'
-        self.state.elastic_arm = list(elastic_arm)
+        self._state_encoder = RobotStateEncoder(elastic_arm)
         self.tip_trail = collections.deque(maxlen=max(2, tip_trail_points))
 
     @classmethod
@@ -57,22 +55,10 @@ class RobotMessages:
             reading.drive_force, acceleration, status)
         return self.last_sensors
 
-    def ground_truth(self, s: RobotSample, counter: int, stamp, status: int) -> RobotState:
-        m = self.state
-        m.header.stamp = stamp
-        m.counter = counter
-        q, qd = s.q, s.qd
-        m.sled_position = q[0:2]
-        m.sled_velocity = qd[0:2]
-        m.joint_angle = q[2:4]
-        m.joint_rate = qd[2:4]
-        m.elastic_position = q[4:].tolist()
-        m.elastic_velocity = qd[4:].tolist()
-        m.tip_position.x, m.tip_position.y = float(s.tip[0]), float(s.tip[1])
-        m.tip_velocity.x, m.tip_velocity.y = float(s.tip_velocity[0]), float(s.tip_velocity[1])
-        m.applied_force = s.applied_force
-        m.status = status
-        return m
+    def ground_truth(self, s: RobotSample, counter: int, stamp, status: int) -> bytes:
+        """The RobotState's CDR bytes (lambda_common.cdr), for a raw publish."""
+        return self._state_encoder.encode(stamp.sec, stamp.nanosec, counter, s.q, s.qd, s.tip,
+                                          s.tip_velocity, s.applied_force, status)
 
     @staticmethod
     def joint_states(s: RobotSample, stamp) -> JointState:
