@@ -173,6 +173,8 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
         'realtime_factor': m['action_result']['realtime_factor'],
         'rms_error_mm': m['rms_error_mm'], 'max_error_mm': m['max_error_mm'],
         'phase_us': loop.get('phase_us'), 'records_dropped': loop.get('records_dropped'),
+        # over topics, the controller node's own phases (from its status samples)
+        'controller_phase_us': m['loop'].get('controller_phase_us') or None,
         'run_wall_s': time.monotonic() - t0, 'recording': os.path.relpath(record, ROOT),
         'parameter_changes': changes, 'flags': flags, 'viewer': watched,
     }
@@ -188,6 +190,10 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
         print(f'[{name}] phases p50 ' + ', '.join(f'{k} {v["p50"]:.0f}'
                                                   for k, v in result['phase_us'].items())
               + ' us', flush=True)
+    if result['controller_phase_us']:
+        print(f'[{name}] controller phases p50 ' + ', '.join(
+            f'{k} {v["p50"]:.0f}' for k, v in result['controller_phase_us'].items()) + ' us',
+            flush=True)
     return result
 
 
