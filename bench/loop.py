@@ -173,6 +173,7 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
         'realtime_factor': m['action_result']['realtime_factor'],
         'rms_error_mm': m['rms_error_mm'], 'max_error_mm': m['max_error_mm'],
         'phase_us': loop.get('phase_us'), 'records_dropped': loop.get('records_dropped'),
+        'thread_cpu_percent': loop.get('thread_cpu_percent'),     # the in-process loop's
         # over topics, the controller node's own phases (from its status samples)
         'controller_phase_us': m['loop'].get('controller_phase_us') or None,
         'run_wall_s': time.monotonic() - t0, 'recording': os.path.relpath(record, ROOT),
@@ -189,7 +190,8 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
     if result['phase_us']:
         print(f'[{name}] phases p50 ' + ', '.join(f'{k} {v["p50"]:.0f}'
                                                   for k, v in result['phase_us'].items())
-              + ' us', flush=True)
+              + ' us' + (f'; loop thread CPU {result["thread_cpu_percent"]:.1f} %'
+                         if result['thread_cpu_percent'] is not None else ''), flush=True)
     if result['controller_phase_us']:
         print(f'[{name}] controller phases p50 ' + ', '.join(
             f'{k} {v["p50"]:.0f}' for k, v in result['controller_phase_us'].items()) + ' us',

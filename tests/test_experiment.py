@@ -130,6 +130,10 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert stats['deadline_misses'] == 0 and stats['records_dropped'] == 0
     assert list(stats['phase_us']) == ['read', 'estimate', 'law', 'write', 'integrate',
                                        'handoff']
+    # the loop thread's own CPU (lockstep: it computes or waits for its publisher; one core
+    # at most); the separate deployment's simulator does not measure it
+    assert 0.0 < stats['thread_cpu_percent'] <= 100.5
+    assert metrics['loop_statistics']['thread_cpu_percent'] is None
     loop_run = tip_by_goal_time(loop_record, loop['goals_time_s'])
     common = separate_run.keys() & loop_run.keys()
     assert len(common) > 0.9 * max(len(separate_run), len(loop_run)) > 2000

@@ -177,6 +177,7 @@ class ControlLoop:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None      # what ended the thread, if anything
+        self._cpu_mark: tuple[float, float] | None = None    # thread CPU s, perf_counter s
 
     # --- the edges (any thread) -------------------------------------------------------------
 
@@ -235,6 +236,7 @@ class ControlLoop:
         return self._thread is not None and self._thread.is_alive()
 
     def _run(self) -> None:
+        self._cpu_mark = (time.thread_time(), time.perf_counter())
         if self.priority and self.clock_mode == 'realtime':
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
@@ -281,6 +283,8 @@ class ControlLoop:
         k, t = self.counter, self.ticks * self.period
         # the window of the periods before this one, complete with their phases
         window = self.monitor.take_window() if k and k % self.statistics_every == 0 else None
+        if window is not None:
+            window.thread_cpu_percent = self._thread_cpu_percent(t0)
         reading, sample = self.driver.measure(), self.driver.sample()
         # the force over [t_k, t_(k+1)]: the command answering k - 1 (held or ramped)
         force = self.supervisor.force_for_step(t)
@@ -324,6 +328,15 @@ class ControlLoop:
         for name, a, b in zip(PHASES, (t0, t1, t2, t3, t4, t5), (t1, t2, t3, t4, t5, t6)):
             self.monitor.phase(name, b - a)
         return record
+
+    def _thread_cpu_percent(self, now: float) -> float:
+        """CPU of the calling thread since the last window, % of one core (NaN at the first:
+        a step called without the thread)."""
+        cpu = time.thread_time()
+        mark, self._cpu_mark = self._cpu_mark, (cpu, now)
+        if mark is None or now <= mark[1]:
+            return math.nan
+        return 100.0 * (cpu - mark[0]) / (now - mark[1])
 
     def _hand_over(self, record: PeriodRecord) -> None:
         box = self._outbox

@@ -233,6 +233,8 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
     for w in windows:
         assert list(w.phase_us) == ['read', 'estimate', 'law', 'write', 'integrate', 'handoff']
         assert all(len(v) == w.last_counter - w.first_counter + 1 for v in w.phase_us.values())
+        # the thread's own CPU over the window: it worked, and one thread uses one core at most
+        assert 0.0 < w.thread_cpu_percent <= 100.5
 
 
 def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line):

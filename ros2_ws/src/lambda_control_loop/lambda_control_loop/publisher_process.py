@@ -16,6 +16,7 @@ slows the run down instead of losing samples.
 """
 from __future__ import annotations
 
+import math
 import pickle
 import signal
 from dataclasses import dataclass
@@ -94,7 +95,8 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
     if r.window is not None:
         w = r.window
         window = (w.first_counter, w.last_counter, w.overruns, w.deadline_misses,
-                  w.latency_us, w.step_time_us, dict(w.phase_us), w.dropped, diagnostics or {})
+                  w.latency_us, w.step_time_us, dict(w.phase_us), w.dropped,
+                  w.thread_cpu_percent, diagnostics or {})
     return (k, r.stamp, (bool(r.watchdog_active), bool(r.drives_enabled)), r.fault,
             (rd.time, list(rd.sled_position), rd.strain.tolist(), rd.acceleration.tolist(),
              list(rd.drive_force)),
@@ -236,10 +238,12 @@ class LoopTopics:
             self._statistics(window, stamp, fault, watchdog)
 
     def _statistics(self, window, stamp, fault, watchdog) -> None:
-        first, last, overruns, misses, latency, steps, phases, dropped, values = window
-        w = LoopWindow(first, last, overruns, misses, latency, steps, phases, dropped)
+        first, last, overruns, misses, latency, steps, phases, dropped, cpu, values = window
+        w = LoopWindow(first, last, overruns, misses, latency, steps, phases, dropped, cpu)
         values = dict(values)
         rejected = int(values.pop('commands_rejected_in_window', 0))
+        if math.isfinite(cpu):      # in /diagnostics: LoopStatistics recordings keep their type
+            values['loop_thread_cpu_percent'] = f'{cpu:.1f}'
         self.stats_pub.publish(loop_statistics(w, self.st.clock_mode, rejected, stamp))
         self.diag_pub.publish(diagnostics('lambda_control_loop: loop', 'lambda_control_loop',
                                           values, fault, watchdog, stamp))

@@ -7,6 +7,7 @@ reporting window and starts the next; totals accumulate since start-up.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +25,7 @@ class LoopWindow:
     step_time_us: list = field(default_factory=list)
     phase_us: dict = field(default_factory=dict)     # phase name -> [us per period]
     dropped: int = 0                                 # records the publisher did not get
+    thread_cpu_percent: float = math.nan             # the loop thread's CPU, % of one core
 
 
 class LoopMonitor:

@@ -91,6 +91,16 @@ def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) ->
             'step_time_us': percentiles(step_time), 'phase_us': _phases(chosen)}
 
 
+def loop_thread_cpu(diagnostics, t_start: float = -np.inf, t_end: float = np.inf):
+    """Mean CPU of the in-process loop's thread in % of one core over the /diagnostics reports
+    (``[(log_time_ns, DiagnosticArray)]``) stamped in [t_start, t_end] (s); None where no
+    report carries it (the simulator node does not measure it)."""
+    values = [float(kv.value) for _, m in diagnostics
+              if t_start <= to_seconds(m.header.stamp) <= t_end
+              for st in m.status for kv in st.values if kv.key == 'loop_thread_cpu_percent']
+    return float(np.mean(values)) if values else None
+
+
 def _phases(windows) -> dict:
     rows: dict = {}
     for m in windows:
@@ -300,7 +310,10 @@ def _loop_report(path, data, reference: _GoalReference) -> dict:
             'simulator': diag,
         },
         # full windows inside the goals (a window reports the second before its stamp)
-        'loop_statistics': loop_statistics(windows, goals_time[0] + 1.0, goals_time[1]),
+        'loop_statistics': {
+            **loop_statistics(windows, goals_time[0] + 1.0, goals_time[1]),
+            'thread_cpu_percent': loop_thread_cpu(data[DIAGNOSTICS_TOPIC], goals_time[0] + 1.0,
+                                                  goals_time[1])},
         'recorder': recorder,
     }
 

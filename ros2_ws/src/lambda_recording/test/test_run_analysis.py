@@ -2,10 +2,16 @@
 the count of samples missing from a recorded series."""
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from lambda_common.stamps import to_stamp
 from lambda_msgs.msg import LoopStatistics
-from lambda_recording.run_analysis import loop_statistics, missing_samples, percentiles
+from lambda_recording.run_analysis import (
+    loop_statistics,
+    loop_thread_cpu,
+    missing_samples,
+    percentiles,
+)
 
 
 def window(t, first, last, latency, misses=0, overruns=0, rejected=0, dropped=0,
@@ -40,6 +46,21 @@ def test_only_windows_inside_the_range_count():
     assert list(s['phase_us']) == ['estimate', 'integrate']
     empty = loop_statistics(windows, 10.0, 11.0)
     assert empty['steps'] == 0 and empty['deadline_miss_fraction'] is None
+
+
+def test_loop_thread_cpu_from_the_reports_inside_the_range():
+    def report(t, cpu=None):
+        values = [KeyValue(key='steps', value='5')]
+        if cpu is not None:
+            values.append(KeyValue(key='loop_thread_cpu_percent', value=f'{cpu:.1f}'))
+        m = DiagnosticArray(status=[DiagnosticStatus(name='lambda_control_loop: loop',
+                                                     values=values)])
+        m.header.stamp = to_stamp(t)
+        return 0, m
+    reports = [report(1.0, 30.0), report(2.0, 40.0), report(2.5), report(3.0, 99.0)]
+    assert loop_thread_cpu(reports, 0.5, 2.5) == pytest.approx(35.0)
+    # the simulator's reports do not carry it
+    assert loop_thread_cpu([report(1.0), report(2.0)]) is None
 
 
 def test_missing_samples_are_counted_from_the_series_step():
