@@ -19,8 +19,9 @@ Deployments: loop (the default: robot, observer and law in one real-time thread,
 executor), each on both plants (exact: the default; ffrf: the floating-frame plant, whose step
 is cheap, so the figures show what surrounds the numerics); lockstep (sim time) of the loop and
 of the separate deployment for the real-time factor. --effects adds shorter runs with other
-executor, priority and CPU-affinity settings. No assertions: shared VMs are noisy; compare
-runs of one batch.
+executor, priority and CPU-affinity settings. --series runs one deployment on one plant
+several times (the spread of identical runs; two commits compared run for run). No
+assertions: shared VMs are noisy; compare runs of one batch.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ import json
 import math
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import time
@@ -296,6 +298,39 @@ def lockstep_figures(result: dict, plant: str, floor_result: dict) -> dict:
             'recording': result.get('recording'), 'error': result.get('error')}
 
 
+def series(args, info: dict, runs_dir: pathlib.Path) -> int:
+    """--runs runs of one deployment on one plant (``args.series``: 'DEPLOYMENT,PLANT'), in
+    lockstep with --lockstep; writes series.json: every run, and the min / median / max of the
+    deadline misses, p99 latency and real-time factor."""
+    deployment, _, plant = args.series.partition(',')
+    if deployment not in DEPLOYMENTS or plant not in ('exact', 'ffrf') or args.runs < 1:
+        print(f'--series: expected DEPLOYMENT,PLANT (deployment {", ".join(DEPLOYMENTS)}; plant '
+              f'exact or ffrf) and --runs >= 1, got {args.series!r} and {args.runs}',
+              file=sys.stderr)
+        return 2
+    flags = ['--deployment', deployment] + (['--lockstep'] if args.lockstep else [])
+    kind = 'lockstep, ' if args.lockstep else ''
+    runs = [run(f'{kind}{deployment}, {plant} plant, run {i + 1}', flags,
+                FFRF if plant == 'ffrf' else {}, args, runs_dir) for i in range(args.runs)]
+    ok = [r for r in runs if not r.get('error')]
+
+    def spread(value) -> dict | None:
+        v = sorted(value(r) for r in ok)
+        return {'min': v[0], 'median': statistics.median(v), 'max': v[-1]} if v else None
+    out = {'machine': info, 'path': args.path, 'controller': args.controller,
+           'deployment': deployment, 'plant': plant, 'lockstep': args.lockstep,
+           'duration_s': args.lockstep_duration if args.lockstep else args.duration,
+           'deadline_miss_fraction': spread(lambda r: r['deadline_miss_fraction']),
+           'latency_p99_us': spread(lambda r: r['latency_us']['p99']),
+           'realtime_factor': spread(lambda r: r['realtime_factor']), 'runs': runs}
+    (args.out / 'series.json').write_text(json.dumps(out, indent=1) + '\n')
+    for key in ('deadline_miss_fraction', 'latency_p99_us', 'realtime_factor'):
+        if out[key]:
+            print(f'[series] {key}: ' + ' / '.join(f'{k} {v:.4g}' for k, v in out[key].items()))
+    print(f'wrote {args.out / "series.json"}')
+    return 1 if len(ok) < len(runs) else 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=30.0, help='s of goals per run')
@@ -309,11 +344,18 @@ def main(argv=None) -> int:
     parser.add_argument('--viewer', action='store_true',
                         help='only this: the ffrf plant with and without a Foxglove viewer '
                              'attached, --effects-duration s each (writes viewer.json)')
+    parser.add_argument('--series', metavar='DEPLOYMENT,PLANT',
+                        help='only this: --runs runs of one deployment (loop, separate, '
+                             'composed) on one plant (exact, ffrf); writes series.json')
+    parser.add_argument('--runs', type=int, default=3, help='runs of --series')
+    parser.add_argument('--lockstep', action='store_true', help='--series in lockstep')
     parser.add_argument('--out', type=pathlib.Path, default=ROOT / 'results' / 'bench')
     args = parser.parse_args(argv)
     runs_dir = args.out / 'runs'
     runs_dir.mkdir(parents=True, exist_ok=True)
     info = dict(machine(), load_average_before=os.getloadavg())
+    if args.series:
+        return series(args, info, runs_dir)
     if args.viewer:
         short = argparse.Namespace(**{**vars(args), 'duration': args.effects_duration})
         viewer = {'machine': info, 'path': args.path, 'controller': args.controller,
