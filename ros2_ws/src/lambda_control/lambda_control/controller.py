@@ -206,10 +206,15 @@ class Controller:
 
     def estimated_tip(self, estimate) -> list[float]:
         """Tip position (m) the estimate implies through the reduced model ([nan, nan] where
-        the loop does not close)."""
+        the loop does not close). Positions only: the status needs no velocities, and the
+        loop's process computes this beside the loop."""
+        m = self.reduced
         try:
-            q, _ = self.reduced.complete(estimate.q, estimate.qd, self._beta)
+            beta = m.solve_dependent(estimate.q[:2], self._beta)
         except (ValueError, np.linalg.LinAlgError):
             return [math.nan, math.nan]
-        self._beta = q[2:4]
-        return self.reduced.tip_position(q).tolist()
+        self._beta = beta
+        q = np.empty(m.n)
+        q[m.independent] = estimate.q
+        q[2:4] = beta
+        return m.tip_position(q).tolist()

@@ -72,6 +72,12 @@ def test_tare_then_tracking_the_line_from_posted_references(reduced, line):
     error = np.array([np.hypot(*(r.sample.tip - r.decision.tip_desired)) for r in track])
     # the same law, observer and plant as the offline loop: sub-millimetre on the line
     assert 1e3 * np.sqrt(np.mean(error ** 2)) < 1.0
+    # the status's estimated tip: the completed configuration's tip, near the true one
+    for r in track[::50]:
+        tip = loop.controller.estimated_tip(r.estimate)
+        q, _ = reduced.complete(r.estimate.q, r.estimate.qd)
+        assert tip == pytest.approx(reduced.tip_position(q).tolist(), abs=1e-12)
+        assert np.hypot(*(np.array(tip) - r.sample.tip)) < 1e-3
     forces = np.array([r.applied_force for r in records])
     assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
     assert records[-1].decision.mode == Mode.HOLD                    # the references ended
