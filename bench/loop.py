@@ -295,6 +295,7 @@ def lockstep_figures(result: dict, plant: str, floor_result: dict) -> dict:
             'bound': bound(floor_result), 'robot_s': result.get('goals_robot_s'),
             'wall_s': result.get('goals_wall_s'), 'rms_error_mm': result.get('rms_error_mm'),
             'cpu_percent': result.get('cpu_percent'), 'phase_us': result.get('phase_us'),
+            'thread_cpu_percent': result.get('thread_cpu_percent'),
             'recording': result.get('recording'), 'error': result.get('error')}
 
 
