@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 from dataclasses import dataclass
 
@@ -94,10 +95,19 @@ def loop_statistics(windows, t_start: float = -np.inf, t_end: float = np.inf) ->
 def loop_thread_cpu(diagnostics, t_start: float = -np.inf, t_end: float = np.inf):
     """Mean CPU of the in-process loop's thread in % of one core over the /diagnostics reports
     (``[(log_time_ns, DiagnosticArray)]``) stamped in [t_start, t_end] (s); None where no
-    report carries it (the simulator node does not measure it)."""
-    values = [float(kv.value) for _, m in diagnostics
-              if t_start <= to_seconds(m.header.stamp) <= t_end
-              for st in m.status for kv in st.values if kv.key == 'loop_thread_cpu_percent']
+    report carries it (the simulator node does not measure it; a value that is no finite
+    number, as a foreign recording may hold, is left out)."""
+    values = []
+    for _, m in diagnostics:
+        if t_start <= to_seconds(m.header.stamp) <= t_end:
+            for st in m.status:
+                for kv in st.values:
+                    if kv.key == 'loop_thread_cpu_percent':
+                        try:
+                            values.append(float(kv.value))
+                        except ValueError:
+                            pass
+    values = [v for v in values if math.isfinite(v)]
     return float(np.mean(values)) if values else None
 
 

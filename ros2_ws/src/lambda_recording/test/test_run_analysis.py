@@ -1,5 +1,7 @@
 """Loop statistics of recorded windows (the figures over a time range, from known windows) and
 the count of samples missing from a recorded series."""
+import math
+
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -59,6 +61,11 @@ def test_loop_thread_cpu_from_the_reports_inside_the_range():
         return 0, m
     reports = [report(1.0, 30.0), report(2.0, 40.0), report(2.5), report(3.0, 99.0)]
     assert loop_thread_cpu(reports, 0.5, 2.5) == pytest.approx(35.0)
+    # values that are no number are left out, not raised
+    garbled = report(1.5, 0.0)
+    garbled[1].status[0].values[-1].value = 'n/a'
+    assert loop_thread_cpu([*reports, garbled, report(1.7, math.nan)], 0.5, 2.5) == \
+        pytest.approx(35.0)
     # the simulator's reports do not carry it
     assert loop_thread_cpu([report(1.0), report(2.0)]) is None
 
