@@ -16,7 +16,7 @@ class CommandCounts:
     rejected_length: int = 0
     rejected_stale: int = 0
     rejected_future: int = 0
-    rejected_malformed: int = 0   # bytes that are no ActuatorCommand (counted by the receiver)
+    rejected_malformed: int = 0   # bytes that are no ActuatorCommand (refuse_malformed)
     not_applied: int = 0          # valid, but the drives were disabled
 
     @property
@@ -56,6 +56,11 @@ class CommandSupervisor:
         self.watchdog_active = False
         self._ramp_start_force = (0.0, 0.0)
         self._ramp_start_time = None if self.enabled else now
+
+    def refuse_malformed(self, reason: str) -> str:
+        """Count bytes the receiver could not read as a command; returns ``reason``."""
+        self.counts.rejected_malformed += 1
+        return reason
 
     def offer(self, counter: int, force, newest_published: int, now: float) -> str:
         """Validate a command answering state ``counter``; '' if accepted, else the reason."""
