@@ -19,7 +19,8 @@ import time
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile
 
-LOCKSTEP_WINDOW = 2000    # samples of a loop-rate topic published between two waits
+LOCKSTEP_WINDOW = 4000    # samples of a loop-rate topic published between two waits (each wait
+                          # takes up to a heartbeat: at 2000, 5-10 % of the loop's publisher's time)
 ACK_PATIENCE_S = 10.0     # s a silent reader (stalled, or dead and not yet unmatched) is waited for
 
 

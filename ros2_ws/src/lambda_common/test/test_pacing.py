@@ -71,7 +71,7 @@ def test_wait_until_acknowledged_and_give_up_on_a_silent_reader():
 
 def test_depth_holds_two_windows_and_never_shrinks():
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
-    assert lockstep_depth(qos, every=10).depth == 410        # 2 x 2000 / 10 + 10
+    assert lockstep_depth(qos, every=10).depth == 810        # 2 x 4000 / 10 + 10
     assert lockstep_depth(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=9000)).depth == 9000
     with pytest.raises(ValueError, match='window'):
         ReaderPacing([], Log(), window=0)

@@ -119,13 +119,14 @@ class ControlLoop:
     saturation and watchdog; clock_mode: 'realtime' (absolute deadlines on CLOCK_MONOTONIC)
     or 'lockstep' (as fast as the computation goes); statistics_every: periods per statistics
     window; outbox_size: records buffered for the publisher; priority: SCHED_FIFO priority of
-    the loop thread (0: normal scheduling; not applied in lockstep); arms_every: periods
-    between the arms' shapes in the records (0: never; read in the loop, since the driver is
-    not to be touched from another thread while it steps); reset_estimator: called after a
-    reset of the robot; wait_for_activation: in lockstep, no period runs before the first
-    ``request_activation(True)`` (robot time starts then, as the separate lockstep simulator's
-    starts with the first command: deterministic); in real time the loop runs from the start,
-    as a robot's clock does.
+    the loop thread (0: normal scheduling; in lockstep too, where the loop cannot run away:
+    it sleeps whenever its outbox is full, so the threads that empty it get the CPU);
+    arms_every: periods between the arms' shapes in the records (0: never; read in the loop,
+    since the driver is not to be touched from another thread while it steps);
+    reset_estimator: called after a reset of the robot; wait_for_activation: in lockstep, no
+    period runs before the first ``request_activation(True)`` (robot time starts then, as the
+    separate lockstep simulator's starts with the first command: deterministic); in real time
+    the loop runs from the start, as a robot's clock does.
 
     Stamps: robot time plus a time base, the wall clock (time.time) at start and at each
     reset in real time, 0 in lockstep; ``stamp_time`` maps that to the time the stamps carry
@@ -230,14 +231,19 @@ class ControlLoop:
         if self._thread is not None:
             self._thread.join(timeout)
 
-
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def native_id(self) -> int | None:
+        """The loop thread's OS thread id (its scheduling policy and CPU: /proc, os.sched_*);
+        None before it started."""
+        return None if self._thread is None else self._thread.native_id
+
     def _run(self) -> None:
         self._cpu_mark = (time.thread_time(), time.perf_counter())
-        if self.priority and self.clock_mode == 'realtime':
+        if self.priority:
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
             except (PermissionError, OSError) as error:

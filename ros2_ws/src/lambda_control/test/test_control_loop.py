@@ -3,6 +3,7 @@ watchdog when the controller stops commanding, resets, and the real-time thread'
 (every period recorded or its drop counted, forces within limits, no NaN; never timing)."""
 import dataclasses
 import math
+import os
 import threading
 import time
 
@@ -241,6 +242,37 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
         assert all(len(v) == w.last_counter - w.first_counter + 1 for v in w.phase_us.values())
         # the thread's own CPU over the window: it worked, and one thread uses one core at most
         assert 0.0 < w.thread_cpu_percent <= 100.5
+
+
+def test_lockstep_thread_at_fifo_priority_hands_every_record_to_a_normal_consumer(reduced):
+    """Lockstep applies the loop's SCHED_FIFO priority too (or says why it could not); the loop
+    waits whenever its outbox is full, so a consumer at normal priority gets every period, in
+    order, none dropped."""
+    loop = make_loop(reduced, clock_mode='lockstep', priority=10, outbox_size=5)
+    policy, taken, stop = [], [], threading.Event()
+
+    def consumer():
+        while not stop.is_set():
+            taken.extend(loop.take_records(0.01))
+    thread = threading.Thread(target=consumer)
+    thread.start()
+    loop.start()
+    give_up = time.monotonic() + 60.0
+    while loop.counter < 300 and loop.running and time.monotonic() < give_up:
+        if not policy and loop.counter > 0:     # after the thread set its policy
+            policy.append(os.sched_getscheduler(loop.native_id))
+        time.sleep(0.01)
+    loop.stop()
+    stop.set()
+    thread.join()
+    taken.extend(loop.take_records(0.0))
+    assert loop.error is None and loop.counter >= 300
+    if loop.priority_error:          # no CAP_SYS_NICE: normal scheduling, and it says so
+        assert 'SCHED_FIFO 10 not applied' in loop.priority_error
+    else:
+        assert policy == [os.SCHED_FIFO]
+    assert [r.counter for r in taken] == list(range(loop.counter))
+    assert loop.monitor.total_dropped == 0
 
 
 def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line):

@@ -44,6 +44,8 @@ from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
 
+LOCKSTEP_IN_FLIGHT = 2      # lockstep: batches on their way to the publisher at most
+
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
@@ -61,17 +63,20 @@ PARAMS = (
           'controller stops commanding when its estimator is unhealthy)', 0.0005, 10.0),
     Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
     Param('loop_priority', 80, 'SCHED_FIFO priority of the loop thread alone (1-99; 0: normal '
-          'scheduling; ignored without CAP_SYS_NICE and in lockstep); realtime_priority would '
-          'give it to every thread, the publisher and the middleware too', 0, 99),
+          'scheduling; ignored without CAP_SYS_NICE); in lockstep too, where the loop sleeps '
+          'whenever it is lockstep_lead records ahead of its publisher, so it cannot starve '
+          'it; realtime_priority would give it to every thread, the publisher and the '
+          'middleware too', 0, 99),
     Param('gil_switch_interval', 0.005, 's a thread may hold the GIL while another waits '
           "(sys.setswitchinterval; Python's default). The publisher gives the GIL up after each "
           'record, so the loop rarely waits; shorter intervals force switches in the middle of '
           'the loop\'s work (0.2 ms made each period 45 % longer)', 0.00005, 0.1),
     Param('outbox_size', 2000, 'period records buffered for the publisher thread (real time: '
           'the oldest dropped beyond it, counted)', 10, 100000),
-    Param('lockstep_lead', 20, 'lockstep: records the loop may run ahead of its published '
-          'topics (the trajectory node follows /clock; a long lead makes its references late '
-          'and the topics bursty)', 1, 10000),
+    Param('lockstep_lead', 20, 'lockstep: records the loop may hold for its publisher; with '
+          'the two batches on their way to it, it runs at most three leads ahead of its '
+          'published topics (the trajectory node follows /clock; a long lead makes its '
+          'references late and the topics bursty)', 1, 10000),
     Param('status_decimation', 10, 'publish the controller status every this many samples',
           1, 1000),
     Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples', 1, 1000),
@@ -171,6 +176,7 @@ class ControlLoopNode(ManagedNode):
         receiver.close()
         if acknowledge is not None:
             acknowledge.close()
+        self.in_flight = 0                # lockstep: batches sent, not yet published
         self.references_rejected = 0      # malformed chunks (the loop counts its own refusals)
         self.rejected_reported = 0
         self._stop = threading.Event()
@@ -236,11 +242,18 @@ class ControlLoopNode(ManagedNode):
                          self.diagnostics() if r.window is not None else None)
                  for r in records]
         self.sender.send_bytes(dumps(batch))
-        if self.acknowledged is not None:          # lockstep: until it is published
+        if self.acknowledged is None:
+            return
+        # lockstep: the next batch is on its way while the publisher works on this one
+        # (waiting for each batch left the publisher idle a fifth of the time), never more
+        self.in_flight += 1
+        while self.in_flight >= LOCKSTEP_IN_FLIGHT or (
+                self.in_flight and self.acknowledged.poll()):
             while not self.acknowledged.poll(0.1):
                 if not self.publisher_process.is_alive():
                     raise RuntimeError('the publisher process ended')
             self.acknowledged.recv_bytes()
+            self.in_flight -= 1
 
     def diagnostics(self) -> dict:
         """/diagnostics values with a statistics window (totals since start-up)."""

@@ -131,11 +131,11 @@ def main(connection, acknowledge, settings: PublisherSettings) -> None:
                 data = connection.recv_bytes()
             except (EOFError, OSError):
                 break
-            batch = pickle.loads(data)
-            for item in batch:
+            for item in pickle.loads(data):
                 topics.publish(item)
-            if pacing is not None:
-                pacing.published(len(batch))
+                if pacing is not None:
+                    pacing.published()
+            if acknowledge is not None:
                 acknowledge.send_bytes(b'1')
     finally:
         node.destroy_node()
