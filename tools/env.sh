@@ -2,11 +2,10 @@
 #   source tools/env.sh
 # It activates .venv, sources ros2_ws/install/setup.bash when built, keeps the venv's own ament
 # index on AMENT_PREFIX_PATH (a colcon overlay can hide it), restricts DDS discovery to this
-# host unless ROS_AUTOMATIC_DISCOVERY_RANGE is already set, and makes Fast DDS use UDP only
-# unless FASTDDS_BUILTIN_TRANSPORTS is already set (docs/known-issues.md: with its shared-memory
-# transport a node restarted after a crash can stay deaf to the running nodes) and load the
-# stack's writer defaults unless FASTRTPS_DEFAULT_PROFILES_FILE is already set (a reliable
-# writer's heartbeat every 100 ms instead of 3 s: ros2_ws/src/lambda_common/config/fastdds.xml).
+# host unless ROS_AUTOMATIC_DISCOVERY_RANGE is already set (data between processes then goes
+# over Fast DDS's shared memory: docs/known-issues.md), and loads the stack's writer defaults
+# unless FASTRTPS_DEFAULT_PROFILES_FILE is already set (a reliable writer's heartbeat every
+# 100 ms instead of 3 s: ros2_ws/src/lambda_common/config/fastdds.xml).
 _lambda_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 _lambda_venv="$_lambda_root/.venv"
 if [ ! -x "$_lambda_venv/bin/python" ]; then
@@ -33,7 +32,6 @@ if [ -f "$_lambda_root/ros2_ws/install/setup.bash" ]; then
 fi
 unset ROS_LOCALHOST_ONLY  # deprecated in Jazzy; when set it overrides the variable below
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
-export FASTDDS_BUILTIN_TRANSPORTS=${FASTDDS_BUILTIN_TRANSPORTS:-UDPv4}
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_lambda_root/ros2_ws/src/lambda_common/config/fastdds.xml}
 export LAMBDA_ROOT="$_lambda_root"
 unset _lambda_root _lambda_venv
