@@ -36,15 +36,18 @@ from lambda_control.controller import Controller
 from lambda_control.gain_design import design_gains
 from lambda_control.observer import ESTIMATORS
 from lambda_control.settings import load_controller_inputs
-from lambda_control_loop.publisher_process import PublisherSettings, compact, dumps
+from lambda_control_loop.publisher_process import (
+    BatchSender,
+    PublisherSettings,
+    compact,
+    dumps,
+)
 from lambda_control_loop.publisher_process import main as publisher_main
 from lambda_dynamics.model import LambdaModel
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
-
-LOCKSTEP_IN_FLIGHT = 2      # lockstep: batches on their way to the publisher at most
 
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
@@ -166,17 +169,17 @@ class ControlLoopNode(ManagedNode):
             elastic_arm=self.robot.elastic_arm.tolist(), gauge_arm=list(layout.gauge_arm),
             gauge_x=list(layout.gauge_x), trail_points=round(10.0 * v['markers_rate_hz']))
         context = multiprocessing.get_context('spawn')
-        receiver, self.sender = context.Pipe(duplex=False)
-        self.acknowledged, acknowledge = context.Pipe(duplex=False) \
+        receiver, sender = context.Pipe(duplex=False)
+        acknowledged, acknowledge = context.Pipe(duplex=False) \
             if self.clock_mode == 'lockstep' else (None, None)
         self.publisher_process = context.Process(
             target=publisher_main, args=(receiver, acknowledge, self.publisher_settings),
             name='control_loop_publisher', daemon=True)
+        self.sender = BatchSender(sender, acknowledged, self.publisher_process.is_alive)
         self.publisher_process.start()
         receiver.close()
         if acknowledge is not None:
             acknowledge.close()
-        self.in_flight = 0                # lockstep: batches sent, not yet published
         self.references_rejected = 0      # malformed chunks (the loop counts its own refusals)
         self.rejected_reported = 0
         self._stop = threading.Event()
@@ -241,19 +244,7 @@ class ControlLoopNode(ManagedNode):
         batch = [compact(r, self.controller, self.publisher_settings,
                          self.diagnostics() if r.window is not None else None)
                  for r in records]
-        self.sender.send_bytes(dumps(batch))
-        if self.acknowledged is None:
-            return
-        # lockstep: the next batch is on its way while the publisher works on this one
-        # (waiting for each batch left the publisher idle a fifth of the time), never more
-        self.in_flight += 1
-        while self.in_flight >= LOCKSTEP_IN_FLIGHT or (
-                self.in_flight and self.acknowledged.poll()):
-            while not self.acknowledged.poll(0.1):
-                if not self.publisher_process.is_alive():
-                    raise RuntimeError('the publisher process ended')
-            self.acknowledged.recv_bytes()
-            self.in_flight -= 1
+        self.sender.send(dumps(batch))
 
     def diagnostics(self) -> dict:
         """/diagnostics values with a statistics window (totals since start-up)."""

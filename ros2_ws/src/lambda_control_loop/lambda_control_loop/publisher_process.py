@@ -110,6 +110,39 @@ def dumps(batch: list) -> bytes:
     return pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
 
 
+class BatchSender:
+    """The loop's end of the pipe to the publisher process: ``send`` writes one batch (bytes).
+    With ``acknowledged`` (lockstep: the publisher answers each batch once published) at most
+    ``in_flight`` batches are sent and not yet answered: the next batch is on its way while
+    the publisher works on one (waiting for each answer left it idle a fifth of the time), and
+    the loop stays within that many batches of its published topics. ``alive``: whether the
+    publisher process still runs (a dead one raises RuntimeError instead of a wait for good)."""
+
+    def __init__(self, sender, acknowledged=None, alive=lambda: True, in_flight: int = 2):
+        if in_flight < 1:
+            raise ValueError(f'in_flight must be >= 1, got {in_flight}')
+        self.sender, self.acknowledged, self.alive = sender, acknowledged, alive
+        self.max_in_flight = in_flight
+        self.in_flight = 0          # batches sent and not yet answered
+
+    def send(self, data: bytes) -> None:
+        self.sender.send_bytes(data)
+        if self.acknowledged is None:
+            return
+        self.in_flight += 1
+        while self.in_flight >= self.max_in_flight or (
+                self.in_flight and self.acknowledged.poll()):
+            while not self.acknowledged.poll(0.1):
+                if not self.alive():
+                    raise RuntimeError('the publisher process ended')
+            self.acknowledged.recv_bytes()
+            self.in_flight -= 1
+
+    def close(self) -> None:
+        """The publisher ends once it has published everything sent."""
+        self.sender.close()
+
+
 def main(connection, acknowledge, settings: PublisherSettings) -> None:
     """The publisher process: publish every batch received on ``connection`` until it
     closes; in lockstep, answer each batch on ``acknowledge`` once it is published (the loop
