@@ -192,13 +192,15 @@ def test_recorder_takes_its_backlog_before_it_closes(tmp_path):
     """A burst the recorder has not taken yet when SIGINT comes (what a recorder starved on a
     loaded machine holds in the middleware): every message of it is in the file (the sender
     stays alive until the recorder has ended, so the reliable streams are whole in the
-    middleware). With drain_time:=0 the file ends where the recorder was at the signal."""
+    middleware). The drain ends as soon as the recorder is idle; its time bound is set far
+    above the default (2 s) here, which a starved recorder can need all of for this burst
+    (16 MB: 5675 of the 8000 messages in 2 s once with a CPU hog beside the test suite)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
     topics = [f'/drain_test_{i}' for i in range(8)]
     out_file = tmp_path / 'run.mcap'
     proc = start('lambda_recording', 'record', '--ros-args', '-p', f'output:={out_file}',
-                 '-p', f'topics:={json.dumps(topics)}')            # drain_time: its default
+                 '-p', f'topics:={json.dumps(topics)}', '-p', 'drain_time:=30.0')
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     with ros_context() as ctx:
         node = rclpy.create_node('burst', context=ctx)
