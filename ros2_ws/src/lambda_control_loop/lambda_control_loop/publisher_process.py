@@ -114,7 +114,7 @@ class BatchSender:
     """The loop's end of the pipe to the publisher process: ``send`` writes one batch (bytes).
     With ``acknowledged`` (lockstep: the publisher answers each batch once published) at most
     ``in_flight`` batches are sent and not yet answered: the next batch is on its way while
-    the publisher works on one (waiting for each answer left it idle a fifth of the time), and
+    the publisher works on one (waiting for each answer left it idle about 30 % of the time), and
     the loop stays within that many batches of its published topics. ``alive``: whether the
     publisher process still runs (a dead one raises RuntimeError instead of a wait for good)."""
 
