@@ -57,10 +57,9 @@ class CommandSupervisor:
         self._ramp_start_force = (0.0, 0.0)
         self._ramp_start_time = None if self.enabled else now
 
-    def refuse_malformed(self, reason: str) -> str:
-        """Count bytes the receiver could not read as a command; returns ``reason``."""
+    def refuse_malformed(self) -> None:
+        """Count bytes the receiver could not read as a command."""
         self.counts.rejected_malformed += 1
-        return reason
 
     def offer(self, counter: int, force, newest_published: int, now: float) -> str:
         """Validate a command answering state ``counter``; '' if accepted, else the reason."""

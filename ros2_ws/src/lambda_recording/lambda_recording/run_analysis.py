@@ -97,18 +97,20 @@ def loop_thread_cpu(diagnostics, t_start: float = -np.inf, t_end: float = np.inf
     (``[(log_time_ns, DiagnosticArray)]``) stamped in [t_start, t_end] (s); None where no
     report carries it (the simulator node does not measure it; a value that is no finite
     number, as a foreign recording may hold, is left out)."""
-    values = []
-    for _, m in diagnostics:
-        if t_start <= to_seconds(m.header.stamp) <= t_end:
-            for st in m.status:
-                for kv in st.values:
-                    if kv.key == 'loop_thread_cpu_percent':
-                        try:
-                            values.append(float(kv.value))
-                        except ValueError:
-                            pass
-    values = [v for v in values if math.isfinite(v)]
+    values = [_finite(kv.value) for _, m in diagnostics
+              if t_start <= to_seconds(m.header.stamp) <= t_end
+              for st in m.status for kv in st.values if kv.key == 'loop_thread_cpu_percent']
+    values = [v for v in values if v is not None]
     return float(np.mean(values)) if values else None
+
+
+def _finite(text: str) -> float | None:
+    """A diagnostics value as a finite number, None if it is none."""
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
 
 
 def _phases(windows) -> dict:

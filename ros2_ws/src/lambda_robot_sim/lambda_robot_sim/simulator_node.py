@@ -362,11 +362,13 @@ class SimulatorNode(ManagedNode):
         try:
             msg = decode_actuator_command(data)
         except CdrError as error:
-            msg, reason = None, str(error)
-        with self.lock:
-            reason = self.supervisor.refuse_malformed(reason) if msg is None else \
-                self.supervisor.offer(msg.state_counter, msg.force, self.counter,
-                                      self.sim_time)
+            reason = str(error)
+            with self.lock:
+                self.supervisor.refuse_malformed()
+        else:
+            with self.lock:
+                reason = self.supervisor.offer(msg.state_counter, msg.force, self.counter,
+                                               self.sim_time)
         if reason:
             self.get_logger().warning(f'command rejected: {reason} (total rejected '
                                       f'{self.supervisor.counts.rejected})',
