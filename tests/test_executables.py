@@ -38,9 +38,14 @@ def start(*args, **kw):
 
 
 def stop(proc, timeout=60):
-    """SIGINT, then the exit code and output; a process still running after ``timeout`` s
-    hangs (a loaded machine has held a clean shutdown past 15 s)."""
+    """SIGINT, then the exit code and output (``exit_code_and_output``)."""
     proc.send_signal(signal.SIGINT)
+    return exit_code_and_output(proc, timeout)
+
+
+def exit_code_and_output(proc, timeout=60):
+    """The exit code and output of a process asked to stop; one still running after
+    ``timeout`` s hangs (a loaded machine has held a clean shutdown past 15 s)."""
     try:
         out, _ = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -190,11 +195,13 @@ def test_recorder_writes_its_file_on_sigint(tmp_path, count_lost):
 
 def test_recorder_takes_its_backlog_before_it_closes(tmp_path):
     """A burst the recorder has not taken yet when SIGINT comes (what a recorder starved on a
-    loaded machine holds in the middleware): every message of it is in the file (the sender
-    stays alive until the recorder has ended, so the reliable streams are whole in the
-    middleware). The drain ends as soon as the recorder is idle; its time bound is set far
-    above the default (2 s) here, which a starved recorder can need all of for this burst
-    (16 MB: 5675 of the 8000 messages in 2 s once with a CPU hog beside the test suite)."""
+    loaded machine holds in the middleware), delivered with a pause after the stop request (a
+    reliable writer repairs what a reader missed at its next heartbeat, 100 ms): every message
+    of it is in the file (the sender stays alive until the recorder has ended, so the reliable
+    streams are whole in the middleware). The drain ends once the recorder has been idle for
+    0.5 s; its time bound is set far above the default (2 s) here, which a starved recorder
+    can need all of for this burst (16 MB: 5675 of the 8000 messages in 2 s once with a CPU
+    hog beside the test suite)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
     topics = [f'/drain_test_{i}' for i in range(8)]
@@ -209,10 +216,13 @@ def test_recorder_takes_its_backlog_before_it_closes(tmp_path):
             assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 40)
             time.sleep(0.5)                          # the writers' side of every match
             message = String(data='x' * 2000)
-            for _ in range(1000):
+            for i in range(1000):
+                if i == 100:
+                    proc.send_signal(signal.SIGINT)
+                    time.sleep(0.2)                  # two heartbeats without a message
                 for p in pubs:
                     p.publish(message)
-            code, out = stop(proc)
+            code, out = exit_code_and_output(proc)
         finally:
             node.destroy_node()
     assert code == 0, out

@@ -84,16 +84,28 @@ def end_ros(context: rclpy.Context | None = None) -> None:
     ctx.destroy()
 
 
-def drain(executor, nodes, slice_time: float = 0.05) -> None:
+# s without a message before a draining node counts as idle: several heartbeats
+# (config/fastdds.xml, 100 ms), so that a reliable writer's repair of samples the reader missed
+# (shared memory full behind a starved recorder) still arrives within it
+DRAIN_IDLE_TIME = 0.5
+
+
+def drain(executor, nodes, slice_time: float = 0.05, idle_time: float = DRAIN_IDLE_TIME) -> None:
     """After a stop request, spin on while a node still takes messages, for up to the largest
-    ``drain_time`` of ``nodes``. A recorder starved on a loaded machine holds a backlog in the
-    middleware that closing at once would lose; with its publishers stopped first (the
-    experiment runner) it ends as soon as it is idle."""
-    end = time.monotonic() + max(node.drain_time for node in nodes)
+    ``drain_time`` of ``nodes``; it ends once no node has taken one for ``idle_time`` s. A
+    recorder starved on a loaded machine holds a backlog in the middleware that closing at once
+    would lose; with its publishers stopped first (the experiment runner) it ends soon after it
+    is idle."""
+    start = time.monotonic()
+    end = start + max(node.drain_time for node in nodes)
+    busy_at = start
     never = Future()
     while time.monotonic() < end and rclpy.ok():
         executor.spin_until_future_complete(never, timeout_sec=slice_time)
-        if not any([node.draining() for node in nodes]):     # every node asked
+        now = time.monotonic()
+        if any([node.draining() for node in nodes]):       # every node asked
+            busy_at = now
+        elif now - busy_at >= idle_time:
             return
 
 

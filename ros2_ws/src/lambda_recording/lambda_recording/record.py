@@ -31,7 +31,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from lambda_common.node import LambdaNode, Param, ParameterError
-from lambda_common.process import run_node
+from lambda_common.process import DRAIN_IDLE_TIME, run_node
 from lambda_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -61,8 +61,9 @@ PARAMS = (
           1024, 16777216),
     Param('compression', 'zstd', 'chunk compression', choices=('zstd', 'lz4', 'none')),
     Param('drain_time', 2.0, 's the recorder goes on taking what the middleware still holds for '
-          'it after SIGINT/SIGTERM, until it is idle (a backlog on a loaded machine; publishers '
-          'that still run keep it busy for all of it)', 0.0, 60.0),
+          'it after SIGINT/SIGTERM, until it is idle (no message for '
+          f'{DRAIN_IDLE_TIME} s; a backlog on a loaded machine; publishers that still run keep '
+          'it busy for all of it)', 0.0, 60.0),
     Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
           '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
 )
