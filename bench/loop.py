@@ -302,7 +302,7 @@ def lockstep_figures(result: dict, plant: str, floor_result: dict) -> dict:
 def series(args, info: dict, runs_dir: pathlib.Path) -> int:
     """--runs runs of one deployment on one plant (``args.series``: 'DEPLOYMENT,PLANT'), in
     lockstep with --lockstep; writes series.json: every run, and the min / median / max of the
-    deadline misses, p99 latency and real-time factor."""
+    deadline misses, p99 latency, real-time factor and the loop thread's CPU."""
     deployment, _, plant = args.series.partition(',')
     if deployment not in DEPLOYMENTS or plant not in ('exact', 'ffrf') or args.runs < 1:
         print(f'--series: expected DEPLOYMENT,PLANT (deployment {", ".join(DEPLOYMENTS)}; plant '
@@ -316,16 +316,18 @@ def series(args, info: dict, runs_dir: pathlib.Path) -> int:
     ok = [r for r in runs if not r.get('error')]
 
     def spread(value) -> dict | None:
-        v = sorted(value(r) for r in ok)
+        v = sorted(x for x in map(value, ok) if x is not None)   # None: not measured there
         return {'min': v[0], 'median': statistics.median(v), 'max': v[-1]} if v else None
     out = {'machine': info, 'path': args.path, 'controller': args.controller,
            'deployment': deployment, 'plant': plant, 'lockstep': args.lockstep,
            'duration_s': args.lockstep_duration if args.lockstep else args.duration,
            'deadline_miss_fraction': spread(lambda r: r['deadline_miss_fraction']),
            'latency_p99_us': spread(lambda r: r['latency_us']['p99']),
-           'realtime_factor': spread(lambda r: r['realtime_factor']), 'runs': runs}
+           'realtime_factor': spread(lambda r: r['realtime_factor']),
+           'thread_cpu_percent': spread(lambda r: r.get('thread_cpu_percent')), 'runs': runs}
     (args.out / 'series.json').write_text(json.dumps(out, indent=1) + '\n')
-    for key in ('deadline_miss_fraction', 'latency_p99_us', 'realtime_factor'):
+    for key in ('deadline_miss_fraction', 'latency_p99_us', 'realtime_factor',
+                'thread_cpu_percent'):
         if out[key]:
             print(f'[series] {key}: ' + ' / '.join(f'{k} {v:.4g}' for k, v in out[key].items()))
     print(f'wrote {args.out / "series.json"}')

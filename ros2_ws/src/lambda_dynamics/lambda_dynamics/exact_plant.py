@@ -11,7 +11,9 @@ with omega_1 this model's own first natural frequency at home (sleds locked) and
 modal damping ratio of robot.yaml: the first mode gets exactly that damping, higher modes more.
 Sled friction (``lambda_dynamics.friction``) and the drives (``lambda_dynamics.drive``) act on
 the sleds, evaluated at the start of every integration step. Integration: Exudyn's implicit
-generalized-alpha at the parameter set's fixed step, one solver run per control period.
+generalized-alpha at the parameter set's fixed step, one solver run per control period, each
+starting from the previous run's Newton Jacobian (modified Newton updates it when it converges
+too slowly).
 
 Outputs are those of the floating-frame plant, so every consumer works unchanged: sled states,
 chord angles beta_k (base joint to the arm's other joint) and their rates, the tip, and elastic
@@ -115,13 +117,17 @@ class ExactPlant:
 
     params: the parameter set (default robot.yaml); friction, drives: override exact_plant's
     switches; damping: structural damping on; spectral_radius: override; sleds_locked: the sleds
-    held on the rail (for modal analysis).
+    held on the rail (for modal analysis); keep_jacobian: each period's solver run starts with
+    the previous run's Newton Jacobian (False: recomputes it every period, the same motion to
+    the Newton tolerance at about 1.5x the cost).
     """
 
     def __init__(self, params: RobotParameters | None = None, *, friction: bool | None = None,
                  drives: bool | None = None, damping: bool = True,
-                 spectral_radius: float | None = None, sleds_locked: bool = False):
+                 spectral_radius: float | None = None, sleds_locked: bool = False,
+                 keep_jacobian: bool = True):
         self.params = p = params if params is not None else default_parameters()
+        self.keep_jacobian = keep_jacobian
         ex = p.exact
         self.friction = Friction.from_parameters(p.friction) \
             if (ex['friction'] if friction is None else friction) else None
@@ -277,6 +283,8 @@ class ExactPlant:
         Raises LoopClosureError where the loop cannot close."""
         exu, _ = _exudyn()
         s1, s2 = self.params.home if sled_position is None else sled_position
+        self._keep_jacobian = False
+        self._factorized = False           # a new solver has no Newton Jacobian yet
         self._build(float(s1), float(s2))
         self._failed = ''
         self._mass_matrix = None
@@ -291,7 +299,13 @@ class ExactPlant:
 
     def _pre_step(self, mbs, t) -> bool:
         """Exudyn's hook before each step: the drive forces and the friction at the step's
-        start."""
+        start; at the first step of a solver run, the Newton Jacobian of the previous run is
+        kept (see ``advance``)."""
+        if self._keep_jacobian:
+            self._keep_jacobian = False
+            conv = self.solver.conv
+            conv.jacobianUpdateRequested = False
+            self.solver.conv = conv
         force = self.drives.advance(self._command, self.step) if self.drives is not None \
             else self._command
         self.applied_force = force
@@ -316,14 +330,28 @@ class ExactPlant:
         n_steps = max(1, int(round(duration / self.step)))
         it = self.solver.it
         it.startTime, it.endTime = self.time, self.time + n_steps * self.step
-        # (one solver run per period recomputes the Jacobian each time; a run spanning all
-        # periods in a thread of its own reuses it, but then every step's hook waits for the
-        # GIL behind the caller's other threads: 25 periods/s with a ROS executor beside it)
-        if not self.solver.SolveSteps(self.mbs, self.settings):
+        # Each solver run starts by recomputing and factorizing the Newton Jacobian (about 60 %
+        # of a one-period run); the hook keeps the previous run's instead, as one long run
+        # would: modified Newton still updates it whenever it converges too slowly, so the
+        # solution is the same to the Newton tolerance. (A run spanning all periods in a
+        # thread of its own makes every step's hook wait for the GIL behind the caller's other
+        # threads: 25 periods/s with a ROS executor beside it.)
+        self._keep_jacobian = self.keep_jacobian and self._factorized
+        try:
+            ok = self.solver.SolveSteps(self.mbs, self.settings)
+        finally:
+            self._keep_jacobian = False
+        if not ok:
             self._failed = (f'exact plant: the solver failed near t = {self.time:.6f} s '
                             '(Newton did not converge)')
             raise PlantFault(self._failed)
+        self._factorized = True
         self.time = it.endTime
+
+    @property
+    def jacobian_updates(self) -> int:
+        """Newton Jacobians computed and factorized since the last reset."""
+        return int(self.solver.it.newtonJacobiCount)
 
     def close(self) -> None:
         """Release the solver (a plant is usable again after ``reset``)."""

@@ -199,3 +199,26 @@ def test_a_finer_step_integrates_to_the_same_motion():
         plant.close()
     moved = np.linalg.norm(tips[0] - ExactPlant(P, friction=False, drives=False).state().tip)
     assert moved > 1e-3 and np.linalg.norm(tips[1] - tips[0]) < 0.01 * moved   # 0.3 %
+
+
+def test_keeping_the_newton_jacobian_across_periods_gives_the_same_motion():
+    """Each period's solver run starts from the previous run's Jacobian (modified Newton
+    updates it when it converges too slowly): the motion is the one of recomputing it every
+    period, to far below the Newton tolerance's scale, with a fraction of the Jacobians in a
+    moderate motion (the tip travels centimetres in 0.4 s; in a violent one, 0.3 m in 0.4 s
+    at 20 N, it is updated in most periods anyway)."""
+    runs = {}
+    for keep in (False, True):
+        plant = ExactPlant(P, keep_jacobian=keep)
+        tips = []
+        for k in range(400):                 # the sleds driven apart and together at 1 Hz
+            f = 5.0 * math.sin(2.0 * math.pi * k * 0.001)
+            plant.advance((f, -f), 0.001)
+            tips.append(plant.state().tip)
+        runs[keep] = (np.array(tips), plant.jacobian_updates)
+        plant.close()
+    (recomputed, every_period), (kept, updates) = runs[False], runs[True]
+    assert every_period >= 400
+    assert updates < 0.25 * every_period                             # 56 of 400
+    assert np.ptp(recomputed, axis=0).max() > 0.02                  # the tip travelled
+    np.testing.assert_allclose(kept, recomputed, rtol=0, atol=1e-6)
