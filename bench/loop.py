@@ -228,8 +228,8 @@ def floor(plant: str, args) -> dict:
     traj = compute_feedforward(reduced, make_path(args.path, reduced.tip_position(
         reduced.home()[0]), sample_rate=params.control_rate))
     estimator = DriverEstimator.build('ekf', reduced)
-    loop = ControlLoop(simulated_robot(params, plant), Controller(law, reduced,
-                                                                  params.feedforward_lead),
+    loop = ControlLoop(simulated_robot(params, plant, realtime=True),
+                       Controller(law, reduced, params.feedforward_lead),
                        estimator, CommandSupervisor(params.force_limit, 0.005, 0.02),
                        params.control_period, 'realtime', statistics_every=1000,
                        outbox_size=5000, priority=80, reset_estimator=estimator.reset)

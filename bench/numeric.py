@@ -3,7 +3,8 @@
 
 Measures (each call timed on its own; median and p99 in microseconds unless stated):
 plant right-hand side (q_i'' of the plant), reduced model (Mbar, fbar, Bbar), one plant step
-(one 1 ms control period at the default integration step), the real-time factor of simulating
+(one 1 ms control period at the default integration step; the exact plant's with its Newton
+Jacobian kept across periods and recomputed every period), the real-time factor of simulating
 10 s of the plant, every control law's step, the feedforward solve for both paths (s) and the
 load of a cached feedforward (ms). No assertions: shared VMs are noisy; compare runs.
 """
@@ -89,18 +90,21 @@ def main(argv=None) -> int:
 
     res['plant_step_us'] = stats(timed(plant_step, args.n // 2))
     res['plant_step_us']['integration_step_s'] = sim.step
-    # the exact plant: one period = advance (drives, friction, implicit steps) + its sample
+    # the exact plant: one period = advance (drives, friction, implicit steps) + its sample;
+    # 'exact' keeps the Newton Jacobian across periods (offline, lockstep), 'exact_realtime'
+    # recomputes it every period (real time)
     from lambda_hardware.driver import ExactRobot
-    exact = ExactRobot(p)
+    for key, keep in (('exact', True), ('exact_realtime', False)):
+        exact = ExactRobot(p, keep_jacobian=keep)
 
-    def exact_step():
-        step_count[0] += 1
-        f = 3.0 * np.cos(0.01 * step_count[0])
-        exact.step((f, -0.5 * f), p.control_period)
+        def exact_step(robot=exact):
+            step_count[0] += 1
+            f = 3.0 * np.cos(0.01 * step_count[0])
+            robot.step((f, -0.5 * f), p.control_period)
 
-    res['plant_step_us']['exact'] = stats(timed(exact_step, args.n // 2, warmup=200))
-    res['plant_step_us']['exact']['elements'] = [exact.plant.n1, exact.plant.n2]
-    exact.close()
+        res['plant_step_us'][key] = stats(timed(exact_step, args.n // 2, warmup=200))
+        res['plant_step_us'][key]['elements'] = [exact.plant.n1, exact.plant.n2]
+        exact.close()
     sim = FixedStepIntegrator(plant)
     t0 = time.perf_counter()
     for k in range(10000):
@@ -153,8 +157,9 @@ def main(argv=None) -> int:
     print(f"machine: {res['machine']}")
     for key in ('plant_rhs_us', 'reduced_model_us', 'plant_step_us'):
         print(f'{key:<28} p50 {res[key]["p50"]:8.1f} us   p99 {res[key]["p99"]:8.1f} us')
-    s = res['plant_step_us']['exact']
-    print(f'{"plant_step_us (exact)":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
+    for key in ('exact', 'exact_realtime'):
+        s = res['plant_step_us'][key]
+        print(f'{f"plant_step_us ({key})":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x "
           '(10 s simulated)')
     s = res['observer_step_us']

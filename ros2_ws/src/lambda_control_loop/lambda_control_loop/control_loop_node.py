@@ -133,7 +133,8 @@ class ControlLoopNode(ManagedNode):
             raise ParameterError(f'control_loop: {error}') from None
         sys.setswitchinterval(v['gil_switch_interval'])
         rate = params.control_rate
-        self.robot = simulated_robot(params, v['plant_model'])
+        self.robot = simulated_robot(params, v['plant_model'],
+                                     realtime=v['clock_mode'] == 'realtime')
         reduced = LambdaModel(params, 'reduced')
         gains = design_gains(reduced, settings)
         law = ControlLaw(v['control_law'], reduced, gains, params.force_limit)

@@ -55,11 +55,18 @@ class RobotDriver(Protocol):
 PLANT_MODELS = ('exact', 'ffrf')
 
 
-def simulated_robot(params: RobotParameters, plant_model: str = 'exact') -> RobotDriver:
+def simulated_robot(params: RobotParameters, plant_model: str = 'exact', *,
+                    realtime: bool = False) -> RobotDriver:
     """The simulated robot with the given plant: 'exact' (geometrically exact beams, drives,
-    friction: the hardware stand-in) or 'ffrf' (the floating-frame plant configuration, fast)."""
+    friction: the hardware stand-in) or 'ffrf' (the floating-frame plant configuration, fast).
+
+    realtime: stepped against a deadline. The exact plant then recomputes its Newton Jacobian
+    every period, an even cost per period; otherwise (offline, lockstep) it keeps it across
+    periods, about 25 % less on average, but the periods that update it cost more than an even
+    one and miss more deadlines (``ExactPlant``'s keep_jacobian; the same motion either way, to
+    far below the Newton tolerance)."""
     if plant_model == 'exact':
-        return ExactRobot(params)
+        return ExactRobot(params, keep_jacobian=not realtime)
     if plant_model == 'ffrf':
         return SimulatedRobot(params)
     raise ValueError(f"unknown plant model '{plant_model}' (known: {', '.join(PLANT_MODELS)})")
@@ -169,8 +176,8 @@ class ExactRobot:
     """The geometrically exact plant (``lambda_dynamics.exact_plant``) with its drives and
     friction; the sample's elastic coordinates are its deflection on the ffrf plant's shapes."""
 
-    def __init__(self, params: RobotParameters):
-        self.plant = ExactPlant(params)
+    def __init__(self, params: RobotParameters, keep_jacobian: bool = True):
+        self.plant = ExactPlant(params, keep_jacobian=keep_jacobian)
         self.shape_model = self.plant.reference
         self.elastic_arm = self.plant.elastic_arm
         self.description = (f'exact plant, {self.plant.n1} + {self.plant.n2} beam elements, '

@@ -222,7 +222,8 @@ class SimulatorNode(ManagedNode):
             self.robot_params = load_parameters(v['robot_parameters'] or None)
         except RobotParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
-        self.robot = simulated_robot(self.robot_params, v['plant_model'])
+        self.robot = simulated_robot(self.robot_params, v['plant_model'],
+                                     realtime=v['clock_mode'] == 'realtime')
         self.period = self.robot_params.control_period
         rate = self.robot_params.control_rate
         lockstep = v['clock_mode'] == 'lockstep'
