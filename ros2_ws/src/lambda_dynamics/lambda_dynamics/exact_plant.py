@@ -13,7 +13,7 @@ Sled friction (``lambda_dynamics.friction``) and the drives (``lambda_dynamics.d
 the sleds, evaluated at the start of every integration step. Integration: Exudyn's implicit
 generalized-alpha at the parameter set's fixed step, one solver run per control period, each
 starting from the previous run's Newton Jacobian (modified Newton updates it when it converges
-too slowly).
+too slowly) unless ``keep_jacobian`` is off.
 
 Outputs are those of the floating-frame plant, so every consumer works unchanged: sled states,
 chord angles beta_k (base joint to the arm's other joint) and their rates, the tip, and elastic
@@ -119,7 +119,7 @@ class ExactPlant:
     switches; damping: structural damping on; spectral_radius: override; sleds_locked: the sleds
     held on the rail (for modal analysis); keep_jacobian: each period's solver run starts with
     the previous run's Newton Jacobian (False: recomputes it every period, the same motion to
-    the Newton tolerance at about 1.5x the cost).
+    the Newton tolerance, dearer on average but evenly per period: for a deadline).
     """
 
     def __init__(self, params: RobotParameters | None = None, *, friction: bool | None = None,
