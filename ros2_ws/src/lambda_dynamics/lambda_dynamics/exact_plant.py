@@ -330,12 +330,12 @@ class ExactPlant:
         n_steps = max(1, int(round(duration / self.step)))
         it = self.solver.it
         it.startTime, it.endTime = self.time, self.time + n_steps * self.step
-        # Each solver run starts by recomputing and factorizing the Newton Jacobian (about 60 %
-        # of a one-period run); the hook keeps the previous run's instead, as one long run
-        # would: modified Newton still updates it whenever it converges too slowly, so the
-        # solution is the same to the Newton tolerance. (A run spanning all periods in a
-        # thread of its own makes every step's hook wait for the GIL behind the caller's other
-        # threads: 25 periods/s with a ROS executor beside it.)
+        # Each solver run starts by recomputing and factorizing the Newton Jacobian (most of a
+        # one-period run); the hook keeps the previous run's instead, as one long run would:
+        # modified Newton still updates it whenever it converges too slowly, so the solution
+        # is the same to the Newton tolerance. (A run spanning all periods in a thread of its
+        # own makes every step's hook wait for the GIL behind the caller's other threads: 25
+        # periods/s with a ROS executor beside it.)
         self._keep_jacobian = self.keep_jacobian and self._factorized
         try:
             ok = self.solver.SolveSteps(self.mbs, self.settings)

@@ -62,9 +62,9 @@ def simulated_robot(params: RobotParameters, plant_model: str = 'exact', *,
 
     realtime: stepped against a deadline. The exact plant then recomputes its Newton Jacobian
     every period, an even cost per period; otherwise (offline, lockstep) it keeps it across
-    periods, about 25 % less on average, but the periods that update it cost more than an even
-    one and miss more deadlines (``ExactPlant``'s keep_jacobian; the same motion either way, to
-    far below the Newton tolerance)."""
+    periods, about a fifth less on average (``make bench``), but the periods that update it
+    cost more than an even one and miss more deadlines (``ExactPlant``'s keep_jacobian; the
+    same motion either way, to far below the Newton tolerance)."""
     if plant_model == 'exact':
         return ExactRobot(params, keep_jacobian=not realtime)
     if plant_model == 'ffrf':
