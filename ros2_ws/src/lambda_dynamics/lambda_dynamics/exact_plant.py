@@ -284,7 +284,6 @@ class ExactPlant:
         exu, _ = _exudyn()
         s1, s2 = self.params.home if sled_position is None else sled_position
         self._keep_jacobian = False
-        self._factorized = False           # a new solver has no Newton Jacobian yet
         self._build(float(s1), float(s2))
         self._failed = ''
         self._mass_matrix = None
@@ -336,7 +335,8 @@ class ExactPlant:
         # is the same to the Newton tolerance. (A run spanning all periods in a thread of its
         # own makes every step's hook wait for the GIL behind the caller's other threads: 25
         # periods/s with a ROS executor beside it.)
-        self._keep_jacobian = self.keep_jacobian and self._factorized
+        # (a new solver has no Jacobian to keep before its first run)
+        self._keep_jacobian = self.keep_jacobian and self.jacobian_updates > 0
         try:
             ok = self.solver.SolveSteps(self.mbs, self.settings)
         finally:
@@ -345,7 +345,6 @@ class ExactPlant:
             self._failed = (f'exact plant: the solver failed near t = {self.time:.6f} s '
                             '(Newton did not converge)')
             raise PlantFault(self._failed)
-        self._factorized = True
         self.time = it.endTime
 
     @property

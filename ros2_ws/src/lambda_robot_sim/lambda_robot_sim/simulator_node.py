@@ -222,11 +222,10 @@ class SimulatorNode(ManagedNode):
             self.robot_params = load_parameters(v['robot_parameters'] or None)
         except RobotParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
-        self.robot = simulated_robot(self.robot_params, v['plant_model'],
-                                     realtime=v['clock_mode'] == 'realtime')
+        lockstep = v['clock_mode'] == 'lockstep'
+        self.robot = simulated_robot(self.robot_params, v['plant_model'], realtime=not lockstep)
         self.period = self.robot_params.control_period
         rate = self.robot_params.control_rate
-        lockstep = v['clock_mode'] == 'lockstep'
         self.supervisor = CommandSupervisor(self.robot_params.force_limit, v['watchdog_timeout'],
                                             v['watchdog_ramp_time'],
                                             max_age=max(1, int(v['watchdog_timeout'] /
