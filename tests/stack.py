@@ -83,6 +83,10 @@ class Received:
     def __call__(self, data: bytes) -> None:
         self.raw.append((time.monotonic(), data))      # list.append is atomic under the GIL
 
+    def __len__(self) -> int:
+        """Messages received so far; nothing decoded."""
+        return len(self.raw)
+
     def rows(self) -> list:
         with self.lock:
             for t, data in self.raw[len(self.decoded):]:
@@ -184,6 +188,18 @@ class Probe:
         return self._commands.rows()
 
     @property
+    def state_count(self) -> int:
+        """States received so far, the length ``states`` will have: nothing decoded, so it
+        costs nothing right before a timed action (decoding seconds of states first delays
+        the action, on a loaded machine once past the end of the motion it was timed in)."""
+        return len(self._states)
+
+    @property
+    def command_count(self) -> int:
+        """Commands received so far, like ``state_count``."""
+        return len(self._commands)
+
+    @property
     def status(self) -> list:
         """(receive time, mode, stamp in s) per controller status."""
         return self._status.rows()
@@ -276,8 +292,13 @@ def start_motion(probe, attempts: int = 3):
         goal = probe.send_goal(*MID_MOTION_PATH)
         assert goal is not None
         times = probe.goal_times
-        assert wait_for(lambda times=times: times and times[-1][1] >= PRE_ACTUATION
-                        + INTO_MOTION, 60), f'no feedback of the goal in mid-motion ({times[-1:]})'
+        def in_motion(times=times):
+            return times and times[-1][1] >= PRE_ACTUATION + INTO_MOTION
+        assert wait_for(lambda goal=goal: in_motion() or goal.done(), 60), \
+            f'no feedback of the goal in mid-motion ({times[-1:]})'
+        if not in_motion():
+            raise AssertionError(f'the goal ended before its mid-motion (feedback {times[-1:]}): '
+                                 f'{goal.result().result.message}')
         if times[-1][1] <= PRE_ACTUATION + INTO_MOTION + LATE_BY:
             return goal
         assert wait_result(goal, 60) is not None

@@ -51,11 +51,20 @@ def running(tmp_path):
         yield stack, probe
 
 
-def test_controller_killed_mid_run_then_restarted(running):
-    stack, probe = running
-    sent = len(probe.states)
+OBSERVATION_ATTEMPTS = 3     # kills until the probe has seen every sample of one ramp
+
+
+def kill_controller_mid_motion(stack, probe) -> tuple:
+    """SIGKILL the controller in mid-motion and check, in robot time, what the robot does
+    without it. Returns (the goal's result future, whether the probe saw every sample from
+    the controller's last command to zero force: only then is the ramp itself measured).
+    A loaded probe can miss samples (its reliable writer keeps only 10, and after a kill the
+    simulator's writes to the dead reader's shared-memory port can stall:
+    docs/known-issues.md); every other check holds on whatever was seen. Only what arrived
+    since the call counts: a reset before it restarted the sample counters."""
+    sent, commanded = probe.state_count, probe.command_count
     goal = start_motion(probe)
-    received = len(probe.states)
+    received = probe.state_count
     killed = stack.signal('controller')
 
     def zero_force_sample():
@@ -66,7 +75,7 @@ def test_controller_killed_mid_run_then_restarted(running):
     # bursts, so a receive time tells nothing about when the robot got there
     assert wait_for(lambda: zero_force_sample() is not None
                     and probe.states[-1][1] > zero_force_sample() + 500, 60)
-    last_answered = max(c for _, c, _ in probe.commands)         # the dead controller's last
+    last_answered = max(c for _, c, _ in probe.commands[commanded:])   # the dead one's last
     # the 200 samples before its last command, by counter (robot time): the newest states a
     # loaded probe held at the kill can be seconds old. (The slow eight's sleds slow down to
     # 52 mm/s for an instant where they turn, in the window start_motion kills in; over 0.2 s
@@ -79,31 +88,36 @@ def test_controller_killed_mid_run_then_restarted(running):
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
     force_before = max(abs(x) for _, _, f, *_ in before for x in f)
     speed_before = max(abs(x) for *_, v, _, _ in before for x in v)
-    seen = {c for _, c, *_ in probe.states}
+    seen = {c for _, c, *_ in probe.states[sent:]}
+    complete = all(c in seen for c in range(last_answered, zero[1] + 1))
     report('controller SIGKILL', force_before_n=force_before,
            sled_speed_before_mm_s=1e3 * speed_before,
            zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start,
            zero_force_samples_after_last_command=zero[1] - last_answered,
-           probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters))
+           probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters),
+           ramp_seen_whole=complete)
     # killed in motion, pushing (at rest the hold needs about 0.1 N)
     assert speed_before > 0.05 and force_before > 0.2
-    # the probe saw every sample from the last command to zero force: the ramp is measured on
-    # them (elsewhere a loaded probe may lose samples: its reliable writer keeps only 10)
-    assert all(c in seen for c in range(last_answered, zero[1] + 1))
     # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
     # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching);
     # the timeout runs from when that command arrived, up to 3 periods after its sample (the
-    # loop's latency reaches 3 ms at times: 27 or 28 samples measured)
-    assert zero[1] - ramp_start <= 20 + 1
+    # loop's latency reaches 3 ms at times: 27 or 28 samples measured). A sample the probe
+    # missed only moves the first zero-force sample it saw later, never earlier.
     assert zero[1] - last_answered <= 2 + 5 + 20 + 3
+    if complete:       # a missed sample would move the ramp's first sample seen later
+        assert zero[1] - ramp_start <= 20 + 1
     # (the wall time at this probe, reported, adds transport and this test process's own
     # scheduling: once 1 s when the machine was loaded)
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
                for _, c, f, st in after if zero[1] < c <= zero[1] + 500)
     assert all(s[5] for s in probe.states)                        # never NaN
-    # the coasting robot (the ffrf rail has no friction: it would coast to the limit
-    # switches) is put back home, then a
-    # restarted controller takes over and the next goal tracks as before
+    return goal, complete
+
+
+def restart_controller(stack, probe) -> None:
+    """The coasting robot (the ffrf rail has no friction: it would coast to the limit
+    switches) put back home, a new controller started and matched; its first commands
+    within the limit."""
     assert probe.reset()
     readers = probe.reference_readers()
     restarted = time.monotonic()
@@ -116,7 +130,23 @@ def test_controller_killed_mid_run_then_restarted(running):
     time.sleep(1.0)                                   # the writer's side of the match
     first = [f for t, _, f in probe.commands if t > restarted][:200]
     assert max(abs(x) for f in first for x in f) <= FORCE_LIMIT
-    assert wait_result(goal, 30) is not None                      # the old goal ended
+
+
+def test_controller_killed_mid_run_then_restarted(running):
+    """The robot ramps its force to zero and holds it there within a bound in robot time; a
+    restarted controller takes over and the next goal tracks as before. The kill is repeated
+    (after a restart) while the probe missed samples of the ramp, up to
+    OBSERVATION_ATTEMPTS times."""
+    stack, probe = running
+    for _ in range(OBSERVATION_ATTEMPTS):
+        goal, complete = kill_controller_mid_motion(stack, probe)
+        restart_controller(stack, probe)
+        assert wait_result(goal, 30) is not None                  # the killed run's goal
+        if complete:
+            break
+    else:
+        raise AssertionError(f'the probe missed samples of the ramp in all '
+                             f'{OBSERVATION_ATTEMPTS} kills')
     result = wait_result(probe.send_goal('line'), 60)
     report('controller restarted', rms_error_mm=result.result.rms_error_mm,
            peak_force_n=result.result.peak_force_n)

@@ -49,10 +49,17 @@ def grows(read, seconds: float = 0.5) -> bool:
     return wait_for(lambda: len(read()) > n, seconds)
 
 
+RESTING = (5.0, 7.0)     # s after a deactivation: the window in which the sleds must rest
+                         # (2 s: a probe starved beside a CPU hog once received no sample
+                         # stamped in a 1 s window)
+
+
 def sled_speed(probe, t0: float, t1: float) -> float:
     """Largest sled speed (m/s) in the states stamped in [t0, t1] (robot time, s)."""
-    return max(abs(v) for *_, st, vel, _, stamp in probe.states if t0 <= stamp <= t1
-               for v in vel)
+    speeds = [abs(v) for *_, st, vel, _, stamp in probe.states if t0 <= stamp <= t1
+              for v in vel]
+    assert speeds, f'no state stamped in [{t0:.3f}, {t1:.3f}] s received'
+    return max(speeds)
 
 
 def test_simulator_and_controller_through_every_transition(tmp_path):
@@ -88,7 +95,7 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
 
         # activate the robot: drives on, the controller's commands act (judged from the
         # first sample with the drives on: a loaded probe receives late, in bursts)
-        received = len(probe.states)
+        received = probe.state_count
         assert lc.change('simulator', 'activate') and lc.state('simulator') == 'active'
         assert wait_for(lambda: len(from_first(probe, received, RobotState.STATUS_OK)) > 200,
                         30)
@@ -99,7 +106,7 @@ def test_simulator_and_controller_through_every_transition(tmp_path):
         assert not lc.change('simulator', 'activate') and lc.state('simulator') == 'active'
 
         # deactivate the robot: the force ramps to zero, commands are answered, not applied
-        received = len(probe.states)
+        received = probe.state_count
         assert lc.change('simulator', 'deactivate') and lc.state('simulator') == 'inactive'
         assert wait_for(lambda: len(from_first(probe, received, RobotState.STATUS_DRIVES_OFF))
                         > 100, 30)
@@ -160,7 +167,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
 
         for _ in range(3):
             goal = start_motion(probe)
-            commanded = len(probe.commands)
+            commanded = probe.command_count
             # the first INACTIVE status since the request (a loaded machine can take seconds
             # to confirm the transition; statuses received by then are not the switch), and not
             # one of an earlier attempt that a lagging probe receives late
@@ -171,7 +178,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
                                           stamped_after=requested_wall - 1.0)
             assert result is not None and inactive is not None
             t_off = inactive[2]
-            assert wait_for(lambda t_off=t_off: probe.states[-1][6] > t_off + 6.0, 20)
+            assert wait_for(lambda t_off=t_off: probe.states[-1][6] > t_off + RESTING[1], 20)
             moving = sled_speed(probe, t_off - 0.5, t_off)
             if moving > 0.05:                  # it came in motion, as it must for this test
                 break
@@ -180,11 +187,11 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
             assert lc.change('controller', 'activate') and probe.reset()
             time.sleep(0.5)
         stopping = sled_speed(probe, t_off + 0.6, t_off + 1.0)     # stop_time 0.5 s
-        resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
+        resting = sled_speed(probe, t_off + RESTING[0], t_off + RESTING[1])
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
         watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
         report('controller deactivated mid-motion', sled_speed_mm_s=1e3 * moving,
-               speed_0_6_to_1_s_mm_s=1e3 * stopping, speed_5_to_6_s_mm_s=1e3 * resting,
+               speed_0_6_to_1_s_mm_s=1e3 * stopping, speed_5_to_7_s_mm_s=1e3 * resting,
                watchdog_samples=watchdog, samples=len(after))
         assert moving > 0.05, 'no deactivation came in motion in 3 goals'
         assert not result.result.success and 'deactivated' in result.result.message
@@ -238,12 +245,12 @@ def test_control_loop_through_its_transitions(tmp_path):
         result = wait_result(goal, 20)
         assert result is not None and 'deactivated' in result.result.message
         t_off = probe.first_status(ControllerStatus.MODE_INACTIVE, requested, 10)[2]
-        assert wait_for(lambda: probe.states[-1][6] > t_off + 6.0, 20)
+        assert wait_for(lambda: probe.states[-1][6] > t_off + RESTING[1], 20)
         moving = sled_speed(probe, t_off - 0.5, t_off)
-        resting = sled_speed(probe, t_off + 5.0, t_off + 6.0)
+        resting = sled_speed(probe, t_off + RESTING[0], t_off + RESTING[1])
         after = [(f, st) for *_, f, st, _, _, stamp in probe.states if stamp > t_off]
         report('control loop deactivated mid-motion', sled_speed_mm_s=1e3 * moving,
-               speed_5_to_6_s_mm_s=1e3 * resting, samples=len(after))
+               speed_5_to_7_s_mm_s=1e3 * resting, samples=len(after))
         assert moving > 0.05 and resting < 0.005
         # held by its own commands: no watchdog sample at all in the in-process loop
         assert all(st == RobotState.STATUS_OK and max(map(abs, f)) <= FORCE_LIMIT
