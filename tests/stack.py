@@ -285,9 +285,10 @@ def start_motion(probe, attempts: int = 3):
     request node, which receives the feedback, is not queued behind that backlog. The
     feedback reader is an endpoint of its own, matched on a loaded machine seconds after the
     others: a goal whose first feedback arrives after the moment runs its course, and the
-    next one is sent (the eight ends where it starts). The slow eight moves for 6 s; from
-    INTO_MOTION to INTO_MOTION + LATE_BY into it the faster sled is above 125 mm/s in every
-    0.2 s (52 mm/s at the slowest instant, where the sleds turn)."""
+    next one is sent (the eight ends where it starts); a goal that fails first fails the
+    call, with its reason. The slow eight moves for 6 s; from INTO_MOTION to INTO_MOTION +
+    LATE_BY into it the faster sled is above 125 mm/s in every 0.2 s (52 mm/s at the
+    slowest instant, where the sleds turn)."""
     for _ in range(attempts):
         goal = probe.send_goal(*MID_MOTION_PATH)
         assert goal is not None
@@ -297,8 +298,11 @@ def start_motion(probe, attempts: int = 3):
         assert wait_for(lambda goal=goal: in_motion() or goal.done(), 60), \
             f'no feedback of the goal in mid-motion ({times[-1:]})'
         if not in_motion():
-            raise AssertionError(f'the goal ended before its mid-motion (feedback {times[-1:]}): '
-                                 f'{goal.result().result.message}')
+            result = goal.result().result
+            if not result.success:
+                raise AssertionError(f'the goal failed before its mid-motion (feedback '
+                                     f'{times[-1:]}): {result.message}')
+            continue              # its feedback came after its end: the next one
         if times[-1][1] <= PRE_ACTUATION + INTO_MOTION + LATE_BY:
             return goal
         assert wait_result(goal, 60) is not None
