@@ -40,6 +40,7 @@ import scipy.linalg
 import scipy.optimize
 from scipy.integrate import solve_bvp, solve_ivp
 
+from lambda_dynamics.cache import cache_root
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ModelConfig
 
@@ -373,9 +374,7 @@ def rigid_feedforward(model: LambdaModel, path: EndEffectorPath) -> FeedforwardT
 
 
 def default_cache_dir() -> pathlib.Path:
-    root = os.environ.get('LAMBDA_CACHE_DIR') or os.path.join(
-        os.environ.get('XDG_CACHE_HOME', os.path.expanduser('~/.cache')), 'lambda_robot')
-    return pathlib.Path(root) / 'feedforward'
+    return cache_root() / 'feedforward'
 
 
 def compute_feedforward(model: LambdaModel, path: EndEffectorPath, method: str = 'stable',

@@ -19,22 +19,37 @@ Three functions are generated (on Python floats, q_i and qd_i sequences of lengt
     along a trajectory): the blocks as named above (elastic rows 'pa', 'pb', forces 'fe'), the
     rates w1, w2, G's entries g0, g1 and b'' of the dependent coordinates, bb0 and bb1.
 (b1, b2) on input warm-start the Newton solve of c(q) = 0.
+
+The integrator's kernel (``compile_integrator``) is the same straight-line code compiled to
+machine code by numba: the fixed-step RK4 of the plant (lambda_dynamics.simulation), whole
+steps with their loop solves in one call, since a Python step costs ~30x as much. Its source
+is written to the cache directory (lambda_dynamics.cache, ``kernels/``) under its hash, so that
+numba's on-disk cache of the compiled code serves every later process.
 """
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import math
+import os
+import sys
+import tempfile
 from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
+from .cache import cache_root
 from .invariants import ModelInvariants
 from .loop_closure import (
     NEWTON_TOLERANCE,
     SINGULAR_SIN,
-    LoopClosureError,
-    SingularConfigurationError,
+    not_closed_error,
+    singular_error,
 )
+
+# status of the integrator kernel (compile_integrator)
+KERNEL_OK, KERNEL_SINGULAR, KERNEL_NOT_CLOSED, KERNEL_DIVERGED = 0, 1, 2, 3
 
 
 class LoopFreeBlocks(NamedTuple):
@@ -71,8 +86,15 @@ def _lit(x: float) -> str:
     return repr(float(x))
 
 
-def _newton_lines(a: float, l2: float) -> list[str]:
-    """Newton's method for c(q) = 0, warm-started at (b1, b2)."""
+def _newton_lines(a: float, l2: float, fail: str | None = None) -> list[str]:
+    """Newton's method for c(q) = 0, warm-started at (b1, b2).
+
+    fail: None raises the loop-closure errors (Python); else the statement returning a failure,
+    with ``{status}`` for KERNEL_SINGULAR or KERNEL_NOT_CLOSED (compiled kernel: no messages)."""
+    singular = ('raise singular_error(s1, s2, b1, b2)' if fail is None
+                else fail.format(status=KERNEL_SINGULAR))
+    not_closed = ('raise not_closed_error(s1, s2)' if fail is None
+                  else fail.format(status=KERNEL_NOT_CLOSED))
     return [
         'for _ in range(30):',
         '    c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)',
@@ -82,14 +104,12 @@ def _newton_lines(a: float, l2: float) -> list[str]:
         '        break',
         '    sin_rel = n1 * c2 - c1 * n2',
         f'    if abs(sin_rel) < {_lit(SINGULAR_SIN)}:',
-        '        raise SingularConfigurationError(f"singular loop at s = [{s1:.6g}, {s2:.6g}] m: '
-        'arms aligned (beta1 = {b1:.6g}, beta2 = {b2:.6g} rad), C_d not invertible")',
+        f'        {singular}',
         f'    det = {_lit(a * l2)} * sin_rel',
         f'    b1 -= ({_lit(-l2)} * c2 * res1 - {_lit(l2)} * n2 * res2) / det',
         f'    b2 -= ({_lit(-a)} * c1 * res1 - {_lit(a)} * n1 * res2) / det',
         'else:',
-        '    raise LoopClosureError(f"Newton did not close the loop at s = [{s1:.6g}, '
-        '{s2:.6g}] m")',
+        f'    {not_closed}',
     ]
 
 
@@ -102,11 +122,13 @@ def _total(terms) -> str:
     return ' + '.join(terms) if terms else '0.0'
 
 
-def _body_lines(inv: ModelInvariants, solve_loop: bool = True) -> list[str]:
+def _body_lines(inv: ModelInvariants, solve_loop: bool = True,
+                fail: str | None = None) -> list[str]:
     """Statements computing the blocks; names as in the module docstring.
 
     solve_loop=False: (b1, b2) are taken as given (consistent with q_i) and no Newton iteration
     runs, so the statements are pure arithmetic and work element-wise on numpy arrays.
+    fail: how a failed position solve ends (see _newton_lines).
     """
     n_e = len(inv.elastic)
     lines = [
@@ -115,7 +137,7 @@ def _body_lines(inv: ModelInvariants, solve_loop: bool = True) -> list[str]:
         *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
     ]
     if solve_loop:
-        lines += _newton_lines(inv.joint_position, inv.arm2_length)
+        lines += _newton_lines(inv.joint_position, inv.arm2_length, fail)
     else:
         lines.append('c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)')
     lines += _partition_lines(inv.joint_position, inv.arm2_length)
@@ -208,7 +230,9 @@ def _elastic_row_lines(inv: ModelInvariants, j: int) -> list[str]:
     ]
 
 
-def _schur_lines(inv: ModelInvariants) -> list[str]:
+def _schur_lines(inv: ModelInvariants, kernel: bool = False) -> list[str]:
+    """q_i'' from the Schur complement; returned as (list, b1, b2), in the kernel as
+    (tuple, KERNEL_OK, b1, b2)."""
     L = ['rhs0 = fs0 + u0', 'rhs1 = fs1 + u1']
     for j, el in enumerate(inv.elastic):
         inv_mu = _lit(1.0 / el.modal_mass)
@@ -220,7 +244,8 @@ def _schur_lines(inv: ModelInvariants) -> list[str]:
           'sdd1 = (a00 * rhs1 - a01 * rhs0) / det']
     elastic = [f'(fe{j} - pa{j} * sdd0 - pb{j} * sdd1) * {_lit(1.0 / el.modal_mass)}'
                for j, el in enumerate(inv.elastic)]
-    L.append(f'return [sdd0, sdd1{"".join(", " + e for e in elastic)}], b1, b2')
+    values = f'sdd0, sdd1{"".join(", " + e for e in elastic)}'
+    L.append(f'return ({values}), {KERNEL_OK}, b1, b2' if kernel else f'return [{values}], b1, b2')
     return L
 
 
@@ -250,9 +275,144 @@ def compile_fast_path(inv: ModelInvariants) -> FastPath:
     (no position solve, (b1, b2) given) element-wise on numpy arrays of any shape."""
     code = compile(generate_source(inv), f'<lambda_dynamics generated: {inv.name}>', 'exec')
     scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh, 'exp': math.exp,
-              'LoopFreeBlocks': LoopFreeBlocks, 'LoopClosureError': LoopClosureError,
-              'SingularConfigurationError': SingularConfigurationError}
+              'LoopFreeBlocks': LoopFreeBlocks, 'singular_error': singular_error,
+              'not_closed_error': not_closed_error}
     vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh, exp=np.exp)
     exec(code, scalar)  # noqa: S102 - source generated above from numbers only
     exec(code, vector)  # noqa: S102
     return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'])
+
+
+# advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit)
+#   -> (status, q, v, b1, b2, time, s1, s2)
+_KERNEL_SIGNATURE = ('Tuple((int64, float64[::1], float64[::1], float64, float64, float64, '
+                     'float64, float64))(float64[::1], float64[::1], float64, float64, float64, '
+                     'float64, float64, int64, float64, float64, float64)')
+
+
+def kernel_source(inv: ModelInvariants) -> str:
+    """Source of the integrator kernel's module for one configuration (numba, nopython; it
+    keeps the GIL: released for its microseconds, the GIL could go to another thread of the
+    control loop's process and come back only at that thread's switch interval).
+
+    ``advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit)``: q, v
+    (n_i,) the independent coordinates and rates (float64, contiguous; not changed), u0, u1 the
+    held force (N), b1, b2 the chord angles at q (rad), h the step (s), time (s) at q.
+    ``n_steps`` classic RK4 steps, each followed by the loop solve at its end, stopping at the
+    first failure. Returns (status, q, v, b1, b2, time, s1, s2): status KERNEL_OK with the new
+    state; else the failure: KERNEL_SINGULAR or KERNEL_NOT_CLOSED (a position solve at sleds
+    s1, s2, its iterate b1, b2) or KERNEL_DIVERGED (a coordinate beyond position_limit (m) or a
+    rate beyond velocity_limit (m/s), or not finite), time that of the failing solve.
+    """
+    n_i = len(inv.elastic) + 2
+    ind = '    '
+    nan = '(' + ', '.join(['nan'] * n_i) + ',)'
+    acc = (['@njit(cache=True)', 'def acc(q_i, qd_i, u0, u1, b1, b2):']
+           + [ind + line for line in _body_lines(inv, fail=f'return {nan}, {{status}}, b1, b2')]
+           + [ind + line for line in _schur_lines(inv, kernel=True)])
+    solve = (['@njit(cache=True)', 'def solve(s1, s2, b1, b2):']
+             + [ind + line for line in _newton_lines(inv.joint_position, inv.arm2_length,
+                                                     fail='return {status}, b1, b2')]
+             + [ind + f'return {KERNEL_OK}, b1, b2'])
+    n = str(n_i)
+    advance = f'''@njit({_KERNEL_SIGNATURE!r}, cache=True)
+def advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit):
+    hh = 0.5 * h
+    h6 = h / 6.0
+    q = q.copy()
+    v = v.copy()
+    q2 = np.empty({n}); v2 = np.empty({n}); q3 = np.empty({n}); v3 = np.empty({n})
+    q4 = np.empty({n}); v4 = np.empty({n})
+    for _ in range(n_steps):
+        a1, status, b1, b2 = acc(q, v, u0, u1, b1, b2)
+        if status != {KERNEL_OK}:
+            return status, q, v, b1, b2, time, q[0], q[1]
+        for k in range({n}):
+            q2[k] = q[k] + hh * v[k]
+            v2[k] = v[k] + hh * a1[k]
+        a2, status, f1, f2 = acc(q2, v2, u0, u1, b1, b2)
+        if status != {KERNEL_OK}:
+            return status, q, v, f1, f2, time, q2[0], q2[1]
+        for k in range({n}):
+            q3[k] = q[k] + hh * v2[k]
+            v3[k] = v[k] + hh * a2[k]
+        a3, status, f1, f2 = acc(q3, v3, u0, u1, b1, b2)
+        if status != {KERNEL_OK}:
+            return status, q, v, f1, f2, time, q3[0], q3[1]
+        for k in range({n}):
+            q4[k] = q[k] + h * v3[k]
+            v4[k] = v[k] + h * a3[k]
+        a4, status, f1, f2 = acc(q4, v4, u0, u1, b1, b2)
+        if status != {KERNEL_OK}:
+            return status, q, v, f1, f2, time, q4[0], q4[1]
+        total = 0.0
+        largest_q = 0.0
+        largest_v = 0.0
+        for k in range({n}):
+            q[k] = q[k] + h6 * (v[k] + 2.0 * (v2[k] + v3[k]) + v4[k])
+            v[k] = v[k] + h6 * (a1[k] + 2.0 * (a2[k] + a3[k]) + a4[k])
+            total += q[k] + v[k]
+            largest_q = max(largest_q, abs(q[k]))
+            largest_v = max(largest_v, abs(v[k]))
+        time += h
+        if not (isfinite(total) and largest_q < position_limit and largest_v < velocity_limit):
+            return {KERNEL_DIVERGED}, q, v, b1, b2, time, q[0], q[1]
+        status, f1, f2 = solve(q[0], q[1], b1, b2)
+        if status != {KERNEL_OK}:
+            return status, q, v, f1, f2, time, q[0], q[1]
+        b1 = f1
+        b2 = f2
+    return {KERNEL_OK}, q, v, b1, b2, time, q[0], q[1]
+'''
+    header = ['# generated by lambda_dynamics.codegen.kernel_source; do not edit',
+              f'# configuration {inv.name}',
+              'from math import cos, exp, isfinite, nan, sin, tanh',
+              '', 'import numpy as np', 'from numba import njit']
+    return '\n\n\n'.join(['\n'.join(header), '\n'.join(acc), '\n'.join(solve), advance])
+
+
+def compile_integrator(inv: ModelInvariants) -> Callable:
+    """The compiled integrator kernel ``advance`` of one configuration (see kernel_source).
+
+    Compiled on the first call for a configuration, taken from numba's cache after that (the
+    source under cache_root()/kernels; a temporary directory when that cannot be written).
+    """
+    source = kernel_source(inv)
+    name = 'lambda_kernel_' + hashlib.sha256(source.encode()).hexdigest()[:24]
+    if name in sys.modules:
+        return sys.modules[name].advance
+    try:
+        file = _write_once(cache_root() / 'kernels', name + '.py', source)
+    except OSError:
+        file = _write_once(tempfile.mkdtemp(prefix='lambda_kernels_'), name + '.py', source)
+    spec = importlib.util.spec_from_file_location(name, file)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module          # before it runs: numba's cache loader imports it by name
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module.advance
+
+
+def _write_once(directory, filename: str, text: str) -> str:
+    """``directory/filename`` holding ``text``: left as it is when it holds it already (numba's
+    cache is keyed on the file's time stamp), else written atomically."""
+    os.makedirs(directory, exist_ok=True)
+    path = os.path.join(directory, filename)
+    try:
+        with open(path, encoding='utf-8') as f:
+            if f.read() == text:
+                return path
+    except OSError:
+        pass
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix='.tmp')
+    try:
+        with os.fdopen(fd, 'w', encoding='utf-8') as f:
+            f.write(text)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

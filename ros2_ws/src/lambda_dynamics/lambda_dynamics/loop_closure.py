@@ -15,6 +15,19 @@ class SingularConfigurationError(ValueError):
     """C_d is singular (the two arms are aligned): dependent coordinates are not defined."""
 
 
+def singular_error(s1: float, s2: float, b1: float, b2: float) -> SingularConfigurationError:
+    """The error of a position solve that met aligned arms: sleds at s1, s2 (m), the iterate's
+    chord angles b1, b2 (rad)."""
+    return SingularConfigurationError(
+        f'singular loop at s = [{s1:.6g}, {s2:.6g}] m: arms aligned '
+        f'(beta1 = {b1:.6g}, beta2 = {b2:.6g} rad), C_d not invertible')
+
+
+def not_closed_error(s1: float, s2: float) -> LoopClosureError:
+    """The error of a position solve that did not converge with the sleds at s1, s2 (m)."""
+    return LoopClosureError(f'Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m')
+
+
 def branch_angles(s1: float, s2: float, a1: float, l2: float) -> tuple[float, float]:
     """Chord angles (beta1, beta2) in rad of the loop closed above the rail: sleds at s1, s2 (m),
     arm 1's joint at a1 from its base, arm 2 of length l2 (circle intersection). Raises

@@ -23,12 +23,13 @@ fbar = J_c^T (g - k - M b''), Bbar = J_c^T B. (Rows of J_c, b'' in q order.)
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .codegen import FastPath, LoopFreeBlocks, compile_fast_path
+from .codegen import FastPath, LoopFreeBlocks, compile_fast_path, compile_integrator
 from .fe_beam import BeamProperties
 from .flexible_body import FlexibleBody, reduce_arm
 from .friction import Friction
@@ -39,6 +40,8 @@ from .loop_closure import (
     LoopClosureError,
     SingularConfigurationError,
     branch_angles,
+    not_closed_error,
+    singular_error,
 )
 from .parameters import ModelConfig, RobotParameters, default_parameters
 
@@ -120,6 +123,12 @@ class LambdaModel:
         #: the generated hot path (codegen): blocks, accelerations (floats), blocks_at (arrays)
         self.fast: FastPath = compile_fast_path(self.invariants)
 
+    @functools.cached_property
+    def integrator_kernel(self):
+        """The compiled fixed-step integrator of this model (codegen.compile_integrator), made on
+        first use: numba's compile or cache load takes seconds or tens of milliseconds."""
+        return compile_integrator(self.invariants)
+
     # --- coordinates ----------------------------------------------------------------------
 
     def elastic_arm(self) -> np.ndarray:
@@ -160,14 +169,12 @@ class LambdaModel:
                 return b1, b2
             sin_rel = n1 * c2 - c1 * n2
             if abs(sin_rel) < SINGULAR_SIN:
-                raise SingularConfigurationError(
-                    f'singular loop at s = [{s1:.6g}, {s2:.6g}] m: arms aligned '
-                    f'(beta1 = {b1:.6g}, beta2 = {b2:.6g} rad), C_d not invertible')
+                raise singular_error(s1, s2, b1, b2)
             det = a * l2 * sin_rel
             # C_d = [[-a n1, l2 n2], [a c1, -l2 c2]]; Newton step = C_d^-1 r
             b1 -= (-l2 * c2 * r1 - l2 * n2 * r2) / det
             b2 -= (-a * c1 * r1 - a * n1 * r2) / det
-        raise LoopClosureError(f'Newton did not close the loop at s = [{s1:.6g}, {s2:.6g}] m')
+        raise not_closed_error(s1, s2)
 
     def rate_gains(self, b1, b2):
         """(g0, g1) with [beta1', beta2'] = [g0, g1] (s1' - s2'), i.e. G = -C_d^-1 C_s =

@@ -7,7 +7,8 @@ C_i q_i' + C_d q_d' = 0, so the loop constraint holds to the Newton tolerance at
 drift cannot accumulate.
 
 ``FixedStepIntegrator``: classic 4th-order Runge-Kutta at a fixed step (the simulator's integrator;
-the input is held constant over each call of :meth:`advance`, i.e. zero-order hold).
+the input is held constant over each call of :meth:`advance`, i.e. zero-order hold), run by the
+model's compiled kernel (lambda_dynamics.codegen.compile_integrator).
 ``simulate_reference``: variable-step integration with scipy's ``solve_ivp``, for checks.
 """
 from __future__ import annotations
@@ -19,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .model import LambdaModel, LoopClosureError, SingularConfigurationError
+from .codegen import KERNEL_DIVERGED, KERNEL_OK, KERNEL_SINGULAR
+from .loop_closure import not_closed_error, singular_error
+from .model import LambdaModel
 
 
 class PlantFault(RuntimeError):
@@ -48,6 +51,7 @@ class FixedStepIntegrator:
         if not self.step > 0:
             raise ValueError(f'step must be positive, got {step!r}')
         self.time = 0.0
+        self._kernel = model.integrator_kernel
         self.reset(q_i, qd_i)
 
     def reset(self, q_i=None, qd_i=None, time: float = 0.0) -> None:
@@ -73,47 +77,28 @@ class FixedStepIntegrator:
         """Integrate over ``duration`` (default: one step) with the input u = [F1, F2] held.
 
         duration is rounded to a whole number of steps. A non-finite input raises ValueError. On a
-        numerical failure the state stays at the last good step and PlantFault says why.
+        numerical failure the state stays where it was before the call and PlantFault says why.
         """
         n_steps = 1 if duration is None else max(1, int(round(duration / self.step)))
         u0, u1 = float(u[0]), float(u[1])
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise ValueError(f'input must be finite, got [{u0}, {u1}] N')
-        m = self.model
-        acc = m.fast.accelerations
-        h, hh, h6 = self.step, 0.5 * self.step, self.step / 6.0
-        # Lists of floats: for 2 * n_i <= ~20 numbers, list arithmetic beats numpy's per-call cost.
-        q, v = self.q_i.tolist(), self.qd_i.tolist()
-        b1, b2 = float(self.q[2]), float(self.q[3])
-        time = self.time
         try:
-            for _ in range(n_steps):
-                a1, b1, b2 = acc(q, v, u0, u1, b1, b2)
-                q2 = [x + hh * d for x, d in zip(q, v)]
-                v2 = [x + hh * d for x, d in zip(v, a1)]
-                a2, _, _ = acc(q2, v2, u0, u1, b1, b2)
-                q3 = [x + hh * d for x, d in zip(q, v2)]
-                v3 = [x + hh * d for x, d in zip(v, a2)]
-                a3, _, _ = acc(q3, v3, u0, u1, b1, b2)
-                q4 = [x + h * d for x, d in zip(q, v3)]
-                v4 = [x + h * d for x, d in zip(v, a3)]
-                a4, _, _ = acc(q4, v4, u0, u1, b1, b2)
-                q = [x + h6 * (d1 + 2.0 * (d2 + d3) + d4)
-                     for x, d1, d2, d3, d4 in zip(q, v, v2, v3, v4)]
-                v = [x + h6 * (d1 + 2.0 * (d2 + d3) + d4)
-                     for x, d1, d2, d3, d4 in zip(v, a1, a2, a3, a4)]
-                time += h
-                if not (math.isfinite(sum(q) + sum(v))
-                        and max(map(abs, q)) < _DIVERGENCE_POSITION
-                        and max(map(abs, v)) < _DIVERGENCE_VELOCITY):
-                    raise PlantFault(f'integration diverged at t = {time:.6f} s')
-                b1, b2 = m.solve_loop(q[0], q[1], b1, b2)
-            w1, w2 = m.dependent_rates(b1, b2, v[0], v[1])
-            q_full = np.array(q[:2] + [b1, b2] + q[2:])
-            qd_full = np.array(v[:2] + [w1, w2] + v[2:])
-        except (LoopClosureError, SingularConfigurationError, ZeroDivisionError) as error:
+            status, q, v, b1, b2, time, s1, s2 = self._kernel(
+                self.q_i, self.qd_i, u0, u1, float(self.q[2]), float(self.q[3]), self.step,
+                n_steps, self.time, _DIVERGENCE_POSITION, _DIVERGENCE_VELOCITY)
+        except ZeroDivisionError as error:
+            raise PlantFault(f'in the steps from t = {self.time:.6f} s: {error}') from error
+        if status == KERNEL_DIVERGED:
+            raise PlantFault(f'integration diverged at t = {time:.6f} s')
+        if status != KERNEL_OK:
+            error = (singular_error(s1, s2, b1, b2) if status == KERNEL_SINGULAR
+                     else not_closed_error(s1, s2))
             raise PlantFault(f'at t = {time:.6f} s: {error}') from error
-        self.q, self.qd, self.time = q_full, qd_full, time
+        w1, w2 = self.model.dependent_rates(b1, b2, v[0], v[1])
+        self.q = np.concatenate((q[:2], (b1, b2), q[2:]))
+        self.qd = np.concatenate((v[:2], (w1, w2), v[2:]))
+        self.time = time
 
 
 @dataclass(frozen=True)

@@ -102,3 +102,74 @@ def test_numerical_failure_is_a_plant_fault_and_keeps_the_last_good_state():
         sim.advance([-60.0, 60.0], 2.0)      # drives the sleds apart until the loop opens
     np.testing.assert_array_equal(sim.q, good_q)   # the failed call left the state untouched
     assert sim.time == good_t
+
+
+def python_rk4(model, q, v, b1, b2, u, h, n_steps):
+    """The integrator's steps written with the generated Python functions (checked against the
+    model in test_codegen): classic RK4, the loop solved after every step."""
+    acc, hh, h6 = model.fast.accelerations, 0.5 * h, h / 6.0
+    for _ in range(n_steps):
+        a1, b1, b2 = acc(q, v, u[0], u[1], b1, b2)
+        q2, v2 = [x + hh * d for x, d in zip(q, v)], [x + hh * d for x, d in zip(v, a1)]
+        a2 = acc(q2, v2, u[0], u[1], b1, b2)[0]
+        q3, v3 = [x + hh * d for x, d in zip(q, v2)], [x + hh * d for x, d in zip(v, a2)]
+        a3 = acc(q3, v3, u[0], u[1], b1, b2)[0]
+        q4, v4 = [x + h * d for x, d in zip(q, v3)], [x + h * d for x, d in zip(v, a3)]
+        a4 = acc(q4, v4, u[0], u[1], b1, b2)[0]
+        q = [x + h6 * (d1 + 2.0 * (d2 + d3) + d4) for x, d1, d2, d3, d4 in zip(q, v, v2, v3, v4)]
+        v = [x + h6 * (d1 + 2.0 * (d2 + d3) + d4) for x, d1, d2, d3, d4 in zip(v, a1, a2, a3, a4)]
+        b1, b2 = model.solve_loop(q[0], q[1], b1, b2)
+    return q, v, b1, b2
+
+
+@pytest.mark.parametrize('config', ['plant', 'reduced'])
+def test_compiled_kernel_steps_as_the_generated_python(config):
+    """The compiled kernel computes the same steps as the generated Python code, to round-off,
+    over 300 periods of a changing force (friction on: the plant's default)."""
+    model = LambdaModel(default_parameters(), config)
+    q_i, qd_i = deflected_start(model, 0.005)
+    sim = FixedStepIntegrator(model, q_i=q_i, qd_i=qd_i)
+    q, v, b1, b2 = sim.q_i.tolist(), sim.qd_i.tolist(), float(sim.q[2]), float(sim.q[3])
+    for k in range(300):
+        u = (8.0 * math.sin(0.02 * k), -5.0 * math.cos(0.03 * k))
+        sim.advance(u, 0.001)
+        q, v, b1, b2 = python_rk4(model, q, v, b1, b2, u, sim.step, 2)
+    np.testing.assert_allclose(sim.q_i, q, rtol=0.0, atol=1e-13)
+    np.testing.assert_allclose(sim.qd_i, v, rtol=0.0, atol=1e-11)
+    np.testing.assert_allclose(sim.q[2:4], [b1, b2], rtol=0.0, atol=1e-13)
+    assert np.abs(sim.qd_i).max() > 0.05          # the robot moved
+
+
+def test_diverging_integration_is_a_plant_fault():
+    """A step far too long for the arms' modes: the kernel stops at the first step beyond
+    the divergence bounds and the state stays where it was."""
+    model = LambdaModel(default_parameters(), 'plant')
+    sim = FixedStepIntegrator(model, step=0.01, q_i=deflected_start(model)[0])
+    start = sim.q.copy()
+    with pytest.raises(PlantFault, match=r'integration diverged at t = 0\.0\d0000 s'):
+        sim.advance([0.0, 0.0], 2.0)
+    np.testing.assert_array_equal(sim.q, start)
+    assert sim.time == 0.0
+
+
+def test_kernel_source_is_cached_under_the_cache_root(tmp_path, monkeypatch):
+    """The kernel's source is written under the cache root with numba's cache beside it; a
+    cache root that cannot be written still gives a working kernel (compiled from a temporary
+    directory)."""
+    from lambda_dynamics.codegen import compile_integrator
+    monkeypatch.setenv('LAMBDA_CACHE_DIR', str(tmp_path / 'cache'))
+    model = LambdaModel(default_parameters(), ModelConfig('cached', 1, 1, True, False))
+    compile_integrator(model.invariants)
+    sources = list((tmp_path / 'cache' / 'kernels').glob('lambda_kernel_*.py'))
+    assert len(sources) == 1 and '# configuration cached' in sources[0].read_text()
+    assert list((tmp_path / 'cache' / 'kernels' / '__pycache__').glob('*.nbi'))
+    blocked = tmp_path / 'not_a_directory'
+    blocked.write_text('')
+    monkeypatch.setenv('LAMBDA_CACHE_DIR', str(blocked))
+    model = LambdaModel(default_parameters(), ModelConfig('uncached', 1, 1, True, False))
+    sim = FixedStepIntegrator(model, q_i=deflected_start(model)[0])
+    q, v, b1, b2 = sim.q_i.tolist(), sim.qd_i.tolist(), float(sim.q[2]), float(sim.q[3])
+    sim.advance([1.0, -1.0], 0.01)
+    expected = python_rk4(model, q, v, b1, b2, (1.0, -1.0), sim.step, 20)
+    assert not blocked.read_text()
+    np.testing.assert_allclose(sim.q_i, expected[0], rtol=0.0, atol=1e-13)
