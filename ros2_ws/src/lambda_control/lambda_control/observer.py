@@ -57,8 +57,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from lambda_dynamics.codegen import KERNEL_OK, KERNEL_SINGULAR
 from lambda_dynamics.linear_analysis import linearize, modal_projection
-from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
+from lambda_dynamics.loop_closure import not_closed_error, singular_error
+from lambda_dynamics.model import LambdaModel, LoopClosureError
 from lambda_dynamics.parameters import ModelConfig
 from lambda_hardware.sensors import SensorLayout, SensorReading
 
@@ -195,6 +197,7 @@ class KalmanObserver:
         self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
         self._F0 = np.eye(self.n_x)
         self._F0[:n_i, n_i:] += h * np.eye(n_i)
+        self._accelerations = reduced.kernels.accelerations
         self._updates = {}
         self.offsets = [0.0] * layout.n_gauges
         self._tared, self._tare, self._tare_start = False, [], None
@@ -289,20 +292,29 @@ class KalmanObserver:
 
     def _predict(self, u) -> None:
         n_i, h, fd = self.n_i, self.h, self._fd
-        x = self.x.tolist()
         j = self._A_col
-        acc = self.model.fast.accelerations
+        acc = self._accelerations
+        x_now = self.x
+        # one column of the acceleration Jacobian per period (see the module docstring)
+        x_j = x_now.copy()
+        x_j[j] += fd[j]
         try:
-            a, b1, b2 = acc(x[:n_i], x[n_i:], u[0], u[1], *self._beta)
-            # one column of the acceleration Jacobian per period (see the module docstring)
-            xj = list(x)
-            xj[j] += fd[j]
-            a_j, _, _ = acc(xj[:n_i], xj[n_i:], u[0], u[1], b1, b2)
-        except (LoopClosureError, SingularConfigurationError, ValueError, ZeroDivisionError,
-                OverflowError) as error:
+            status, a, b1, b2 = acc(x_now[:n_i], x_now[n_i:], u[0], u[1], *self._beta)
+            if status == KERNEL_OK:
+                status, a_j, b1_j, b2_j = acc(x_j[:n_i], x_j[n_i:], u[0], u[1], b1, b2)
+                if status != KERNEL_OK:
+                    x_now, b1, b2 = x_j, b1_j, b2_j
+        except ZeroDivisionError as error:
+            self._fail(f'model evaluation failed: {error}')
+            return
+        if status != KERNEL_OK:
+            s1, s2 = float(x_now[0]), float(x_now[1])
+            error = (singular_error(s1, s2, b1, b2) if status == KERNEL_SINGULAR
+                     else not_closed_error(s1, s2))
             self._fail(f'model evaluation failed: {error}')
             return
         self._beta = (b1, b2)
+        x, a, a_j = x_now.tolist(), a.tolist(), a_j.tolist()
         # F = I + h [[0, I], [da/dq, da/dq']]: column j of its lower half
         column = [h * (p - q) / fd[j] for p, q in zip(a_j, a)]
         if j >= n_i:

@@ -208,6 +208,23 @@ def test_bad_readings_are_refused_with_a_reason(reduced):
     assert np.all(np.isfinite(estimate.q)) and np.all(np.isfinite(estimate.qd))
 
 
+def test_a_failed_model_evaluation_stops_the_filter_with_the_reason(reduced):
+    """A drive force no robot has throws the predicted sleds metres apart: the next
+    prediction's loop solve fails, and the filter turns unhealthy naming it."""
+    robot = simulated_robot(PARAMS, 'ffrf')
+    observer = make_observer(reduced)
+    while not observer.ready:
+        robot.step((0.0, 0.0), PARAMS.control_period)
+        observer.step(robot.measure(), (0.0, 0.0))
+    estimates = []
+    for _ in range(2):
+        robot.step((0.0, 0.0), PARAMS.control_period)
+        estimates.append(observer.step(robot.measure(), (1e8, -1e8)))
+    assert estimates[0].healthy
+    assert not estimates[1].healthy
+    assert estimates[1].reason.startswith('model evaluation failed: Newton did not close the loop')
+
+
 def test_the_tare_waits_for_the_robot_to_rest(reduced):
     robot = simulated_robot(PARAMS, 'ffrf')
     observer = make_observer(reduced)

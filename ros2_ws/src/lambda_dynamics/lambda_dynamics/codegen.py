@@ -20,9 +20,10 @@ Three functions are generated (on Python floats, q_i and qd_i sequences of lengt
     rates w1, w2, G's entries g0, g1 and b'' of the dependent coordinates, bb0 and bb1.
 (b1, b2) on input warm-start the Newton solve of c(q) = 0.
 
-The integrator's kernel (``compile_integrator``) is the same straight-line code compiled to
-machine code by numba: the fixed-step RK4 of the plant (lambda_dynamics.simulation), whole
-steps with their loop solves in one call, since a Python step costs ~30x as much. Its source
+The kernels (``compile_kernels``) are the same straight-line code compiled to machine code by
+numba: the fixed-step RK4 of the plant (lambda_dynamics.simulation), whole steps with their
+loop solves in one call, since a Python step costs ~30x as much, and ``accelerations`` on
+arrays (the observer's prediction). Its source
 is written to the cache directory (lambda_dynamics.cache, ``kernels/``) under its hash, so that
 numba's on-disk cache of the compiled code serves every later process.
 """
@@ -48,7 +49,7 @@ from .loop_closure import (
     singular_error,
 )
 
-# status of the integrator kernel (compile_integrator)
+# status returned by the kernels (compile_kernels)
 KERNEL_OK, KERNEL_SINGULAR, KERNEL_NOT_CLOSED, KERNEL_DIVERGED = 0, 1, 2, 3
 
 
@@ -149,13 +150,20 @@ def _body_lines(inv: ModelInvariants, solve_loop: bool = True,
     return lines
 
 
-def _partition_lines(a: float, l2: float) -> list[str]:
-    """G = [[g0, -g0], [g1, -g1]] (beta' = G s'), the rates w1, w2 and b'' (bb0, bb1)."""
+def _rate_lines(a: float, l2: float) -> list[str]:
+    """G = [[g0, -g0], [g1, -g1]] (beta' = G s') and the rates w1, w2 from c1, n1, c2, n2 and
+    the sled rates sd1, sd2."""
     return [
         f'det = {_lit(a * l2)} * (n1 * c2 - c1 * n2)',
         f'g0 = {_lit(l2)} * c2 / det',
         f'g1 = {_lit(a)} * c1 / det',
         'rel = sd1 - sd2', 'w1 = g0 * rel', 'w2 = g1 * rel',
+    ]
+
+
+def _partition_lines(a: float, l2: float) -> list[str]:
+    """G (g0, g1), the rates w1, w2 (_rate_lines) and b'' (bb0, bb1)."""
+    return _rate_lines(a, l2) + [
         f'gam1 = {_lit(-a)} * c1 * w1 * w1 + {_lit(l2)} * c2 * w2 * w2',
         f'gam2 = {_lit(-a)} * n1 * w1 * w1 + {_lit(l2)} * n2 * w2 * w2',
         f'bb0 = {_lit(l2)} * (c2 * gam1 + n2 * gam2) / det',
@@ -283,11 +291,23 @@ def compile_fast_path(inv: ModelInvariants) -> FastPath:
     return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'])
 
 
-# advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit)
-#   -> (status, q, v, b1, b2, time, s1, s2)
+# advance(q, qd, u0, u1, h, n_steps, time, position_limit, velocity_limit)
+#   -> (status, q, qd, time, s1, s2, b1, b2)
 _KERNEL_SIGNATURE = ('Tuple((int64, float64[::1], float64[::1], float64, float64, float64, '
                      'float64, float64))(float64[::1], float64[::1], float64, float64, float64, '
-                     'float64, float64, int64, float64, float64, float64)')
+                     'int64, float64, float64, float64)')
+
+
+# accelerations(q_i, qd_i, u0, u1, b1, b2) -> (status, q_i'', b1, b2)
+_ACCELERATIONS_SIGNATURE = ('Tuple((int64, float64[::1], float64, float64))(float64[::1], '
+                            'float64[::1], float64, float64, float64, float64)')
+
+
+class Kernels(NamedTuple):
+    """The compiled functions of one configuration (``compile_kernels``; see kernel_source)."""
+
+    advance: Callable
+    accelerations: Callable
 
 
 def kernel_source(inv: ModelInvariants) -> str:
@@ -295,56 +315,66 @@ def kernel_source(inv: ModelInvariants) -> str:
     keeps the GIL: released for its microseconds, the GIL could go to another thread of the
     control loop's process and come back only at that thread's switch interval).
 
-    ``advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit)``: q, v
-    (n_i,) the independent coordinates and rates (float64, contiguous; not changed), u0, u1 the
-    held force (N), b1, b2 the chord angles at q (rad), h the step (s), time (s) at q.
-    ``n_steps`` classic RK4 steps, each followed by the loop solve at its end, stopping at the
-    first failure. Returns (status, q, v, b1, b2, time, s1, s2): status KERNEL_OK with the new
-    state; else the failure: KERNEL_SINGULAR or KERNEL_NOT_CLOSED (a position solve at sleds
-    s1, s2, its iterate b1, b2) or KERNEL_DIVERGED (a coordinate beyond position_limit (m) or a
-    rate beyond velocity_limit (m/s), or not finite), time that of the failing solve.
+    ``advance(q, qd, u0, u1, h, n_steps, time, position_limit, velocity_limit)``: q, qd (n,)
+    the full coordinates and rates in the model's order [s1, s2, beta1, beta2, eta] (float64,
+    contiguous, consistent with the loop; not changed), u0, u1 the held force (N), h the step
+    (s), time (s) at q. ``n_steps`` classic RK4 steps of the independent coordinates, each
+    followed by the loop solve at its end (warm-started at the last angles), stopping at the
+    first failure. Returns (status, q, qd, time, s1, s2, b1, b2): status KERNEL_OK with the new
+    state (the chord rates from the new sled rates); else the failure: KERNEL_SINGULAR or
+    KERNEL_NOT_CLOSED (a position solve at sleds s1, s2, its iterate b1, b2) or
+    KERNEL_DIVERGED (an independent coordinate beyond position_limit (m) or a rate beyond
+    velocity_limit (m/s), or not finite), time that of the failing solve.
+
+    ``accelerations(q_i, qd_i, u0, u1, b1, b2)``: the generated ``accelerations`` compiled
+    (q_i, qd_i float64 (n_i,) contiguous) -> (status, q_i'' (n_i,), b1, b2), status KERNEL_OK or
+    the failed position solve's (b1, b2 then its iterate).
     """
     n_i = len(inv.elastic) + 2
     ind = '    '
     nan = '(' + ', '.join(['nan'] * n_i) + ',)'
+    a, l2 = inv.joint_position, inv.arm2_length
     acc = (['@njit(cache=True)', 'def acc(q_i, qd_i, u0, u1, b1, b2):']
            + [ind + line for line in _body_lines(inv, fail=f'return {nan}, {{status}}, b1, b2')]
            + [ind + line for line in _schur_lines(inv, kernel=True)])
     solve = (['@njit(cache=True)', 'def solve(s1, s2, b1, b2):']
-             + [ind + line for line in _newton_lines(inv.joint_position, inv.arm2_length,
-                                                     fail='return {status}, b1, b2')]
+             + [ind + line for line in _newton_lines(a, l2, fail='return {status}, b1, b2')]
              + [ind + f'return {KERNEL_OK}, b1, b2'])
+    rates = '\n'.join(ind + line for line in _rate_lines(a, l2))
     n = str(n_i)
     advance = f'''@njit({_KERNEL_SIGNATURE!r}, cache=True)
-def advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_limit):
+def advance(q_full, qd_full, u0, u1, h, n_steps, time, position_limit, velocity_limit):
     hh = 0.5 * h
     h6 = h / 6.0
-    q = q.copy()
-    v = v.copy()
+    q = np.empty({n}); v = np.empty({n})
+    q[:2] = q_full[:2]; q[2:] = q_full[4:]
+    v[:2] = qd_full[:2]; v[2:] = qd_full[4:]
+    b1 = q_full[2]
+    b2 = q_full[3]
     q2 = np.empty({n}); v2 = np.empty({n}); q3 = np.empty({n}); v3 = np.empty({n})
     q4 = np.empty({n}); v4 = np.empty({n})
     for _ in range(n_steps):
         a1, status, b1, b2 = acc(q, v, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
-            return status, q, v, b1, b2, time, q[0], q[1]
+            return status, q_full, qd_full, time, q[0], q[1], b1, b2
         for k in range({n}):
             q2[k] = q[k] + hh * v[k]
             v2[k] = v[k] + hh * a1[k]
         a2, status, f1, f2 = acc(q2, v2, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
-            return status, q, v, f1, f2, time, q2[0], q2[1]
+            return status, q_full, qd_full, time, q2[0], q2[1], f1, f2
         for k in range({n}):
             q3[k] = q[k] + hh * v2[k]
             v3[k] = v[k] + hh * a2[k]
         a3, status, f1, f2 = acc(q3, v3, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
-            return status, q, v, f1, f2, time, q3[0], q3[1]
+            return status, q_full, qd_full, time, q3[0], q3[1], f1, f2
         for k in range({n}):
             q4[k] = q[k] + h * v3[k]
             v4[k] = v[k] + h * a3[k]
         a4, status, f1, f2 = acc(q4, v4, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
-            return status, q, v, f1, f2, time, q4[0], q4[1]
+            return status, q_full, qd_full, time, q4[0], q4[1], f1, f2
         total = 0.0
         largest_q = 0.0
         largest_v = 0.0
@@ -356,44 +386,60 @@ def advance(q, v, u0, u1, b1, b2, h, n_steps, time, position_limit, velocity_lim
             largest_v = max(largest_v, abs(v[k]))
         time += h
         if not (isfinite(total) and largest_q < position_limit and largest_v < velocity_limit):
-            return {KERNEL_DIVERGED}, q, v, b1, b2, time, q[0], q[1]
+            return {KERNEL_DIVERGED}, q_full, qd_full, time, q[0], q[1], b1, b2
         status, f1, f2 = solve(q[0], q[1], b1, b2)
         if status != {KERNEL_OK}:
-            return status, q, v, f1, f2, time, q[0], q[1]
+            return status, q_full, qd_full, time, q[0], q[1], f1, f2
         b1 = f1
         b2 = f2
-    return {KERNEL_OK}, q, v, b1, b2, time, q[0], q[1]
+    c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)
+    sd1 = v[0]
+    sd2 = v[1]
+{rates}
+    q_new = np.empty({n} + 2); qd_new = np.empty({n} + 2)
+    q_new[:2] = q[:2]; q_new[2] = b1; q_new[3] = b2; q_new[4:] = q[2:]
+    qd_new[:2] = v[:2]; qd_new[2] = w1; qd_new[3] = w2; qd_new[4:] = v[2:]
+    return {KERNEL_OK}, q_new, qd_new, time, q[0], q[1], b1, b2
+'''
+    accelerations = f'''@njit({_ACCELERATIONS_SIGNATURE!r}, cache=True)
+def accelerations(q_i, qd_i, u0, u1, b1, b2):
+    a, status, b1, b2 = acc(q_i, qd_i, u0, u1, b1, b2)
+    out = np.empty({n})
+    for k in range({n}):
+        out[k] = a[k]
+    return status, out, b1, b2
 '''
     header = ['# generated by lambda_dynamics.codegen.kernel_source; do not edit',
               f'# configuration {inv.name}',
               'from math import cos, exp, isfinite, nan, sin, tanh',
               '', 'import numpy as np', 'from numba import njit']
-    return '\n\n\n'.join(['\n'.join(header), '\n'.join(acc), '\n'.join(solve), advance])
+    return '\n\n\n'.join(['\n'.join(header), '\n'.join(acc), '\n'.join(solve), advance,
+                           accelerations])
 
 
-def compile_integrator(inv: ModelInvariants) -> Callable:
-    """The compiled integrator kernel ``advance`` of one configuration (see kernel_source).
+def compile_kernels(inv: ModelInvariants) -> Kernels:
+    """The compiled kernels of one configuration (see kernel_source).
 
     Compiled on the first call for a configuration, taken from numba's cache after that (the
     source under cache_root()/kernels; a temporary directory when that cannot be written).
     """
     source = kernel_source(inv)
     name = 'lambda_kernel_' + hashlib.sha256(source.encode()).hexdigest()[:24]
-    if name in sys.modules:
-        return sys.modules[name].advance
-    try:
-        file = _write_once(cache_root() / 'kernels', name + '.py', source)
-    except OSError:
-        file = _write_once(tempfile.mkdtemp(prefix='lambda_kernels_'), name + '.py', source)
-    spec = importlib.util.spec_from_file_location(name, file)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module          # before it runs: numba's cache loader imports it by name
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        del sys.modules[name]
-        raise
-    return module.advance
+    module = sys.modules.get(name)
+    if module is None:
+        try:
+            file = _write_once(cache_root() / 'kernels', name + '.py', source)
+        except OSError:
+            file = _write_once(tempfile.mkdtemp(prefix='lambda_kernels_'), name + '.py', source)
+        spec = importlib.util.spec_from_file_location(name, file)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module      # before it runs: numba's cache loader imports it by name
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    return Kernels(module.advance, module.accelerations)
 
 
 def _write_once(directory, filename: str, text: str) -> str:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .codegen import FastPath, LoopFreeBlocks, compile_fast_path, compile_integrator
+from .codegen import FastPath, Kernels, LoopFreeBlocks, compile_fast_path, compile_kernels
 from .fe_beam import BeamProperties
 from .flexible_body import FlexibleBody, reduce_arm
 from .friction import Friction
@@ -124,10 +124,11 @@ class LambdaModel:
         self.fast: FastPath = compile_fast_path(self.invariants)
 
     @functools.cached_property
-    def integrator_kernel(self):
-        """The compiled fixed-step integrator of this model (codegen.compile_integrator), made on
-        first use: numba's compile or cache load takes seconds or tens of milliseconds."""
-        return compile_integrator(self.invariants)
+    def kernels(self) -> Kernels:
+        """The compiled integrator steps and accelerations of this model (codegen.compile_kernels),
+        made on first use: numba's compile takes seconds, a load from its cache a fraction of
+        one."""
+        return compile_kernels(self.invariants)
 
     # --- coordinates ----------------------------------------------------------------------
 

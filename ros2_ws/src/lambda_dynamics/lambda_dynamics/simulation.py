@@ -8,7 +8,7 @@ drift cannot accumulate.
 
 ``FixedStepIntegrator``: classic 4th-order Runge-Kutta at a fixed step (the simulator's integrator;
 the input is held constant over each call of :meth:`advance`, i.e. zero-order hold), run by the
-model's compiled kernel (lambda_dynamics.codegen.compile_integrator).
+model's compiled kernel (lambda_dynamics.codegen.compile_kernels).
 ``simulate_reference``: variable-step integration with scipy's ``solve_ivp``, for checks.
 """
 from __future__ import annotations
@@ -51,7 +51,7 @@ class FixedStepIntegrator:
         if not self.step > 0:
             raise ValueError(f'step must be positive, got {step!r}')
         self.time = 0.0
-        self._kernel = model.integrator_kernel
+        self._kernel = model.kernels.advance
         self.reset(q_i, qd_i)
 
     def reset(self, q_i=None, qd_i=None, time: float = 0.0) -> None:
@@ -84,9 +84,9 @@ class FixedStepIntegrator:
         if not (math.isfinite(u0) and math.isfinite(u1)):
             raise ValueError(f'input must be finite, got [{u0}, {u1}] N')
         try:
-            status, q, v, b1, b2, time, s1, s2 = self._kernel(
-                self.q_i, self.qd_i, u0, u1, float(self.q[2]), float(self.q[3]), self.step,
-                n_steps, self.time, _DIVERGENCE_POSITION, _DIVERGENCE_VELOCITY)
+            status, q, qd, time, s1, s2, b1, b2 = self._kernel(
+                self.q, self.qd, u0, u1, self.step, n_steps, self.time, _DIVERGENCE_POSITION,
+                _DIVERGENCE_VELOCITY)
         except ZeroDivisionError as error:
             raise PlantFault(f'in the steps from t = {self.time:.6f} s: {error}') from error
         if status == KERNEL_DIVERGED:
@@ -95,10 +95,7 @@ class FixedStepIntegrator:
             error = (singular_error(s1, s2, b1, b2) if status == KERNEL_SINGULAR
                      else not_closed_error(s1, s2))
             raise PlantFault(f'at t = {time:.6f} s: {error}') from error
-        w1, w2 = self.model.dependent_rates(b1, b2, v[0], v[1])
-        self.q = np.concatenate((q[:2], (b1, b2), q[2:]))
-        self.qd = np.concatenate((v[:2], (w1, w2), v[2:]))
-        self.time = time
+        self.q, self.qd, self.time = q, qd, time
 
 
 @dataclass(frozen=True)

@@ -137,6 +137,8 @@ def test_compiled_kernel_steps_as_the_generated_python(config):
     np.testing.assert_allclose(sim.q_i, q, rtol=0.0, atol=1e-13)
     np.testing.assert_allclose(sim.qd_i, v, rtol=0.0, atol=1e-11)
     np.testing.assert_allclose(sim.q[2:4], [b1, b2], rtol=0.0, atol=1e-13)
+    np.testing.assert_allclose(sim.qd[2:4], model.dependent_rates(b1, b2, v[0], v[1]),
+                               rtol=1e-12, atol=0.0)
     assert np.abs(sim.qd_i).max() > 0.05          # the robot moved
 
 
@@ -156,10 +158,10 @@ def test_kernel_source_is_cached_under_the_cache_root(tmp_path, monkeypatch):
     """The kernel's source is written under the cache root with numba's cache beside it; a
     cache root that cannot be written still gives a working kernel (compiled from a temporary
     directory)."""
-    from lambda_dynamics.codegen import compile_integrator
+    from lambda_dynamics.codegen import compile_kernels
     monkeypatch.setenv('LAMBDA_CACHE_DIR', str(tmp_path / 'cache'))
     model = LambdaModel(default_parameters(), ModelConfig('cached', 1, 1, True, False))
-    compile_integrator(model.invariants)
+    compile_kernels(model.invariants)
     sources = list((tmp_path / 'cache' / 'kernels').glob('lambda_kernel_*.py'))
     assert len(sources) == 1 and '# configuration cached' in sources[0].read_text()
     assert list((tmp_path / 'cache' / 'kernels' / '__pycache__').glob('*.nbi'))
