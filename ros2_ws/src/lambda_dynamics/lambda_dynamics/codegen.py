@@ -342,6 +342,12 @@ def kernel_source(inv: ModelInvariants) -> str:
              + [ind + f'return {KERNEL_OK}, b1, b2'])
     rates = '\n'.join(ind + line for line in _rate_lines(a, l2))
     n = str(n_i)
+    stage = '''@njit(cache=True)
+def stage(q, v, dq, dv, c, out_q, out_v):
+    for k in range(q.size):
+        out_q[k] = q[k] + c * dq[k]
+        out_v[k] = v[k] + c * dv[k]
+'''
     advance = f'''@njit({_KERNEL_SIGNATURE!r}, cache=True)
 def advance(q_full, qd_full, u0, u1, h, n_steps, time, position_limit, velocity_limit):
     hh = 0.5 * h
@@ -357,21 +363,15 @@ def advance(q_full, qd_full, u0, u1, h, n_steps, time, position_limit, velocity_
         a1, status, b1, b2 = acc(q, v, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
             return status, q_full, qd_full, time, q[0], q[1], b1, b2
-        for k in range({n}):
-            q2[k] = q[k] + hh * v[k]
-            v2[k] = v[k] + hh * a1[k]
+        stage(q, v, v, a1, hh, q2, v2)
         a2, status, f1, f2 = acc(q2, v2, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
             return status, q_full, qd_full, time, q2[0], q2[1], f1, f2
-        for k in range({n}):
-            q3[k] = q[k] + hh * v2[k]
-            v3[k] = v[k] + hh * a2[k]
+        stage(q, v, v2, a2, hh, q3, v3)
         a3, status, f1, f2 = acc(q3, v3, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
             return status, q_full, qd_full, time, q3[0], q3[1], f1, f2
-        for k in range({n}):
-            q4[k] = q[k] + h * v3[k]
-            v4[k] = v[k] + h * a3[k]
+        stage(q, v, v3, a3, h, q4, v4)
         a4, status, f1, f2 = acc(q4, v4, u0, u1, b1, b2)
         if status != {KERNEL_OK}:
             return status, q_full, qd_full, time, q4[0], q4[1], f1, f2
@@ -413,8 +413,8 @@ def accelerations(q_i, qd_i, u0, u1, b1, b2):
               f'# configuration {inv.name}',
               'from math import cos, exp, isfinite, nan, sin, tanh',
               '', 'import numpy as np', 'from numba import njit']
-    return '\n\n\n'.join(['\n'.join(header), '\n'.join(acc), '\n'.join(solve), advance,
-                           accelerations])
+    return '\n\n\n'.join(['\n'.join(header), '\n'.join(acc), '\n'.join(solve), stage,
+                           advance, accelerations])
 
 
 def compile_kernels(inv: ModelInvariants) -> Kernels:
