@@ -57,9 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from lambda_dynamics.codegen import KERNEL_OK, KERNEL_SINGULAR
+from lambda_dynamics.codegen import KERNEL_OK, loop_solve_error
 from lambda_dynamics.linear_analysis import linearize, modal_projection
-from lambda_dynamics.loop_closure import not_closed_error, singular_error
 from lambda_dynamics.model import LambdaModel, LoopClosureError
 from lambda_dynamics.parameters import ModelConfig
 from lambda_hardware.sensors import SensorLayout, SensorReading
@@ -308,9 +307,7 @@ class KalmanObserver:
             self._fail(f'model evaluation failed: {error}')
             return
         if status != KERNEL_OK:
-            s1, s2 = float(x_now[0]), float(x_now[1])
-            error = (singular_error(s1, s2, b1, b2) if status == KERNEL_SINGULAR
-                     else not_closed_error(s1, s2))
+            error = loop_solve_error(status, float(x_now[0]), float(x_now[1]), b1, b2)
             self._fail(f'model evaluation failed: {error}')
             return
         self._beta = (b1, b2)

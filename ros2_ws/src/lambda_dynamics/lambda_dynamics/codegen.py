@@ -53,6 +53,14 @@ from .loop_closure import (
 KERNEL_OK, KERNEL_SINGULAR, KERNEL_NOT_CLOSED, KERNEL_DIVERGED = 0, 1, 2, 3
 
 
+def loop_solve_error(status: int, s1: float, s2: float, b1: float, b2: float) -> ValueError:
+    """The error of a kernel's failed position solve (status KERNEL_SINGULAR or
+    KERNEL_NOT_CLOSED) at sleds s1, s2 (m) with the iterate b1, b2 (rad)."""
+    if status == KERNEL_SINGULAR:
+        return singular_error(s1, s2, b1, b2)
+    return not_closed_error(s1, s2)
+
+
 class LoopFreeBlocks(NamedTuple):
     """Blocks of the loop-free form at one state (Python floats; lists over elastic coordinates).
 

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .codegen import KERNEL_DIVERGED, KERNEL_OK, KERNEL_SINGULAR
-from .loop_closure import not_closed_error, singular_error
+from .codegen import KERNEL_DIVERGED, KERNEL_OK, loop_solve_error
 from .model import LambdaModel
 
 
@@ -92,8 +91,7 @@ class FixedStepIntegrator:
         if status == KERNEL_DIVERGED:
             raise PlantFault(f'integration diverged at t = {time:.6f} s')
         if status != KERNEL_OK:
-            error = (singular_error(s1, s2, b1, b2) if status == KERNEL_SINGULAR
-                     else not_closed_error(s1, s2))
+            error = loop_solve_error(status, s1, s2, b1, b2)
             raise PlantFault(f'at t = {time:.6f} s: {error}') from error
         self.q, self.qd, self.time = q, qd, time
 
