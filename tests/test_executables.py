@@ -92,11 +92,13 @@ def test_controller_and_trajectory_answer_and_stop(graph, tmp_path):
         assert code == 0, out
 
 
-def test_a_goal_waits_until_the_controller_hears_the_references(tmp_path):
+def test_a_goal_waits_until_the_controller_and_the_recorder_hear_the_references(tmp_path):
     """A controller that reports HOLD but has no reference reader matched (a node's endpoints
     are discovered one by one): the goal is refused with the reason, not streamed to nobody.
-    Once a 'controller' node reads the references, the same goal passes that check (and is
-    refused by the next one: the tip it reports is not at the path's start)."""
+    With a 'controller' node reading the references, the goal still waits for the recorder
+    named in recorder_nodes (a recording must hold the whole goal); once a 'recorder' node
+    reads them too, the same goal passes that check (and is refused by the next one: the tip
+    it reports is not at the path's start)."""
     from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
@@ -105,7 +107,8 @@ def test_a_goal_waits_until_the_controller_hears_the_references(tmp_path):
     from lambda_msgs.action import FollowPath
     from lambda_msgs.msg import ControllerStatus, ReferenceChunk
     trj = start('lambda_controller', 'trajectory', '--ros-args', '-p', f'cache_dir:={tmp_path}',
-                '-p', 'feedforward:=rigid', '-p', 'controller_ready_timeout:=3.0')
+                '-p', 'feedforward:=rigid', '-p', 'controller_ready_timeout:=3.0',
+                '-p', 'recorder_nodes:=[recorder]')
     with ros_context() as ctx:
         status_node = rclpy.create_node('status_only', context=ctx)
         status_pub = status_node.create_publisher(ControllerStatus, CONTROLLER_STATUS_TOPIC,
@@ -128,18 +131,23 @@ def test_a_goal_waits_until_the_controller_hears_the_references(tmp_path):
         try:
             assert wait_for(client.server_is_ready, 40)
             unheard = follow()
-            controller = rclpy.create_node('controller', context=ctx)
-            controller.create_subscription(ReferenceChunk, REFERENCE_TOPIC, lambda _: None,
+            heard_by = []
+            for name in ('controller', 'recorder'):
+                reader = rclpy.create_node(name, context=ctx)
+                reader.create_subscription(ReferenceChunk, REFERENCE_TOPIC, lambda _: None,
                                            reference_qos())
-            executor.add_node(controller)
-            executor.spin_until_future_complete(rclpy.task.Future(), timeout_sec=1.0)
-            heard = follow()
+                executor.add_node(reader)
+                executor.spin_until_future_complete(rclpy.task.Future(), timeout_sec=1.0)
+                heard_by.append(follow())
+            unrecorded, heard = heard_by
         finally:
             code, out = stop(trj)
             client.destroy()
             executor.shutdown(timeout_sec=1.0)
             status_node.destroy_node()
     assert 'the controller does not hear the references' in unheard, unheard
+    assert 'the recorder does not hear the references (no reader of recorder' in unrecorded, \
+        unrecorded
     assert 'does not hear' not in heard and 'from the start of path' in heard, heard
     assert code == 0, out
 

@@ -29,6 +29,7 @@ from .processes import NodeProcesses
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
 DEPLOYMENTS = ('loop', 'separate', 'composed')
 RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
+RECORDER_NODE = 'recorder'
 # managed nodes per deployment, in activation order (the robot before its controller), and
 # the process each runs in
 MANAGED = {'loop': (('control_loop', 'control_loop'),),
@@ -104,33 +105,50 @@ class GoalClient:
         finally:
             lifecycle.destroy()
 
-    def wait_for_graph(self, procs: NodeProcesses, recorder_needed: bool,
-                       estimator: str = 'ekf', timeout: float = 60.0,
-                       deployment: str = 'loop') -> None:
-        """Until the robot publishes, the controller (and recorder) and the trajectory node
-        listen and the action server answers; RuntimeError if a node dies or time runs out."""
+    def wait_for_graph(self, procs: NodeProcesses, estimator: str = 'ekf',
+                       timeout: float = 60.0, deployment: str = 'loop') -> None:
+        """Until the robot publishes, the controller and the trajectory node listen, the
+        recorder has a reader on every recorded loop topic that has a publisher, and the
+        action server answers; RuntimeError if a node dies or time runs out. (The trajectory
+        node itself streams a goal only once the recorder's reference reader matched it:
+        recorder_nodes.)"""
         from lambda_common.topics import (
+            COMMAND_TOPIC,
+            CONTROLLER_STATUS_TOPIC,
+            ESTIMATE_TOPIC,
             GROUND_TRUTH_MONITOR_TOPIC,
             GROUND_TRUTH_TOPIC,
+            LOOP_STATISTICS_TOPIC,
             REFERENCE_TOPIC,
             SENSOR_TOPIC,
         )
         node = self.node
-        # the loop's input topic has the controller (separate, composed) and the recorder
-        needed = int(recorder_needed) + (deployment != 'loop')
         loop_input = SENSOR_TOPIC if estimator == 'ekf' or deployment == 'loop' \
             else GROUND_TRUTH_TOPIC
+        recorded = (SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
+                    REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC)
+
+        def recorder_reads(topic) -> bool:
+            return not node.count_publishers(topic) or any(
+                i.node_name == RECORDER_NODE
+                for i in node.get_subscriptions_info_by_topic(topic))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
             if (node.count_publishers(loop_input) >= 1
-                    and node.count_subscribers(loop_input) >= needed   # controller (recorder)
+                    and (deployment == 'loop' or any(      # the controller's reader
+                        i.node_name != RECORDER_NODE
+                        for i in node.get_subscriptions_info_by_topic(loop_input)))
                     and node.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1   # trajectory
                     and node.count_subscribers(REFERENCE_TOPIC) >= 1      # the controller
+                    and all(recorder_reads(t) for t in recorded)
                     and self.client.server_is_ready()):
                 return
             time.sleep(0.1)
-        raise RuntimeError(f'nodes did not connect within {timeout:.0f} s')
+        missing = [t for t in recorded if not recorder_reads(t)]
+        raise RuntimeError(f'nodes did not connect within {timeout:.0f} s'
+                           + (f" (the recorder does not read {', '.join(missing)})"
+                              if missing else ''))
 
     def follow(self, path: str, timeout: float, procs: NodeProcesses, feedback=None) -> dict:
         """Send one goal and wait for its result: {field: value} of FollowPath's result."""
@@ -155,16 +173,14 @@ class GoalClient:
 
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
-             recorder_needed: bool = True, repeat: int = 1, estimator: str = 'ekf',
-             deployment: str = 'loop') -> dict:
+             repeat: int = 1, estimator: str = 'ekf', deployment: str = 'loop') -> dict:
     """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
     return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
     while the goals ran; 100 = one core). Raises RuntimeError on failure."""
     goals = GoalClient()
     try:
         goals.bring_up(procs, deployment)
-        goals.wait_for_graph(procs, recorder_needed, estimator, deployment=deployment)
-        time.sleep(1.0)     # let the recorder subscribe to every topic
+        goals.wait_for_graph(procs, estimator, deployment=deployment)
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
         from lambda_common.progress import Progress
         results = []
@@ -291,7 +307,7 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     # stopped after the other nodes, the recorder takes its whole backlog (a loaded machine
     # can leave it seconds behind) and ends as soon as it is idle
     procs.start('recorder', 'lambda_recording', 'record',
-                common + ['-r', '__node:=recorder', '-p', f'output:={record}',
+                common + ['-r', f'__node:={RECORDER_NODE}', '-p', f'output:={record}',
                           '-p', f'drain_time:={RECORDER_DRAIN_TIME}'] + sim_time)
     # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
     # command), so the controller's wall-clock stale-state deadline must be much longer
@@ -317,7 +333,8 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     # on simulated time the trajectory node runs its action server on the
     # SingleThreadedExecutor: with the EventsExecutor its action server left goal requests
     # unanswered in lockstep (cause not found; never in real time)
-    procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + (
+    procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + [
+        '-p', f'recorder_nodes:=[{RECORDER_NODE}]'] + (
         ['-p', 'executor:=single'] if args.lockstep else []))
     if args.live:
         procs.start('live_view', 'lambda_bringup', 'live_view', common + sim_time)

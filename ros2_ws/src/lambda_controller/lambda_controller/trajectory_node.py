@@ -73,6 +73,9 @@ PARAMS = (
     Param('controller_nodes', ['controller', 'control_loop'], 'names of the nodes that steer '
           'the robot by the references: a goal streams only once a reference reader of one of '
           'them is in the graph and every reader there has matched this node'),
+    Param('recorder_nodes', [''], 'names of the nodes that record the references (the '
+          "experiment's recorder; '' none): a goal streams only once a reference reader of "
+          'each is in the graph too, so that the recording holds the whole goal'),
 )
 
 
@@ -170,16 +173,25 @@ class TrajectoryNode(LambdaNode):
             time.sleep(0.01)
 
     def references_heard(self) -> tuple[bool, str]:
-        """(whether the controller's reference reader is in the graph and every reader there
-        has matched this node's writer, what is missing otherwise). A node's endpoints are
-        discovered one by one: a (re)started controller can command while its reference
-        reader is still unmatched, seconds on a loaded machine, and the readers that steer the
-        robot are volatile, so a goal streamed before the match would never reach it (the
-        robot would just hold)."""
+        """(whether the controller's reference reader, and that of each recorder, is in the
+        graph and every reader there has matched this node's writer, what is missing
+        otherwise). A node's endpoints are discovered one by one: a (re)started controller can
+        command while its reference reader is still unmatched, seconds on a loaded machine,
+        and the readers that steer the robot are volatile, so a goal streamed before the match
+        would never reach it (the robot would just hold); a recorder that matched only after
+        the goal's end (its discovery stalled: a loaded or stopped process) would hold none
+        of it."""
         readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
+        names = {i.node_name for i in readers}
         controllers = self.v['controller_nodes']
+        recorders = [n for n in self.v['recorder_nodes'] if n]
         matched = self.ref_pub.get_subscription_count()
-        heard = any(i.node_name in controllers for i in readers) and matched >= len(readers)
+        missing = [n for n in recorders if n not in names]
+        steering = bool(names.intersection(controllers))
+        heard = steering and not missing and matched >= len(readers)
+        if steering and missing:
+            return heard, (f"the recorder does not hear the references (no reader of "
+                           f"{', '.join(missing)} in the graph)")
         return heard, (f"the controller does not hear the references (no reader of "
                        f"{', '.join(controllers)} in the graph, or {matched} of {len(readers)} "
                        'readers matched)')
