@@ -299,9 +299,12 @@ def start_motion(probe, attempts: int = 3):
             f'no feedback of the goal in mid-motion ({times[-1:]})'
         if not in_motion():
             result = goal.result().result
-            if not result.success:
+            if not result.success:       # whether the robot went on publishing, for triage
+                now = time.monotonic()
+                recent = sum(1 for t, *_ in probe.states if t > now - 3.0)
                 raise AssertionError(f'the goal failed before its mid-motion (feedback '
-                                     f'{times[-1:]}): {result.message}')
+                                     f'{times[-1:]}): {result.message}; this probe received '
+                                     f'{recent} robot states in the last 3 s')
             continue              # its feedback came after its end: the next one
         if times[-1][1] <= PRE_ACTUATION + INTO_MOTION + LATE_BY:
             return goal

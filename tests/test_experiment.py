@@ -141,18 +141,27 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
         < 1e-9
 
 
+FREEZES, FREEZE_S, FREEZE_GAP_S = 5, 0.6, 0.3    # the recorder stopped 3 s in 4.5 s
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize('deployment', ['loop', 'separate'])
 def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
-    """The recorder frozen (SIGSTOP) for 3 s while the robot runs in lockstep: the loop (the
-    simulator in the separate deployment) waits for it, and the recording is whole. Without
-    that wait the writers overwrite what the frozen recorder has not acknowledged (3 s of
-    lockstep: thousands of samples lost)."""
+    """The recorder frozen (SIGSTOP) again and again, 3 s in all, while the robot runs in
+    lockstep: the recording is whole. The loop's writers (the simulator's in the separate
+    deployment) keep what the recorder has not acknowledged, and the loop waits at the end of
+    each pacing window until it has (lambda_common.pacing); without that, their depth of 10
+    would lose thousands of samples to the frozen reader.
+
+    Each freeze is shorter than a second: Fast DDS's shared-memory watchdog marks the port of
+    a process whose listener has not stirred for about a second as broken, and the reader
+    stays deaf to that writer for good (docs/known-issues.md); a 3 s freeze lost the samples
+    of the rest of the run in some runs, whatever the loop did."""
     import signal
     import time
     record = tmp_path / 'frozen_recorder.mcap'
     # the trajectory node aborts a goal after 2 s (wall) without a robot state: a stall
-    # longer than the freeze, so that the goal outlasts it
+    # longer than the freezes, so that the goal outlasts them
     params = yaml.safe_load(PARAMS.read_text())
     params['trajectory']['ros__parameters']['state_timeout'] = 10.0
     params_file = tmp_path / 'lambda.yaml'
@@ -172,9 +181,11 @@ def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
                                    capture_output=True, text=True).stdout.split()
         assert len(recorders) == 1, (recorders, out)
         recorder = int(recorders[0])
-        os.kill(recorder, signal.SIGSTOP)
-        time.sleep(3.0)
-        os.kill(recorder, signal.SIGCONT)
+        for _ in range(FREEZES):
+            os.kill(recorder, signal.SIGSTOP)
+            time.sleep(FREEZE_S)
+            os.kill(recorder, signal.SIGCONT)
+            time.sleep(FREEZE_GAP_S)
         out += runner.stdout.readlines()
         assert runner.wait(timeout=300) == 0, ''.join(out)[-3000:]
     finally:
