@@ -222,8 +222,11 @@ def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):
            sled_speed_last_2_s_before_hold_mm_s=1e3 * moving,
            sled_speed_at_rest_mm_s=1e3 * rest, watchdog_samples=watchdog, samples=len(after))
     # the probe and the controller are separate readers: the chunk the trajectory node was
-    # sending when it was killed can reach the controller and not the probe (once: 22 ms)
-    assert hold_after_references_s > 0.0
+    # sending when it was killed can reach the controller and not the probe (once: 22 ms),
+    # or the probe and not the controller (once: HOLD 10 ms before the probe's last sample,
+    # under a hog): the controller held at the end of its references, one chunk at most
+    # before the end of the probe's
+    assert hold_after_references_s > -CHUNK_DURATION
     if not loaded:
         # tracked no longer than the references: judged by the last TRACK status, as a
         # loaded probe can lose statuses (their writer keeps 10) and so see HOLD late
@@ -339,3 +342,41 @@ def test_recorder_with_an_unwritable_path_fails_at_start(tmp_path):
     done = ros2_run('lambda_recording', 'record', '--ros-args', '-p',
                     f'output:={blocker / "run.mcap"}')
     assert done.returncode == 2 and 'cannot write' in done.stderr
+
+
+@pytest.mark.parametrize('stalled_s', [3.0, None])
+def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
+    """The control loop stopped while its publisher process takes nothing (SIGSTOP, as a
+    starved or paused process): the forwarding thread is the pipe's only writer, so what was
+    sent reaches a publisher that runs again intact and it ends with code 0 (with a second
+    writer, the loop's final records written beside the forwarder's blocked batch, it failed
+    on a corrupt batch: UnpicklingError); a publisher that never runs again is killed, and the
+    loop still stops."""
+    import os
+    import threading
+
+    from lambda_common.topics import GROUND_TRUTH_TOPIC
+    from lambda_control_loop.control_loop_node import ControlLoopNode
+    from ros_helpers import make_node, ros_context
+    with ros_context() as ctx:
+        node = make_node(ControlLoopNode, ctx, plant_model='ffrf', gc_mode='default')
+        publisher = node.publisher_process
+        try:
+            # its topics are up: it takes batches, then stops taking them and the pipe fills
+            assert wait_for(lambda: node.count_publishers(GROUND_TRUTH_TOPIC) >= 1, 60)
+            os.kill(publisher.pid, signal.SIGSTOP)
+            time.sleep(0.5)
+            stopping = threading.Thread(target=node.destroy_node)
+            stopping.start()
+            if stalled_s is not None:
+                time.sleep(stalled_s)
+                os.kill(publisher.pid, signal.SIGCONT)
+            stopping.join(120)
+            assert not stopping.is_alive()
+        finally:
+            if publisher.is_alive():
+                publisher.kill()
+    if stalled_s is None:
+        assert publisher.exitcode == -signal.SIGKILL
+    else:
+        assert publisher.exitcode == 0

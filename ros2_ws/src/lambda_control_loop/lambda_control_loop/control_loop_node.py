@@ -49,6 +49,9 @@ from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
 
+FORWARDER_STOP_S = 5.0     # s the forwarder may take for its last batch
+PUBLISHER_STOP_S = 10.0    # s the publisher process may take to publish what it holds and end
+
 PARAMS = (
     Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
     Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
@@ -225,17 +228,24 @@ class ControlLoopNode(ManagedNode):
     # --- the forwarding thread -------------------------------------------------------------
 
     def forward(self) -> None:
-        """Records to the publisher process, in batches (one pipe write per batch)."""
+        """Records to the publisher process, in batches (one pipe write per batch). The only
+        writer of the pipe: once stopped (``release``: the loop first), it sends what the
+        loop did last and ends."""
+        loop = self.loop
         try:
             while not self._stop.is_set():
-                self.send(self.loop.take_records(0.1))
-                if self.loop.error is not None:
-                    self.fail(f'control loop ended: {self.loop.error!r}')
+                self.send(loop.take_records(0.1))
+                if loop.error is not None:
+                    self.fail(f'control loop ended: {loop.error!r}')
                     return
                 if not self.publisher_process.is_alive():
                     self.fail('the publisher process ended (exit code '
                               f'{self.publisher_process.exitcode})')
                     return
+            self.send(loop.take_records(0.0))
+        except OSError:
+            if not self._stop.is_set():
+                self.fail('the pipe to the publisher process broke')
         except Exception as error:  # noqa: BLE001 - a silent forwarder would hide the robot
             self.fail(f'forwarding to the publisher failed: {error!r}')
 
@@ -270,7 +280,9 @@ class ControlLoopNode(ManagedNode):
         """The loop or its publisher failed for good: stop the loop (no more commands: the
         drives' own watchdog takes over on hardware) and end the process with exit code 1."""
         self.exit_code = 1
-        self.loop.stop()
+        loop = self.loop
+        if loop is not None:
+            loop.stop()
         self.get_logger().error(f'control_loop stopping: {reason}')
         self.context.try_shutdown()
 
@@ -280,16 +292,23 @@ class ControlLoopNode(ManagedNode):
         if self.loop is not None:
             self.loop.stop()
         if getattr(self, 'forwarder', None) is not None:
-            self._stop.set()
-            self.forwarder.join(2.0)
-            try:
-                self.send(self.loop.take_records(0.0))  # what the loop did last is published
-            except OSError:
-                pass                                    # the publisher is gone already
+            self._stop.set()                # it sends what the loop did last, then ends
+            self.forwarder.join(FORWARDER_STOP_S)
+            if self.forwarder.is_alive():   # its write waits on a publisher that reads no more
+                self.get_logger().error('the publisher process took no records for '
+                                        f'{FORWARDER_STOP_S:.0f} s: killed, its last records '
+                                        'lost')
+                self.publisher_process.kill()
+                self.forwarder.join(FORWARDER_STOP_S)
             self.forwarder = None
         if getattr(self, 'sender', None) is not None:
             self.sender.close()                         # the publisher ends when it has all
-            self.publisher_process.join(10.0)
+            self.publisher_process.join(PUBLISHER_STOP_S)
+            if self.publisher_process.is_alive():       # it ignores SIGTERM (the loop's to end)
+                self.get_logger().error(f'the publisher process did not end within '
+                                        f'{PUBLISHER_STOP_S:.0f} s: killed')
+                self.publisher_process.kill()
+                self.publisher_process.join()
             self.sender = None
         if getattr(self, 'robot', None) is not None:
             self.robot.close()
