@@ -56,16 +56,17 @@ class Stack(NodeProcesses):
     with the experiment's parameter file; logs in ``log_dir``."""
 
     def start_node(self, name: str, *params: str, kind: str | None = None,
-                   prefix: tuple = ()) -> subprocess.Popen:
+                   prefix: tuple = (), env: dict | None = None) -> subprocess.Popen:
         """Start executable ``kind`` (default: ``name``) as node ``name`` with the parameter
-        file and ``params`` ('key:=value'), behind the command ``prefix``."""
+        file and ``params`` ('key:=value'), behind the command ``prefix``, with ``env`` added
+        to its environment."""
         package, executable = EXECUTABLES[kind or name]
         args = ['--params-file', str(PARAMS)]
         if kind and kind != name:
             args += ['-r', f'__node:={name}']
         for p in params:
             args += ['-p', p]
-        return self.start(name, package, executable, args, prefix)
+        return self.start(name, package, executable, args, prefix, env)
 
 
 class Received:

@@ -1,6 +1,8 @@
 """Faults of a running stack (separate processes, real time, the experiment's parameter file):
 each test kills or starves one part and states what must hold afterwards. The figures they
 measure are printed (pytest -s) and summarised in the README's reliability table."""
+import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -114,14 +116,35 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
     return goal, complete
 
 
-def restart_controller(stack, probe) -> None:
+RESTART_PARTICIPANT_ID = 100   # above the ids Fast DDS gives a test's nodes; < 120, the
+                               # domain's port range
+
+
+def participant_profile(stack, participant_id: int) -> pathlib.Path:
+    """The stack's Fast DDS profile file with a default participant of id ``participant_id``."""
+    base = pathlib.Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
+    participant = (f'<participant profile_name="restarted" is_default_profile="true"><rtps>'
+                   f'<participantID>{participant_id}</participantID></rtps></participant>')
+    assert base.count('<profiles>') == 1
+    path = stack.log_dir / f'participant_{participant_id}.xml'
+    path.write_text(base.replace('<profiles>', '<profiles>' + participant))
+    return path
+
+
+def restart_controller(stack, probe, restarts: int) -> None:
     """The coasting robot (the ffrf rail has no friction: it would coast to the limit
     switches) put back home, a new controller started and matched; its first commands
-    within the limit."""
+    within the limit.
+
+    The new controller gets a participant id of its own: Fast DDS would give it the killed
+    one's, whose shared-memory port the running writers still hold, and a restarted node
+    that reopens it can stay deaf to them (docs/known-issues.md; seen here: the goal after
+    the restart ran with the robot standing still)."""
     assert probe.reset()
     readers = probe.reference_readers()
     restarted = time.monotonic()
-    stack.start_node('controller')
+    profile = participant_profile(stack, RESTART_PARTICIPANT_ID + restarts)
+    stack.start_node('controller', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
     assert wait_for(lambda: any(t > restarted for t, *_ in probe.commands), 60)
     # the new controller commands once its sensor reader has matched; its reference reader is
     # another endpoint, discovered on its own (on a loaded machine seconds later), and a
@@ -138,9 +161,9 @@ def test_controller_killed_mid_run_then_restarted(running):
     (after a restart) while the probe missed samples of the ramp, up to
     OBSERVATION_ATTEMPTS times."""
     stack, probe = running
-    for _ in range(OBSERVATION_ATTEMPTS):
+    for attempt in range(OBSERVATION_ATTEMPTS):
         goal, complete = kill_controller_mid_motion(stack, probe)
-        restart_controller(stack, probe)
+        restart_controller(stack, probe, attempt)
         assert wait_result(goal, 30) is not None                  # the killed run's goal
         if complete:
             break
@@ -352,7 +375,6 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
     writer, the loop's final records written beside the forwarder's blocked batch, it failed
     on a corrupt batch: UnpicklingError); a publisher that never runs again is killed, and the
     loop still stops."""
-    import os
     import threading
 
     from lambda_common.topics import GROUND_TRUTH_TOPIC

@@ -29,14 +29,16 @@ class NodeProcesses:
         self.children: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, package: str, executable: str, ros_args: Sequence[str] = (),
-              prefix: Sequence[str] = ()) -> subprocess.Popen:
+              prefix: Sequence[str] = (), env: dict | None = None) -> subprocess.Popen:
         """Start ``ros2 run package executable --ros-args ros_args`` as ``name`` behind the
         command ``prefix`` (e.g. `ip netns exec NS`, which execs the command, so the pid stays
-        the node's). A restart under the same name replaces the entry; its log is appended."""
+        the node's), with ``env`` added to the children's environment for this one. A restart
+        under the same name replaces the entry; its log is appended."""
         log = open(self.log_dir / f'{name}.log', 'ab')     # noqa: SIM115 - owned by the child
         cmd = [*prefix, 'ros2', 'run', package, executable, '--ros-args', *ros_args]
         self.children[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                               start_new_session=True, env=self.env)
+                                               start_new_session=True,
+                                               env=dict(self.env, **(env or {})))
         log.close()
         return self.children[name]
 
