@@ -6,6 +6,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -375,8 +376,6 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
     writer, the loop's final records written beside the forwarder's blocked batch, it failed
     on a corrupt batch: UnpicklingError); a publisher that never runs again is killed, and the
     loop still stops."""
-    import threading
-
     from lambda_common.topics import GROUND_TRUTH_TOPIC
     from lambda_control_loop.control_loop_node import ControlLoopNode
     from ros_helpers import make_node, ros_context

@@ -178,9 +178,8 @@ class TrajectoryNode(LambdaNode):
         otherwise). A node's endpoints are discovered one by one: a (re)started controller can
         command while its reference reader is still unmatched, seconds on a loaded machine,
         and the readers that steer the robot are volatile, so a goal streamed before the match
-        would never reach it (the robot would just hold); a recorder that matched only after
-        the goal's end (its discovery stalled: a loaded or stopped process) would hold none
-        of it."""
+        would never reach it (the robot would just hold); a recorder that matched late gets
+        the references' transient-local history only while this node still runs."""
         readers = self.get_subscriptions_info_by_topic(REFERENCE_TOPIC)
         names = {i.node_name for i in readers}
         controllers = self.v['controller_nodes']
