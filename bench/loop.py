@@ -187,7 +187,8 @@ def run(name: str, flags: list[str], changes: dict, args, out_dir: pathlib.Path,
           f'{result["steps"]} ({100 * (result["deadline_miss_fraction"] or 0):.2f} %); overruns '
           f'{result["overruns"]}; recorder loss {sum(v or 0 for v in lost.values())}; CPU '
           + ', '.join(f'{k} {v:.0f} %' for k, v in result['cpu_percent'].items())
-          + f'; real-time factor {result["realtime_factor"]:.2f}; tip RMS '
+          + '; real-time factor ' + ('unmeasured' if result['realtime_factor'] is None
+                                      else f'{result["realtime_factor"]:.2f}') + '; tip RMS '
           f'{result["rms_error_mm"]:.4f} mm', flush=True)
     if result['phase_us']:
         print(f'[{name}] phases p50 ' + ', '.join(f'{k} {v["p50"]:.0f}'

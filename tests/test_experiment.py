@@ -64,6 +64,16 @@ def tip_by_goal_time(record, goals_time_s) -> dict:
     return out
 
 
+def assert_robot_time_measured(metrics: dict) -> None:
+    """The goals' robot time runs from the state before the first goal to the last result:
+    it spans the recorded references, and the real-time factor comes from it."""
+    first, last = metrics['goals_time_s']
+    result = metrics['action_result']
+    assert result['goals_robot_s'] >= last - first > 1.0
+    assert result['realtime_factor'] == pytest.approx(result['goals_robot_s']
+                                                      / result['goals_wall_s'])
+
+
 @pytest.mark.slow
 def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     record = tmp_path / 'line_pd.mcap'
@@ -81,6 +91,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert metrics['loop']['steps'] > 3000
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
     assert metrics['robot_fault'] == {'samples': 0, 'after_goal_start_s': None, 'reason': ''}
+    assert_robot_time_measured(metrics)
     # the run's own timing statistics are in the recording
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']
@@ -126,6 +137,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert loop['deployment'] == 'loop'
     assert set(loop['cpu_percent']) == {'recorder', 'control_loop', 'trajectory'}
     assert loop['action_result']['success'] and loop['recorder']['state_counter_gaps'] == 0
+    assert_robot_time_measured(loop)
     stats = loop['loop_statistics']
     assert stats['deadline_misses'] == 0 and stats['records_dropped'] == 0
     assert list(stats['phase_us']) == ['read', 'estimate', 'law', 'write', 'integrate',

@@ -107,7 +107,8 @@ class GoalClient:
 
     def wait_for_graph(self, procs: NodeProcesses, estimator: str = 'ekf',
                        timeout: float = 60.0, deployment: str = 'loop') -> None:
-        """Until the robot publishes, the controller and the trajectory node listen, the
+        """Until the robot publishes (this client has its monitored state: the goals' robot time
+        starts from it), the controller and the trajectory node listen, the
         recorder has a reader on every recorded loop topic that has a publisher, and the
         action server answers; RuntimeError if a node dies or time runs out. (The trajectory
         node itself streams a goal only once the recorder's reference reader matched it:
@@ -135,7 +136,7 @@ class GoalClient:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
-            if (node.count_publishers(loop_input) >= 1
+            if (node.count_publishers(loop_input) >= 1 and self.robot_time is not None
                     and (deployment == 'loop' or any(      # the controller's reader
                         i.node_name != RECORDER_NODE
                         for i in node.get_subscriptions_info_by_topic(loop_input)))
@@ -147,6 +148,8 @@ class GoalClient:
             time.sleep(0.1)
         missing = [t for t in recorded if not recorder_reads(t)]
         raise RuntimeError(f'nodes did not connect within {timeout:.0f} s'
+                           + ('' if self.robot_time is not None else
+                              f' (no robot state on {GROUND_TRUTH_MONITOR_TOPIC})')
                            + (f" (the recorder does not read {', '.join(missing)})"
                               if missing else ''))
 

@@ -6,7 +6,9 @@ Python message object for each sample it takes and serializes one for each it pu
 15-35 us per message on a small machine, several times the work of reading the numbers.
 These codecs read the numbers straight from the CDR buffer of a raw subscription (numpy views,
 no copy) and write a message's bytes into a template whose layout is fixed per robot (its
-gauges, accelerometer and elastic coordinates), for a raw publish.
+gauges, accelerometer and elastic coordinates), for a raw publish. The robot's markers (a
+MarkerArray of a few hundred points, 30 times a second) are written from numpy arrays: rclpy
+would build and convert a Python object per point.
 
 The encoding is what rmw_fastrtps writes for these types (plain CDR, little endian, 4-byte
 encapsulation header; each field aligned to its size, up to 8, from the end of the header; an
@@ -303,3 +305,106 @@ class RobotStateEncoder:
         a['applied_force'][:] = applied_force
         self.buf[self._status] = status
         return bytes(self.buf)
+
+
+class MarkerFields(NamedTuple):
+    """One visualization_msgs/Marker as the robot's view draws them (action ADD, identity
+    orientation, no lifetime, colours per marker, no texture, text or mesh): ``type``
+    (Marker.LINE_STRIP, CUBE, ...), ``position`` (3,) m, ``scale`` (3,) m, ``color`` (4,) RGBA
+    in [0, 1], ``points`` (N, 3) m (N may be 0)."""
+
+    ns: str
+    id: int
+    type: int
+    position: tuple
+    scale: tuple
+    color: tuple
+    points: np.ndarray
+
+
+class _Writer:
+    """A message's bytes written field by field, each aligned to its size from the end of
+    the encapsulation header."""
+
+    _I32 = struct.Struct('<i')
+
+    def __init__(self):
+        self.buf = bytearray(CDR_LE)
+
+    def pad_to(self, size: int) -> None:
+        self.buf += bytes(_align(len(self.buf), size) - len(self.buf))
+
+    def u32(self, value: int) -> None:
+        self.pad_to(4)
+        self.buf += _U32.pack(value)
+
+    def i32(self, value: int) -> None:
+        self.pad_to(4)
+        self.buf += self._I32.pack(value)
+
+    def string(self, text: str) -> None:
+        data = text.encode() + b'\0'
+        self.u32(len(data))
+        self.buf += data
+
+    def doubles(self, values) -> None:
+        self.pad_to(8)
+        self.buf += np.ascontiguousarray(values, _F64).tobytes()
+
+    def floats(self, values) -> None:
+        self.pad_to(4)
+        self.buf += np.ascontiguousarray(values, '<f4').tobytes()
+
+    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
+        self.pad_to(4)
+        self.buf += _TIME.pack(sec, nanosec)
+        self.string(frame_id)
+
+
+def _marker_tail() -> bytes:
+    """A marker's fields after its points, all empty: colors, texture_resource, texture
+    (header, format, data), uv_coordinates, text, mesh_resource, mesh_file (filename, data),
+    mesh_use_embedded_materials. Fields of 4 bytes at most: the same bytes at any offset that
+    is a multiple of 4, as the end of the points always is."""
+    w = _Writer()
+    w.u32(0)
+    w.string('')
+    w.header(0, 0, '')
+    w.string('')
+    w.u32(0)
+    w.u32(0)
+    for _ in range(3):
+        w.string('')
+    w.u32(0)
+    w.buf += b'\0'
+    return bytes(w.buf[len(CDR_LE):])
+
+
+_MARKER_TAIL = _marker_tail()
+
+
+def encode_marker_array(sec: int, nanosec: int, frame_id: str, markers) -> bytes:
+    """A visualization_msgs/MarkerArray's CDR bytes: ``markers`` (MarkerFields), each stamped
+    ``sec``, ``nanosec`` in ``frame_id``. rclpy builds one Python object per point and
+    converts each: about 0.6 ms for the robot's view (two arms, two sleds, a 300-point trail)."""
+    w = _Writer()
+    w.u32(len(markers))
+    for m in markers:
+        w.header(sec, nanosec, frame_id)
+        w.string(m.ns)
+        for value in (m.id, m.type, 0):         # action ADD
+            w.i32(value)
+        w.doubles((*m.position, 0.0, 0.0, 0.0, 1.0))     # pose: position, orientation
+        w.doubles(m.scale)
+        w.floats(m.color)
+        w.i32(0)                                # lifetime 0: for ever
+        w.u32(0)
+        w.buf += b'\0'                          # frame_locked
+        points = np.asarray(m.points, _F64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f'marker {m.ns}/{m.id}: points of shape {points.shape}, not (N, 3)')
+        w.u32(len(points))
+        if len(points):
+            w.doubles(points)
+        w.buf += _MARKER_TAIL
+    return bytes(w.buf)

@@ -2,15 +2,19 @@
 refused with a clear error."""
 import numpy as np
 import pytest
+from geometry_msgs.msg import Point
 from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import Marker, MarkerArray
 
 from lambda_common.cdr import (
     ActuatorCommandEncoder,
     CdrError,
+    MarkerFields,
     RobotStateEncoder,
     SensorSampleEncoder,
     decode_actuator_command,
     decode_sensor_sample,
+    encode_marker_array,
 )
 from lambda_msgs.msg import ActuatorCommand, RobotState, SensorSample
 
@@ -115,3 +119,34 @@ def test_robot_state_written_as_rclpy_reads_it(elastic):
     first, m = check(-7)
     check(12)                     # the template reused: the bytes returned before stay
     assert deserialize_message(first, RobotState) == m
+
+
+@pytest.mark.parametrize('points', [(12, 0, 300), (0, 1, 2), ()])
+def test_marker_array_reads_back_as_the_markers_rclpy_builds(points):
+    rng = np.random.default_rng(len(points))
+    fields = [MarkerFields(f'ns{i}', 10 * i - 3, (Marker.LINE_STRIP, Marker.CUBE)[i % 2],
+                           tuple(rng.normal(size=3)), tuple(rng.random(3)),
+                           tuple(rng.random(4).astype(np.float32)), rng.normal(size=(n, 3)))
+              for i, n in enumerate(points)]
+    expected = MarkerArray()
+    for f in fields:
+        m = Marker(ns=f.ns, id=f.id, type=f.type, action=Marker.ADD)
+        m.header.frame_id = 'rail'
+        m.header.stamp.sec, m.header.stamp.nanosec = -5, 999_999_999
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = f.position
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = f.scale
+        m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in f.color)
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in f.points]
+        expected.markers.append(m)
+    data = encode_marker_array(-5, 999_999_999, 'rail', fields)
+    assert deserialize_message(data, MarkerArray) == expected
+    # the same layout (rclpy leaves its padding bytes unwritten: lengths, not bytes)
+    assert len(data) == len(serialize_message(expected))
+
+
+def test_marker_points_of_another_shape_are_refused():
+    with pytest.raises(ValueError, match=r'ns/1: points of shape \(4, 2\), not \(N, 3\)'):
+        encode_marker_array(0, 0, 'rail', [MarkerFields('ns', 1, Marker.CUBE, (0, 0, 0),
+                                                        (1, 1, 1), (1, 1, 1, 1),
+                                                        np.zeros((4, 2)))])

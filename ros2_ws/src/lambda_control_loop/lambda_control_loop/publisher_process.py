@@ -74,7 +74,8 @@ class PublisherSettings:
 
 def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings,
             diagnostics: dict | None = None) -> tuple:
-    """The record as plain numbers and strings (cheap to pickle): the estimate, the decision's
+    """The record as plain numbers and strings (cheap to pickle: a numpy scalar costs about
+    ten times a float): the estimate, the decision's
     reference and the estimated tip only for the samples a decimated topic publishes;
     ``diagnostics``: the values for /diagnostics with a statistics window."""
     k, d, s, rd, e = r.counter, r.decision, r.sample, r.reading, r.estimate
@@ -98,8 +99,8 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
                   w.latency_us, w.step_time_us, dict(w.phase_us), w.dropped,
                   w.thread_cpu_percent, diagnostics or {})
     return (k, r.stamp, (bool(r.watchdog_active), bool(r.drives_enabled)), r.fault,
-            (rd.time, list(rd.sled_position), rd.strain.tolist(), rd.acceleration.tolist(),
-             list(rd.drive_force)),
+            (rd.time, rd.sled_position.tolist(), rd.strain.tolist(), rd.acceleration.tolist(),
+             rd.drive_force.tolist()),
             (s.time, s.q.tolist(), s.qd.tolist(), s.tip.tolist(), s.tip_velocity.tolist(),
              tuple(s.applied_force)),
             None if d.force is None else tuple(d.force), estimate, status, window,

@@ -62,8 +62,8 @@ class LoopMonitor:
         self.loop_closed = True
         if not 0 <= self.newest - counter < self._published.size:
             return None
-        latency = now - self._published[counter % self._published.size]
-        if not np.isfinite(latency):
+        latency = now - float(self._published[counter % self._published.size])
+        if not math.isfinite(latency):
             return None
         self._window.latency_us.append(latency * 1e6)
         return latency

@@ -1,23 +1,30 @@
 """The robot's messages filled from the driver's readings: one implementation for the simulator
 node and the in-process control loop node. Message objects are built once and reused (a
 message per sample would cost the loop its allocation); the 1 kHz SensorSample and
-RobotState are written as CDR bytes into templates (lambda_common.cdr)."""
+RobotState are written as CDR bytes into templates, the markers as CDR bytes from numpy
+arrays (lambda_common.cdr)."""
 from __future__ import annotations
-
-import collections
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point
 from sensor_msgs.msg import JointState
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import Marker
 
-from lambda_common.cdr import RobotStateEncoder, SensorSampleEncoder
+from lambda_common.cdr import (
+    MarkerFields,
+    RobotStateEncoder,
+    SensorSampleEncoder,
+    encode_marker_array,
+)
 from lambda_common.topics import JOINT_NAMES
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
 from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import LoopStatistics, RobotState
+
+ORIGIN, NO_POINTS = (0.0, 0.0, 0.0), np.zeros((0, 3))
+ARM_COLOURS = ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1))
+TRAIL_COLOUR, GREY, SLED_SIZE = (0.1, 0.7, 0.2, 1.0), (0.5, 0.5, 0.5, 1.0), (0.06, 0.04, 0.03)
 
 
 def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True) -> int:
@@ -25,6 +32,24 @@ def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True)
     return (RobotState.STATUS_FAULT if fault else
             RobotState.STATUS_DRIVES_OFF if not drives_enabled else
             RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
+
+
+class Trail:
+    """The newest ``length`` tip positions, oldest first, as (N, 3) points (z = 0)."""
+
+    def __init__(self, length: int):
+        self._ring = np.zeros((length, 3))
+        self._count = 0         # positions appended so far
+
+    def append(self, xy) -> None:
+        self._ring[self._count % len(self._ring), :2] = xy
+        self._count += 1
+
+    def points(self) -> np.ndarray:
+        n, head = len(self._ring), self._count % len(self._ring)
+        if self._count <= n:
+            return self._ring[:self._count]
+        return np.concatenate((self._ring[head:], self._ring[:head]))
 
 
 class RobotMessages:
@@ -36,7 +61,7 @@ class RobotMessages:
         self._sensor_encoder = SensorSampleEncoder(self.strain_arm, self.strain_position, 0)
         self.last_sensors = b''         # the newest SensorSample's bytes
         self._state_encoder = RobotStateEncoder(elastic_arm)
-        self.tip_trail = collections.deque(maxlen=max(2, tip_trail_points))
+        self.tip_trail = Trail(max(2, tip_trail_points))
 
     @classmethod
     def for_robot(cls, robot: RobotDriver, tip_trail_points: int = 300) -> RobotMessages:
@@ -67,37 +92,22 @@ class RobotMessages:
         msg.header.stamp = stamp
         return msg
 
-    def markers(self, arms: list, s: RobotSample, stamp) -> MarkerArray:
-        """The deformed arms (``RobotDriver.deformed_arms``), the sleds and the true tip's
+    def markers(self, arms: list, s: RobotSample, stamp) -> bytes:
+        """The MarkerArray's CDR bytes (lambda_common.cdr), for a raw publish: the deformed
+        arms (``RobotDriver.deformed_arms``: (N, 2) m each), the sleds and the true tip's
         trail."""
-        self.tip_trail.append(Point(x=float(s.tip[0]), y=float(s.tip[1])))
-        out = MarkerArray()
-        for i, (line, colour) in enumerate(zip(arms, ((0.1, 0.4, 0.9), (0.9, 0.4, 0.1)))):
-            mk = Marker(ns='lambda_robot', id=i, type=Marker.LINE_STRIP, action=Marker.ADD)
-            mk.header.frame_id = 'rail'
-            mk.header.stamp = stamp
-            mk.scale.x = 0.01
-            mk.color.r, mk.color.g, mk.color.b, mk.color.a = (*colour, 1.0)
-            mk.pose.orientation.w = 1.0
-            mk.points = [Point(x=float(x), y=float(y)) for x, y in line]
-            out.markers.append(mk)
-        for i, sled in enumerate(s.q[:2]):
-            mk = Marker(ns='lambda_robot', id=10 + i, type=Marker.CUBE, action=Marker.ADD)
-            mk.header = out.markers[0].header
-            mk.pose.position.x = float(sled)
-            mk.pose.orientation.w = 1.0
-            mk.scale.x, mk.scale.y, mk.scale.z = 0.06, 0.04, 0.03
-            mk.color.r = mk.color.g = mk.color.b = 0.5
-            mk.color.a = 1.0
-            out.markers.append(mk)
-        trail = Marker(ns='tip_trail', id=20, type=Marker.LINE_STRIP, action=Marker.ADD)
-        trail.header = out.markers[0].header
-        trail.scale.x = 0.002
-        trail.color.r, trail.color.g, trail.color.b, trail.color.a = 0.1, 0.7, 0.2, 1.0
-        trail.pose.orientation.w = 1.0
-        trail.points = list(self.tip_trail)
-        out.markers.append(trail)
-        return out
+        self.tip_trail.append(s.tip[:2])
+        planar = [np.column_stack((line, np.zeros(len(line)))) for line in arms]
+        markers = [MarkerFields('lambda_robot', i, Marker.LINE_STRIP, ORIGIN, (0.01, 0.0, 0.0),
+                                (*colour, 1.0), line)
+                   for i, (line, colour) in enumerate(zip(planar, ARM_COLOURS))]
+        markers += [MarkerFields('lambda_robot', 10 + i, Marker.CUBE, (float(sled), 0.0, 0.0),
+                                 SLED_SIZE, GREY, NO_POINTS)
+                    for i, sled in enumerate(s.q[:2])]
+        markers.append(MarkerFields('tip_trail', 20, Marker.LINE_STRIP, ORIGIN,
+                                    (0.002, 0.0, 0.0), TRAIL_COLOUR,
+                                    self.tip_trail.points()))
+        return encode_marker_array(stamp.sec, stamp.nanosec, 'rail', markers)
 
 
 def loop_statistics(window: LoopWindow, clock_mode: str, rejected: int, stamp) -> LoopStatistics:
