@@ -108,11 +108,10 @@ class GoalClient:
     def wait_for_graph(self, procs: NodeProcesses, estimator: str = 'ekf',
                        timeout: float = 60.0, deployment: str = 'loop') -> None:
         """Until the robot publishes (this client has its monitored state: the goals' robot time
-        starts from it), the controller and the trajectory node listen, the
-        recorder has a reader on every recorded loop topic that has a publisher, and the
-        action server answers; RuntimeError if a node dies or time runs out. (The trajectory
-        node itself streams a goal only once the recorder's reference reader matched it:
-        recorder_nodes.)"""
+        starts from it), the controller and the trajectory node listen, the recorder has a reader
+        on every recorded loop topic that has a publisher, and the action server answers;
+        RuntimeError if a node dies or time runs out. (The trajectory node itself streams a goal
+        only once the recorder's reference reader matched it: recorder_nodes.)"""
         from lambda_common.topics import (
             COMMAND_TOPIC,
             CONTROLLER_STATUS_TOPIC,
