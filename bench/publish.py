@@ -6,20 +6,28 @@ estimate, joint states, /clock), sized as the robot's (``--coordinates`` reduced
 times in microseconds (median and p99, each call on its own): the typed ``publish()``, rclpy's
 serialization alone, and the raw publish of the same bytes. With no subscriber, DDS delivers
 nothing, so the difference to the same publish in a run is delivery and the readers' wake-ups.
+Then the robot's markers (30 Hz, a full trail): written as CDR bytes from numpy arrays, as the
+loop does, against rclpy's serialization of the same MarkerArray as a message object.
 """
 from __future__ import annotations
 
 import argparse
 
 import rclpy
-from builtin_interfaces.msg import Time
 from numeric import stats, timed
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
+from lambda_common.stamps import to_stamp
 from lambda_common.topics import JOINT_NAMES
+from lambda_dynamics.parameters import default_parameters
+from lambda_hardware.driver import simulated_robot
 from lambda_msgs.msg import ControllerStatus, StateEstimate
+from lambda_robot_sim.robot_messages import RobotMessages
+
+TRAIL_POINTS = 300      # the loop's trail: 10 s of markers at 30 Hz
 
 
 def messages(n: int) -> dict:
@@ -34,7 +42,25 @@ def messages(n: int) -> dict:
     joints = JointState(name=list(JOINT_NAMES), position=[0.1] * len(JOINT_NAMES),
                         velocity=[0.01] * len(JOINT_NAMES))
     return {'status': status, 'estimate': estimate, 'joint_states': joints,
-            'clock': Clock(clock=Time(sec=12, nanosec=345))}
+            'clock': Clock(clock=to_stamp(12.5))}
+
+
+def report(name: str, label: str, samples_s, size: int) -> None:
+    s = stats(samples_s)
+    print(f'{name:13s} {label:15s} p50 {s["p50"]:6.1f} us   p99 {s["p99"]:6.1f} us'
+          f'   ({size} bytes)')
+
+
+def marker_timings(calls: int) -> None:
+    """The default robot's markers with its trail full, both ways."""
+    robot = simulated_robot(default_parameters(), 'ffrf')
+    view = RobotMessages.for_robot(robot, TRAIL_POINTS)
+    arms, sample, stamp = robot.deformed_arms(), robot.sample(), to_stamp(1.0)
+    for _ in range(TRAIL_POINTS):
+        data = view.markers(arms, sample, stamp)
+    report('markers', 'CDR bytes', timed(view.markers, calls, arms, sample, stamp), len(data))
+    msg = deserialize_message(data, MarkerArray)
+    report('markers', 'rclpy serialize', timed(serialize_message, calls, msg), len(data))
 
 
 def main() -> int:
@@ -54,9 +80,8 @@ def main() -> int:
             for label, fn, arg in (('typed publish', pub.publish, msg),
                                    ('serialize', serialize_message, msg),
                                    ('raw publish', pub.publish, data)):
-                s = stats(timed(fn, args.calls, arg))
-                print(f'{name:13s} {label:14s} p50 {s["p50"]:6.1f} us   p99 {s["p99"]:6.1f} us'
-                      f'   ({len(data)} bytes)')
+                report(name, label, timed(fn, args.calls, arg), len(data))
+        marker_timings(min(args.calls, 1000))
     finally:
         node.destroy_node()
         rclpy.shutdown()
