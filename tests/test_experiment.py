@@ -154,6 +154,7 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
 
 
 FREEZES, FREEZE_S, FREEZE_GAP_S = 5, 0.6, 0.3    # the recorder stopped 3 s in 4.5 s
+MIN_FREEZES = 3         # of them while the goal runs (a fast machine may finish it sooner)
 
 
 @pytest.mark.slow
@@ -176,6 +177,9 @@ def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
     # longer than the freezes, so that the goal outlasts them
     params = yaml.safe_load(PARAMS.read_text())
     params['trajectory']['ros__parameters']['state_timeout'] = 10.0
+    # 10 s of robot time at rest before the line: in lockstep the line alone (3 s) takes about
+    # 1 s on a fast 2-vCPU VM, less than the freezes
+    params['trajectory']['ros__parameters']['start_delay'] = 10.0
     params_file = tmp_path / 'lambda.yaml'
     params_file.write_text(yaml.safe_dump(params))
     runner = subprocess.Popen(
@@ -193,11 +197,19 @@ def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
                                    capture_output=True, text=True).stdout.split()
         assert len(recorders) == 1, (recorders, out)
         recorder = int(recorders[0])
+        frozen = 0
         for _ in range(FREEZES):
-            os.kill(recorder, signal.SIGSTOP)
+            if runner.poll() is not None:
+                break
+            try:
+                os.kill(recorder, signal.SIGSTOP)
+            except ProcessLookupError:      # the run has ended: its recorder is gone
+                break
             time.sleep(FREEZE_S)
             os.kill(recorder, signal.SIGCONT)
+            frozen += 1
             time.sleep(FREEZE_GAP_S)
+        assert frozen >= MIN_FREEZES, f'the run ended after {frozen} of {FREEZES} freezes'
         out += runner.stdout.readlines()
         assert runner.wait(timeout=300) == 0, ''.join(out)[-3000:]
     finally:
