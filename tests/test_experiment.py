@@ -224,6 +224,21 @@ def test_lockstep_waits_for_a_recorder_that_falls_behind(tmp_path, deployment):
     assert metrics['loop_statistics']['records_dropped'] == 0
 
 
+@pytest.mark.slow
+def test_repeat_stops_at_the_first_failed_goal(tmp_path):
+    """--repeat of a path that does not end where it starts: the second goal is refused, no
+    third is sent (it could succeed and hide the failure), the run fails and says why."""
+    record = tmp_path / 'line_three_times.mcap'
+    result = ros2_run('lambda_bringup', 'experiment', '--path', 'line', '--controller', 'pd',
+                      '--lockstep', '--repeat', '3', '--record', str(record), timeout=300)
+    assert result.returncode == 1, result.stdout[-2000:] + result.stderr[-2000:]
+    assert 'run 2 of 3' in result.stdout and 'run 3 of 3' not in result.stdout
+    assert "the goal failed: refused: the tip is" in result.stderr
+    goals = json.loads(record.with_suffix('.metrics.json').read_text())['action_result']
+    assert [g['success'] for g in goals['all']] == [True, False] and not goals['success']
+    assert "from the start of path 'line'" in goals['message']
+
+
 @pytest.mark.parametrize('flags, message', [
     (['--path', 'circle'], "unknown path 'circle' (known: eight, line)"),
     (['--controller', 'foo'],

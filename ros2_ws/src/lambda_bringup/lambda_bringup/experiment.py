@@ -7,10 +7,10 @@ processes over topics, what a networked robot needs) or ``composed`` (those two 
 process sharing one executor),
 brings the managed nodes up through their lifecycle services (configure each, then activate the
 robot before the controller; a node that fails to configure is reported with its reason),
-waits until they are connected, sends the follow-path goal (--repeat times), waits for the
-results, stops everything cleanly (also on Ctrl-C or when a child dies), then computes the
-metrics and loop statistics from the recording, adds the CPU use of every process while the
-goals ran, and writes <name>.metrics.json and plots next to the MCAP.
+waits until they are connected, sends the follow-path goal (--repeat times, up to a failed
+one), waits for the results, stops everything cleanly (also on Ctrl-C or when a child dies),
+then computes the metrics and loop statistics from the recording, adds the CPU use of every
+process while the goals ran, and writes <name>.metrics.json and plots next to the MCAP.
 """
 from __future__ import annotations
 
@@ -176,9 +176,10 @@ class GoalClient:
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
              repeat: int = 1, estimator: str = 'ekf', deployment: str = 'loop') -> dict:
-    """Wait for the graph, send the goal ``repeat`` times (each after the previous result),
-    return the last result as a dict with 'all' (every result) and 'cpu_percent' (per process,
-    while the goals ran; 100 = one core). Raises RuntimeError on failure."""
+    """Wait for the graph, send the goal ``repeat`` times (each after the previous result;
+    none after a failed one), return the last result as a dict with 'all' (every result) and
+    'cpu_percent' (per process, while the goals ran; 100 = one core). Raises RuntimeError on
+    failure."""
     goals = GoalClient()
     try:
         goals.bring_up(procs, deployment)
@@ -198,6 +199,8 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
                 results.append(goals.follow(path, timeout, procs, progress))
             finally:
                 bar.close()
+            if not results[-1].get('success'):
+                break           # a later goal would hide the failure (and start elsewhere)
         cpu1, wall = procs.cpu_seconds(), time.monotonic() - wall0
         robot_s = goals.robot_time - robot0 if robot0 is not None else None
         return dict(results[-1], all=results, goals_wall_s=wall, goals_robot_s=robot_s,
@@ -348,10 +351,8 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     try:
         report = analyse_recording(record, args.path, args.controller)
     except ValueError as error:         # e.g. a goal aborted before its references were sent
-        goal = 'the goal succeeded' if result.get('success') else \
-            f"the goal failed: {result.get('message') or 'no reason given'}"
-        print(f'experiment: the recording cannot be analysed ({error}); {goal}. The recording '
-              f'is kept: {record}', file=sys.stderr)
+        print(f'experiment: the recording cannot be analysed ({error}); {goal_outcome(result)}. '
+              f'The recording is kept: {record}', file=sys.stderr)
         return 1
     report['cpu_percent'] = result.pop('cpu_percent')
     report['action_result'] = result
@@ -361,7 +362,16 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     metrics_file = record.with_suffix('.metrics.json')
     metrics_file.write_text(json.dumps(report, indent=1) + '\n')
     print(summary(report, args, record, metrics_file))
-    return 0 if result['success'] else 1
+    if not result['success']:
+        print(f'experiment: {goal_outcome(result)}', file=sys.stderr)
+        return 1
+    return 0
+
+
+def goal_outcome(result: dict) -> str:
+    """What became of the (last) goal, for the user."""
+    return 'the goal succeeded' if result.get('success') else \
+        f"the goal failed: {result.get('message') or 'no reason given'}"
 
 
 def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path) -> str:
