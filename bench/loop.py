@@ -211,29 +211,20 @@ def floor(plant: str, args) -> dict:
 
     import numpy as np
 
-    from lambda_control.control_laws import ControlLaw
-    from lambda_control.control_loop import ControlLoop, DriverEstimator, PostedReference
-    from lambda_control.controller import Controller
-    from lambda_control.gain_design import design_gains
+    from lambda_control import assembly
+    from lambda_control.control_loop import PostedReference
     from lambda_control.inversion import compute_feedforward
     from lambda_control.paths import make_path
-    from lambda_control.settings import load_controller_config
-    from lambda_dynamics.model import LambdaModel
-    from lambda_dynamics.parameters import default_parameters
     from lambda_hardware.driver import simulated_robot
-    from lambda_hardware.supervisor import CommandSupervisor
-    params = default_parameters()
-    reduced = LambdaModel(params, 'reduced')
-    law = ControlLaw(args.controller, reduced, design_gains(reduced, load_controller_config()),
-                     params.force_limit)
+    from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
+    built = assembly.build(law=args.controller)
+    params, reduced = built.params, built.reduced
     traj = compute_feedforward(reduced, make_path(args.path, reduced.tip_position(
         reduced.home()[0]), sample_rate=params.control_rate))
-    estimator = DriverEstimator.build('ekf', reduced)
-    loop = ControlLoop(simulated_robot(params, plant, realtime=True),
-                       Controller(law, reduced, params.feedforward_lead),
-                       estimator, CommandSupervisor(params.force_limit, 0.005, 0.02),
-                       params.control_period, 'realtime', statistics_every=1000,
-                       outbox_size=5000, priority=80, reset_estimator=estimator.reset)
+    loop = built.control_loop(
+        simulated_robot(params, plant, realtime=True),
+        CommandSupervisor.for_robot(params, WATCHDOG_TIMEOUT, WATCHDOG_RAMP_TIME),
+        clock_mode='realtime', statistics_every=1000, outbox_size=5000, priority=80)
     windows = []
 
     def drain():

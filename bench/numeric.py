@@ -122,7 +122,7 @@ def main(argv=None) -> int:
                           meas_q, meas_qd, ref)) for name in LAWS}
     # the observer: one period (predict + update) on readings of the robot following the eight
     # (ffrf plant, feedforward forces), after its tare at rest; every call a new reading
-    from lambda_control.closed_loop import make_observer
+    from lambda_control.estimation import make_observer
     from lambda_hardware.driver import SimulatedRobot
     robot, observer = SimulatedRobot(p), make_observer(reduced)
     robot.reset(traj.q_i[0, :2])

@@ -6,12 +6,10 @@ import rclpy
 from rclpy.action import ActionClient
 
 from lambda_common.topics import FOLLOW_PATH_ACTION
+from lambda_control import assembly
 from lambda_control.closed_loop import run_closed_loop
-from lambda_control.control_laws import ControlLaw
-from lambda_control.gain_design import design_gains
 from lambda_control.inversion import stable_inversion
 from lambda_control.paths import make_path
-from lambda_control.settings import load_controller_config
 from lambda_controller.controller_node import ControllerNode
 from lambda_controller.trajectory_node import TrajectoryNode, monitor_coverage
 from lambda_dynamics.model import LambdaModel
@@ -29,10 +27,8 @@ def offline_metrics(path_name: str, law: str, plant_model: str = 'exact', params
     reduced = LambdaModel(p, 'reduced')
     traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
                                                  sample_rate=p.control_rate))
-    gains = design_gains(reduced, load_controller_config())
-    return run_closed_loop(simulated_robot(p, plant_model), reduced,
-                           ControlLaw(law, reduced, gains, p.force_limit),
-                           traj).metrics
+    return run_closed_loop(simulated_robot(p, plant_model),
+                           assembly.build(p, law, reduced=reduced), traj).metrics
 
 
 def action_client(ctx):

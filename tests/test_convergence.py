@@ -5,13 +5,11 @@ import math
 
 import pytest
 
+from lambda_control import assembly
 from lambda_control.closed_loop import run_closed_loop
-from lambda_control.control_laws import ControlLaw
-from lambda_control.gain_design import design_gains
 from lambda_control.inversion import stable_inversion
 from lambda_control.metrics import METRIC_NAMES
 from lambda_control.paths import load_path_config, make_path
-from lambda_control.settings import load_controller_config
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
@@ -27,13 +25,12 @@ def metrics(path: str, step_factor: float, bvp_tolerance: float) -> dict:
     config['bvp_tolerance'] = bvp_tolerance
     traj = stable_inversion(reduced, make_path(path, reduced.tip_position(reduced.home()[0]),
                                                config=config, sample_rate=params.control_rate))
-    gains = design_gains(reduced, load_controller_config())
+    controller = assembly.build(params, 'r-nlc', reduced=reduced)
     plant = params.with_overrides({'simulation.step': params.data['simulation']['step']
                                    * step_factor})
     robot = simulated_robot(plant, 'exact')
     try:
-        run = run_closed_loop(robot, reduced, ControlLaw('r-nlc', reduced, gains,
-                                                         params.force_limit), traj)
+        run = run_closed_loop(robot, controller, traj)
     finally:
         robot.close()
     return {k: run.metrics[k] for k in METRIC_NAMES}

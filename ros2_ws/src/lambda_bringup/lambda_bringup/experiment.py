@@ -266,7 +266,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def validate(args, parser_error) -> None:
     """Refuse unknown path or controller names before anything starts."""
     from lambda_control.control_laws import LAWS
-    from lambda_control.observer import ESTIMATORS
+    from lambda_control.estimation import ESTIMATORS
     from lambda_control.paths import PathError, load_path_config
     try:
         known = sorted(load_path_config()['paths'])

@@ -1,30 +1,29 @@
-"""Offline closed loop: simulated robot, estimator, reduced-model controller, no ROS transport,
+"""Offline closed loop: the simulated robot and the controller of ``lambda_control.assembly``, run
+by the deployed loop's own period (``ControlLoop.step``) in lockstep, no ROS transport,
 deterministic.
 
-The robot (the simulator's driver: the exact or the ffrf plant) is stepped period by period;
-the estimator (the observer on the robot's sensors, or the oracle on its true state) gives the
-law its state, and the command computed from sample k acts from step k + delay on (zero-order
-hold), as over ROS. With the observer, the robot first rests for the observer's tare (as the
-controller node does after start-up) and the trajectory starts after it.
+The robot (the simulator's driver: the exact or the ffrf plant) is stepped period by period
+with the command delay of its own parameters (the supervisor's delay line); the controller
+decides on the estimate (the observer on the robot's sensors, or the oracle on its true state)
+with its own, nominal parameters (lead, gains, sensors). The robot first rests for the
+observer's tare (the controller holds it, as after start-up) and the trajectory is posted for
+the next sample, as the trajectory node posts it.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from lambda_dynamics.linear_analysis import modal_projection
-from lambda_dynamics.model import LambdaModel
 from lambda_hardware.driver import RobotDriver
-from lambda_hardware.sensors import SensorLayout
+from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
 
-from .control_laws import ControlLaw
+from .assembly import ControlStack
+from .control_loop import PostedReference
+from .controller import Mode
 from .inversion import FeedforwardTrajectory
 from .metrics import estimation_metrics, run_metrics
-from .observer import ESTIMATORS, KalmanObserver, ObserverSettings, OracleEstimator
-from .reference import ReferenceBuffer
-from .settings import load_controller_config
 
 
 @dataclass
@@ -57,73 +56,50 @@ class ClosedLoopRun:
 TARE_LIMIT = 20          # tare windows the robot is given to come to rest before a run
 
 
-def make_observer(reduced: LambdaModel,
-                  settings: ObserverSettings | None = None) -> KalmanObserver:
-    """The observer the controller builds: the sensors as the controller's parameter set
-    (``reduced.params``) specifies them, at its control period (settings default:
-    controllers.yaml, observer:). A plant whose sensors differ (noisier, other offsets) is
-    observed with this nominal specification, as a real one would be."""
-    settings = settings or ObserverSettings.from_config(load_controller_config())
-    return KalmanObserver(reduced, SensorLayout.from_parameters(reduced.params), settings,
-                          reduced.params.control_period)
-
-
-def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
-                    traj: FeedforwardTrajectory, estimator: str = 'ekf',
-                    observer_settings: ObserverSettings | None = None,
+def run_closed_loop(robot: RobotDriver, stack: ControlStack, traj: FeedforwardTrajectory,
                     path_name: str = '') -> ClosedLoopRun:
-    """Run ``law`` on the simulated ``robot`` (any RobotDriver: the exact or the ffrf plant)
-    along ``traj`` over the whole horizon, at the robot's control period and command delay
-    (robot.yaml, control:), with the state from ``estimator``: 'ekf' (the observer on the
-    robot's sensors) or 'oracle' (the true state; the observer then runs alongside without
-    acting, so its estimation errors are those of the observer alone). The feedforward terms
-    are taken ``feedforward_lead`` ahead, the middle of the interval the command acts on. The
-    robot starts at rest at the trajectory's first sled positions and rests there for the
-    observer's tare first (both estimators, so that their runs are alike).
+    """Run ``stack`` (its law and estimator; with the oracle, build it with
+    ``shadow_observer=True`` for the observer's errors) on the simulated ``robot`` (any
+    RobotDriver: the exact or the ffrf plant) along ``traj`` over its whole horizon: the robot
+    starts at rest at the trajectory's first sled positions and rests there for the observer's
+    tare first (with either estimator, so that their runs are alike).
 
-    Raises RuntimeError when the observer in the loop becomes unhealthy (it would stop the
-    controller node).
+    Raises RuntimeError when the estimator becomes unhealthy (the controller stops).
     """
-    if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator '{estimator}' (known: {', '.join(ESTIMATORS)})")
-    params = robot.shape_model.params
-    period, delay_samples = params.control_period, params.command_delay_samples
-    lead = params.feedforward_lead
+    reduced, estimator = stack.reduced, stack.estimator
+    observer = estimator.observer
+    period = stack.params.control_period
     P = modal_projection(robot.shape_model, reduced)
     n_r = reduced.n_independent
     robot.reset(traj.q_i[0, :2])
-    observer = make_observer(reduced, observer_settings)
-    observer.reset(traj.q_i[0, :2])
-    oracle = OracleEstimator(reduced) if estimator == 'oracle' else None
-    refs = ReferenceBuffer.from_trajectory(traj)
+    stack.controller.reset()
+    stack.controller.activate()
+    estimator.reset(traj.q_i[0, :2])
+    supervisor = CommandSupervisor.for_robot(robot.shape_model.params, WATCHDOG_TIMEOUT,
+                                             WATCHDOG_RAMP_TIME)
+    loop = stack.control_loop(robot, supervisor, clock_mode='lockstep')
 
-    def estimates():
-        """(the law's estimate, the observer's)"""
-        seen = observer.step(robot.measure())
-        if oracle is None:
-            return seen, seen
-        s = robot.sample()
-        return oracle.step(s.time, s.q[:2], s.qd[:2], s.q[4:], s.qd[4:], robot.elastic_arm), seen
+    def step():
+        record = loop.step()
+        loop.take_records(0.0)           # the records are read here, not by a publisher
+        if record.decision.mode == Mode.STOPPED:
+            raise RuntimeError(f'{stack.controller.stop_reason} at t = {record.time:.3f} s')
+        return record
 
-    # the tare: at rest, the law holding the start (as the controller node does)
-    zero = np.zeros(n_r)
-    hold = np.concatenate([traj.q_i[0, :2], np.zeros(n_r - 2)]).tolist()
-    pending = [(0.0, 0.0)] * delay_samples
-    for _ in range(TARE_LIMIT * observer.settings.tare_samples):
-        if observer.ready:
-            break
-        est, _ = estimates()
-        if not est.healthy:
-            raise RuntimeError(f'estimator failed during the tare: {est.reason}')
-        pending.append(law.safe_command(est.q.tolist(), est.qd.tolist(), hold, zero.tolist()))
-        acted = pending.pop(0)
-        robot.step(acted, period)
-    if not observer.ready:
-        raise RuntimeError(f'the observer tare did not finish in {TARE_LIMIT} windows: the '
-                           'robot does not come to rest')
-    pending = [tuple(traj.force[0])] * delay_samples
+    # the tare: at rest, the controller holding the start
+    if observer is not None:
+        for _ in range(TARE_LIMIT * observer.settings.tare_samples):
+            if observer.ready:
+                break
+            step()
+        if not observer.ready:
+            raise RuntimeError(f'the observer tare did not finish in {TARE_LIMIT} windows: the '
+                               'robot does not come to rest')
     N = len(traj)
-    out = {k: np.zeros((N, 2)) for k in ('tip', 'force', 'force_ff', 'tip_estimated')}
+    loop.post_reference(PostedReference(
+        'offline', loop.ticks * period, traj.t, traj.q_i.ravel(), traj.qd_i.ravel(),
+        traj.qdd_i.ravel(), traj.force.ravel(), traj.tip.ravel()))
+    out = {k: np.zeros((N, 2)) for k in ('tip', 'force', 'tip_estimated')}
     saturated = np.zeros(N, dtype=bool)
     elastic = np.zeros((N, n_r - 2))
     observed = np.zeros((N, n_r - 2))
@@ -134,44 +110,39 @@ def run_closed_loop(robot: RobotDriver, reduced: LambdaModel, law: ControlLaw,
     fallbacks = 0
     beta = None
     for k in range(N):
-        s = robot.sample()
+        record = step()
+        s, est = record.sample, record.estimate
+        seen = estimator.last_observed or est
+        if record.decision.mode != Mode.TRACK and k < N - 1:   # (the last one acts on nothing)
+            raise RuntimeError(f'the controller did not track at t = {traj.t[k]:.3f} s '
+                               f'(mode {record.decision.mode.name})')
         poses[k] = s.q[:4]
         out['tip'][k] = s.tip
         elastic_true[k] = P @ s.q[4:]
-        t0 = time.perf_counter()
-        est, seen = estimates()
-        if not est.healthy:
-            raise RuntimeError(f'estimator unhealthy at t = {traj.t[k]:.3f} s: {est.reason}')
-        ref, _ = refs.at(traj.t[k], lead)
-        cmd = law.compute(est.q, est.qd, ref)
-        compute[k] = (time.perf_counter() - t0) * 1e6
+        compute[k] = record.compute_s * 1e6
         elastic[k] = est.q[2:]
         observed[k] = seen.q[2:]
         nis_mean[k] = seen.nis_mean
         q_full, _ = reduced.complete(seen.q, seen.qd, beta)
         beta = q_full[2:4]
         out['tip_estimated'][k] = reduced.tip_position(q_full)
-        fallbacks += bool(cmd.fallback_reason)
-        pending.append(cmd.force)
-        acted = pending.pop(0)
-        out['force'][k] = acted
-        out['force_ff'][k] = traj.force[k]
-        saturated[k] = cmd.saturated
-        if k < N - 1:
-            robot.step(acted, period)
-    run = ClosedLoopRun(law=law.name, path=path_name, t=traj.t, tip=out['tip'],
+        fallbacks += bool(record.decision.fallback_reason)
+        out['force'][k] = record.applied_force
+        saturated[k] = record.decision.saturated
+    run = ClosedLoopRun(law=stack.law.name, path=path_name, t=traj.t, tip=out['tip'],
                         tip_desired=traj.tip,
                         deflection=out['tip'] - reduced.rigid_tip_position(poses),
-                        force=out['force'],
-                        force_ff=out['force_ff'], saturated=saturated, elastic=elastic,
-                        elastic_observed=observed, elastic_true=elastic_true,
+                        force=out['force'], force_ff=traj.force.copy(), saturated=saturated,
+                        elastic=elastic, elastic_observed=observed, elastic_true=elastic_true,
                         elastic_desired=traj.q_i[:, 2:], tip_estimated=out['tip_estimated'],
-                        nis_mean=nis_mean, observer_healthy=observer.healthy,
-                        observer_failed_gauges=tuple(sorted(observer.failed)),
+                        nis_mean=nis_mean,
+                        observer_healthy=observer.healthy if observer else True,
+                        observer_failed_gauges=tuple(sorted(observer.failed)) if observer
+                        else (),
                         phase=traj.phase, fallbacks=fallbacks, compute_time_us=compute)
     run.metrics = run_metrics(reduced, run.t, run.tip, run.tip_desired, poses, run.force,
                               run.phase)
     run.metrics['estimation'] = estimation_metrics(run.elastic_true, run.elastic_observed,
                                                    run.tip, run.tip_estimated)
-    run.metrics['estimator'] = estimator
+    run.metrics['estimator'] = estimator.name
     return run

@@ -11,10 +11,12 @@ The edges are two bounded buffers:
   the oldest records are dropped when the publisher falls behind (counted: LoopMonitor
   ``dropped``), in lockstep the loop waits for room instead (a complete record, no deadline).
 
-Period k (robot time t_k): read sample k (sensors and true state), estimate, decide, hand the
-command answering k to the supervisor, then integrate [t_k, t_(k+1)] with the command answering
-k - 1 (the robot's one sample of delay, as in the separate deployment and the offline loop),
-hand the record over, sleep to t_(k+1). In lockstep t_(k+1) = t_k + period. In real time the
+Period k (robot time t_k): read sample k (sensors and true state), take the force for
+[t_k, t_(k+1)] from the supervisor (the command answering k - d, d =
+control.command_delay_samples: its delay line, the one of the separate deployment's simulator
+too; the offline closed loop runs this same step), estimate, decide, hand the command answering
+k to the supervisor, integrate [t_k, t_(k+1)], hand the record over, sleep to t_(k+1). In
+lockstep t_(k+1) = t_k + period. In real time the
 robot's clock is the wall clock, as a real robot's is: a command written after the next
 sampling instant is a deadline miss, and the robot coasts on the command it holds through the
 instants that passed (t_(k+1) is then the first instant after the write; the skipped periods
@@ -36,9 +38,7 @@ from lambda_hardware.loop_monitor import LoopMonitor, LoopWindow
 from lambda_hardware.sensors import SensorReading
 from lambda_hardware.supervisor import CommandSupervisor
 
-from .closed_loop import make_observer
 from .controller import Controller, Decision, ReferenceResult
-from .observer import ESTIMATORS, KalmanObserver, ObserverSettings, OracleEstimator
 
 CLOCK_MODES = ('realtime', 'lockstep')
 MIN_SLEEP = 5e-5        # s the loop sleeps at least per period
@@ -83,39 +83,13 @@ class PostedReference:
     tip: object
 
 
-@dataclass
-class DriverEstimator:
-    """The state estimate of a sample as the driver gave it: ``observer`` on its sensor reading
-    (estimator 'ekf') or ``oracle`` on its true state ('oracle')."""
-
-    name: str
-    observer: KalmanObserver | None
-    oracle: OracleEstimator | None
-
-    @classmethod
-    def build(cls, name: str, reduced, settings: ObserverSettings | None = None):
-        if name not in ESTIMATORS:
-            raise ValueError(f"unknown estimator '{name}' (known: {', '.join(ESTIMATORS)})")
-        if name == 'ekf':
-            return cls(name, make_observer(reduced, settings), None)
-        return cls(name, None, OracleEstimator(reduced))
-
-    def __call__(self, reading: SensorReading, s: RobotSample, elastic_arm):
-        if self.observer is not None:
-            return self.observer.step(reading)
-        return self.oracle.step(s.time, s.q[:2], s.qd[:2], s.q[4:], s.qd[4:], elastic_arm)
-
-    def reset(self) -> None:
-        """The robot was reset: the observer starts again at the next reading's sleds."""
-        (self.observer or self.oracle).reset()
-
-
 class ControlLoop:
     """The control loop of one robot.
 
     driver: the robot (RobotDriver); controller: its decisions; estimator: a callable
-    (reading, sample, elastic_arm) -> estimate of the sample just read (``DriverEstimator``:
-    the observer on the sensor reading, or the oracle on the true sample); supervisor: the command's
+    (reading, sample, elastic_arm) -> estimate of the sample just read
+    (``lambda_control.estimation.StateEstimator``: the observer on the sensor reading, or the
+    oracle on the true sample); supervisor: the command's
     saturation and watchdog; clock_mode: 'realtime' (absolute deadlines on CLOCK_MONOTONIC)
     or 'lockstep' (as fast as the computation goes); statistics_every: periods per statistics
     window; outbox_size: records buffered for the publisher; priority: SCHED_FIFO priority of
@@ -292,7 +266,7 @@ class ControlLoop:
         if window is not None:
             window.thread_cpu_percent = self._thread_cpu_percent(t0)
         reading, sample = self.driver.measure(), self.driver.sample()
-        # the force over [t_k, t_(k+1)]: the command answering k - 1 (held or ramped)
+        # the force over [t_k, t_(k+1)]: the command answering k - d (held or ramped)
         force = self.supervisor.force_for_step(t)
         t1 = clock()
         self.monitor.sample_published(k, t0)

@@ -35,7 +35,7 @@ from lambda_dynamics.linear_analysis import linearize, modal_projection
 from lambda_dynamics.model import LambdaModel
 
 from .control_laws import ControlLaw, Gains, Reference
-from .observer import KalmanObserver
+from .estimation import KalmanObserver
 
 
 def lqr(A, B, Q, R) -> np.ndarray:

@@ -27,7 +27,7 @@ def load_controller_inputs(robot_file: str = '', settings_file: str = ''):
     ValueError naming the file and the key."""
     from lambda_dynamics.parameters import load_parameters
 
-    from .observer import ObserverSettings
+    from .estimation import ObserverSettings
     params = load_parameters(robot_file or None)
     settings = load_controller_config(settings_file or None)
     return params, settings, ObserverSettings.from_config(settings)

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from lambda_control.closed_loop import make_observer, run_closed_loop
+from lambda_control import assembly
+from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import FEEDBACK_LAWS, LAWS, ControlLaw, Gains, Reference
+from lambda_control.estimation import ObserverSettings, make_observer
 from lambda_control.gain_design import design_gains, sampled_closed_loop, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
-from lambda_control.observer import ObserverSettings
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.model import LambdaModel
@@ -19,6 +20,11 @@ from lambda_hardware.driver import SimulatedRobot
 
 CONFIG = load_controller_config()
 FORCE_LIMIT = default_parameters().force_limit   # N
+
+
+def control(name, reduced, gains):
+    """The controller of law ``name`` on the reduced model (the observer in the loop)."""
+    return assembly.build(reduced.params, name, 'ekf', CONFIG, reduced=reduced, gains=gains)
 
 
 @pytest.fixture(scope='module')
@@ -214,10 +220,8 @@ def test_equal_positive_gains_do_not_damp_the_first_mode(models):
 def test_closed_loop_on_the_plant(path, models, gains, trajectories, ffrf_robot):
     plant, reduced = models
     flexible, naive = trajectories[path]
-    rnlc = run_closed_loop(ffrf_robot, reduced, ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT),
-                           flexible)
-    pd_naive = run_closed_loop(ffrf_robot, reduced, ControlLaw('pd', reduced, gains, FORCE_LIMIT),
-                               naive)
+    rnlc = run_closed_loop(ffrf_robot, control('r-nlc', reduced, gains), flexible)
+    pd_naive = run_closed_loop(ffrf_robot, control('pd', reduced, gains), naive)
     assert rnlc.metrics['rms_error_mm'] * 3 < pd_naive.metrics['rms_error_mm']
     for run in (rnlc, pd_naive):
         assert np.all(np.isfinite(run.force)) and np.all(np.isfinite(run.tip))
@@ -229,15 +233,14 @@ def test_runs_are_deterministic_with_sensor_noise(models, gains, trajectories, f
     """The default sensors are noisy (seeded, robot.yaml sensors.seed): two runs are equal."""
     reduced = models[1]
     traj = trajectories['line'][0]
-    a = run_closed_loop(SimulatedRobot(default_parameters()), reduced,
-                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
-    b = run_closed_loop(SimulatedRobot(default_parameters()), reduced,
-                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
+    a = run_closed_loop(SimulatedRobot(default_parameters()), control('r-nlc-lqr', reduced, gains),
+                        traj)
+    b = run_closed_loop(SimulatedRobot(default_parameters()), control('r-nlc-lqr', reduced, gains),
+                        traj)
     assert a.metrics == b.metrics
     np.testing.assert_array_equal(a.force, b.force)
     other = default_parameters().with_overrides({'sensors.seed': 2})
-    c = run_closed_loop(SimulatedRobot(other), reduced,
-                        ControlLaw('r-nlc-lqr', reduced, gains, FORCE_LIMIT), traj)
+    c = run_closed_loop(SimulatedRobot(other), control('r-nlc-lqr', reduced, gains), traj)
     assert not np.array_equal(a.force, c.force)
 
 

@@ -10,10 +10,10 @@ import time
 import numpy as np
 import pytest
 
-from lambda_control.control_laws import ControlLaw
-from lambda_control.control_loop import ControlLoop, DriverEstimator, PostedReference
-from lambda_control.controller import Controller, Mode
-from lambda_control.gain_design import design_gains
+from lambda_control import assembly
+from lambda_control.control_loop import PostedReference
+from lambda_control.controller import Mode
+from lambda_control.estimation import make_estimator
 from lambda_control.inversion import stable_inversion
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
@@ -38,14 +38,11 @@ def line(reduced):
 
 def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **kwargs):
     """r-nlc on the ffrf plant (fast), the loop's robot with the robot.yaml defaults."""
-    gains = design_gains(reduced, load_controller_config())
-    law = ControlLaw('r-nlc', reduced, gains, PARAMS.force_limit)
-    est = DriverEstimator.build(estimator, reduced)
-    supervisor = CommandSupervisor(PARAMS.force_limit, 0.005, 0.02, max_age=5)
-    return ControlLoop(simulated_robot(PARAMS, plant), Controller(law, reduced,
-                                                                 PARAMS.feedforward_lead),
-                       est, supervisor, PARAMS.control_period, clock_mode,
-                       reset_estimator=est.reset, **kwargs)
+    built = assembly.build(PARAMS, 'r-nlc', estimator, load_controller_config(),
+                           reduced=reduced)
+    supervisor = CommandSupervisor.for_robot(PARAMS, 0.005, 0.02, max_age=5)
+    return built.control_loop(simulated_robot(PARAMS, plant), supervisor,
+                              clock_mode=clock_mode, **kwargs)
 
 
 def post(loop, traj, t0, goal='g'):
@@ -201,7 +198,7 @@ def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
     with pytest.raises(ValueError, match='unknown clock mode'):
         make_loop(reduced, clock_mode='fast')
     with pytest.raises(ValueError, match='unknown estimator'):
-        DriverEstimator.build('ukf', reduced)
+        make_estimator('ukf', reduced)
 
 
 @pytest.mark.parametrize('drain', [True, False])

@@ -6,11 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lambda_control.closed_loop import make_observer, run_closed_loop
-from lambda_control.control_laws import FEEDBACK_LAWS, ControlLaw
+from lambda_control import assembly
+from lambda_control.closed_loop import run_closed_loop
+from lambda_control.control_laws import FEEDBACK_LAWS
+from lambda_control.estimation import KalmanObserver, ObserverSettings, make_observer
 from lambda_control.gain_design import design_gains
 from lambda_control.inversion import stable_inversion
-from lambda_control.observer import KalmanObserver, ObserverSettings
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.linear_analysis import modal_projection
@@ -41,8 +42,10 @@ def trajectories(reduced):
             for name in ('line', 'eight')}
 
 
-def law(name, reduced, gains):
-    return ControlLaw(name, reduced, gains, PARAMS.force_limit)
+def control(name, reduced, gains, estimator='ekf'):
+    """The controller of law ``name`` (with the oracle, the observer beside it)."""
+    return assembly.build(PARAMS, name, estimator, CONFIG, reduced=reduced, gains=gains,
+                          shadow_observer=True)
 
 
 class FaultySensors:
@@ -81,8 +84,8 @@ def test_observer_alone_on_both_paths(path, reduced, gains, trajectories):
     """The observer beside the oracle-driven loop (so its errors do not act back on the motion),
     default sensors, exact plant."""
     traj = trajectories[path]
-    run = run_closed_loop(simulated_robot(PARAMS, 'exact'), reduced, law('r-nlc', reduced, gains),
-                          traj, estimator='oracle', path_name=path)
+    run = run_closed_loop(simulated_robot(PARAMS, 'exact'),
+                          control('r-nlc', reduced, gains, 'oracle'), traj, path_name=path)
     est = run.metrics['estimation']
     peak = float(np.abs(run.elastic_true[:, 0]).max())
     print(f'\n{path}: arm-1 elastic coordinate peak {1e3 * peak:.2f} mm; estimation error '
@@ -148,7 +151,7 @@ FAULTS = {
 
 @pytest.fixture(scope='module')
 def fault_free(reduced, gains, trajectories):
-    return run_closed_loop(simulated_robot(PARAMS, 'ffrf'), reduced, law('r-nlc', reduced, gains),
+    return run_closed_loop(simulated_robot(PARAMS, 'ffrf'), control('r-nlc', reduced, gains),
                            trajectories['line'])
 
 
@@ -157,7 +160,7 @@ def test_a_failed_gauge_is_taken_out(fault, reduced, gains, trajectories, fault_
     """From 1 s into the line (in motion) one gauge is stuck, NaN, or jumps by 1000 microstrain:
     the observer takes it out and the loop goes on with the others."""
     robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), FAULTS[fault], start=1200)
-    run = run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+    run = run_closed_loop(robot, control('r-nlc', reduced, gains), trajectories['line'])
     assert run.observer_healthy
     assert run.observer_failed_gauges == (GAUGE,)
     assert np.all(np.isfinite(run.force)) and np.abs(run.force).max() <= PARAMS.force_limit
@@ -175,7 +178,7 @@ def test_every_gauge_failing_stops_the_loop(reduced, gains, trajectories):
     robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'),
                           lambda r, k: with_strain(r, np.full(r.strain.size, np.nan)), start=1200)
     with pytest.raises(RuntimeError, match='elastic state is not observable'):
-        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+        run_closed_loop(robot, control('r-nlc', reduced, gains), trajectories['line'])
 
 
 def test_encoder_failure_stops_the_loop(reduced, gains, trajectories):
@@ -183,7 +186,7 @@ def test_encoder_failure_stops_the_loop(reduced, gains, trajectories):
         return dataclasses.replace(r, sled_position=np.array([np.nan, r.sled_position[1]]))
     robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), dead, start=1200)
     with pytest.raises(RuntimeError, match='no valid encoder reading'):
-        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+        run_closed_loop(robot, control('r-nlc', reduced, gains), trajectories['line'])
 
 
 def test_an_inconsistent_filter_is_detected(reduced, gains, trajectories):
@@ -196,7 +199,7 @@ def test_an_inconsistent_filter_is_detected(reduced, gains, trajectories):
                                    + 1e-4 * rng.standard_normal(2))
     robot = FaultySensors(simulated_robot(PARAMS, 'ffrf'), noisy, start=1200)
     with pytest.raises(RuntimeError, match='inconsistent filter'):
-        run_closed_loop(robot, reduced, law('r-nlc', reduced, gains), trajectories['line'])
+        run_closed_loop(robot, control('r-nlc', reduced, gains), trajectories['line'])
 
 
 def test_bad_readings_are_refused_with_a_reason(reduced):
@@ -304,8 +307,8 @@ def test_every_law_is_stable_with_the_observer(name, path, reduced, gains, traje
     """Exact plant, default sensors, observer in the loop: every law follows both paths, and
     its tracking is close to the same law with the oracle's true state."""
     traj = trajectories[path]
-    runs = {est: run_closed_loop(simulated_robot(PARAMS, 'exact'), reduced,
-                                 law(name, reduced, gains), traj, estimator=est, path_name=path)
+    runs = {est: run_closed_loop(simulated_robot(PARAMS, 'exact'),
+                                 control(name, reduced, gains, est), traj, path_name=path)
             for est in ('ekf', 'oracle')}
     ekf, oracle = runs['ekf'].metrics, runs['oracle'].metrics
     print(f"\n{name} {path}: RMS / max tip error ekf {ekf['rms_error_mm']:.3f} / "

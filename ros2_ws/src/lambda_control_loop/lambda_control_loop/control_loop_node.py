@@ -30,12 +30,10 @@ from lambda_common.topics import (
     RESET_SERVICE,
     reference_qos,
 )
-from lambda_control.control_laws import LAWS, ControlLaw
-from lambda_control.control_loop import CLOCK_MODES, ControlLoop, DriverEstimator, PostedReference
-from lambda_control.controller import Controller
-from lambda_control.gain_design import design_gains
-from lambda_control.observer import ESTIMATORS
-from lambda_control.settings import load_controller_inputs
+from lambda_control import assembly
+from lambda_control.control_laws import LAWS
+from lambda_control.control_loop import CLOCK_MODES, PostedReference
+from lambda_control.estimation import ESTIMATORS
 from lambda_control_loop.publisher_process import (
     BatchSender,
     PublisherSettings,
@@ -43,9 +41,8 @@ from lambda_control_loop.publisher_process import (
     dumps,
 )
 from lambda_control_loop.publisher_process import main as publisher_main
-from lambda_dynamics.model import LambdaModel
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
-from lambda_hardware.supervisor import CommandSupervisor
+from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
 
@@ -65,9 +62,10 @@ PARAMS = (
           'the package default'),
     Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
           'decimated monitor); false: only what a real robot has'),
-    Param('watchdog_timeout', 0.005, 's without a command before the ramp to zero (the '
+    Param('watchdog_timeout', WATCHDOG_TIMEOUT, 's without a command before the ramp to zero (the '
           'controller stops commanding when its estimator is unhealthy)', 0.0005, 10.0),
-    Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
+    Param('watchdog_ramp_time', WATCHDOG_RAMP_TIME, 's of the linear force ramp to zero',
+          0.0, 10.0),
     Param('loop_priority', 80, 'SCHED_FIFO priority of the loop thread alone (1-99; 0: normal '
           'scheduling; ignored without CAP_SYS_NICE); in lockstep too, where the loop sleeps '
           'whenever it is lockstep_lead records ahead of its publisher, so it cannot starve '
@@ -130,22 +128,19 @@ class ControlLoopNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            params, settings, observer_settings = load_controller_inputs(
-                v['robot_parameters'], v['controller_settings'])
+            built = assembly.from_files(v['robot_parameters'], v['controller_settings'],
+                                     v['control_law'], v['estimator'], active=False,
+                                     max_reference_ahead=v['max_reference_ahead'])
         except ValueError as error:
             raise ParameterError(f'control_loop: {error}') from None
+        params, law = built.params, built.law
         sys.setswitchinterval(v['gil_switch_interval'])
         rate = params.control_rate
         self.robot = simulated_robot(params, v['plant_model'],
                                      realtime=v['clock_mode'] == 'realtime')
-        reduced = LambdaModel(params, 'reduced')
-        gains = design_gains(reduced, settings)
-        law = ControlLaw(v['control_law'], reduced, gains, params.force_limit)
-        self.estimator = DriverEstimator.build(v['estimator'], reduced, observer_settings)
-        self.controller = Controller(law, reduced, params.feedforward_lead,
-                                     v['max_reference_ahead'], active=False)
-        supervisor = CommandSupervisor(params.force_limit, v['watchdog_timeout'],
-                                       v['watchdog_ramp_time'])
+        self.estimator, self.controller = built.estimator, built.controller
+        supervisor = CommandSupervisor.for_robot(params, v['watchdog_timeout'],
+                                                 v['watchdog_ramp_time'])
         supervisor.disable(0.0)
         every = {k: max(1, round(rate / v[f'{k}_rate_hz']))
                  for k in ('joint_states', 'monitor', 'markers', 'diagnostics', 'clock')}
@@ -153,15 +148,12 @@ class ControlLoopNode(ManagedNode):
         self.status_every = v['status_decimation']
         self.estimate_every = v['estimate_decimation']
         self.clock_mode = v['clock_mode']
-        self.loop = ControlLoop(self.robot, self.controller, self.estimator, supervisor,
-                                params.control_period, self.clock_mode,
-                                statistics_every=every['diagnostics'],
-                                outbox_size=v['outbox_size'] if self.clock_mode == 'realtime'
-                                else v['lockstep_lead'], priority=v['loop_priority'],
-                                reset_estimator=self.estimator.reset,
-                                arms_every=every['markers'],
-                                stamp_time=lambda t: to_seconds(to_stamp(t)),
-                                wait_for_activation=True)
+        self.loop = built.control_loop(
+            self.robot, supervisor, clock_mode=self.clock_mode,
+            statistics_every=every['diagnostics'],
+            outbox_size=v['outbox_size'] if self.clock_mode == 'realtime' else v['lockstep_lead'],
+            priority=v['loop_priority'], arms_every=every['markers'],
+            stamp_time=lambda t: to_seconds(to_stamp(t)), wait_for_activation=True)
         self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))

@@ -34,7 +34,7 @@ from lambda_common.stamps import to_stamp
 from lambda_control.control_laws import Reference
 from lambda_control.control_loop import PeriodRecord
 from lambda_control.controller import Controller, Decision, Mode
-from lambda_control.observer import Estimate
+from lambda_control.estimation import Estimate
 from lambda_controller.messages import fill_estimate, fill_status
 from lambda_hardware.driver import RobotSample
 from lambda_hardware.loop_monitor import LoopWindow

@@ -3,13 +3,9 @@ only. A numpy scalar pickles about ten times slower than a float, in the thread 
 the interpreter with the real-time loop."""
 import numpy as np
 
-from lambda_control.control_laws import ControlLaw
-from lambda_control.control_loop import ControlLoop, DriverEstimator
-from lambda_control.controller import Controller, Mode
-from lambda_control.gain_design import design_gains
-from lambda_control.settings import load_controller_config
+from lambda_control import assembly
+from lambda_control.controller import Mode
 from lambda_control_loop.publisher_process import PublisherSettings, compact
-from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
 from lambda_hardware.supervisor import CommandSupervisor
@@ -28,15 +24,10 @@ def plain_values_only(value, path=()) -> list:
 
 
 def test_every_field_of_a_compact_record_is_a_plain_value():
-    reduced = LambdaModel(PARAMS, 'reduced')
-    law = ControlLaw('r-nlc', reduced, design_gains(reduced, load_controller_config()),
-                     PARAMS.force_limit)
-    estimator = DriverEstimator.build('ekf', reduced)
     robot = simulated_robot(PARAMS, 'ffrf')
-    loop = ControlLoop(robot, Controller(law, reduced, PARAMS.feedforward_lead), estimator,
-                       CommandSupervisor(PARAMS.force_limit, 0.005, 0.02, max_age=5),
-                       PARAMS.control_period, 'lockstep', reset_estimator=estimator.reset,
-                       outbox_size=1000, statistics_every=100, arms_every=50)
+    loop = assembly.build(PARAMS, 'r-nlc').control_loop(
+        robot, CommandSupervisor.for_robot(PARAMS, 0.005, 0.02, max_age=5),
+        clock_mode='lockstep', outbox_size=1000, statistics_every=100, arms_every=50)
     layout = robot.sensor_layout
     settings = PublisherSettings(       # status and estimate in every record: all fields
         clock_mode='lockstep', control_law='r-nlc', estimator='ekf',

@@ -1,7 +1,7 @@
 """`ros2 run lambda_controller controller`: computes a command for every sensor sample.
 
 The state the law needs comes from the estimator: ``ekf`` (default), the observer on the robot's
-sensors (/lambda/sensors: encoders, strain gauges; lambda_control.observer), or ``oracle``, the
+sensors (/lambda/sensors: encoders, strain gauges; lambda_control.estimation), or ``oracle``, the
 true state from /lambda/ground_truth (a research option for comparisons: no real robot has it).
 After start-up the observer tares the gauges at rest (MODE_CALIBRATE, the sleds held); an
 unhealthy estimator stops the commands (MODE_STOPPED with the reason, logged) until the robot is
@@ -40,14 +40,11 @@ from lambda_common.topics import (
     reference_qos,
     slow_qos,
 )
-from lambda_control.closed_loop import make_observer
-from lambda_control.control_laws import LAWS, ControlLaw
-from lambda_control.controller import Controller, ReferenceResult
-from lambda_control.gain_design import design_gains
-from lambda_control.observer import ESTIMATORS, OracleEstimator
-from lambda_control.settings import load_controller_inputs
+from lambda_control import assembly
+from lambda_control.control_laws import LAWS
+from lambda_control.controller import ReferenceResult
+from lambda_control.estimation import ESTIMATORS
 from lambda_controller.messages import fill_estimate, fill_status, offer_chunk
-from lambda_dynamics.model import LambdaModel
 from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import (
     ActuatorCommand,
@@ -114,20 +111,17 @@ class ControllerNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            params, settings, observer_settings = load_controller_inputs(
-                v['robot_parameters'], v['controller_settings'])
+            built = assembly.from_files(v['robot_parameters'], v['controller_settings'],
+                                     v['control_law'], v['estimator'], active=False,
+                                     max_reference_ahead=v['max_reference_ahead'])
         except ValueError as error:
             raise ParameterError(f'controller: {error}') from None
-        self.params = params
-        self.reduced = LambdaModel(params, 'reduced')
-        gains = design_gains(self.reduced, settings)
-        self.law = ControlLaw(v['control_law'], self.reduced, gains, params.force_limit)
+        self.params, self.reduced, self.law = built.params, built.reduced, built.law
+        gains = built.gains
         self.estimator_name = v['estimator']
-        self.observer = make_observer(self.reduced, observer_settings) \
-            if self.estimator_name == 'ekf' else None
-        self.oracle = OracleEstimator(self.reduced) if self.observer is None else None
-        self.core = Controller(self.law, self.reduced, params.feedforward_lead,
-                               v['max_reference_ahead'], active=False)
+        # the two estimators read different topics: the callbacks call them directly
+        self.observer, self.oracle = built.estimator.observer, built.estimator.oracle
+        self.core = built.controller
         self.state_timeout = v['state_timeout']
         self.stale = True
         self.last_state_wall = 0.0

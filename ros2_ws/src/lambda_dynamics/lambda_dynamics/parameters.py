@@ -227,8 +227,10 @@ def _validate(d):
     if not 0.0 <= exact['spectral_radius'] <= 1.0:
         raise ParameterError('exact_plant.spectral_radius: must lie in [0, 1]')
     _validate_sensors(d['sensors'])
-    if d['control']['command_delay_samples'] < 0:
-        raise ParameterError('control.command_delay_samples: must not be negative')
+    if d['control']['command_delay_samples'] < 1:
+        # the command answering sample k is computed after t_k: it cannot act before t_(k+1)
+        raise ParameterError('control.command_delay_samples: at least 1 (a command cannot act '
+                             'on the period of the sample it answers)')
     steps = d['control']['period'] / d['simulation']['step']
     if abs(steps - round(steps)) > 1e-9 * steps:
         raise ParameterError(f"simulation.step: {d['simulation']['step']} s does not divide "

@@ -66,6 +66,7 @@ sensors:                       # what the robot measures (lambda_hardware.sensor
     noise: 0.02                # m/s^2, standard deviation of the white noise
 control:                      # the sampled loop of the drives; every node and study derives from it
   period: 0.001                # s, one state sample and one command per period
-  command_delay_samples: 1     # the command answering sample k acts over [t_(k+1), t_(k+2)]
+  command_delay_samples: 1     # d >= 1: the command answering sample k acts over [t_(k+d), t_(k+d+1)]
+                               # (lambda_hardware CommandSupervisor: the one delay line)
 simulation:
   step: 0.0005                 # fixed integration step, s (a whole number of steps per period)

@@ -1,12 +1,19 @@
-"""Command supervision of the robot: validation, zero-order hold, saturation, watchdog (ROS-free).
+"""Command supervision of the robot: validation, zero-order hold, saturation, watchdog and the
+command delay line (ROS-free).
 
 Hardware-independent safety layer between the command topic and the driver. Times are the
-robot's own time base in s (the simulation time in the simulator).
+robot's own time base in s (the simulation time in the simulator). Every deployment and study
+(the in-process loop, the simulator node, the offline closed loop) takes the force of each
+period from ``force_for_step``, so the command delay is applied here and nowhere else.
 """
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
+
+WATCHDOG_TIMEOUT = 0.005    # s without a valid command before the ramp (the nodes' default)
+WATCHDOG_RAMP_TIME = 0.02   # s of the ramp to zero (the nodes' default)
 
 
 @dataclass
@@ -31,7 +38,10 @@ class CommandSupervisor:
 
     force_limit: |F| in N; watchdog_timeout: s without a valid command before the forces are
     ramped to zero; ramp_time: s of that linear ramp; max_age: oldest state (in samples behind the
-    newest published one) a command may still answer.
+    newest published one) a command may still answer; delay_samples: d >= 1, the command
+    answering sample k acts over [t_(k+d), t_(k+d+1)] (robot.yaml, control.command_delay_samples):
+    ``force_for_step``, called once at each sampling instant, latches the newest command and
+    passes it through a line of d - 1 periods (zero force at first and after a reset).
 
     Drives disabled (``disable``, a managed simulator that is inactive): the force ramps to
     zero as the watchdog ramps it, and valid commands still count as answers (``last_counter``:
@@ -42,11 +52,23 @@ class CommandSupervisor:
     watchdog_timeout: float
     ramp_time: float
     max_age: int = 50
+    delay_samples: int = 1
     counts: CommandCounts = field(default_factory=CommandCounts)
 
     def __post_init__(self):
+        if int(self.delay_samples) != self.delay_samples or self.delay_samples < 1:
+            # the command answering sample k is computed after t_k: it cannot act before t_(k+1)
+            raise ValueError(f'delay_samples must be an integer >= 1, got {self.delay_samples}')
         self.enabled = True
         self.reset(0.0)
+
+    @classmethod
+    def for_robot(cls, params, watchdog_timeout: float, ramp_time: float,
+                  **options) -> CommandSupervisor:
+        """The supervisor of the robot ``params`` (lambda_dynamics RobotParameters) describes:
+        its force limit and command delay."""
+        return cls(params.force_limit, watchdog_timeout, ramp_time,
+                   delay_samples=params.command_delay_samples, **options)
 
     def reset(self, now: float) -> None:
         """Forget the command (the robot was reset); the drives stay as they are."""
@@ -56,6 +78,7 @@ class CommandSupervisor:
         self.watchdog_active = False
         self._ramp_start_force = (0.0, 0.0)
         self._ramp_start_time = None if self.enabled else now
+        self._line = collections.deque([(0.0, 0.0)] * (int(self.delay_samples) - 1))
 
     def refuse_malformed(self) -> None:
         """Count bytes the receiver could not read as a command."""
@@ -106,8 +129,16 @@ class CommandSupervisor:
             self._ramp_start_time = None
 
     def force_for_step(self, now: float) -> tuple[float, float]:
-        """Force to apply over the step starting at ``now`` (held command or watchdog ramp,
-        or the ramp to zero of disabled drives)."""
+        """Force to apply over the step starting at ``now``: the held command (or watchdog
+        ramp, or the ramp to zero of disabled drives) latched now, out of the delay line.
+        Call it once per sampling instant."""
+        force = self._latched(now)
+        if not self._line:
+            return force
+        self._line.append(force)
+        return self._line.popleft()
+
+    def _latched(self, now: float) -> tuple[float, float]:
         if self.enabled and now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
             return self.held
         if self._ramp_start_time is None:

@@ -97,3 +97,26 @@ def test_disabled_drives_ramp_to_zero_count_answers_and_apply_nothing(sup):
     sup.reset(4.0)
     assert not sup.enabled and sup.offer(0, (9.0, 9.0), 0, now=4.0) == ''
     assert sup.force_for_step(4.001) == (0.0, 0.0)
+
+
+def test_the_delay_line_passes_each_latched_command_on_after_its_delay():
+    """delay_samples d: the command answering sample k, latched at t_(k+1), acts over
+    [t_(k+d), t_(k+d+1)]; zero force before, and a reset empties the line."""
+    sup = CommandSupervisor(LIMIT, 1.0, RAMP, delay_samples=3)
+    applied = []
+    for k in range(6):
+        applied.append(sup.force_for_step(0.001 * k))        # the force over [t_k, t_(k+1)]
+        assert sup.offer(k, (float(k + 1), -float(k + 1)), k, 0.001 * k) == ''
+    assert applied == [(0.0, 0.0)] * 3 + [(1.0, -1.0), (2.0, -2.0), (3.0, -3.0)]
+    sup.reset(0.0)
+    assert sup.force_for_step(0.0) == (0.0, 0.0)
+    # one sample of delay (the default) is the plain zero-order hold
+    plain = CommandSupervisor(LIMIT, 1.0, RAMP)
+    plain.offer(0, (5.0, 5.0), 0, 0.0)
+    assert plain.force_for_step(0.001) == (5.0, 5.0)
+
+
+@pytest.mark.parametrize('delay', [0, -1, 1.5])
+def test_a_delay_below_one_sample_is_refused(delay):
+    with pytest.raises(ValueError, match='delay_samples'):
+        CommandSupervisor(LIMIT, TIMEOUT, RAMP, delay_samples=delay)

@@ -22,8 +22,8 @@ from lambda_common.topics import (
     REFERENCE_TOPIC,
     SENSOR_TOPIC,
 )
+from lambda_control.estimation import OracleEstimator
 from lambda_control.metrics import estimation_metrics, run_metrics
-from lambda_control.observer import OracleEstimator
 from lambda_control.reference import ReferenceBuffer
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters

@@ -5,16 +5,19 @@ gauges: the controllers' input) and the true state on /lambda/ground_truth (eval
 off with publish_ground_truth:=false, as on hardware), joint states, markers of the deformed
 arms, diagnostics and the loop's timing (/lambda/loop_statistics); applies the latest valid
 command from /lambda/command (zero-order hold, saturation, watchdog ramp). The command answering
-sample k acts over the interval from sample k+1 to k+2: one sample of delay, the same in both
-clock modes and in the offline closed loop, like a drive that latches its input at the sampling
-instants (so the plant does not depend on how early within the period a command arrived):
+sample k acts over the interval from sample k+d to k+d+1 (d = control.command_delay_samples of
+the robot's parameters, the supervisor's delay line: the same in both clock modes, in the
+in-process loop and in the offline closed loop), like a drive that latches its input at the
+sampling instants (so the plant does not depend on how early within the period a command
+arrived):
 
 * realtime: steps on a wall-clock timer. The tick at t_k publishes sample k first (like a drive
-  sampling at t_k) and latches the command answering sample k-1 for [t_k, t_(k+1)] (a deadline
-  miss if it is not there). That interval is integrated ahead, as soon as the command answering
-  sample k has arrived (its force is already latched, so nothing depends on when), or at the
-  next tick at the latest: the controller gets the whole period, and in a composed process the
-  integration never runs between a state and its command. Skipped timer periods are overruns.
+  sampling at t_k) and latches the command answering sample k-1 into the delay line (a
+  deadline miss if it is not there); the line's output acts over [t_k, t_(k+1)]. That interval
+  is integrated ahead, as soon as the command answering sample k has arrived (its force is
+  already latched, so nothing depends on when), or at the next tick at the latest: the
+  controller gets the whole period, and in a composed process the integration never runs
+  between a state and its command. Skipped timer periods are overruns.
 * lockstep: publishes /clock; after the first command arrives it advances one step whenever the
   command answering the previous state is there (or after lockstep_timeout of wall time, a
   deadline miss), so a whole experiment runs as fast as the computers allow and is deterministic.
@@ -58,7 +61,7 @@ from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.driver import PLANT_MODELS, PlantFault, simulated_robot
 from lambda_hardware.loop_monitor import LoopMonitor
-from lambda_hardware.supervisor import CommandSupervisor
+from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
 from lambda_robot_sim.robot_messages import (
@@ -84,9 +87,10 @@ PARAMS = (
     Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
     Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
           0.1, 10.0),
-    Param('watchdog_timeout', 0.005, 's without a valid command before the ramp to zero',
+    Param('watchdog_timeout', WATCHDOG_TIMEOUT, 's without a valid command before the ramp to zero',
           0.0005, 10.0),
-    Param('watchdog_ramp_time', 0.02, 's of the linear force ramp to zero', 0.0, 10.0),
+    Param('watchdog_ramp_time', WATCHDOG_RAMP_TIME, 's of the linear force ramp to zero',
+          0.0, 10.0),
     Param('lockstep_timeout', 0.1, 'lockstep: wall s to wait for a command before stepping '
           '(long enough that a busy controller never misses its turn: determinism)',
           0.001, 10.0),
@@ -226,10 +230,9 @@ class SimulatorNode(ManagedNode):
         self.robot = simulated_robot(self.robot_params, v['plant_model'], realtime=not lockstep)
         self.period = self.robot_params.control_period
         rate = self.robot_params.control_rate
-        self.supervisor = CommandSupervisor(self.robot_params.force_limit, v['watchdog_timeout'],
-                                            v['watchdog_ramp_time'],
-                                            max_age=max(1, int(v['watchdog_timeout'] /
-                                                               self.period)))
+        self.supervisor = CommandSupervisor.for_robot(
+            self.robot_params, v['watchdog_timeout'], v['watchdog_ramp_time'],
+            max_age=max(1, int(v['watchdog_timeout'] / self.period)))
         self.supervisor.disable(0.0)
         self.lock = threading.Lock()
         self.counter = 0

@@ -21,8 +21,10 @@ import numpy as np
 import yaml
 
 from lambda_common.progress import Progress
-from lambda_control.closed_loop import make_observer, run_closed_loop
+from lambda_control import assembly
+from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import ControlLaw
+from lambda_control.estimation import make_observer
 from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import compute_feedforward
 from lambda_control.paths import make_path
@@ -63,11 +65,12 @@ def run_one(spec: dict) -> dict:
     """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant}."""
     cfg, reduced, gains, ff = _setup()
     robot = simulated_robot(case_parameters(spec['case_spec']), spec['plant'])
-    law = ControlLaw(spec['controller'], reduced, gains, reduced.params.force_limit)
     estimator = spec['case_spec'].get('estimator', 'ekf')
+    controller = assembly.build(reduced.params, spec['controller'], estimator, cfg, reduced=reduced,
+                             gains=gains, shadow_observer=True)
     try:
-        run = run_closed_loop(robot, reduced, law, ff[spec['path']][spec['feedforward']],
-                              estimator=estimator, path_name=spec['path'])
+        run = run_closed_loop(robot, controller, ff[spec['path']][spec['feedforward']],
+                              path_name=spec['path'])
     finally:
         robot.close()
     result = {'case': spec['case'], 'plant': spec['plant'], 'controller': spec['controller'],

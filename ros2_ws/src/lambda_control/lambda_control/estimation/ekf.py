@@ -1,4 +1,4 @@
-"""State estimation for the control laws (ROS-free): what the laws take instead of the true state.
+"""The extended Kalman filter of the estimator ``ekf`` (ROS-free).
 
 ``KalmanObserver`` (estimator ``ekf``, the default): an extended Kalman filter on the reduced
 model Mbar q_i'' = fbar + Bbar u (lambda_dynamics.model) with the state x = [q_i, q_i'] =
@@ -44,9 +44,6 @@ The normalized innovation squared (NIS) averaged over ``nis_window`` samples and
 is 1 for a consistent filter; above ``nis_limit`` the filter counts as inconsistent. Unhealthy
 (latched until ``reset``): non-finite estimate, NIS above the limit, no working encoder for
 ``fail_samples`` samples, or no working gauge. The controller then stops commanding.
-
-``OracleEstimator`` (estimator ``oracle``): the true modal coordinates of the plant projected
-onto the reduced model: a labelled research option for comparisons, impossible on hardware.
 """
 from __future__ import annotations
 
@@ -58,82 +55,15 @@ import numpy as np
 import scipy.linalg
 
 from lambda_dynamics.codegen import KERNEL_OK, loop_solve_error
-from lambda_dynamics.linear_analysis import linearize, modal_projection
+from lambda_dynamics.linear_analysis import linearize
 from lambda_dynamics.model import LambdaModel, LoopClosureError
-from lambda_dynamics.parameters import ModelConfig
 from lambda_hardware.sensors import SensorLayout, SensorReading
 
-ESTIMATORS = ('ekf', 'oracle')
+from .estimate import Estimate
+from .settings import ObserverSettings
+
 # the longest gap between two sensor samples the filter predicts through (0.5 s at 1 kHz)
 MAX_PREDICTION_PERIODS = 500
-
-
-@dataclass(frozen=True)
-class ObserverSettings:
-    """The filter's tuning (controllers.yaml, ``observer:``; SI units, strain dimensionless)."""
-
-    tare_samples: int
-    rest_tolerance: float
-    sled_acceleration_noise: float
-    elastic_acceleration_noise: float
-    gauge_model_noise: float
-    initial_sigma: tuple           # (sled position, elastic, sled velocity, elastic velocity)
-    gate: float
-    fault_gate: float
-    encoder_gate: float
-    fail_samples: int
-    stuck_samples: int
-    nis_window: int
-    nis_limit: float
-
-    @classmethod
-    def from_config(cls, config: dict) -> ObserverSettings:
-        """From the ``observer`` mapping of controllers.yaml; ValueError naming a bad key."""
-        try:
-            o = dict(config['observer'])
-            values = {name: o.pop(name) for name in cls.__dataclass_fields__}
-        except KeyError as error:
-            raise ValueError(f'controller settings: observer.{error.args[0]} missing') from None
-        if o:
-            raise ValueError(f"controller settings: observer: unknown keys {', '.join(o)}")
-        values['initial_sigma'] = tuple(float(v) for v in values['initial_sigma'])
-        if len(values['initial_sigma']) != 4:
-            raise ValueError('controller settings: observer.initial_sigma needs 4 values')
-        for name in ('tare_samples', 'fail_samples', 'stuck_samples', 'nis_window'):
-            if int(values[name]) != values[name] or values[name] < 1:
-                raise ValueError(f'controller settings: observer.{name}: a positive integer')
-        for name in ('rest_tolerance', 'sled_acceleration_noise', 'elastic_acceleration_noise',
-                     'gauge_model_noise', 'gate', 'fault_gate', 'encoder_gate', 'nis_limit'):
-            if not float(values[name]) > 0:
-                raise ValueError(f'controller settings: observer.{name}: must be positive')
-        if not all(v > 0 for v in values['initial_sigma']):
-            raise ValueError('controller settings: observer.initial_sigma: must be positive')
-        return cls(**values)
-
-
-@dataclass(slots=True)
-class Estimate:
-    """The estimated reduced state at ``time`` and the estimator's health.
-
-    q, qd (n_i,): [s1, s2, e1] (m) and rates; variance (2 n_i,): diagonal of the covariance of
-    [q, qd]; nis: this update's normalized innovation squared; nis_mean: windowed NIS per
-    measurement (1 when consistent); measurements / rejected: used / gated in this update;
-    failed_gauges: indices taken out; ready: tare done (the laws may use the elastic state);
-    healthy False with ``reason`` when the controller must stop.
-    """
-
-    time: float
-    q: np.ndarray
-    qd: np.ndarray
-    variance: np.ndarray
-    nis: float
-    nis_mean: float
-    measurements: int
-    rejected: int
-    failed_gauges: tuple
-    ready: bool
-    healthy: bool
-    reason: str
 
 
 @dataclass(frozen=True)
@@ -616,44 +546,3 @@ def _inverse(S: list) -> list:
     return [[A * w[0] * da, B * w[0] * de, C * w[0] * di],
             [B * w[1] * da, E * w[1] * de, F * w[1] * di],
             [C * w[2] * da, F * w[2] * de, G * w[2] * di]]
-
-
-class OracleEstimator:
-    """The plant's true modal coordinates projected onto the reduced model (research option).
-
-    ``step(time, sled_position, sled_velocity, elastic_position, elastic_velocity, elastic_arm)``
-    takes the ground truth (arrays in the plant's q order; elastic_arm: arm of each elastic
-    coordinate) and returns an Estimate with zero variance.
-    """
-
-    name = 'oracle'
-
-    def __init__(self, reduced: LambdaModel):
-        self.model = reduced
-        self.n_i = reduced.n_independent
-        self._projections = {}
-
-    def reset(self, *_args, **_kwargs) -> None:
-        """Nothing to forget."""
-
-    def step(self, time, sled_position, sled_velocity, elastic_position, elastic_velocity,
-             elastic_arm) -> Estimate:
-        arms = list(elastic_arm)
-        key = (arms.count(1), arms.count(2))
-        if key not in self._projections:
-            plant = LambdaModel(self.model.params, ModelConfig('measured', key[0], key[1],
-                                                               False, False))
-            self._projections[key] = modal_projection(plant, self.model)
-        P = self._projections[key]
-        n_e = self.n_i - 2
-        e = P @ np.asarray(elastic_position, dtype=float) if P.shape[1] else np.zeros(n_e)
-        ed = P @ np.asarray(elastic_velocity, dtype=float) if P.shape[1] else np.zeros(n_e)
-        q = np.concatenate([np.asarray(sled_position, dtype=float), e])
-        qd = np.concatenate([np.asarray(sled_velocity, dtype=float), ed])
-        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(time))
-        return Estimate(time=float(time), q=q, qd=qd, variance=np.zeros(2 * self.n_i), nis=0.0,
-                        nis_mean=0.0, measurements=0, rejected=0, failed_gauges=(), ready=True,
-                        healthy=finite, reason='' if finite else 'non-finite ground truth')
-
-
-__all__ = ['ESTIMATORS', 'Estimate', 'KalmanObserver', 'ObserverSettings', 'OracleEstimator']

@@ -1,0 +1,81 @@
+"""The controller of one robot, assembled in one place (ROS-free): reduced model -> gains -> law
+-> estimator -> ``Controller``, and the ``ControlLoop`` that runs it on a driver.
+
+Every node, study, bench and test builds its controller with ``build`` (or ``from_files``), so
+the assembly, the estimator's choice and the feedforward lead are written once. Everything here
+comes from the *controller's* robot parameters (its nominal model): a drawn or a real robot
+that differs is controlled with them, as the hardware would be.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from lambda_dynamics.model import LambdaModel
+from lambda_dynamics.parameters import RobotParameters, default_parameters
+
+from .control_laws import ControlLaw, Gains
+from .control_loop import ControlLoop
+from .controller import Controller
+from .estimation import ObserverSettings, StateEstimator, make_estimator
+from .gain_design import design_gains
+from .settings import load_controller_config, load_controller_inputs
+
+
+@dataclass
+class ControlStack:
+    """One controller, assembled (``build``).
+
+    params: the controller's robot parameters (period, lead, force limit, sensors);
+    settings: controllers.yaml; reduced: the reduced model; gains: every law's gains;
+    law: the control law; estimator: its state estimator; controller: the decisions.
+    """
+
+    params: RobotParameters
+    settings: dict
+    reduced: LambdaModel
+    gains: Gains
+    law: ControlLaw
+    estimator: StateEstimator
+    controller: Controller
+
+    def control_loop(self, driver, supervisor, **options) -> ControlLoop:
+        """The loop that runs this controller on ``driver`` with ``supervisor`` (the robot's
+        command supervision) at the controller's period; ``options``: ControlLoop's."""
+        return ControlLoop(driver, self.controller, self.estimator, supervisor,
+                           self.params.control_period, reset_estimator=self.estimator.reset,
+                           **options)
+
+
+def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: str = 'ekf',
+          settings: dict | None = None, observer_settings: ObserverSettings | None = None, *,
+          reduced: LambdaModel | None = None, gains: Gains | None = None,
+          shadow_observer: bool = False, active: bool = True,
+          max_reference_ahead: float = 30.0) -> ControlStack:
+    """The controller running ``law`` with ``estimator`` for the robot ``params`` (default: the
+    package's robot.yaml), with ``settings`` (default: controllers.yaml) and the observer's
+    ``observer_settings`` (default: from ``settings``). ``reduced`` and ``gains``: already made
+    for these params and settings (a study reuses them for many runs). ``shadow_observer``:
+    with the oracle, run the observer beside it (its errors are reported). ``active``: commands
+    from the start (a managed controller starts inactive). ValueError for an unknown law or
+    estimator, naming the known ones."""
+    params = params or default_parameters()
+    settings = settings if settings is not None else load_controller_config()
+    if observer_settings is None:
+        observer_settings = ObserverSettings.from_config(settings)
+    reduced = reduced or LambdaModel(params, 'reduced')
+    gains = gains or design_gains(reduced, settings)
+    control_law = ControlLaw(law, reduced, gains, params.force_limit)
+    state_estimator = make_estimator(estimator, reduced, observer_settings,
+                                     shadow=shadow_observer)
+    controller = Controller(control_law, reduced, params.feedforward_lead, max_reference_ahead,
+                            active=active)
+    return ControlStack(params, settings, reduced, gains, control_law, state_estimator,
+                        controller)
+
+
+def from_files(robot_file: str = '', settings_file: str = '', law: str = 'r-nlc',
+               estimator: str = 'ekf', **options) -> ControlStack:
+    """``build`` from a robot parameter file and a controllers.yaml ('' each: the packages'
+    defaults), as the nodes take them; ValueError naming the file and the key."""
+    params, settings, observer_settings = load_controller_inputs(robot_file, settings_file)
+    return build(params, law, estimator, settings, observer_settings, **options)
