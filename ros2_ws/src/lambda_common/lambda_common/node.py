@@ -4,8 +4,6 @@ type or a value out of range is refused at start-up with a message naming the ke
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import (
@@ -20,22 +18,10 @@ from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
+from lambda_dynamics.parameters import Param, ParameterError
 
-class ParameterError(ValueError):
-    """A parameter (file) the node refuses at start-up; the message names the key."""
-
-
-@dataclass(frozen=True)
-class Param:
-    """A parameter: name, default (its type is the parameter's type), description, optional
-    numeric range [low, high] or allowed string choices."""
-
-    name: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-    choices: Sequence[str] = ()
+__all__ = ['COMMON_PARAMS', 'LambdaNode', 'ManagedNode', 'Param', 'ParameterError',
+           'declare_all', 'merge_params']
 
 
 COMMON_PARAMS = (
@@ -50,6 +36,16 @@ COMMON_PARAMS = (
           "automatic collections, collect young generations off the hot path) or 'default'",
           choices=('freeze', 'default')),
 )
+
+
+def merge_params(*lists: Sequence[Param]) -> tuple[Param, ...]:
+    """The parameters of several lists (a node that composes what several libraries build), in
+    order, each once; ValueError if two lists define one name differently."""
+    merged: dict[str, Param] = {}
+    for p in (p for params in lists for p in params):
+        if merged.setdefault(p.name, p) != p:
+            raise ValueError(f"parameter '{p.name}' is defined twice, differently")
+    return tuple(merged.values())
 
 
 def declare_all(node, params: Sequence[Param]) -> dict:

@@ -8,17 +8,44 @@ that differs is controlled with them, as the hardware would be.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import RobotParameters, default_parameters
+from lambda_dynamics.parameters import (
+    ROBOT_PARAMETERS,
+    Param,
+    ParameterError,
+    RobotParameters,
+    default_parameters,
+)
 
-from .control_laws import ControlLaw, Gains
+from .control_laws import LAWS, ControlLaw, Gains
 from .control_loop import ControlLoop
 from .controller import Controller
-from .estimation import ObserverSettings, StateEstimator, make_estimator
+from .estimation import ESTIMATORS, ObserverSettings, StateEstimator, make_estimator
 from .gain_design import design_gains
 from .settings import load_controller_config, load_controller_inputs
+
+#: the controller's parameters as every node that runs one declares them (the controller node
+#: and the control loop node; ``from_parameters`` builds from their values)
+CONTROLLER_PARAMS = (
+    ROBOT_PARAMETERS,
+    Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
+    Param('estimator', 'ekf', 'state estimator: ekf (the observer on the sensors) or oracle '
+          '(the true state: a research option, impossible on hardware)', choices=ESTIMATORS),
+    Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
+          'the package default'),
+    Param('status_decimation', 10, 'publish the controller status every this many samples',
+          1, 1000),
+    Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples (100 Hz '
+          'by default: for monitoring and recording; each 1 kHz topic costs the loop and the '
+          'network)', 1, 1000),
+    Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
+          0.1, 3600.0),
+    Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
+          'deactivated mid-motion', 0.05, 10.0),
+)
 
 
 @dataclass
@@ -71,6 +98,17 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
                             active=active)
     return ControlStack(params, settings, reduced, gains, control_law, state_estimator,
                         controller)
+
+
+def from_parameters(values: Mapping, **options) -> ControlStack:
+    """``from_files`` with a node's declared values of ``CONTROLLER_PARAMS`` (a managed
+    controller: inactive until activated); ParameterError naming the file and the key."""
+    try:
+        return from_files(values['robot_parameters'], values['controller_settings'],
+                          values['control_law'], values['estimator'], active=False,
+                          max_reference_ahead=values['max_reference_ahead'], **options)
+    except ValueError as error:
+        raise ParameterError(str(error)) from None
 
 
 def from_files(robot_file: str = '', settings_file: str = '', law: str = 'r-nlc',

@@ -22,7 +22,7 @@ import multiprocessing
 import sys
 import threading
 
-from lambda_common.node import ManagedNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
@@ -31,9 +31,7 @@ from lambda_common.topics import (
     reference_qos,
 )
 from lambda_control import assembly
-from lambda_control.control_laws import LAWS
 from lambda_control.control_loop import CLOCK_MODES, PostedReference
-from lambda_control.estimation import ESTIMATORS
 from lambda_control_loop.publisher_process import (
     BatchSender,
     PublisherSettings,
@@ -41,31 +39,18 @@ from lambda_control_loop.publisher_process import (
     dumps,
 )
 from lambda_control_loop.publisher_process import main as publisher_main
-from lambda_hardware.driver import PLANT_MODELS, simulated_robot
-from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
+from lambda_hardware.driver import simulated_robot
+from lambda_hardware.node_parameters import ROBOT_PARAMS
+from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ReferenceChunk
 from lambda_msgs.srv import ResetSimulator
 
 FORWARDER_STOP_S = 5.0     # s the forwarder may take for its last batch
 PUBLISHER_STOP_S = 10.0    # s the publisher process may take to publish what it holds and end
 
-PARAMS = (
-    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
-    Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
-          '(the floating-frame plant: fast)', choices=PLANT_MODELS),
+PARAMS = merge_params(ROBOT_PARAMS, assembly.CONTROLLER_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime (absolute deadlines on the monotonic clock) or '
           'lockstep (as fast as the computation goes, /clock published)', choices=CLOCK_MODES),
-    Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
-    Param('estimator', 'ekf', 'state estimator: ekf (the observer on the sensors) or oracle '
-          '(the true state: a research option, impossible on hardware)', choices=ESTIMATORS),
-    Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
-          'the package default'),
-    Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
-          'decimated monitor); false: only what a real robot has'),
-    Param('watchdog_timeout', WATCHDOG_TIMEOUT, 's without a command before the ramp to zero (the '
-          'controller stops commanding when its estimator is unhealthy)', 0.0005, 10.0),
-    Param('watchdog_ramp_time', WATCHDOG_RAMP_TIME, 's of the linear force ramp to zero',
-          0.0, 10.0),
     Param('loop_priority', 80, 'SCHED_FIFO priority of the loop thread alone (1-99; 0: normal '
           'scheduling; ignored without CAP_SYS_NICE); in lockstep too, where the loop sleeps '
           'whenever it is lockstep_lead records ahead of its publisher, so it cannot starve '
@@ -81,22 +66,7 @@ PARAMS = (
           'the two batches on their way to it, it runs at most three leads ahead of its '
           'published topics (the trajectory node follows /clock; a long lead makes its '
           'references late and the topics bursty)', 1, 10000),
-    Param('status_decimation', 10, 'publish the controller status every this many samples',
-          1, 1000),
-    Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples', 1, 1000),
-    Param('stop_time', 0.5, 's of the smooth stop of the sleds when the loop is deactivated '
-          'mid-motion', 0.05, 10.0),
-    Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
-          0.1, 3600.0),
-    Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
-    Param('monitor_rate_hz', 100.0, 'rate of the decimated twins of the 1 kHz topics '
-          '(/lambda/ground_truth_monitor, /lambda/sensors_monitor, /lambda/command_monitor)',
-          1.0, 1000.0),
-    Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
-    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
-          0.1, 10.0),
-    Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time', 1.0, 5000.0),
-)
+))
 
 
 class ControlLoopNode(ManagedNode):
@@ -128,10 +98,8 @@ class ControlLoopNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            built = assembly.from_files(v['robot_parameters'], v['controller_settings'],
-                                     v['control_law'], v['estimator'], active=False,
-                                     max_reference_ahead=v['max_reference_ahead'])
-        except ValueError as error:
+            built = assembly.from_parameters(v)
+        except ParameterError as error:
             raise ParameterError(f'control_loop: {error}') from None
         params, law = built.params, built.law
         sys.setswitchinterval(v['gil_switch_interval'])

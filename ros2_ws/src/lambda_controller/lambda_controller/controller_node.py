@@ -23,7 +23,7 @@ from builtin_interfaces.msg import Time
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from lambda_common.cdr import ActuatorCommandEncoder, CdrError, decode_sensor_sample
-from lambda_common.node import ManagedNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds
@@ -41,9 +41,7 @@ from lambda_common.topics import (
     slow_qos,
 )
 from lambda_control import assembly
-from lambda_control.control_laws import LAWS
 from lambda_control.controller import ReferenceResult
-from lambda_control.estimation import ESTIMATORS
 from lambda_controller.messages import fill_estimate, fill_status, offer_chunk
 from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import (
@@ -55,14 +53,7 @@ from lambda_msgs.msg import (
     StateEstimate,
 )
 
-PARAMS = (
-    Param('control_law', 'r-nlc', 'control law: ' + ', '.join(LAWS), choices=LAWS),
-    Param('estimator', 'ekf', 'state estimator: ekf (the observer on /lambda/sensors) or oracle '
-          '(the true state from /lambda/ground_truth: a research option, impossible on '
-          'hardware)', choices=ESTIMATORS),
-    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
-    Param('controller_settings', '', 'controllers.yaml with gains or LQR weights; empty: '
-          'the package default'),
+PARAMS = merge_params(assembly.CONTROLLER_PARAMS, (
     Param('state_timeout', 0.05, 's without a sample (sensors, or ground truth for the oracle) '
           'before the stream counts as stale', 0.002, 10.0),
     Param('state_queue_depth', 0, 'state subscription depth; 0: automatic (1 in real time, '
@@ -71,19 +62,10 @@ PARAMS = (
     Param('loop_reliability', 'auto', 'state subscription: reliable, best_effort or auto (best '
           'effort in real time: a repaired sample comes too late and holds back newer ones; '
           'reliable with use_sim_time)', choices=LOOP_RELIABILITY),
-    Param('status_decimation', 10, 'publish the status topic every this many commands',
-          1, 1000),
-    Param('estimate_decimation', 10, 'publish /lambda/estimate every this many samples (100 Hz '
-          'by default: for monitoring and recording; each 1 kHz topic costs the loop and the '
-          'network)', 1, 1000),
     Param('monitor_decimation', 10, 'publish /lambda/command_monitor (the decimated twin of '
           '/lambda/command, for monitoring and the live view) every this many samples',
           1, 1000),
-    Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
-          0.1, 3600.0),
-    Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
-          'deactivated mid-motion', 0.05, 10.0),
-)
+))
 
 
 class ControllerNode(ManagedNode):
@@ -111,10 +93,8 @@ class ControllerNode(ManagedNode):
     def configure(self) -> None:
         v = self.parameters
         try:
-            built = assembly.from_files(v['robot_parameters'], v['controller_settings'],
-                                     v['control_law'], v['estimator'], active=False,
-                                     max_reference_ahead=v['max_reference_ahead'])
-        except ValueError as error:
+            built = assembly.from_parameters(v)
+        except ParameterError as error:
             raise ParameterError(f'controller: {error}') from None
         self.params, self.reduced, self.law = built.params, built.reduced, built.law
         gains = built.gains

@@ -42,13 +42,12 @@ from lambda_control.metrics import METRIC_NAMES, run_metrics
 from lambda_control.paths import PathError, load_path_config, make_path
 from lambda_control.stop import plan_stop
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import ParameterError as RobotParameterError
-from lambda_dynamics.parameters import load_parameters
+from lambda_dynamics.parameters import ROBOT_PARAMETERS, load_parameters
 from lambda_msgs.action import FollowPath
 from lambda_msgs.msg import ControllerStatus, ReferenceChunk, RobotState
 
 PARAMS = (
-    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
+    ROBOT_PARAMETERS,
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
     Param('feedforward', 'stable', "'stable' inversion or the naive 'rigid' feedforward",
           choices=('stable', 'rigid')),
@@ -86,7 +85,7 @@ class TrajectoryNode(LambdaNode):
         try:
             self.params = load_parameters(v['robot_parameters'] or None)
             self.path_config = load_path_config(v['paths_file'] or None)
-        except (RobotParameterError, PathError) as error:
+        except (ParameterError, PathError) as error:
             raise ParameterError(f'trajectory: {error}') from None
         self.v = v
         self.reduced = LambdaModel(self.params, 'reduced')

@@ -1,4 +1,5 @@
-"""The robot's parameter set: loading, validation and hashing.
+"""The robot's parameter set: loading, validation and hashing; and the descriptor of a declared
+(node) parameter with the one error every refused parameter raises.
 
 Every physical number comes from one YAML file (default: the package's ``robot.yaml``). Loading
 checks every key against the default file's structure, so an unknown key, a wrong type or an
@@ -11,7 +12,7 @@ import hashlib
 import json
 import math
 import pathlib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,7 +22,26 @@ DEFAULT_PATH = pathlib.Path(__file__).with_name('robot.yaml')
 
 
 class ParameterError(ValueError):
-    """A parameter set that cannot describe a lambda robot; the message names the key."""
+    """A parameter (set, file) the software refuses: a robot parameter set that cannot describe a
+    lambda robot, or a node's parameter at start-up; the message names the key."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A declared parameter: name, default (its type is the parameter's type), description,
+    optional numeric range [low, high] or allowed string choices. ROS-free: the libraries list
+    the parameters of what they build, the nodes declare them (lambda_common.node)."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    choices: Sequence[str] = ()
+
+
+ROBOT_PARAMETERS = Param('robot_parameters', '', 'robot parameter file (YAML); empty: the '
+                         'default set')
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common.cdr import CdrError, decode_actuator_command
-from lambda_common.node import ManagedNode, Param, ParameterError
+from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.process import run_node
 from lambda_common.stamps import to_stamp
@@ -57,11 +57,11 @@ from lambda_common.topics import (
     loop_qos,
     slow_qos,
 )
-from lambda_dynamics.parameters import ParameterError as RobotParameterError
 from lambda_dynamics.parameters import load_parameters
-from lambda_hardware.driver import PLANT_MODELS, PlantFault, simulated_robot
+from lambda_hardware.driver import PlantFault, simulated_robot
 from lambda_hardware.loop_monitor import LoopMonitor
-from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
+from lambda_hardware.node_parameters import ROBOT_PARAMS
+from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
 from lambda_robot_sim.robot_messages import (
@@ -71,33 +71,15 @@ from lambda_robot_sim.robot_messages import (
     robot_status,
 )
 
-PARAMS = (
-    Param('robot_parameters', '', 'robot parameter file (YAML); empty: the default set'),
-    Param('plant_model', 'exact', 'exact (geometrically exact beams, drives, friction) or ffrf '
-          '(the floating-frame plant: fast)', choices=PLANT_MODELS),
+PARAMS = merge_params(ROBOT_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),
-    Param('joint_states_rate_hz', 100.0, 'rate of /joint_states', 1.0, 1000.0),
-    Param('clock_rate_hz', 100.0, 'lockstep: rate of /clock in simulated time (every node on '
-          'sim time takes each /clock message in Python; the loop itself runs on the stamps '
-          'of the state samples)', 1.0, 5000.0),
-    Param('publish_ground_truth', True, 'publish the true state (/lambda/ground_truth and its '
-          'decimated monitor); false: only what a real robot has, its sensors'),
-    Param('monitor_rate_hz', 100.0, 'rate of /lambda/ground_truth_monitor and '
-          '/lambda/sensors_monitor (the decimated twins of the 1 kHz topics)', 1.0, 1000.0),
-    Param('markers_rate_hz', 30.0, 'rate of /lambda/markers', 0.1, 100.0),
-    Param('diagnostics_rate_hz', 1.0, 'rate of /diagnostics and /lambda/loop_statistics',
-          0.1, 10.0),
-    Param('watchdog_timeout', WATCHDOG_TIMEOUT, 's without a valid command before the ramp to zero',
-          0.0005, 10.0),
-    Param('watchdog_ramp_time', WATCHDOG_RAMP_TIME, 's of the linear force ramp to zero',
-          0.0, 10.0),
     Param('lockstep_timeout', 0.1, 'lockstep: wall s to wait for a command before stepping '
           '(long enough that a busy controller never misses its turn: determinism)',
           0.001, 10.0),
     Param('loop_reliability', 'auto', 'command subscription: reliable, best_effort or auto '
           '(best effort in real time: a repaired command comes too late and holds back newer '
           'ones, the last one is held instead; reliable in lockstep)', choices=LOOP_RELIABILITY),
-)
+))
 
 
 class RealTimeClock:
@@ -224,7 +206,7 @@ class SimulatorNode(ManagedNode):
         v = self.parameters
         try:
             self.robot_params = load_parameters(v['robot_parameters'] or None)
-        except RobotParameterError as error:
+        except ParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
         lockstep = v['clock_mode'] == 'lockstep'
         self.robot = simulated_robot(self.robot_params, v['plant_model'], realtime=not lockstep)
