@@ -40,6 +40,8 @@ import yaml
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from numeric import machine  # noqa: E402
 
+from lambda_bringup import deployments  # noqa: E402
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PARAMS = ROOT / 'ros2_ws' / 'src' / 'lambda_bringup' / 'config' / 'lambda.yaml'
 
@@ -69,7 +71,7 @@ EFFECTS = {
     'loop, normal scheduling (loop_priority 0)': (
         ['--deployment', 'loop'], {'control_loop': {'loop_priority': 0}}),
 }
-DEPLOYMENTS = ('loop', 'separate', 'composed')
+DEPLOYMENTS = tuple(deployments.DEPLOYMENTS)
 # s of wall time a goal may take: a deployment that cannot keep up (the composed one on the exact
 # plant: one eight in about 220 s) is recorded as failed instead of holding the batch up
 GOAL_TIMEOUT_S = 60

@@ -20,12 +20,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from lambda_common.messages.robot import RobotMessages
 from lambda_common.stamps import to_stamp
 from lambda_common.topics import JOINT_NAMES
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
 from lambda_msgs.msg import ControllerStatus, StateEstimate
-from lambda_robot_sim.robot_messages import RobotMessages
 
 TRAIL_POINTS = 300      # the loop's trail: 10 s of markers at 30 Hz
 

@@ -17,6 +17,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 
+from lambda_bringup.deployments import EXECUTABLES
 from lambda_bringup.processes import NodeProcesses
 from lambda_common.lifecycle import LifecycleClient
 from lambda_common.stamps import to_seconds
@@ -44,11 +45,6 @@ LATE_BY = 2.0            # s after INTO_MOTION at most (the sleds still fast)
 PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / 'lambda_bringup'
           / 'config' / 'lambda.yaml')
 FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
-EXECUTABLES = {'simulator': ('lambda_robot_sim', 'simulator'),
-               'controller': ('lambda_controller', 'controller'),
-               'trajectory': ('lambda_controller', 'trajectory'),
-               'recorder': ('lambda_recording', 'record'),
-               'control_loop': ('lambda_control_loop', 'control_loop')}
 
 
 class Stack(NodeProcesses):

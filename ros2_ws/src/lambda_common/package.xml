@@ -9,6 +9,12 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lambda_dynamics</exec_depend>
+  <exec_depend>lambda_hardware</exec_depend>
+  <exec_depend>lambda_control</exec_depend>
+  <exec_depend>lambda_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -8,11 +8,9 @@
   <license>Apache-2.0</license>
   <exec_depend>lambda_common</exec_depend>
   <exec_depend>lambda_control</exec_depend>
-  <exec_depend>lambda_controller</exec_depend>
   <exec_depend>lambda_dynamics</exec_depend>
   <exec_depend>lambda_hardware</exec_depend>
   <exec_depend>lambda_msgs</exec_depend>
-  <exec_depend>lambda_robot_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -24,18 +24,12 @@ import sys
 import threading
 import time
 
+from .deployments import DEFAULT_DEPLOYMENT, DEPLOYMENTS, EXECUTABLES
 from .processes import NodeProcesses
 
 DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
-DEPLOYMENTS = ('loop', 'separate', 'composed')
 RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
 RECORDER_NODE = 'recorder'
-# managed nodes per deployment, in activation order (the robot before its controller), and
-# the process each runs in
-MANAGED = {'loop': (('control_loop', 'control_loop'),),
-           'separate': (('simulator', 'simulator'), ('controller', 'controller')),
-           'composed': (('simulator', 'simulator+controller'),
-                        ('controller', 'simulator+controller'))}
 
 
 def default_params_file() -> pathlib.Path:
@@ -94,7 +88,7 @@ class GoalClient:
             _raise_if_dead(procs, 'during start-up')
         try:
             for transition in ('configure', 'activate'):
-                for name, process in MANAGED[deployment]:
+                for name, process in DEPLOYMENTS[deployment].managed:
                     try:
                         ok = lifecycle.change(name, transition, timeout, check=alive)
                     except LifecycleError as error:
@@ -106,7 +100,7 @@ class GoalClient:
             lifecycle.destroy()
 
     def wait_for_graph(self, procs: NodeProcesses, estimator: str = 'ekf',
-                       timeout: float = 60.0, deployment: str = 'loop') -> None:
+                       timeout: float = 60.0, deployment: str = DEFAULT_DEPLOYMENT) -> None:
         """Until the robot publishes (this client has its monitored state: the goals' robot time
         starts from it), the controller and the trajectory node listen, the recorder has a reader
         on every recorded loop topic that has a publisher, and the action server answers;
@@ -123,7 +117,8 @@ class GoalClient:
             SENSOR_TOPIC,
         )
         node = self.node
-        loop_input = SENSOR_TOPIC if estimator == 'ekf' or deployment == 'loop' \
+        over_topics = DEPLOYMENTS[deployment].controller_over_topics
+        loop_input = SENSOR_TOPIC if estimator == 'ekf' or not over_topics \
             else GROUND_TRUTH_TOPIC
         recorded = (SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                     REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC)
@@ -136,7 +131,7 @@ class GoalClient:
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
             if (node.count_publishers(loop_input) >= 1 and self.robot_time is not None
-                    and (deployment == 'loop' or any(      # the controller's reader
+                    and (not over_topics or any(      # the controller's reader
                         i.node_name != RECORDER_NODE
                         for i in node.get_subscriptions_info_by_topic(loop_input)))
                     and node.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1   # trajectory
@@ -175,7 +170,8 @@ class GoalClient:
 
 
 def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
-             repeat: int = 1, estimator: str = 'ekf', deployment: str = 'loop') -> dict:
+             repeat: int = 1, estimator: str = 'ekf',
+             deployment: str = DEFAULT_DEPLOYMENT) -> dict:
     """Wait for the graph, send the goal ``repeat`` times (each after the previous result;
     none after a failed one), return the last result as a dict with 'all' (every result) and
     'cpu_percent' (per process, while the goals ran; 100 = one core). Raises RuntimeError on
@@ -282,7 +278,7 @@ def validate(args, parser_error) -> None:
         parser_error('--repeat must be at least 1')
     if args.composed and args.deployment not in (None, 'composed'):
         parser_error(f'--composed contradicts --deployment {args.deployment}')
-    args.deployment = 'composed' if args.composed else (args.deployment or 'loop')
+    args.deployment = 'composed' if args.composed else (args.deployment or DEFAULT_DEPLOYMENT)
     if args.deployment not in DEPLOYMENTS:
         parser_error(f"unknown deployment '{args.deployment}' (known: "
                      f"{', '.join(DEPLOYMENTS)})")
@@ -311,7 +307,7 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
     # stopped after the other nodes, the recorder takes its whole backlog (a loaded machine
     # can leave it seconds behind) and ends as soon as it is idle
-    procs.start('recorder', 'lambda_recording', 'record',
+    procs.start('recorder', *EXECUTABLES['recorder'],
                 common + ['-r', f'__node:={RECORDER_NODE}', '-p', f'output:={record}',
                           '-p', f'drain_time:={RECORDER_DRAIN_TIME}'] + sim_time)
     # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
@@ -321,28 +317,28 @@ def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path
         (['state_timeout:=1.0'] if args.lockstep else [])
     managed = ['autostart:=false']       # the runner drives their lifecycle (bring_up)
     if args.deployment == 'loop':
-        procs.start('control_loop', 'lambda_control_loop', 'control_loop', common + [
+        procs.start('control_loop', *EXECUTABLES['control_loop'], common + [
             a for v in sim_args + managed + [f'control_law:={args.controller}',
                                              f'estimator:={args.estimator}'] for a in ('-p', v)])
     elif args.deployment == 'composed':   # one process: parameters addressed to their node
         # the simulator makes the clock: sim time is for the controller only
-        procs.start('simulator+controller', 'lambda_bringup', 'composed', common + [
+        procs.start('simulator+controller', *EXECUTABLES['simulator+controller'], common + [
             a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
             a for v in sim_args + managed for a in ('-p', f'simulator:{v}')] + [
             a for v in ctl_args + managed for a in ('-p', f'controller:{v}')])
     else:
-        procs.start('simulator', 'lambda_robot_sim', 'simulator',
+        procs.start('simulator', *EXECUTABLES['simulator'],
                     common + [a for v in sim_args + managed for a in ('-p', v)])
-        procs.start('controller', 'lambda_controller', 'controller',
+        procs.start('controller', *EXECUTABLES['controller'],
                     common + sim_time + [a for v in ctl_args + managed for a in ('-p', v)])
     # on simulated time the trajectory node runs its action server on the
     # SingleThreadedExecutor: with the EventsExecutor its action server left goal requests
     # unanswered in lockstep (cause not found; never in real time)
-    procs.start('trajectory', 'lambda_controller', 'trajectory', common + sim_time + [
+    procs.start('trajectory', *EXECUTABLES['trajectory'], common + sim_time + [
         '-p', f'recorder_nodes:=[{RECORDER_NODE}]'] + (
         ['-p', 'executor:=single'] if args.lockstep else []))
     if args.live:
-        procs.start('live_view', 'lambda_bringup', 'live_view', common + sim_time)
+        procs.start('live_view', *EXECUTABLES['live_view'], common + sim_time)
 
 
 def write_report(record: pathlib.Path, result: dict, args) -> int:

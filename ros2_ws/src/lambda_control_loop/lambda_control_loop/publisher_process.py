@@ -29,13 +29,19 @@ from visualization_msgs.msg import MarkerArray
 
 from lambda_common import topics as t
 from lambda_common.cdr import ActuatorCommandEncoder
+from lambda_common.messages.controller import fill_estimate, fill_status
+from lambda_common.messages.robot import (
+    RobotMessages,
+    diagnostics,
+    loop_statistics,
+    robot_status,
+)
 from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.stamps import to_stamp
 from lambda_control.control_laws import Reference
 from lambda_control.control_loop import PeriodRecord
 from lambda_control.controller import Controller, Decision, Mode
 from lambda_control.estimation import Estimate
-from lambda_controller.messages import fill_estimate, fill_status
 from lambda_hardware.driver import RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
 from lambda_hardware.sensors import SensorReading
@@ -46,12 +52,6 @@ from lambda_msgs.msg import (
     RobotState,
     SensorSample,
     StateEstimate,
-)
-from lambda_robot_sim.robot_messages import (
-    RobotMessages,
-    diagnostics,
-    loop_statistics,
-    robot_status,
 )
 
 

@@ -23,6 +23,7 @@ from builtin_interfaces.msg import Time
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from lambda_common.cdr import ActuatorCommandEncoder, CdrError, decode_sensor_sample
+from lambda_common.messages.controller import fill_estimate, fill_status, offer_chunk
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
@@ -42,7 +43,6 @@ from lambda_common.topics import (
 )
 from lambda_control import assembly
 from lambda_control.controller import ReferenceResult
-from lambda_controller.messages import fill_estimate, fill_status, offer_chunk
 from lambda_hardware.sensors import SensorReading
 from lambda_msgs.msg import (
     ActuatorCommand,

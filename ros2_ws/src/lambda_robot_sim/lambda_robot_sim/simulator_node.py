@@ -36,6 +36,12 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common.cdr import CdrError, decode_actuator_command
+from lambda_common.messages.robot import (
+    RobotMessages,
+    diagnostics,
+    loop_statistics,
+    robot_status,
+)
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.process import run_node
@@ -64,12 +70,6 @@ from lambda_hardware.node_parameters import ROBOT_PARAMS
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
-from lambda_robot_sim.robot_messages import (
-    RobotMessages,
-    diagnostics,
-    loop_statistics,
-    robot_status,
-)
 
 PARAMS = merge_params(ROBOT_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime or lockstep', choices=('realtime', 'lockstep')),

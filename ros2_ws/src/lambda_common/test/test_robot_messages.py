@@ -4,10 +4,10 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
+from lambda_common.messages.robot import RobotMessages, Trail
 from lambda_common.stamps import to_stamp
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import RobotSample, simulated_robot
-from lambda_robot_sim.robot_messages import RobotMessages, Trail
 
 
 def test_markers_show_the_arms_the_sleds_and_the_trail_oldest_first():
