@@ -9,7 +9,7 @@ WS_SOURCES := $(shell find ros2_ws/src -type f -not -path '*/__pycache__/*' -not
 IN_ENV := source tools/env.sh &&
 PYTEST_ARGS ?=
 
-.PHONY: setup lint demo test compare robustness bench bench-loop model-report clean
+.PHONY: setup lint demo test test-fast compare robustness bench bench-loop model-report clean
 
 setup: $(BUILD_STAMP)
 
@@ -30,6 +30,10 @@ lint: $(VENV_STAMP)
 
 test: lint $(BUILD_STAMP)
 	$(IN_ENV) python -m pytest $(PYTEST_ARGS)
+
+# the inner loop: the lint and every unit test (package tests, repository checks)
+test-fast: lint $(BUILD_STAMP)
+	$(IN_ENV) python -m pytest -m "unit and not slow" $(PYTEST_ARGS)
 
 compare: $(BUILD_STAMP)
 	$(IN_ENV) ros2 run lambda_bringup compare

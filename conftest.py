@@ -1,4 +1,10 @@
-"""Test set-up shared by every package's tests: an isolated DDS domain per test.
+"""Test set-up shared by every package's tests: the test layers by folder, and an isolated DDS
+domain per test.
+
+Layers (markers, applied by folder): ``unit`` (the package tests beside their package,
+``ros2_ws/src/<package>/test/``, and the repository checks in ``tests/``), ``integration``
+(``tests/integration/``: nodes in-process, whole closed loops) and ``system``
+(``tests/system/``: processes, faults, two hosts). ``make test-fast`` runs the unit layer.
 
 Each test takes a free ROS_DOMAIN_ID from ament_cmake_ros's domain_coordinator (a system-wide
 lock per domain), the next one after the previous test's, and discovery stays on this host:
@@ -9,6 +15,7 @@ a participant that outlives its test). Subprocesses started by tests inherit bot
 """
 import itertools
 import os
+import pathlib
 
 import pytest
 
@@ -18,6 +25,17 @@ except ImportError:  # the project's venv always has it; keep plain library test
     domain_coordinator = None
 
 _next_domain = itertools.count()
+TESTS = pathlib.Path(__file__).resolve().parent / 'tests'
+LAYERS = {'integration', 'system'}       # folders of tests/; everything else is unit
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = pathlib.Path(item.path).resolve()
+        layer = 'unit'
+        if path.is_relative_to(TESTS) and path.relative_to(TESTS).parts[0] in LAYERS:
+            layer = path.relative_to(TESTS).parts[0]
+        item.add_marker(getattr(pytest.mark, layer))
 
 
 def _domain():

@@ -64,7 +64,8 @@ def configure_process(values: dict, logger=None) -> None:
             warn(f'cannot apply CPU affinity {cpus} / priority: {error}')
             break
     if values.get('gc_mode', 'freeze') == 'freeze':
-        # A full collection stalls 14-17 ms here; young collections run from a slow timer.
+        # a full collection stalls the process for milliseconds (docs/realtime.md: the
+        # composed deployment without it); young collections run from a slow timer
         gc.collect()
         gc.freeze()
         gc.disable()

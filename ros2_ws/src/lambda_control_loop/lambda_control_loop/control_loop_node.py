@@ -59,7 +59,7 @@ PARAMS = merge_params(ROBOT_PARAMS, assembly.CONTROLLER_PARAMS, (
     Param('gil_switch_interval', 0.005, 's a thread may hold the GIL while another waits '
           "(sys.setswitchinterval; Python's default). The publisher gives the GIL up after each "
           'record, so the loop rarely waits; shorter intervals force switches in the middle of '
-          'the loop\'s work (0.2 ms made each period 45 % longer)', 0.00005, 0.1),
+          'the loop\'s work and lengthen every period (docs/realtime.md)', 0.00005, 0.1),
     Param('outbox_size', 2000, 'period records buffered for the publisher thread (real time: '
           'the oldest dropped beyond it, counted)', 10, 100000),
     Param('lockstep_lead', 20, 'lockstep: records the loop may hold for its publisher; with '

@@ -74,9 +74,9 @@ class PublisherSettings:
 
 def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings,
             diagnostics: dict | None = None) -> tuple:
-    """The record as plain numbers and strings (cheap to pickle: a numpy scalar costs about
-    ten times a float): the estimate, the decision's reference and the estimated tip only for
-    the samples a decimated topic publishes; ``diagnostics``: the values for /diagnostics with
+    """The record as plain numbers and strings (cheap to pickle: a numpy scalar costs far more
+    than a float, docs/realtime.md): the estimate, the decision's reference and the estimated
+    tip only for the samples a decimated topic publishes; ``diagnostics``: the values for /diagnostics with
     a statistics window."""
     k, d, s, rd, e = r.counter, r.decision, r.sample, r.reading, r.estimate
     status_now = k % settings.status_every == 0 or d.stopped_now

@@ -1,6 +1,6 @@
 """What the loop's forwarding thread pickles for the publisher process: plain Python values
-only. A numpy scalar pickles about ten times slower than a float, in the thread that shares
-the interpreter with the real-time loop."""
+only. A numpy scalar pickles far slower than a float (docs/realtime.md), in the thread that
+shares the interpreter with the real-time loop."""
 import numpy as np
 
 from lambda_control import assembly

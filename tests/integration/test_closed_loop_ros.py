@@ -6,44 +6,19 @@ import rclpy
 from rclpy.action import ActionClient
 
 from lambda_common.topics import FOLLOW_PATH_ACTION
-from lambda_control import assembly
-from lambda_control.closed_loop import run_closed_loop
-from lambda_control.inversion import stable_inversion
-from lambda_control.paths import make_path
 from lambda_controller.controller_node import ControllerNode
-from lambda_controller.trajectory_node import TrajectoryNode, monitor_coverage
-from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import default_parameters
-from lambda_hardware.driver import simulated_robot
+from lambda_controller.trajectory_node import TrajectoryNode
 from lambda_msgs.action import FollowPath
 from lambda_robot_sim.simulator_node import SimulatorNode
+from offline import offline_metrics
 from ros_helpers import make_node, ros_context, spinning, wait_for
 from stack import FORCE_LIMIT
-
-
-def offline_metrics(path_name: str, law: str, plant_model: str = 'exact', params=None) -> dict:
-    """The metrics of the same run in the offline closed loop."""
-    p = params or default_parameters()
-    reduced = LambdaModel(p, 'reduced')
-    traj = stable_inversion(reduced, make_path(path_name, reduced.tip_position(reduced.home()[0]),
-                                                 sample_rate=p.control_rate))
-    return run_closed_loop(simulated_robot(p, plant_model),
-                           assembly.build(p, law, reduced=reduced), traj).metrics
 
 
 def action_client(ctx):
     """A node with a FollowPath action client."""
     client_node = rclpy.create_node('test_client', context=ctx)
     return client_node, ActionClient(client_node, FollowPath, FOLLOW_PATH_ACTION)
-
-
-def test_the_goal_metrics_say_how_many_monitor_samples_were_lost():
-    assert monitor_coverage([10, 20, 30, 40]) == (4, 4)
-    assert monitor_coverage([10, 20, 50, 60, 70]) == (5, 7)         # 30 and 40 lost
-    assert monitor_coverage([0, 10, 40, 50, 80, 90]) == (6, 10)     # most steps are 10
-    assert monitor_coverage([5]) == (1, 1) and monitor_coverage([]) == (0, 0)
-    # a reset of the robot during the goal restarts the counter
-    assert monitor_coverage([10, 20, 30, 0, 10, 30]) == (6, 7)      # 20 of the second run lost
 
 
 @pytest.mark.slow

@@ -40,7 +40,7 @@ pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')]
 
 ACROSS_HOSTS = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
-LINK_EMULATOR = pathlib.Path(__file__).with_name('link_emulator.py')
+LINK_EMULATOR = pathlib.Path(__file__).resolve().parents[1] / 'link_emulator.py'
 RAMP_SAMPLES = 20               # lambda.yaml: watchdog_ramp_time 20 ms at 1 kHz
 
 
@@ -185,7 +185,7 @@ def follow_path(control: str, path: str) -> dict:
 
 
 def test_lockstep_across_two_hosts_matches_one_host(hosts, tmp_path):
-    from test_closed_loop_ros import offline_metrics
+    from offline import offline_metrics
     robot, control = hosts
     join_by_veth(robot, control)
     stack = Stack(tmp_path, env=ACROSS_HOSTS)

@@ -60,6 +60,6 @@ def test_second_make_setup_is_a_no_op():
     if make is None:
         pytest.skip('make not available')
     import pathlib
-    root = pathlib.Path(__file__).resolve().parents[1]
+    root = pathlib.Path(__file__).resolve().parents[2]
     result = subprocess.run([make, '-q', 'setup'], cwd=root, capture_output=True, text=True)
     assert result.returncode == 0, 'make setup would rebuild although nothing changed'

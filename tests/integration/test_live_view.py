@@ -105,7 +105,7 @@ def test_the_committed_layout_is_the_generated_one_and_names_real_fields():
 
     from lambda_bringup.foxglove_layout import MODE_PATH, PLOTS, layout_json
     from lambda_msgs.msg import ActuatorCommand, ControllerStatus, LoopStatistics, StateEstimate
-    committed = pathlib.Path(__file__).resolve().parent.parent / 'docs' / 'foxglove' / \
+    committed = pathlib.Path(__file__).resolve().parents[2] / 'docs' / 'foxglove' / \
         'lambda_layout.json'
     assert committed.read_text() == layout_json(), \
         'regenerate: python -m lambda_bringup.foxglove_layout docs/foxglove/lambda_layout.json'

@@ -1,0 +1,75 @@
+"""The experiment runner's report of a run (ROS-free): a recording without the goal is said, not
+raised; the summary says plainly when the loop missed deadlines, the robot faulted or the loop
+went unmeasured."""
+
+
+def test_a_recording_without_the_goal_is_reported_not_raised(tmp_path, capsys):
+    """A goal aborted before its references reached the recorder: the runner says why and
+    keeps the file (no traceback, exit code 1)."""
+    from rclpy.serialization import serialize_message
+
+    from lambda_bringup.experiment import parse_args, write_report
+    from lambda_common.topics import SENSOR_TOPIC
+    from lambda_msgs.msg import SensorSample
+    from lambda_recording.mcap_writer import McapRecordingWriter
+    record = tmp_path / 'aborted.mcap'
+    out = McapRecordingWriter(record)
+    out.add_topic(SENSOR_TOPIC, 'lambda_msgs/msg/SensorSample')
+    out.write(SENSOR_TOPIC, serialize_message(SensorSample()), 1)
+    out.close()
+    result = {'success': False, 'message': 'goal aborted: state stream lost', 'cpu_percent': {}}
+    assert write_report(record, result, parse_args(['--path', 'line', '--lockstep'])) == 1
+    err = capsys.readouterr().err
+    assert 'no reference samples recorded' in err and 'state stream lost' in err
+    assert 'Traceback' not in err and record.exists()
+    assert not record.with_suffix('.metrics.json').exists()
+
+
+def report_with(miss_fraction):
+    return {'deployment': 'separate', 'rms_error_mm': 3.7, 'max_error_mm': 14.0,
+            'max_oscillation_mm': 1.2, 'residual_vibration_mm': 3.9, 'settling_time_s': 0.42,
+            'peak_force_n': 52.0, 'rms_force_n': 12.0, 'saturated_s': 0.0, 'plots': ['run.png'],
+            'estimation': {'estimator': 'ekf', 'elastic_rms_mm': 0.15, 'elastic_max_mm': 0.69,
+                           'unhealthy_samples': 0},
+            'loop_statistics': {'deadline_miss_fraction': miss_fraction, 'steps': 4000,
+                                'deadline_misses': int(4000 * miss_fraction),
+                                'latency_us': {'p50': 540.0, 'p99': 960.0}},
+            'recorder': {'state_counter_gaps': 0, 'reference_samples_missing': 0,
+                         'reference_ends_at_rest': True}}
+
+
+def test_the_summary_says_plainly_when_the_loop_missed_deadlines(tmp_path):
+    from lambda_bringup.experiment import parse_args, summary
+    args = parse_args(['--path', 'eight'])
+    on_time = summary(report_with(0.004), args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    late = summary(report_with(0.48), args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'deadline misses 0.40 % (16 of 4000)' in on_time and 'WARNING' not in on_time
+    assert 'WARNING: the loop missed 48.0 % of its deadlines' in late
+    for text in (on_time, late):
+        assert 'RMS 3.700 mm' in text and 'elastic error RMS 0.150 mm' in text
+        assert len(text.splitlines()) <= 11
+    assert '0 samples lost; references whole' in on_time
+    lossy = report_with(0.004)
+    lossy['recorder'].update(reference_samples_missing=60, reference_ends_at_rest=False)
+    text = summary(lossy, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert "60 reference samples missing, cut off before the goal's end" in text
+
+
+def test_the_summary_says_plainly_when_the_robot_faulted_or_the_loop_is_unmeasured(tmp_path):
+    from lambda_bringup.experiment import parse_args, summary
+    args = parse_args(['--path', 'eight'])
+    faulted = report_with(0.004)
+    faulted['robot_fault'] = {'samples': 812, 'after_goal_start_s': 3.2144,
+                              'reason': 'limit switch: sled 2 at 0.7003 m left the rail travel'}
+    text = summary(faulted, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert ('WARNING: the robot stopped with a fault 3.214 s after the goal started: limit '
+            'switch: sled 2' in text)
+    unmeasured = report_with(0.0)
+    unmeasured['loop_statistics'] = {'deadline_miss_fraction': None}
+    text = summary(unmeasured, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'WARNING: no loop statistics window reached the recording' in text
+    assert 'deadline misses' not in text
+    # on simulated time there are no deadlines to miss
+    lockstep = summary(unmeasured, parse_args(['--path', 'eight', '--lockstep']),
+                       tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert 'WARNING' not in lockstep
