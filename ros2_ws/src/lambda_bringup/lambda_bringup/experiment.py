@@ -259,13 +259,39 @@ def parse_args(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def node_parameters(path: pathlib.Path) -> dict:
+    """{node: {parameter: value}} of a ROS parameter file (``node: {ros__parameters: {...}}``);
+    ValueError naming the file and the key when it is no such file."""
+    import yaml
+    try:
+        data = yaml.safe_load(pathlib.Path(path).read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ValueError(f'{path}: cannot read the parameter file: {error}') from None
+    if not isinstance(data, dict) or not data:
+        raise ValueError(f'{path}: not a parameter file (expected node: {{ros__parameters: '
+                         f'{{...}}}} sections, got {type(data).__name__})')
+    out = {}
+    for node, section in data.items():
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
+            raise ValueError(f'{path}: {node}: expected a ros__parameters mapping')
+        out[node] = section['ros__parameters']
+    return out
+
+
 def validate(args, parser_error) -> None:
-    """Refuse unknown path or controller names before anything starts."""
+    """Refuse a malformed parameter file and unknown path or controller names before anything
+    starts (paths: those of the trajectory node's paths file, the package's by default)."""
     from lambda_control.control_laws import LAWS
     from lambda_control.estimation import ESTIMATORS
     from lambda_control.paths import PathError, load_path_config
+    paths_file = None
+    if args.params is not None:
+        try:
+            paths_file = node_parameters(args.params).get('trajectory', {}).get('paths_file')
+        except ValueError as error:
+            parser_error(str(error))
     try:
-        known = sorted(load_path_config()['paths'])
+        known = sorted(load_path_config(paths_file or None)['paths'])
     except PathError as error:
         parser_error(str(error))
     if args.path not in known:

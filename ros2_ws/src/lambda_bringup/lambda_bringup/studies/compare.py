@@ -39,8 +39,67 @@ TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vi
               'settling_time_s', 'peak_force_n', 'rms_force_n', 'saturated_s')
 
 
-def case_parameters(case: dict):
-    params = default_parameters()
+CASE_KEYS = ('plant_scale', 'plant_set', 'estimator')
+
+
+class ConfigError(ValueError):
+    """A comparison configuration that cannot run; the message names the key."""
+
+
+def load_config(path: pathlib.Path) -> dict:
+    """The comparison's configuration (compare.yaml's layout), checked before anything runs:
+    the plant, paths of paths.yaml, laws, and every case's keys, plant parameters and estimator;
+    ConfigError naming the file and the key."""
+    from lambda_control.control_laws import LAWS
+    from lambda_control.estimation import ESTIMATORS
+    from lambda_control.paths import load_path_config
+    from lambda_dynamics.parameters import ParameterError
+
+    def fail(key, why):
+        raise ConfigError(f'{path}: {key}: {why}')
+    try:
+        cfg = yaml.safe_load(pathlib.Path(path).read_text())
+    except (OSError, yaml.YAMLError) as error:
+        raise ConfigError(f'{path}: cannot read the configuration: {error}') from None
+    if not isinstance(cfg, dict):
+        raise ConfigError(f'{path}: expected a mapping (plant_model, paths, controllers, cases)')
+    unknown = set(cfg) - {'plant_model', 'paths', 'controllers', 'cases'}
+    if unknown:
+        fail(sorted(unknown)[0], 'unknown key')
+    if cfg.get('plant_model') not in PLANT_MODELS:
+        fail('plant_model', f"one of {', '.join(PLANT_MODELS)}, got {cfg.get('plant_model')!r}")
+    for key, known in (('paths', sorted(load_path_config()['paths'])), ('controllers', LAWS)):
+        names = cfg.get(key)
+        if not isinstance(names, list) or not names:
+            fail(key, 'a non-empty list')
+        for name in names:
+            if name not in known:
+                fail(key, f"unknown name {name!r} (known: {', '.join(known)})")
+    cases = cfg.get('cases')
+    if not isinstance(cases, dict) or not cases:
+        fail('cases', 'a non-empty mapping of case names')
+    nominal = default_parameters()
+    for name, case in cases.items():
+        case = case or {}
+        if not isinstance(case, dict):
+            fail(f'cases.{name}', 'a mapping (or empty)')
+        for key in case:
+            if key not in CASE_KEYS:
+                fail(f'cases.{name}.{key}', f"unknown key (known: {', '.join(CASE_KEYS)})")
+        if case.get('estimator', 'ekf') not in ESTIMATORS:
+            fail(f'cases.{name}.estimator', f"one of {', '.join(ESTIMATORS)}")
+        for key in ('plant_scale', 'plant_set'):
+            if not isinstance(case.get(key, {}), dict):
+                fail(f'cases.{name}.{key}', 'a mapping of dotted robot parameters')
+        try:
+            case_parameters(case, nominal)
+        except (ParameterError, TypeError) as error:
+            fail(f'cases.{name}', str(error))
+    return cfg
+
+
+def case_parameters(case: dict, params=None):
+    params = params or default_parameters()
     overrides = {dotted: params.value(dotted) * factor
                  for dotted, factor in case.get('plant_scale', {}).items()}
     overrides.update(case.get('plant_set', {}))
@@ -48,14 +107,14 @@ def case_parameters(case: dict):
 
 
 @functools.cache
-def _setup():
-    """Models, gains and feedforward, once per process (workers rebuild them)."""
+def _setup(paths: tuple = ('line', 'eight')):
+    """Models, gains and feedforward of ``paths``, once per process (workers rebuild them)."""
     cfg = load_controller_config()
     reduced = LambdaModel(default_parameters(), 'reduced')
     gains = design_gains(reduced, cfg)
     tip = reduced.tip_position(reduced.home()[0])
     ff = {}
-    for name in ('line', 'eight'):
+    for name in paths:
         path = make_path(name, tip, sample_rate=reduced.params.control_rate)
         ff[name] = {m: compute_feedforward(reduced, path, m) for m in ('stable', 'rigid')}
     return cfg, reduced, gains, ff
@@ -63,7 +122,7 @@ def _setup():
 
 def run_one(spec: dict) -> dict:
     """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant}."""
-    cfg, reduced, gains, ff = _setup()
+    cfg, reduced, gains, ff = _setup(spec.get('paths', ('line', 'eight')))
     robot = simulated_robot(case_parameters(spec['case_spec']), spec['plant'])
     estimator = spec['case_spec'].get('estimator', 'ekf')
     controller = assembly.build(reduced.params, spec['controller'], estimator, cfg, reduced=reduced,
@@ -118,6 +177,7 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
     metrics = [('rms_error_mm', 'RMS tip error in motion (mm)'),
                ('max_error_mm', 'max tip error in motion (mm)'),
                ('max_oscillation_mm', 'first-mode oscillation (mm)')]
+    paths = list(dict.fromkeys(r['path'] for r in rows))
     panels = [('nominal', f"{rows[0]['plant']} plant, observer (ekf): the nominal case")]
     if any(r['case'] == 'oracle' for r in rows):
         panels.append(('oracle', f"{rows[0]['plant']} plant, true state (oracle): research case"))
@@ -126,12 +186,16 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
         chosen = [r for r in rows if r['case'] == case and r['feedforward'] == 'stable']
         for ax, (key, label) in zip(row_axes, metrics):
             laws = [c for c in FIGURE_LAWS if any(r['controller'] == c for r in chosen)]
+            if not laws:       # a configuration without the family: nothing to compare
+                ax.set_visible(False)
+                continue
             width = 0.8 / len(laws)
             for i, ctrl in enumerate(laws):
-                vals = [next(r[key] for r in chosen if r['path'] == p and r['controller'] == ctrl)
-                        for p in ('line', 'eight')]
-                ax.bar(np.arange(2) + (i - (len(laws) - 1) / 2) * width, vals, width, label=ctrl)
-            ax.set_xticks(range(2), ['line', 'eight'])
+                vals = [next((r[key] for r in chosen if r['path'] == p
+                              and r['controller'] == ctrl), np.nan) for p in paths]
+                ax.bar(np.arange(len(paths)) + (i - (len(laws) - 1) / 2) * width, vals, width,
+                       label=ctrl)
+            ax.set_xticks(range(len(paths)), paths)
             ax.set_title(label, fontsize=9)
         row_axes[0].set_ylabel(title, fontsize=8)
         row_axes[0].legend(fontsize=7)
@@ -140,7 +204,7 @@ def plot(rows: list, out_dir: pathlib.Path) -> list:
     files.append(out_dir / 'compare_figure2.png')
     fig.savefig(files[-1], dpi=110)
     plt.close(fig)
-    for path in ('line', 'eight'):
+    for path in paths:
         series = [r for r in nominal if r['path'] == path and 'series' in r]
         if not series:
             continue
@@ -179,12 +243,21 @@ def main(argv=None) -> int:
     parser.add_argument('--plant', choices=PLANT_MODELS, default=None,
                         help='simulated plant (default: plant_model of the configuration)')
     args = parser.parse_args(argv)
-    cfg = yaml.safe_load(args.config.read_text())
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as error:
+        print(f'compare: {error}', file=sys.stderr)
+        return 2
+    unknown = sorted(set(args.cases or ()) - set(cfg['cases']))
+    if unknown:
+        print(f"compare: --cases: not in {args.config}: {', '.join(unknown)}", file=sys.stderr)
+        return 2
     plant_model = args.plant or cfg['plant_model']
     cases = {k: v or {} for k, v in cfg['cases'].items()
              if not args.cases or k in args.cases}
     started = time.perf_counter()
-    _, reduced, gains, ff = _setup()          # also fills the feedforward cache for workers
+    paths = tuple(cfg['paths'])
+    _, reduced, gains, ff = _setup(paths)     # also fills the feedforward cache for workers
     specs = []
     for case, case_spec in cases.items():
         for path in cfg['paths']:
@@ -196,7 +269,7 @@ def main(argv=None) -> int:
             specs.append(dict(case=case, case_spec=case_spec, path=path, controller='ff',
                               feedforward='stable', keep_series=False))
     for spec in specs:
-        spec['plant'] = plant_model
+        spec['plant'], spec['paths'] = plant_model, paths
     rows = []
     bar = Progress(len(specs), f'compare ({plant_model} plant)', unit='run')
     with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
@@ -211,9 +284,7 @@ def main(argv=None) -> int:
         law, reduced, gains, plant.params.force_limit), ff[path]['stable'], observer)
         for path in cfg['paths']} for law in cfg['controllers']}
     args.out.mkdir(parents=True, exist_ok=True)
-    files = plot(rows, args.out)
-    for r in rows:
-        r.pop('series', None)
+    series = {id(r): r.pop('series') for r in rows if 'series' in r}
     def baseline(r):
         return r['feedforward'] == 'rigid' or r['controller'] == 'ff'
     nominal = [dict(r, gains=gains.as_dict()) for r in rows
@@ -233,6 +304,11 @@ def main(argv=None) -> int:
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(rows))
+    # the figures last: the results are written whatever a figure does
+    for r in rows:
+        if id(r) in series:
+            r['series'] = series[id(r)]
+    files = plot(rows, args.out)
     print('stability along the paths (ffrf plant linearized at every 0.1 s of the path, arm '
           'deformed as planned; 1 kHz, one sample delay; the law reading the observer, and in '
           'brackets the true state):')
