@@ -78,66 +78,86 @@ class CommandFields(NamedTuple):
 
 
 class _Reader:
+    """Fields read in order from a message's bytes. Every refusal names the field
+    (``Type.field``) and the check: cut off (the message ends inside the field or its length),
+    past the end (a length claims more than the message holds), not a NUL-terminated string."""
+
     def __init__(self, data: bytes, type_name: str):
-        if len(data) < _HEADER + 8 or data[:2] != CDR_LE[:2]:
-            raise CdrError(f'{type_name}: not little-endian CDR ({len(data)} bytes)')
+        if len(data) < _HEADER + 8:
+            raise CdrError(f'{type_name}: {len(data)} bytes, too short for a message')
+        if data[:2] != CDR_LE[:2]:
+            raise CdrError(f'{type_name}: not little-endian CDR (encapsulation {data[0]} '
+                           f'{data[1]}, expected 0 1)')
         self.data, self.p, self.type_name = data, _HEADER, type_name
 
-    def stamp_and_frame(self) -> tuple[int, int, str]:
+    def _cut(self, field: str, where: str = '') -> CdrError:
+        return CdrError(f'{self.type_name}.{field}: cut off{where} (the message ends at byte '
+                        f'{len(self.data)})')
+
+    def _past_end(self, field: str, what: str) -> CdrError:
+        return CdrError(f'{self.type_name}.{field}: {what} past the end of the message '
+                        f'({len(self.data)} bytes)')
+
+    def header(self) -> tuple[int, int, str]:
+        """std_msgs/Header: stamp (s, ns), frame_id. The stamp is inside the minimum size."""
         sec, nanosec = _TIME.unpack_from(self.data, self.p)
-        n = self.u32(self.p + 8)
-        start = self.p + 12
-        if n < 1 or start + n > len(self.data):
-            raise CdrError(f'{self.type_name}: frame_id of {n} bytes in a message of '
-                           f'{len(self.data)}')
-        frame_id = self.data[start:start + n - 1].decode('utf-8', 'replace')
-        self.p = start + n
-        return sec, nanosec, frame_id
+        self.p += 8
+        n = self.length('header.frame_id')
+        start, end = self.p, self.p + n
+        if end > len(self.data):
+            raise self._past_end('header.frame_id', f'{n} bytes')
+        # its one NUL is its last byte (rclpy would read all of a string without one, and
+        # up to the first NUL of one with more)
+        if self.data.find(b'\0', start, end) != end - 1:
+            raise CdrError(f'{self.type_name}.header.frame_id: not a NUL-terminated string '
+                           f'({n} bytes)')
+        self.p = end
+        return sec, nanosec, self.data[start:end - 1].decode('utf-8', 'replace')
 
-    def u32(self, at: int) -> int:
+    def length(self, field: str) -> int:
+        """A sequence's or a string's uint32 length."""
+        self.p = _align(self.p, 4)
         try:
-            return _U32.unpack_from(self.data, at)[0]
+            n = _U32.unpack_from(self.data, self.p)[0]
         except struct.error:
-            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}') from None
+            raise self._cut(field, ' in its length') from None
+        self.p += 4
+        return n
 
-    def u64(self) -> int:
+    def u64(self, field: str) -> int:
         self.p = _align(self.p, 8)
         try:
             value = _U64.unpack_from(self.data, self.p)[0]
         except struct.error:
-            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}') from None
+            raise self._cut(field) from None
         self.p += 8
         return value
 
-    def doubles(self, n: int | None = None) -> np.ndarray:
+    def doubles(self, field: str, n: int | None = None) -> np.ndarray:
         """A float64[n] array, or with ``n`` None a float64 sequence (length first)."""
         if n is None:
-            self.p = _align(self.p, 4)
-            n = self.u32(self.p)
-            self.p += 4
+            n = self.length(field)
             if n == 0:
                 return _EMPTY
         self.p = _align(self.p, 8)
         end = self.p + 8 * n
         if end > len(self.data):
-            raise CdrError(f'{self.type_name}: {n} float64 past the end of '
-                           f'{len(self.data)} bytes')
+            raise self._past_end(field, f'{n} float64')
         values = np.frombuffer(self.data, _F64, n, self.p)
         self.p = end
         return values
 
-    def octets(self) -> np.ndarray:
-        self.p = _align(self.p, 4)
-        n = self.u32(self.p)
-        start, end = self.p + 4, self.p + 4 + n
+    def octets(self, field: str) -> np.ndarray:
+        n = self.length(field)
+        start, end = self.p, self.p + n
         if end > len(self.data):
-            raise CdrError(f'{self.type_name}: {n} bytes past the end of {len(self.data)}')
+            raise self._past_end(field, f'{n} bytes')
         self.p = end
         return np.frombuffer(self.data, np.uint8, n, start)
 
-    def octet(self) -> int:
+    def octet(self, field: str) -> int:
         if self.p >= len(self.data):
-            raise CdrError(f'{self.type_name}: ends at byte {len(self.data)}')
+            raise self._cut(field)
         self.p += 1
         return self.data[self.p - 1]
 
@@ -145,23 +165,23 @@ class _Reader:
 def decode_sensor_sample(data: bytes) -> SensorFields:
     """A SensorSample's CDR bytes (a raw subscription's) -> its fields. CdrError if malformed."""
     r = _Reader(data, 'SensorSample')
-    sec, nanosec, frame_id = r.stamp_and_frame()
-    counter = r.u64()
-    sled = r.doubles(2)
-    strain = r.doubles()
-    strain_arm = r.octets()
-    strain_position = r.doubles()
-    drive = r.doubles(2)
-    acceleration = r.doubles()
+    sec, nanosec, frame_id = r.header()
+    counter = r.u64('counter')
+    sled = r.doubles('sled_position', 2)
+    strain = r.doubles('strain')
+    strain_arm = r.octets('strain_arm')
+    strain_position = r.doubles('strain_position')
+    drive = r.doubles('drive_force', 2)
+    acceleration = r.doubles('acceleration')
     return SensorFields(sec, nanosec, frame_id, counter, sled, strain, strain_arm,
-                        strain_position, drive, acceleration, r.octet())
+                        strain_position, drive, acceleration, r.octet('status'))
 
 
 def decode_actuator_command(data: bytes) -> CommandFields:
     """An ActuatorCommand's CDR bytes -> its fields. CdrError if malformed."""
     r = _Reader(data, 'ActuatorCommand')
-    sec, nanosec, frame_id = r.stamp_and_frame()
-    return CommandFields(sec, nanosec, frame_id, r.u64(), r.doubles())
+    sec, nanosec, frame_id = r.header()
+    return CommandFields(sec, nanosec, frame_id, r.u64('state_counter'), r.doubles('force'))
 
 
 class _Template:

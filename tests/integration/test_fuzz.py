@@ -3,6 +3,7 @@ values, wrong array lengths, stale, future and wrapped-around counters, stamps f
 simulator and the controller never raise, never publish a non-finite number, and count every
 message they reject; corrupted sensor samples never make the controller command a NaN. The
 callbacks are driven directly (no transport), thousands of cases."""
+import collections
 import itertools
 import math
 
@@ -17,6 +18,7 @@ from lambda_controller.controller_node import ControllerNode
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, SensorSample
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context
+from stack import report
 
 LIMIT = 60.0
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -134,28 +136,48 @@ def test_controller_survives_any_reference(nodes, n_samples, n_coordinates, valu
                for f in decode_actuator_command(published[0]).force)
 
 
-@SETTINGS
-@given(values=st.lists(wild, min_size=6, max_size=6), gauges=st.integers(0, 6),
-       counter=st.integers(0, 2 ** 64 - 1))
-def test_controller_never_answers_a_sample_with_nan(nodes, values, gauges, counter):
+def test_controller_never_answers_a_sample_with_nan(nodes):
     """Any encoder and strain values (NaN, inf, huge), any number of gauges, any counter: the
-    controller answers with finite forces within the limit or not at all (an estimator
-    that cannot go on stops the commands and says why)."""
+    controller answers with finite forces within the limit or not at all, and then because
+    its estimator cannot go on: it stops the commands and says why. Each case starts with a
+    robot reset (a good sample, counter 0), which is answered: a controller left stopped by
+    the case before would answer nothing, and nothing would be checked. Both outcomes must
+    occur often (fixed seed)."""
     sim, ctl, published = nodes
-    m = SensorSample(counter=counter, strain_arm=list(sim.messages.strain_arm),
-                     strain_position=list(sim.messages.strain_position))
-    latest = decode_sensor_sample(sim.messages.last_sensors)
-    m.header.stamp.sec, m.header.stamp.nanosec = latest.sec, latest.nanosec
-    m.sled_position = values[0:2]
-    m.strain = (values[2:6] * 2)[:gauges]
-    del published[:]
-    ctl.on_sensors(serialize_message(m))
-    if published:
-        assert all(math.isfinite(f) and abs(f) <= LIMIT
-                   for f in decode_actuator_command(published[0]).force)
-    if not ctl.observer.healthy:
-        assert ctl.core.stop_reason.startswith('estimator unhealthy')
-        assert ctl.observer.reason
+    good = decode_sensor_sample(sim.messages.last_sensors)
+    outcomes = collections.Counter()
+
+    def sample(counter, periods, sled_position, strain):
+        m = SensorSample(counter=counter, sled_position=sled_position, strain=strain,
+                         strain_arm=good.strain_arm.tolist(),
+                         strain_position=good.strain_position.tolist(),
+                         drive_force=good.drive_force)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+            good.sec * 10 ** 9 + good.nanosec + periods * 1_000_000, 10 ** 9)
+        del published[:]
+        ctl.on_sensors(serialize_message(m))
+        return [decode_actuator_command(c).force for c in published]
+
+    @settings(SETTINGS, derandomize=True)
+    @given(values=st.lists(wild, min_size=6, max_size=6),
+           gauges=st.one_of(st.just(len(good.strain)), st.integers(0, 6)),
+           counter=st.integers(1, 2 ** 64 - 1))
+    def check(values, gauges, counter):
+        assert len(sample(0, 0, good.sled_position, good.strain)) == 1
+        assert not ctl.core.stop_reason
+        answers = sample(counter, 1, values[0:2], (values[2:6] * 2)[:gauges])
+        if answers:
+            [force] = answers
+            assert all(math.isfinite(f) and abs(f) <= LIMIT for f in force)
+        else:
+            assert not ctl.observer.healthy and ctl.observer.reason
+            assert ctl.core.stop_reason == f'estimator unhealthy: {ctl.observer.reason}'
+        outcomes['answered' if answers else 'stopped'] += 1
+
+    check()
+    report('fuzzed states', **outcomes)
+    assert min(outcomes['answered'], outcomes['stopped']) >= 0.25 * sum(outcomes.values()), \
+        outcomes
 
 
 def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
