@@ -1,31 +1,50 @@
-"""Generated straight-line Python for the hot path of the loop-free dynamics.
+"""The dynamics of one configuration written once, as generated straight-line code.
 
-For the simulator's 1 kHz loop the fixed cost of Python calls, loops and list building dominates the
-arithmetic (a handful of coordinates). So, once per model, the loop-free form
-Mbar q_i'' = fbar + Bbar u is written out as straight-line code with every loop over elastic
-coordinates unrolled and every invariant inlined as a literal, then compiled with ``exec``. The
-formulas are those of :class:`lambda_dynamics.model.LambdaModel` (see its comments); the tests check
-the generated functions against the model's M, k, g, J_c and b'' to round-off.
+Every formula of the equations of motion is one builder of statements below: the loop
+constraint c(q) (``_closure_lines``), its Jacobian C_d and determinant (``_CD``, ``_det``), the
+position solve (``_newton_lines``), G and the chord rates (``_gain_lines``, ``_rate_lines``),
+c'' and b'' (``_offset_lines``), each arm's entries of M, k and g (``_arm_lines``), each elastic
+coordinate's (``_elastic_terms``), the loop-free form built from them (``_sled_row_lines``,
+``_elastic_row_lines``) and its solve (``_schur_lines``); the sled friction is
+``Friction.expression``. Every loop over elastic coordinates is unrolled and every invariant
+inlined as a literal: for the 1 kHz loop the fixed cost of Python calls, loops and list
+building dominates the arithmetic of a handful of coordinates. The same statements are emitted
+into every form, so the forms cannot drift apart:
 
-Three functions are generated (on Python floats, q_i and qd_i sequences of length n_i):
+- Python on floats and numpy element-wise (``generate_source``, compiled with ``exec`` by
+  ``compile_fast_path``): the ``FastPath`` of :class:`lambda_dynamics.model.LambdaModel`,
+  whose full-coordinate API (M, k, g, c, C, J_c, b'') is assembled from ``terms``;
+- machine code (``kernel_source``, compiled by numba by ``compile_kernels``): the plant's RK4
+  steps and the observer's accelerations.
 
-``blocks(q_i, qd_i, b1, b2) -> LoopFreeBlocks``
-    Mbar = [[a00, a01, row0], [a01, a11, row1], [row0^T, row1^T, diag(mu)]], fbar = [fs0, fs1, fe],
-    the solved dependent coordinates (b1, b2) and their rates (w1, w2).
-``accelerations(q_i, qd_i, u0, u1, b1, b2) -> (qdd, b1, b2)``
-    q_i'' from the Schur complement of the diagonal elastic block.
-``blocks_at(q_i, qd_i, b1, b2) -> dict``
-    for given consistent (b1, b2), element-wise on numpy arrays (many samples at once, e.g.
-    along a trajectory): the blocks as named above (elastic rows 'pa', 'pb', forces 'fe'), the
-    rates w1, w2, G's entries g0, g1 and b'' of the dependent coordinates, bb0 and bb1.
-(b1, b2) on input warm-start the Newton solve of c(q) = 0.
+The functions of ``generate_source`` (on Python floats unless said; q_i, qd_i sequences of
+length n_i; angles in rad, rates in rad/s)::
 
-The kernels (``compile_kernels``) are the same straight-line code compiled to machine code by
-numba: the fixed-step RK4 of the plant (lambda_dynamics.simulation), whole steps with their
-loop solves in one call, since a Python step costs ~30x as much, and ``accelerations`` on
-arrays (the observer's prediction). Its source
-is written to the cache directory (lambda_dynamics.cache, ``kernels/``) under its hash, so that
-numba's on-disk cache of the compiled code serves every later process.
+    blocks(q_i, qd_i, b1, b2) -> LoopFreeBlocks
+        Mbar = [[a00, a01, row0], [a01, a11, row1], [row0^T, row1^T, diag(mu)]],
+        fbar = [fs0, fs1, fe], the solved dependent coordinates (b1, b2), their rates (w1, w2)
+    accelerations(q_i, qd_i, u0, u1, b1, b2) -> (qdd, b1, b2)
+        q_i'' from the Schur complement of the diagonal elastic block
+    blocks_at(q_i, qd_i, b1, b2) -> dict
+        element-wise on numpy arrays (many samples at once, e.g. along a trajectory), for given
+        consistent (b1, b2): the blocks as named above (elastic rows 'pa', 'pb', forces 'fe'),
+        the rates w1, w2, G's entries g0, g1 and b'' of the dependent coordinates, bb0 and bb1
+    solve_loop(s1, s2, b1, b2) -> (b1, b2)
+        the chord angles closing the loop at sled positions s1, s2 (m)
+    rate_gains(b1, b2) -> (g0, g1)
+        G = [[g0, -g0], [g1, -g1]] (beta' = G s'); element-wise on numpy arrays
+    dependent_rates(b1, b2, sd1, sd2) -> (w1, w2)
+        the chord rates at sled rates sd1, sd2 (m/s)
+    terms(q, qd) -> dict
+        at full coordinates q, qd (n,): the entries of M (msb, mbb per arm, mse per elastic
+        coordinate), k (ks, kb; ke), g (gs, gb; ge), c(q) ('c'), C_d ('cd', row by row), G
+        ('g'), c'' ('gam') and b'' ('bb'), all at the chord rates qd[2:4] as given
+
+(b1, b2) on input warm-start the Newton solve of c(q) = 0 (blocks, accelerations, solve_loop).
+
+The kernel's source is written to the cache directory (lambda_dynamics.cache, ``kernels/``)
+under its hash, so that numba's on-disk cache of the compiled code serves every later process;
+every formula is inlined in that source, so a change of any of them is a new kernel.
 """
 from __future__ import annotations
 
@@ -84,19 +103,61 @@ class LoopFreeBlocks(NamedTuple):
 
 
 class FastPath(NamedTuple):
-    """The compiled functions of one configuration (see the module docstring)."""
+    """The compiled functions of one configuration (see the module docstring): on Python
+    floats, except blocks_at and rate_gains (element-wise on numpy arrays)."""
 
     blocks: Callable
     accelerations: Callable
     blocks_at: Callable
+    solve_loop: Callable
+    rate_gains: Callable
+    dependent_rates: Callable
+    terms: Callable
 
 
 def _lit(x: float) -> str:
     return repr(float(x))
 
 
+_TRIG = 'c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)'
+_IND = '    '
+
+
+def _indent(lines: list[str], depth: int = 1) -> list[str]:
+    return [_IND * depth + line for line in lines]
+
+
+# --- the loop: c(q) = r_sled1 + A(beta1) [a, 0] - r_sled2 - A(beta2) [l2, 0] = 0 -------------
+# (a: arm 1's joint position, l2: arm 2's length; in terms of c1, n1, c2, n2 = cos, sin of the
+# chord angles, s1, s2 the sleds, w1, w2 the chord rates)
+
+def _closure_lines(a: float, l2: float) -> list[str]:
+    """c(q) = (res1, res2) in m."""
+    return [f'res1 = s1 + {_lit(a)} * c1 - s2 - {_lit(l2)} * c2',
+            f'res2 = {_lit(a)} * n1 - {_lit(l2)} * n2']
+
+
+_CD = ('cd00', 'cd01', 'cd10', 'cd11')
+_SIN_REL = 'n1 * c2 - c1 * n2'          # sin(beta1 - beta2)
+
+
+def _cd(a: float, l2: float, name: str, sign: float = 1.0) -> str:
+    """Entry ``name`` (of _CD) of C_d = dc/d(beta1, beta2) = [[cd00, cd01], [cd10, cd11]] (m),
+    times ``sign``, as an expression in c1, n1, c2, n2: inlined where it is used. (C_s = dc/ds =
+    [[1, -1], [0, 0]] and dc/d eta = 0, the body frames being chord frames.)"""
+    coefficient, factor = {'cd00': (-a, 'n1'), 'cd01': (l2, 'n2'),
+                           'cd10': (a, 'c1'), 'cd11': (-l2, 'c2')}[name]
+    return f'{_lit(sign * coefficient)} * {factor}'
+
+
+def _det(a: float, l2: float, sin_rel: str = 'sin_rel') -> str:
+    """det C_d = a l2 sin(beta1 - beta2) (m^2); ``sin_rel`` the expression of the sine."""
+    return f'{_lit(a * l2)} * {sin_rel}'
+
+
 def _newton_lines(a: float, l2: float, fail: str | None = None) -> list[str]:
-    """Newton's method for c(q) = 0, warm-started at (b1, b2).
+    """Newton's method for c(q) = 0, warm-started at (b1, b2); leaves c1, n1, c2, n2 of the
+    solution.
 
     fail: None raises the loop-closure errors (Python); else the statement returning a failure,
     with ``{status}`` for KERNEL_SINGULAR or KERNEL_NOT_CLOSED (compiled kernel: no messages)."""
@@ -106,21 +167,54 @@ def _newton_lines(a: float, l2: float, fail: str | None = None) -> list[str]:
                   else fail.format(status=KERNEL_NOT_CLOSED))
     return [
         'for _ in range(30):',
-        '    c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)',
-        f'    res1 = s1 + {_lit(a)} * c1 - s2 - {_lit(l2)} * c2',
-        f'    res2 = {_lit(a)} * n1 - {_lit(l2)} * n2',
+        *_indent([_TRIG, *_closure_lines(a, l2)]),
         f'    if abs(res1) + abs(res2) < {_lit(NEWTON_TOLERANCE)}:',
         '        break',
-        '    sin_rel = n1 * c2 - c1 * n2',
+        f'    sin_rel = {_SIN_REL}',
         f'    if abs(sin_rel) < {_lit(SINGULAR_SIN)}:',
         f'        {singular}',
-        f'    det = {_lit(a * l2)} * sin_rel',
-        f'    b1 -= ({_lit(-l2)} * c2 * res1 - {_lit(l2)} * n2 * res2) / det',
-        f'    b2 -= ({_lit(-a)} * c1 * res1 - {_lit(a)} * n1 * res2) / det',
+        f'    det = {_det(a, l2)}',
+        # the step C_d^-1 c, by the adjugate of C_d
+        f'    b1 -= ({_cd(a, l2, "cd11")} * res1 - {_cd(a, l2, "cd01")} * res2) / det',
+        f'    b2 -= ({_cd(a, l2, "cd10", -1.0)} * res1 - {_cd(a, l2, "cd00", -1.0)} * res2) / det',
         'else:',
         f'    {not_closed}',
     ]
 
+
+def _gain_lines(a: float, l2: float) -> list[str]:
+    """det and G = -C_d^-1 C_s = [[g0, -g0], [g1, -g1]] (beta' = G s', rad/m)."""
+    return [f'det = {_det(a, l2, f"({_SIN_REL})")}', f'g0 = {_cd(a, l2, "cd11", -1.0)} / det',
+            f'g1 = {_cd(a, l2, "cd10")} / det']
+
+
+def _rate_lines() -> list[str]:
+    """The chord rates w1, w2 from G and the sled rates sd1, sd2."""
+    return ['rel = sd1 - sd2', 'w1 = g0 * rel', 'w2 = g1 * rel']
+
+
+def _offset_lines(a: float, l2: float) -> list[str]:
+    """c'' = C' q' = (gam1, gam2) (m/s^2) from the chord rates, and b'' = -C_d^-1 c'' of the
+    chord angles (bb0, bb1; rad/s^2; the rows of -adj(C_d) are l2 [c2, n2] and a [c1, n1])."""
+    return [f'gam1 = {_lit(-a)} * c1 * w1 * w1 + {_lit(l2)} * c2 * w2 * w2',
+            f'gam2 = {_lit(-a)} * n1 * w1 * w1 + {_lit(l2)} * n2 * w2 * w2',
+            f'bb0 = {_lit(l2)} * (c2 * gam1 + n2 * gam2) / det',
+            f'bb1 = {_lit(a)} * (c1 * gam1 + n1 * gam2) / det']
+
+
+# --- the bodies ----------------------------------------------------------------------------
+#
+# The arms' shape functions are modal (M_ee, K_ee, D_ee diagonal) and purely transverse
+# (S = [0; phi(x)]), so of the general floating-frame invariants only m, S0 = [S0x, 0], J0,
+# sigma = int phi dm, s_omega = int x phi dm and the modal masses mu remain: s_x, S_tilde and
+# the axial row of S_bar vanish (checked by LambdaModel). Per arm k, with c = cos(beta_k),
+# s = sin(beta_k), w = beta_k', e = eta_k:
+#   M[s,s] = m_sled + m, M[s,beta] = -s S0x - c sigma.e, M[s,eta] = -s sigma,
+#   M[beta,beta] = J0 + sum mu e^2, M[beta,eta] = s_omega, M[eta,eta] = diag(mu)
+#   k[s] = -w^2 (c S0x - s sigma.e) - 2 w c sigma.e',  k[beta] = 2 w sum mu e e',
+#   k[eta] = -w^2 mu e
+#   g[s] = (m_sled + m) g_x + friction(s'), g[beta] = M[s,beta] g_x + (c S0x - s sigma.e) g_y,
+#   g[eta] = -kappa e - delta e' + sigma (c g_y - s g_x)
 
 # names of the per-arm quantities in the generated code: cos, sin of beta_k, its rate, the entry
 # of G and of b'' that belong to arm k
@@ -131,56 +225,8 @@ def _total(terms) -> str:
     return ' + '.join(terms) if terms else '0.0'
 
 
-def _body_lines(inv: ModelInvariants, solve_loop: bool = True,
-                fail: str | None = None) -> list[str]:
-    """Statements computing the blocks; names as in the module docstring.
-
-    solve_loop=False: (b1, b2) are taken as given (consistent with q_i) and no Newton iteration
-    runs, so the statements are pure arithmetic and work element-wise on numpy arrays.
-    fail: how a failed position solve ends (see _newton_lines).
-    """
-    n_e = len(inv.elastic)
-    lines = [
-        's1 = q_i[0]', 's2 = q_i[1]', 'sd1 = qd_i[0]', 'sd2 = qd_i[1]',
-        *[f'e{j} = q_i[{2 + j}]' for j in range(n_e)],
-        *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
-    ]
-    if solve_loop:
-        lines += _newton_lines(inv.joint_position, inv.arm2_length, fail)
-    else:
-        lines.append('c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)')
-    lines += _partition_lines(inv.joint_position, inv.arm2_length)
-    for k in range(2):
-        lines += _arm_lines(inv, k)
-    lines += _sled_row_lines(inv)
-    for j in range(n_e):
-        lines += _elastic_row_lines(inv, j)
-    return lines
-
-
-def _rate_lines(a: float, l2: float) -> list[str]:
-    """G = [[g0, -g0], [g1, -g1]] (beta' = G s') and the rates w1, w2 from c1, n1, c2, n2 and
-    the sled rates sd1, sd2."""
-    return [
-        f'det = {_lit(a * l2)} * (n1 * c2 - c1 * n2)',
-        f'g0 = {_lit(l2)} * c2 / det',
-        f'g1 = {_lit(a)} * c1 / det',
-        'rel = sd1 - sd2', 'w1 = g0 * rel', 'w2 = g1 * rel',
-    ]
-
-
-def _partition_lines(a: float, l2: float) -> list[str]:
-    """G (g0, g1), the rates w1, w2 (_rate_lines) and b'' (bb0, bb1)."""
-    return _rate_lines(a, l2) + [
-        f'gam1 = {_lit(-a)} * c1 * w1 * w1 + {_lit(l2)} * c2 * w2 * w2',
-        f'gam2 = {_lit(-a)} * n1 * w1 * w1 + {_lit(l2)} * n2 * w2 * w2',
-        f'bb0 = {_lit(l2)} * (c2 * gam1 + n2 * gam2) / det',
-        f'bb1 = {_lit(a)} * (c1 * gam1 + n1 * gam2) / det',
-    ]
-
-
 def _arm_lines(inv: ModelInvariants, k: int) -> list[str]:
-    """Arm k's entries of M (msb, mbb), k (ks, kb) and g (gs, gb), see LambdaModel."""
+    """Arm k's entries of M (msb, mbb), k (ks, kb) and g (gs, gb), with sigma.e (se)."""
     arm = inv.arms[k]
     gx, gy = inv.gravity
     s0x, j0 = arm.first_moment_x, arm.inertia
@@ -208,12 +254,45 @@ def _arm_lines(inv: ModelInvariants, k: int) -> list[str]:
     else:
         lines += [f'gs{k} = 0.0', f'gb{k} = 0.0']
     if inv.friction is not None:
-        f = inv.friction
-        v = ('sd1', 'sd2')[k]
-        # the law of lambda_dynamics.friction, written out
-        lines.append(f'gs{k} -= {_lit(f.viscous)} * {v} + ({_lit(f.coulomb)} + '
-                     f'{_lit(f.static - f.coulomb)} * exp(-({v} / {_lit(f.stribeck_velocity)}) '
-                     f'** 2)) * tanh({v} / {_lit(f.smoothing_velocity)})')
+        lines.append(f'gs{k} += {inv.friction.expression(("sd1", "sd2")[k])}')
+    return lines
+
+
+def _elastic_terms(inv: ModelInvariants, j: int) -> dict[str, str]:
+    """Elastic coordinate j's entries as expressions: of M against its arm's sled (mse), of k
+    (ke, and its negative: centrifugal) and of g (ge)."""
+    el = inv.elastic[j]
+    gx, gy = inv.gravity
+    s, c, w = _SIN[el.arm], _COS[el.arm], _RATE[el.arm]
+    grav = f' + {_lit(el.sigma)} * ({c} * {_lit(gy)} - {s} * {_lit(gx)})' if gx or gy else ''
+    centrifugal = f'{w} * {w} * {_lit(el.modal_mass)} * e{j}'    # -ke
+    return {'mse': f'{_lit(-el.sigma)} * {s}', 'ke': f'-{centrifugal}',
+            'centrifugal': centrifugal,
+            'ge': f'{_lit(-el.modal_stiffness)} * e{j} - {_lit(el.modal_damping)} * ed{j}{grav}'}
+
+
+def _body_lines(inv: ModelInvariants, solve_loop: bool = True,
+                fail: str | None = None) -> list[str]:
+    """Statements computing the blocks; names as in the module docstring.
+
+    solve_loop=False: (b1, b2) are taken as given (consistent with q_i) and no Newton iteration
+    runs, so the statements are pure arithmetic and work element-wise on numpy arrays.
+    fail: how a failed position solve ends (see _newton_lines).
+    """
+    n_e = len(inv.elastic)
+    a, l2 = inv.joint_position, inv.arm2_length
+    lines = [
+        's1 = q_i[0]', 's2 = q_i[1]', 'sd1 = qd_i[0]', 'sd2 = qd_i[1]',
+        *[f'e{j} = q_i[{2 + j}]' for j in range(n_e)],
+        *[f'ed{j} = qd_i[{2 + j}]' for j in range(n_e)],
+    ]
+    lines += _newton_lines(a, l2, fail) if solve_loop else [_TRIG]
+    lines += _gain_lines(a, l2) + _rate_lines() + _offset_lines(a, l2)
+    for k in range(2):
+        lines += _arm_lines(inv, k)
+    lines += _sled_row_lines(inv)
+    for j in range(n_e):
+        lines += _elastic_row_lines(inv, j)
     return lines
 
 
@@ -233,16 +312,13 @@ def _sled_row_lines(inv: ModelInvariants) -> list[str]:
 def _elastic_row_lines(inv: ModelInvariants, j: int) -> list[str]:
     """Elastic coordinate j's row of Mbar (pa, pb against the sleds) and of fbar (fe)."""
     el = inv.elastic[j]
-    gx, gy = inv.gravity
     k = el.arm
-    s, c, w, g, bb = _SIN[k], _COS[k], _RATE[k], _G[k], _BB[k]
-    m_se = f'{_lit(-el.sigma)} * {s}'
-    grav = f' + {_lit(el.sigma)} * ({c} * {_lit(gy)} - {s} * {_lit(gx)})' if gx or gy else ''
+    t = _elastic_terms(inv, j)
+    g, bb, s_omega = _G[k], _BB[k], _lit(el.s_omega)
     return [
-        f'pa{j} = {m_se + " + " if k == 0 else ""}{g} * {_lit(el.s_omega)}',
-        f'pb{j} = {m_se + " - " if k == 1 else "-"}{g} * {_lit(el.s_omega)}',
-        f'fe{j} = {_lit(-el.modal_stiffness)} * e{j} - {_lit(el.modal_damping)} * ed{j}{grav}'
-        f' + {w} * {w} * {_lit(el.modal_mass)} * e{j} - {_lit(el.s_omega)} * {bb}',
+        f'pa{j} = {t["mse"] + " + " if k == 0 else ""}{g} * {s_omega}',
+        f'pb{j} = {t["mse"] + " - " if k == 1 else "-"}{g} * {s_omega}',
+        f'fe{j} = {t["ge"]} + {t["centrifugal"]} - {s_omega} * {bb}',
     ]
 
 
@@ -265,30 +341,56 @@ def _schur_lines(inv: ModelInvariants, kernel: bool = False) -> list[str]:
     return L
 
 
-def generate_source(inv: ModelInvariants) -> str:
-    """Source text of the three functions for one configuration (for inspection and compile)."""
+def _terms_lines(inv: ModelInvariants) -> list[str]:
+    """The body of ``terms(q, qd)`` (see the module docstring)."""
     n_e = len(inv.elastic)
+    a, l2 = inv.joint_position, inv.arm2_length
+    lines = ['s1 = q[0]', 's2 = q[1]', 'b1 = q[2]', 'b2 = q[3]',
+             'sd1 = qd[0]', 'sd2 = qd[1]', 'w1 = qd[2]', 'w2 = qd[3]',
+             *[f'e{j} = q[{4 + j}]' for j in range(n_e)],
+             *[f'ed{j} = qd[{4 + j}]' for j in range(n_e)],
+             _TRIG, *_closure_lines(a, l2), *_gain_lines(a, l2), *_offset_lines(a, l2),
+             *[f'{name} = {_cd(a, l2, name)}' for name in _CD],
+             *_arm_lines(inv, 0), *_arm_lines(inv, 1)]
+    elastic = [_elastic_terms(inv, j) for j in range(n_e)]
+    entries = {'c': 'res1, res2', 'cd': 'cd00, cd01, cd10, cd11', 'g': 'g0, g1',
+               'gam': 'gam1, gam2', 'bb': 'bb0, bb1',
+               **{name: f'{name}0, {name}1' for name in ('msb', 'mbb', 'ks', 'kb', 'gs', 'gb')},
+               **{name: ', '.join(t[name] for t in elastic) for name in ('mse', 'ke', 'ge')}}
+    return lines + ['return {' + ', '.join(f"'{k}': [{v}]" for k, v in entries.items()) + '}']
+
+
+def generate_source(inv: ModelInvariants) -> str:
+    """Source text of the FastPath functions for one configuration (for inspection and
+    compile)."""
+    n_e = len(inv.elastic)
+    a, l2 = inv.joint_position, inv.arm2_length
     body = _body_lines(inv)
-    ind = '    '
     rows = ', '.join(f'pa{j}' for j in range(n_e))
     rows1 = ', '.join(f'pb{j}' for j in range(n_e))
     forces = ', '.join(f'fe{j}' for j in range(n_e))
-    blocks = (['def blocks(q_i, qd_i, b1, b2):'] + [ind + line for line in body]
-              + [ind + f'return LoopFreeBlocks(a00, a01, a11, [{rows}], [{rows1}], fs0, fs1, '
-                 f'[{forces}], b1, b2, w1, w2)'])
-    acc = (['def accelerations(q_i, qd_i, u0, u1, b1, b2):'] + [ind + line for line in body]
-           + [ind + line for line in _schur_lines(inv)])
     names = ['a00', 'a01', 'a11', 'fs0', 'fs1', 'w1', 'w2', 'g0', 'g1', 'bb0', 'bb1']
-    given = (['def blocks_at(q_i, qd_i, b1, b2):']
-             + [ind + line for line in _body_lines(inv, solve_loop=False)]
-             + [ind + 'return {' + ', '.join(f"'{k}': {k}" for k in names)
-                + f", 'pa': [{rows}], 'pb': [{rows1}], 'fe': [{forces}]" + '}'])
-    return '\n\n\n'.join('\n'.join(f) for f in (blocks, acc, given)) + '\n'
+    functions = {
+        'blocks(q_i, qd_i, b1, b2)': body + [
+            f'return LoopFreeBlocks(a00, a01, a11, [{rows}], [{rows1}], fs0, fs1, [{forces}], '
+            'b1, b2, w1, w2)'],
+        'accelerations(q_i, qd_i, u0, u1, b1, b2)': body + _schur_lines(inv),
+        'blocks_at(q_i, qd_i, b1, b2)': _body_lines(inv, solve_loop=False) + [
+            'return {' + ', '.join(f"'{k}': {k}" for k in names)
+            + f", 'pa': [{rows}], 'pb': [{rows1}], 'fe': [{forces}]" + '}'],
+        'solve_loop(s1, s2, b1, b2)': _newton_lines(a, l2) + ['return b1, b2'],
+        'rate_gains(b1, b2)': [_TRIG, *_gain_lines(a, l2), 'return g0, g1'],
+        'dependent_rates(b1, b2, sd1, sd2)': [_TRIG, *_gain_lines(a, l2), *_rate_lines(),
+                                              'return w1, w2'],
+        'terms(q, qd)': _terms_lines(inv),
+    }
+    return '\n\n\n'.join('\n'.join([f'def {head}:', *_indent(lines)])
+                         for head, lines in functions.items()) + '\n'
 
 
 def compile_fast_path(inv: ModelInvariants) -> FastPath:
-    """Compile the generated functions: blocks and accelerations on Python floats; blocks_at
-    (no position solve, (b1, b2) given) element-wise on numpy arrays of any shape."""
+    """Compile the generated functions (see FastPath): on Python floats, and on numpy arrays of
+    any shape for blocks_at (no position solve, (b1, b2) given) and rate_gains."""
     code = compile(generate_source(inv), f'<lambda_dynamics generated: {inv.name}>', 'exec')
     scalar = {'cos': math.cos, 'sin': math.sin, 'tanh': math.tanh, 'exp': math.exp,
               'LoopFreeBlocks': LoopFreeBlocks, 'singular_error': singular_error,
@@ -296,7 +398,9 @@ def compile_fast_path(inv: ModelInvariants) -> FastPath:
     vector = dict(scalar, cos=np.cos, sin=np.sin, tanh=np.tanh, exp=np.exp)
     exec(code, scalar)  # noqa: S102 - source generated above from numbers only
     exec(code, vector)  # noqa: S102
-    return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'])
+    return FastPath(scalar['blocks'], scalar['accelerations'], vector['blocks_at'],
+                    scalar['solve_loop'], vector['rate_gains'], scalar['dependent_rates'],
+                    scalar['terms'])
 
 
 # advance(q, qd, u0, u1, h, n_steps, time, position_limit, velocity_limit)
@@ -316,6 +420,23 @@ class Kernels(NamedTuple):
 
     advance: Callable
     accelerations: Callable
+
+
+def _rk4_stage_lines() -> list[str]:
+    """The four stages of one classic RK4 step in the kernel: the accelerations a1..a4 at
+    (q, v), (q2, v2), (q3, v3), (q4, v4), a failure returned as it happens; the first stage's
+    loop solve warm-starts the other three."""
+    points = (('q', 'v'), ('q2', 'v2'), ('q3', 'v3'), ('q4', 'v4'))
+    lines = []
+    for i, (x, v) in enumerate(points):
+        angles = 'b1, b2' if i == 0 else 'f1, f2'
+        lines += [f'a{i + 1}, status, {angles} = acc({x}, {v}, u0, u1, b1, b2)',
+                  f'if status != {KERNEL_OK}:',
+                  f'    return status, q_full, qd_full, time, {x}[0], {x}[1], {angles}']
+        if i < 3:
+            step = ('hh', 'hh', 'h')[i]
+            lines.append(f'stage(q, v, {v}, a{i + 1}, {step}, {", ".join(points[i + 1])})')
+    return lines
 
 
 def kernel_source(inv: ModelInvariants) -> str:
@@ -339,16 +460,16 @@ def kernel_source(inv: ModelInvariants) -> str:
     the failed position solve's (b1, b2 then its iterate).
     """
     n_i = len(inv.elastic) + 2
-    ind = '    '
     nan = '(' + ', '.join(['nan'] * n_i) + ',)'
     a, l2 = inv.joint_position, inv.arm2_length
     acc = (['@njit(cache=True)', 'def acc(q_i, qd_i, u0, u1, b1, b2):']
-           + [ind + line for line in _body_lines(inv, fail=f'return {nan}, {{status}}, b1, b2')]
-           + [ind + line for line in _schur_lines(inv, kernel=True)])
+           + _indent(_body_lines(inv, fail=f'return {nan}, {{status}}, b1, b2'))
+           + _indent(_schur_lines(inv, kernel=True)))
     solve = (['@njit(cache=True)', 'def solve(s1, s2, b1, b2):']
-             + [ind + line for line in _newton_lines(a, l2, fail='return {status}, b1, b2')]
-             + [ind + f'return {KERNEL_OK}, b1, b2'])
-    rates = '\n'.join(ind + line for line in _rate_lines(a, l2))
+             + _indent(_newton_lines(a, l2, fail='return {status}, b1, b2'))
+             + [_IND + f'return {KERNEL_OK}, b1, b2'])
+    rates = '\n'.join(_indent(_gain_lines(a, l2) + _rate_lines()))
+    stages = '\n'.join(_indent(_rk4_stage_lines(), 2))
     n = str(n_i)
     stage = '''@njit(cache=True)
 def stage(q, v, dq, dv, c, out_q, out_v):
@@ -368,21 +489,7 @@ def advance(q_full, qd_full, u0, u1, h, n_steps, time, position_limit, velocity_
     q2 = np.empty({n}); v2 = np.empty({n}); q3 = np.empty({n}); v3 = np.empty({n})
     q4 = np.empty({n}); v4 = np.empty({n})
     for _ in range(n_steps):
-        a1, status, b1, b2 = acc(q, v, u0, u1, b1, b2)
-        if status != {KERNEL_OK}:
-            return status, q_full, qd_full, time, q[0], q[1], b1, b2
-        stage(q, v, v, a1, hh, q2, v2)
-        a2, status, f1, f2 = acc(q2, v2, u0, u1, b1, b2)
-        if status != {KERNEL_OK}:
-            return status, q_full, qd_full, time, q2[0], q2[1], f1, f2
-        stage(q, v, v2, a2, hh, q3, v3)
-        a3, status, f1, f2 = acc(q3, v3, u0, u1, b1, b2)
-        if status != {KERNEL_OK}:
-            return status, q_full, qd_full, time, q3[0], q3[1], f1, f2
-        stage(q, v, v3, a3, h, q4, v4)
-        a4, status, f1, f2 = acc(q4, v4, u0, u1, b1, b2)
-        if status != {KERNEL_OK}:
-            return status, q_full, qd_full, time, q4[0], q4[1], f1, f2
+{stages}
         total = 0.0
         largest_q = 0.0
         largest_v = 0.0
@@ -400,7 +507,7 @@ def advance(q_full, qd_full, u0, u1, h, n_steps, time, position_limit, velocity_
             return status, q_full, qd_full, time, q[0], q[1], f1, f2
         b1 = f1
         b2 = f2
-    c1 = cos(b1); n1 = sin(b1); c2 = cos(b2); n2 = sin(b2)
+    {_TRIG}
     sd1 = v[0]
     sd2 = v[1]
 {rates}

@@ -1,8 +1,8 @@
 """The numbers of one model configuration that the equations of motion need, as plain floats.
 
-Built by :class:`lambda_dynamics.model.LambdaModel` from the reduced arms; read by the model's
-readable equations and by the generated hot path (``codegen``), so both evaluate the same
-formulas with the same numbers.
+Built by :class:`lambda_dynamics.model.LambdaModel` from the reduced arms; read by the generated
+dynamics (``codegen``), from which every form of the equations (the model's full-coordinate and
+loop-free API, the compiled kernels) comes.
 """
 from __future__ import annotations
 

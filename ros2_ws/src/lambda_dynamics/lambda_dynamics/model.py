@@ -20,6 +20,9 @@ From C_i q_i' + C_d q_d' = 0 and C q'' + c'' = 0 (c'' = the local accelerations 
 
 and the loop-free form Mbar q_i'' = fbar + Bbar u with Mbar = J_c^T M J_c,
 fbar = J_c^T (g - k - M b''), Bbar = J_c^T B. (Rows of J_c, b'' in q order.)
+
+The formulas of all of it are written once, in ``codegen``: this class evaluates them through
+the functions generated from them (``fast``, ``kernels``) and assembles its arrays from those.
 """
 from __future__ import annotations
 
@@ -34,15 +37,7 @@ from .fe_beam import BeamProperties
 from .flexible_body import FlexibleBody, reduce_arm
 from .friction import Friction
 from .invariants import ArmInvariants, ElasticCoordinate, ModelInvariants
-from .loop_closure import (
-    NEWTON_TOLERANCE,
-    SINGULAR_SIN,
-    LoopClosureError,
-    SingularConfigurationError,
-    branch_angles,
-    not_closed_error,
-    singular_error,
-)
+from .loop_closure import LoopClosureError, SingularConfigurationError, branch_angles
 from .parameters import ModelConfig, RobotParameters, default_parameters
 
 __all__ = ['LambdaModel', 'LoopClosureError', 'LoopFreeBlocks', 'LoopFreeDynamics',
@@ -120,7 +115,10 @@ class LambdaModel:
                 for k, arm in enumerate(arms) for j in range(arm.n_modes)),
             friction=Friction.from_parameters(p.friction) if self.friction_on else None)
         self._mu_list = self.modal_masses.tolist()
-        #: the generated hot path (codegen): blocks, accelerations (floats), blocks_at (arrays)
+        self._zero_rates = [0.0] * self.n
+        #: the generated dynamics (codegen): every formula of this class's equations comes from
+        #: these functions (blocks, accelerations, blocks_at, solve_loop, rate_gains,
+        #: dependent_rates, terms)
         self.fast: FastPath = compile_fast_path(self.invariants)
 
     @functools.cached_property
@@ -161,156 +159,91 @@ class LambdaModel:
     def solve_loop(self, s1: float, s2: float, b1: float, b2: float) -> tuple[float, float]:
         """solve_dependent on Python floats (the integrator's per-step call): (beta1, beta2)
         from sled positions s1, s2 (m), warm-started at (b1, b2) (rad)."""
-        a, l2 = self.a1, self.l2
-        for _ in range(30):
-            c1, n1, c2, n2 = math.cos(b1), math.sin(b1), math.cos(b2), math.sin(b2)
-            r1 = s1 + a * c1 - s2 - l2 * c2
-            r2 = a * n1 - l2 * n2
-            if abs(r1) + abs(r2) < NEWTON_TOLERANCE:
-                return b1, b2
-            sin_rel = n1 * c2 - c1 * n2
-            if abs(sin_rel) < SINGULAR_SIN:
-                raise singular_error(s1, s2, b1, b2)
-            det = a * l2 * sin_rel
-            # C_d = [[-a n1, l2 n2], [a c1, -l2 c2]]; Newton step = C_d^-1 r
-            b1 -= (-l2 * c2 * r1 - l2 * n2 * r2) / det
-            b2 -= (-a * c1 * r1 - a * n1 * r2) / det
-        raise not_closed_error(s1, s2)
+        return self.fast.solve_loop(s1, s2, b1, b2)
 
     def rate_gains(self, b1, b2):
         """(g0, g1) with [beta1', beta2'] = [g0, g1] (s1' - s2'), i.e. G = -C_d^-1 C_s =
-        [[g0, -g0], [g1, -g1]]; element-wise on numpy arrays."""
-        sin_rel = np.sin(b1 - b2)
-        return np.cos(b2) / (self.a1 * sin_rel), np.cos(b1) / (self.l2 * sin_rel)
+        [[g0, -g0], [g1, -g1]] (rad/m); element-wise on numpy arrays."""
+        return self.fast.rate_gains(b1, b2)
 
     def dependent_rates(self, b1: float, b2: float, sd1: float, sd2: float):
         """[beta1', beta2'] = G s' (rad/s) with G = -C_d^-1 C_s, on Python floats: chord angles
         b1, b2 (rad), sled velocities sd1, sd2 (m/s)."""
-        g0, g1 = self.rate_gains(b1, b2)
-        rel = sd1 - sd2
-        return float(g0 * rel), float(g1 * rel)
+        return self.fast.dependent_rates(float(b1), float(b2), float(sd1), float(sd2))
 
     def complete(self, q_i, qd_i, beta_guess=None) -> tuple[np.ndarray, np.ndarray]:
         """Full q and qd (n,) from independent coordinates and velocities (n_i,)."""
-        q = np.empty(self.n)
+        q, qd = np.empty(self.n), np.empty(self.n)
         q[self.independent] = q_i
+        qd[self.independent] = qd_i
         q[2:4] = self.solve_dependent(q_i[:2], beta_guess)
-        qd = self.velocity_map(q) @ np.asarray(qd_i, dtype=float)
+        qd[2:4] = self.dependent_rates(q[2], q[3], qd[0], qd[1])
         return q, qd
 
-    # --- constraints ----------------------------------------------------------------------
+    # --- constraints and equations of motion ----------------------------------------------
+    #
+    # Every entry below comes from the generated ``terms`` (codegen: the one definition of the
+    # formulas, that of the loop-free form and the kernels too), at q' as given (the chord
+    # rates q'[2:4] need not be those of the loop).
+
+    def _terms(self, q, qd=None) -> dict:
+        return self.fast.terms(_floats(q), self._zero_rates if qd is None else _floats(qd))
 
     def constraint(self, q) -> np.ndarray:
         """c(q) in m (2,): joint position on arm 1 minus that on arm 2."""
-        return np.array([q[0] + self.a1 * math.cos(q[2]) - q[1] - self.l2 * math.cos(q[3]),
-                         self.a1 * math.sin(q[2]) - self.l2 * math.sin(q[3])])
+        return np.array(self._terms(q)['c'])
 
     def constraint_jacobian(self, q) -> np.ndarray:
-        """C = dc/dq (2, n)."""
+        """C = dc/dq (2, n): C_s = [[1, -1], [0, 0]], C_d from the loop, zero on eta."""
+        cd00, cd01, cd10, cd11 = self._terms(q)['cd']
         C = np.zeros((2, self.n))
         C[0, 0], C[0, 1] = 1.0, -1.0
-        C[:, 2] = self.a1 * np.array([-math.sin(q[2]), math.cos(q[2])])
-        C[:, 3] = -self.l2 * np.array([-math.sin(q[3]), math.cos(q[3])])
+        C[:, 2] = cd00, cd10
+        C[:, 3] = cd01, cd11
         return C
 
     def constraint_local_acceleration(self, q, qd) -> np.ndarray:
         """c'' = C'(q, q') q' (2,), so that c'' (total) = C q'' + this."""
-        w1, w2 = qd[2] ** 2, qd[3] ** 2
-        return np.array([-self.a1 * math.cos(q[2]) * w1 + self.l2 * math.cos(q[3]) * w2,
-                         -self.a1 * math.sin(q[2]) * w1 + self.l2 * math.sin(q[3]) * w2])
+        return np.array(self._terms(q, qd)['gam'])
 
     def velocity_map(self, q) -> np.ndarray:
-        """J_c (n, n_i): q' = J_c q_i'."""
-        C = self.constraint_jacobian(q)
-        C_d, C_i = C[:, self.dependent], C[:, self.independent]
+        """J_c (n, n_i): q' = J_c q_i' (the dependent rows G = -C_d^-1 C_s)."""
+        g0, g1 = self._terms(q)['g']
         J = np.zeros((self.n, self.n_independent))
         J[self.independent] = np.eye(self.n_independent)
-        J[self.dependent] = -np.linalg.solve(C_d, C_i)
+        J[2, :2] = g0, -g0
+        J[3, :2] = g1, -g1
         return J
 
     def acceleration_offset(self, q, qd) -> np.ndarray:
         """b'' (n,): q'' = J_c q_i'' + b''."""
-        C_d = self.constraint_jacobian(q)[:, self.dependent]
         b = np.zeros(self.n)
-        b[self.dependent] = -np.linalg.solve(C_d, self.constraint_local_acceleration(q, qd))
+        b[self.dependent] = self._terms(q, qd)['bb']
         return b
-
-    # --- equations of motion --------------------------------------------------------------
-    #
-    # The arms' shape functions are modal (M_ee, K_ee, D_ee diagonal) and purely transverse
-    # (S = [0; phi(x)]), so of the general floating-frame invariants only m, S0 = [S0x, 0], J0,
-    # sigma = int phi dm, s_omega = int x phi dm and the modal masses mu remain: s_x, S_tilde and
-    # the axial row of S_bar vanish (checked in __init__ via _check_basis). Per arm k, with
-    # c = cos(beta_k), s = sin(beta_k), w = beta_k', e = eta_k:
-    #   M[s,s] = m_sled + m, M[s,beta] = -s S0x - c sigma.e, M[s,eta] = -s sigma,
-    #   M[beta,beta] = J0 + sum mu e^2, M[beta,eta] = s_omega, M[eta,eta] = diag(mu)
-    #   k[s] = -w^2 (c S0x - s sigma.e) - 2 w c sigma.e',  k[beta] = 2 w sum mu e e',
-    #   k[eta] = -w^2 mu e
-    # _body_terms evaluates them on Python floats for the full-coordinate API (M, k, g); the
-    # loop-free form used in every time step is generated straight-line code (codegen.py) with
-    # the same formulas, checked against J_c^T M J_c etc. in the tests.
-
-    def _body_terms(self, q, qd):
-        """Per-arm and per-coordinate terms of M, k and g at (q, qd) (sequences of floats)."""
-        inv = self.invariants
-        gx, gy = inv.gravity
-        elements = [(e.arm, e.sigma, e.modal_mass, e.modal_stiffness, e.modal_damping, e.s_omega)
-                    for e in inv.elastic]
-        cb = (math.cos(q[2]), math.cos(q[3]))
-        sb = (math.sin(q[2]), math.sin(q[3]))
-        w = (qd[2], qd[3])
-        eta, etad = q[4:], qd[4:]
-        sums = ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])  # sigma.e, sigma.e', mu e e, mu e e'
-        for (k, sig, mu, _, _, _), e, ed in zip(elements, eta, etad):
-            acc = sums[k]
-            acc[0] += sig * e
-            acc[1] += sig * ed
-            acc[2] += mu * e * e
-            acc[3] += mu * e * ed
-        m_se = [-sb[k] * sig for k, sig, *_ in elements]
-        k_e = [-w[k] * w[k] * mu * e for (k, _, mu, _, _, _), e in zip(elements, eta)]
-        g_e = [-kap * e - dlt * ed + sig * (cb[k] * gy - sb[k] * gx)
-               for (k, sig, _, kap, dlt, _), e, ed in zip(elements, eta, etad)]
-        m_sb, m_bb, k_s, k_b, g_s, g_b = [], [], [], [], [], []
-        for k, arm in enumerate(inv.arms):
-            s0x, j0 = arm.first_moment_x, arm.inertia
-            c, s, wk = cb[k], sb[k], w[k]
-            sig_e, sig_ed, mu_ee, mu_eed = sums[k]
-            m_sb.append(-s * s0x - c * sig_e)
-            m_bb.append(j0 + mu_ee)
-            k_s.append(-wk * wk * (c * s0x - s * sig_e) - 2.0 * wk * c * sig_ed)
-            k_b.append(2.0 * wk * mu_eed)
-            g_s.append(arm.sled_arm_mass * gx)
-            g_b.append((-s * s0x - c * sig_e) * gx + (c * s0x - s * sig_e) * gy)
-        if inv.friction is not None:
-            for k in range(2):
-                g_s[k] += inv.friction.force(qd[k])
-        return m_sb, m_bb, m_se, k_s, k_b, k_e, g_s, g_b, g_e
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) (n, n), symmetric positive definite."""
-        q = np.asarray(q, dtype=float)
-        m_sb, m_bb, m_se, *_ = self._body_terms(q.tolist(), [0.0] * self.n)
+        t = self._terms(q)
         M = np.zeros((self.n, self.n))
         M[4:, 4:] = np.diag(self.modal_masses)
         s_omega = [e.s_omega for e in self.invariants.elastic]
         for k, sl in enumerate((self.eta1, self.eta2)):
             M[k, k] = self.invariants.arms[k].sled_arm_mass
-            M[k, 2 + k] = M[2 + k, k] = m_sb[k]
-            M[2 + k, 2 + k] = m_bb[k]
-            M[k, sl] = M[sl, k] = m_se[sl.start - 4:sl.stop - 4]
+            M[k, 2 + k] = M[2 + k, k] = t['msb'][k]
+            M[2 + k, 2 + k] = t['mbb'][k]
+            M[k, sl] = M[sl, k] = t['mse'][sl.start - 4:sl.stop - 4]
             M[2 + k, sl] = M[sl, 2 + k] = s_omega[sl.start - 4:sl.stop - 4]
         return M
 
     def quadratic_velocity(self, q, qd) -> np.ndarray:
         """k(q, q') (n,): centrifugal, Coriolis and Euler terms (left-hand side)."""
-        _, _, _, k_s, k_b, k_e, *_ = self._body_terms(_floats(q), _floats(qd))
-        return np.array(k_s + k_b + k_e)
+        t = self._terms(q, qd)
+        return np.array(t['ks'] + t['kb'] + t['ke'])
 
     def applied_forces(self, q, qd) -> np.ndarray:
         """g(q, q') (n,): gravity, elastic and damping forces, sled friction (plant only)."""
-        *_, g_s, g_b, g_e = self._body_terms(_floats(q), _floats(qd))
-        return np.array(g_s + g_b + g_e)
+        t = self._terms(q, qd)
+        return np.array(t['gs'] + t['gb'] + t['ge'])
 
     def input_matrix(self, q=None) -> np.ndarray:
         """B (n, 2): the sled forces act on s1 and s2 (constant for this mechanism)."""
