@@ -67,7 +67,9 @@ class ControlStack:
 
     def control_loop(self, driver, supervisor, **options) -> ControlLoop:
         """The loop that runs this controller on ``driver`` with ``supervisor`` (the robot's
-        command supervision) at the controller's period; ``options``: ControlLoop's."""
+        command supervision) at the controller's period and with its late stop (robot.yaml,
+        control.late_stop); ``options``: ControlLoop's."""
+        options.setdefault('late_stop', self.params.late_stop)
         return ControlLoop(driver, self.controller, self.estimator, supervisor,
                            self.params.control_period, reset_estimator=self.estimator.reset,
                            **options)

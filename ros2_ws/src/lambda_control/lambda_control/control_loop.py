@@ -97,7 +97,11 @@ class ControlLoop:
     it sleeps whenever its outbox is full, so the threads that empty it get the CPU);
     arms_every: periods between the arms' shapes in the records (0: never; read in the loop,
     since the driver is not to be touched from another thread while it steps);
-    reset_estimator: called after a reset of the robot; wait_for_activation: in lockstep, no
+    reset_estimator: called after a reset of the robot; late_stop: (share, window) in real
+    time: when more than ``share`` of the last ``window`` sampling instants passed without a
+    fresh command, the controller stops the robot in a controlled way (``Controller.halt``,
+    in ``stop_time`` s) and the reason is latched (``late_reason``) instead of running on
+    with a growing effective delay (None: never); wait_for_activation: in lockstep, no
     period runs before the first ``request_activation(True)`` (robot time starts then, as the
     separate lockstep simulator's starts with the first command: deterministic); in real time
     the loop runs from the start, as a robot's clock does.
@@ -115,7 +119,8 @@ class ControlLoop:
                  outbox_size: int = 2000, priority: int = 0,
                  reset_estimator: Callable[[], None] | None = None, arms_every: int = 0,
                  stamp_time: Callable[[float], float] | None = None,
-                 wait_for_activation: bool = False):
+                 wait_for_activation: bool = False,
+                 late_stop: tuple[float, int] | None = None, stop_time: float = 0.5):
         if clock_mode not in CLOCK_MODES:
             raise ValueError(f"unknown clock mode '{clock_mode}' (known: "
                              f"{', '.join(CLOCK_MODES)})")
@@ -143,6 +148,12 @@ class ControlLoop:
         self.references_late = 0
         self.references_inactive = 0     # refused: the controller was inactive
         self.reset_error = ''            # why the last reset request was refused ('' if not)
+        self.late_stop, self.stop_time = late_stop, stop_time
+        self.clock = time.monotonic      # the deadlines' clock (a test may step its own)
+        self.late_reason = ''            # why the loop stopped the robot for being late
+        self._instants: collections.deque = collections.deque(
+            maxlen=late_stop[1] if late_stop else 1)     # missed (1) or met (0), per instant
+        self._missed = 0
         self._inbox: list = []
         self._inbox_lock = threading.Lock()
         self._outbox: collections.deque = collections.deque()
@@ -236,7 +247,7 @@ class ControlLoop:
             self.error = error
 
     def _run_realtime(self) -> None:
-        period, clock = self.period, time.monotonic
+        period, clock = self.period, self.clock
         deadline = clock()                 # the instant of the next sample
         while not self._stop.is_set():
             # to the absolute deadline (no drift); when late, still a short sleep: it hands
@@ -281,11 +292,12 @@ class ControlLoop:
         t4 = clock()
         periods = 1
         if next_deadline is not None:
-            late = time.monotonic() - next_deadline
+            late = self.clock() - next_deadline
             self.monitor.deadline_check(k if late <= 0 else k - 1, k)
             if late > 0:     # sample k + 1's instant has passed: the robot coasted through it
                 periods = min(MAX_CATCH_UP, 2 + int(late / self.period))
                 self.monitor.overrun(periods - 1)
+            self._count_instants(periods - 1 if late > 0 else 0, periods)
         if not self.fault:
             try:
                 self.driver.step(force, periods * self.period)
@@ -308,6 +320,25 @@ class ControlLoop:
         for name, a, b in zip(PHASES, (t0, t1, t2, t3, t4, t5), (t1, t2, t3, t4, t5, t6)):
             self.monitor.phase(name, b - a)
         return record
+
+    def _count_instants(self, missed: int, instants: int) -> None:
+        """The last ``instants`` sampling instants, ``missed`` of them without a fresh command;
+        past the late-stop share of the window: the controlled stop, latched."""
+        if self.late_stop is None:
+            return
+        line = self._instants
+        for flag in [1] * missed + [0] * (instants - missed):
+            if len(line) == line.maxlen:
+                self._missed -= line.popleft()
+            line.append(flag)
+            self._missed += flag
+        share, window = self.late_stop
+        if self._missed > share * window and not self.late_reason \
+                and self.controller.active:
+            self.late_reason = (f'the loop missed {self._missed} of its last {window} '
+                                f'sampling instants (more than {100 * share:g} %): '
+                                'controlled stop')
+            self.controller.halt(self.late_reason, self.stop_time)
 
     def _thread_cpu_percent(self, now: float) -> float:
         """CPU of the calling thread since the last window, % of one core (NaN at the first:
@@ -352,10 +383,12 @@ class ControlLoop:
         if kind == 'reset':
             self._reset(argument, done)
             return
-        if kind == 'activate':
+        if kind == 'activate':            # also the acknowledge of a late stop
             self.supervisor.enable(t)
             self.controller.activate()
             self.waiting = False
+            self.late_reason, self._missed = '', 0
+            self._instants.clear()
         else:                     # the drives stay on: the controller holds the robot
             self.controller.deactivate(argument)
         done.set()

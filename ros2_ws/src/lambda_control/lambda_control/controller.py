@@ -94,7 +94,8 @@ class Controller:
         self.refs = ReferenceBuffer(self.n)
         self.goal_id: str | None = None
         self.hold: np.ndarray | None = None      # sled positions held while not tracking
-        self.stop_reason = ''
+        self.stop_reason = ''                   # latched STOPPED (no commands) and why
+        self.halt_reason = ''                   # latched controlled stop (``halt``) and why
         self.last_time = -math.inf               # s: stamp of the newest sample decided on
         self.active = active
         self.commanding = active                 # inactive after a deactivation: still holds
@@ -103,8 +104,23 @@ class Controller:
         self._beta = None                        # loop angles of the last tip estimate
 
     def activate(self) -> None:
-        """Command from the next sample on: hold, or track the references that arrive."""
+        """Command from the next sample on: hold, or track the references that arrive; the
+        acknowledge of a controlled stop (``halt``)."""
         self.active = self.commanding = True
+        self.halt_reason = ''
+
+    def halt(self, reason: str, duration: float) -> None:
+        """A controlled stop the controller latches (e.g. the loop missing its deadlines): as
+        ``deactivate`` (references refused, the sleds brought to rest in ``duration`` s from
+        the desired state, then held), with ``reason`` reported until ``activate``."""
+        if not self.halt_reason:
+            self.halt_reason = reason
+        self.deactivate(duration)
+
+    @property
+    def reason(self) -> str:
+        """Why the controller does not track: its latched stop or halt ('' if neither)."""
+        return self.stop_reason or self.halt_reason
 
     def deactivate(self, duration: float) -> None:
         """Refuse references from now on; when it commands, bring the sleds from the desired

@@ -320,3 +320,100 @@ def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line
     loop.request_activation(True)
     record = loop.step()
     assert record.decision.mode == Mode.HOLD and np.allclose(record.decision.ref.q[:2], held)
+
+
+def test_a_loop_late_for_more_than_its_share_of_instants_stops_the_robot(reduced, line):
+    """control.late_stop (5 % of 200 instants): instants passed without a fresh command are
+    counted over the window; the one past the share halts the controller (a controlled stop,
+    its reason latched: references refused, the sleds brought to rest) until activated again.
+    The deadlines' clock is the test's: each period on time, or late by half a period (the
+    next instant passed: one instant missed)."""
+    loop = make_loop(reduced, outbox_size=100000)
+    assert loop.late_stop == (0.05, 200)
+    now = [0.0]
+    loop.clock = lambda: now[0]
+
+    def period(late: bool):
+        deadline = now[0] + loop.period
+        now[0] = deadline + (0.5 * loop.period if late else -0.5 * loop.period)
+        record = loop.step(next_deadline=deadline)
+        now[0] = deadline + (record.periods - 1) * loop.period
+        return record
+    records = [period(False) for _ in range(300)]
+    t0 = (loop.counter + 100) * loop.period
+    post(loop, line, t0)
+    motion = line.t[np.argmax(np.abs(line.qd_i[:, 0]))]
+    while loop.counter * loop.period < t0 + motion:
+        records.append(period(False))
+    assert records[-1].decision.mode == Mode.TRACK and not loop.late_reason
+    # a late period is two instants, one of them missed: 10 late leave the window after 300
+    # on time, and 10 late in the window are within the share (10 of 200)
+    for late in [True] * 10 + [False] * 300 + [True] * 10:
+        records.append(period(late))
+        assert not loop.late_reason, loop.late_reason
+    assert loop.monitor.total_deadline_misses == 20
+    records.append(period(True))             # the eleventh missed instant among the last 200
+    assert 'missed 11 of its last 200 sampling instants' in loop.late_reason
+    assert loop.controller.halt_reason == loop.late_reason == loop.controller.reason
+    stopped_at = records[-1].time
+    for _ in range(2000):
+        records.append(period(False))
+    after = [r for r in records if r.time > stopped_at]
+    assert all(r.decision.mode == Mode.INACTIVE and r.decision.force is not None
+               for r in after)               # the controller keeps commanding: to rest, held
+    assert max(np.abs(r.decision.ref.qd[:2]).max() for r in after[-500:]) == 0.0
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+    assert loop.late_reason                  # latched: it does not clear itself
+    loop.request_activation(True)            # the acknowledge
+    record = period(False)
+    assert record.decision.mode == Mode.HOLD and not loop.late_reason
+    assert not loop.controller.reason
+
+
+class SlowRobot:
+    """The robot with a plant that takes ``seconds`` of wall time per step once ``slow`` is
+    set (a stand-in that cannot keep the period)."""
+
+    def __init__(self, robot, seconds):
+        self._robot, self.seconds, self.slow = robot, seconds, False
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def step(self, force, period):
+        if self.slow:
+            time.sleep(self.seconds)
+        return self._robot.step(force, period)
+
+
+def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
+    """Real time, the plant made 3 ms slow per step after the tare: every instant is late, the
+    loop halts the controller with the reason (however loaded the machine: being late only
+    comes sooner), and what it commands stays finite and within the force limit."""
+    loop = make_loop(reduced, clock_mode='realtime', outbox_size=100000)
+    loop.driver = SlowRobot(loop.driver, 0.003)
+    loop.start()
+    try:
+        assert wait(lambda: loop.counter > 400 or not loop.running, 60.0)
+        loop.driver.slow = True
+        assert wait(lambda: loop.late_reason or not loop.running, 60.0)
+        assert loop.running and loop.error is None
+        assert 'sampling instants (more than 5 %): controlled stop' in loop.late_reason
+    finally:
+        loop.stop()
+    records = loop.take_records(0.0)
+    assert records[-1].decision.mode == Mode.INACTIVE
+    assert loop.controller.halt_reason == loop.late_reason
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+
+
+def wait(predicate, timeout: float) -> bool:
+    """Whether ``predicate`` became true within ``timeout`` s of wall time."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return bool(predicate())

@@ -121,7 +121,8 @@ class ControlLoopNode(ManagedNode):
             statistics_every=every['diagnostics'],
             outbox_size=v['outbox_size'] if self.clock_mode == 'realtime' else v['lockstep_lead'],
             priority=v['loop_priority'], arms_every=every['markers'],
-            stamp_time=lambda t: to_seconds(to_stamp(t)), wait_for_activation=True)
+            stamp_time=lambda t: to_seconds(to_stamp(t)), wait_for_activation=True,
+            stop_time=v['stop_time'])
         self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
@@ -232,6 +233,7 @@ class ControlLoopNode(ManagedNode):
                   'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
                   'drives_enabled': loop.supervisor.enabled,
                   'controller_active': loop.controller.active,
+                  'late_stop': loop.late_reason,
                   'loop_priority': loop.priority_error or loop.priority}
         self.rejected_reported = c.rejected
         return values

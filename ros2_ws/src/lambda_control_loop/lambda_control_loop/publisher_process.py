@@ -91,7 +91,7 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
                   None if ref is None else ref.force_ff.tolist(),
                   None if d.tip_desired is None else d.tip_desired.tolist(),
                   bool(d.saturated), d.fallback_reason, bool(d.stopped_now),
-                  controller.stop_reason, controller.estimated_tip(e), r.compute_s)
+                  controller.reason, controller.estimated_tip(e), r.compute_s)
     window = None
     if r.window is not None:
         w = r.window

@@ -243,7 +243,7 @@ class ControllerNode(ManagedNode):
             self.warn(f'fallback command: {decision.fallback_reason}')
         if counter % self.status_every == 0 or decision.stopped_now:
             st = fill_status(self.status, counter, stamp, decision, estimate,
-                             self.core.estimated_tip(estimate), self.core.stop_reason,
+                             self.core.estimated_tip(estimate), self.core.reason,
                              published - started)
             st.phase_us = [1e6 * (b - a) for a, b in zip(
                 (started, converted, estimated, decided),

@@ -87,6 +87,10 @@ class RobotParameters:
         self.control_period = float(d['control']['period'])
         self.sensors = copy.deepcopy(d['sensors'])
         self.command_delay_samples = int(d['control']['command_delay_samples'])
+        late = d['control']['late_stop']
+        #: (share of missed sampling instants, window in periods) that stops the loop
+        self.late_stop = (float(late['miss_share']),
+                          max(1, round(float(late['window']) / self.control_period)))
 
     @property
     def control_rate(self) -> float:
@@ -251,6 +255,11 @@ def _validate(d):
         # the command answering sample k is computed after t_k: it cannot act before t_(k+1)
         raise ParameterError('control.command_delay_samples: at least 1 (a command cannot act '
                              'on the period of the sample it answers)')
+    late = d['control']['late_stop']
+    if not 0.0 < late['miss_share'] <= 1.0:
+        raise ParameterError('control.late_stop.miss_share: must lie in (0, 1]')
+    if not late['window'] >= d['control']['period']:
+        raise ParameterError('control.late_stop.window: at least one control period')
     steps = d['control']['period'] / d['simulation']['step']
     if abs(steps - round(steps)) > 1e-9 * steps:
         raise ParameterError(f"simulation.step: {d['simulation']['step']} s does not divide "
