@@ -76,8 +76,8 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
             diagnostics: dict | None = None) -> tuple:
     """The record as plain numbers and strings (cheap to pickle: a numpy scalar costs far more
     than a float, docs/realtime.md): the estimate, the decision's reference and the estimated
-    tip only for the samples a decimated topic publishes; ``diagnostics``: the values for /diagnostics with
-    a statistics window."""
+    tip only for the samples a decimated topic publishes; ``diagnostics``: the values for
+    /diagnostics with a statistics window."""
     k, d, s, rd, e = r.counter, r.decision, r.sample, r.reading, r.estimate
     status_now = k % settings.status_every == 0 or d.stopped_now
     estimate = status = None
@@ -155,7 +155,7 @@ def main(connection, acknowledge, settings: PublisherSettings) -> None:
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    node = rclpy.create_node('control_loop_publisher')
+    node = rclpy.create_node('control_loop_publisher', start_parameter_services=False)
     topics = LoopTopics(node, settings)
     pacing = ReaderPacing(topics.publishers(), node.get_logger()) \
         if acknowledge is not None else None
