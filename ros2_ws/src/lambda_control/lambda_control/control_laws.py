@@ -25,13 +25,16 @@ Two inputs cannot assign three accelerations: with Bbar = [I2; 0] the law sets t
 exactly and the elastic gains act only through the inertial coupling Mbar_se, with a sign
 opposite to intuition (see gain_design).
 
-nlc: collocated partial feedback linearization on the sleds; the elastic coordinate follows its
-own dynamics driven by the sleds: u = Mt (s_d'' - K_P e_s - K_D e_s') - ft, with
-Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e.
-pd: u = u_ff - K_P e_s - K_D e_s' (gains in N/m, N s/m).
-r-nlc-lqr, nlc-lqr: r-nlc or nlc plus u_ad = -K_ad [e_e; e_e'] (active damping of the first
-mode, designed by LQR on each law's own linearized loop with the same weights).
-ff: the feedforward alone, u = u_ff (no feedback at all: the reduced model's own error).
+nlc is collocated partial feedback linearization on the sleds; the elastic coordinate follows
+its own dynamics driven by the sleds: u = Mt (s_d'' - K_P e_s - K_D e_s') - ft, with
+Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e. The -lqr laws add
+u_ad = -K_ad [e_e; e_e'] (active damping of the first mode, designed by LQR on each base law's
+own linearized loop with the same weights). Besides the family: pd, u = u_ff - K_P e_s - K_D e_s'
+(gains in N/m, N s/m), and ff, the feedforward alone (the reduced model's own error).
+
+The laws are registered by name in ``REGISTRY`` (a ``LawSpec`` each: its structure, weighting,
+active damping and the gains it reads); ``LAWS``, ``FEEDBACK_LAWS``, ``ControlLaw``, the gain
+design and the list in docs/controllers.md read it.
 
 All laws saturate at the force limit (``saturated``), never return NaN (on a model failure or
 non-finite result they fall back to the safe command, a PD hold towards the reference sleds, or
@@ -40,14 +43,102 @@ zero force when the state itself is not finite, and ``fallback_reason`` says why
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from types import MappingProxyType
 
 import numpy as np
 
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 
-FEEDBACK_LAWS = ('r-nlc', 'r-nlc-lqr', 'nlc', 'nlc-lqr', 'pd')
-LAWS = FEEDBACK_LAWS + ('ff',)          # ff: the feedforward alone, a baseline
+
+class Structure(Enum):
+    """How a law computes its command."""
+
+    FEEDFORWARD = 'feedforward alone'          # u = u_ff
+    SLED_PD = 'PD on the sleds'                # u = u_ff - K_P e_s - K_D e_s'
+    LINEARIZING = 'feedback linearization'     # through a weighted left inverse of Bbar
+
+
+class Weighting(Enum):
+    """W of the feedback-linearizing laws' left inverse (Bbar^T W Bbar)^-1 Bbar^T W."""
+
+    IDENTITY = 'identity'                   # W = I: Bbar^+, the elastic rows of v act
+    INVERSE_INERTIA = 'inverse inertia'     # W = Mbar^-1: the elastic gains drop out
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """One control law of the registry: its name, a one-line description, its structure, the
+    weighting W (feedback-linearizing laws only), and for a law with active damping the
+    ``Gains`` field of its gain (2, 2 n_e) and the base law whose loop it is designed on."""
+
+    name: str
+    description: str
+    structure: Structure
+    weighting: Weighting | None = None
+    active_damping: str = ''
+    base: str = ''
+
+    def __post_init__(self):
+        if (self.weighting is None) != (self.structure is not Structure.LINEARIZING):
+            raise ValueError(f'{self.name}: a weighting belongs to the linearizing laws only')
+        if bool(self.active_damping) != bool(self.base):
+            raise ValueError(f'{self.name}: active damping needs its gain and its base law')
+
+    @property
+    def feedback(self) -> bool:
+        """Whether the law feeds back the state at all (ff does not)."""
+        return self.structure is not Structure.FEEDFORWARD
+
+    @property
+    def elastic_feedback(self) -> bool:
+        """Whether the elastic state acts on the command: through the elastic gains (W = I)
+        or through the active damping."""
+        return self.weighting is Weighting.IDENTITY or bool(self.active_damping)
+
+    @property
+    def gains(self) -> tuple:
+        """The ``Gains`` fields the law reads (every law's fallback also reads pd_kp, pd_kd)."""
+        if self.structure is Structure.SLED_PD:
+            return ('pd_kp', 'pd_kd')
+        if self.structure is Structure.LINEARIZING:
+            return ('kp', 'kd') + ((self.active_damping,) if self.active_damping else ())
+        return ()
+
+    def with_active_damping(self, name: str, gain: str, description: str) -> LawSpec:
+        """This law plus the active damping with the ``Gains`` field ``gain``."""
+        return replace(self, name=name, description=description, active_damping=gain,
+                       base=self.name)
+
+
+_RNLC = LawSpec('r-nlc', "feedback linearization through Bbar^+ (the paper's eq. 6): elastic "
+                'gains act through the coupling Mbar_se', Structure.LINEARIZING,
+                Weighting.IDENTITY)
+_NLC = LawSpec('nlc', 'collocated partial feedback linearization of the sleds (the earlier '
+               'nonlinear controller): no elastic feedback', Structure.LINEARIZING,
+               Weighting.INVERSE_INERTIA)
+#: every control law by name, in the order the tools list them
+REGISTRY = MappingProxyType({spec.name: spec for spec in (
+    _RNLC,
+    _RNLC.with_active_damping('r-nlc-lqr', 'active_damping',
+                              'r-nlc plus active damping of the first mode'),
+    _NLC,
+    _NLC.with_active_damping('nlc-lqr', 'active_damping_nlc',
+                             'nlc plus active damping of the first mode'),
+    LawSpec('pd', 'independent PD on the sleds plus the feedforward', Structure.SLED_PD),
+    LawSpec('ff', 'the feedforward alone, a baseline', Structure.FEEDFORWARD),
+)})
+LAWS = tuple(REGISTRY)
+FEEDBACK_LAWS = tuple(name for name, spec in REGISTRY.items() if spec.feedback)
+
+
+def law_spec(name: str) -> LawSpec:
+    """The registered law ``name``; ValueError naming the known laws."""
+    spec = REGISTRY.get(name)
+    if spec is None:
+        raise ValueError(f"unknown control law '{name}' (known: {', '.join(LAWS)})")
+    return spec
 
 
 @dataclass(frozen=True)
@@ -90,11 +181,11 @@ class ControlOutput:
 
 
 class ControlLaw:
-    """One of LAWS bound to the reduced model, its gains and the force limit."""
+    """One of LAWS (``spec``: its entry in REGISTRY) bound to the reduced model, its gains and
+    the force limit."""
 
     def __init__(self, name: str, model: LambdaModel, gains: Gains, force_limit: float):
-        if name not in LAWS:
-            raise ValueError(f"unknown control law '{name}' (known: {', '.join(LAWS)})")
+        self.spec = spec = law_spec(name)
         self.name = name
         self.model = model
         self.gains = gains
@@ -106,10 +197,15 @@ class ControlLaw:
         self._kp = [float(v) for v in gains.kp]
         self._kd = [float(v) for v in gains.kd]
         self._pd = ([float(v) for v in gains.pd_kp], [float(v) for v in gains.pd_kd])
-        ad = {'r-nlc-lqr': gains.active_damping, 'nlc-lqr': gains.active_damping_nlc}.get(name)
+        ad = getattr(gains, spec.active_damping) if spec.active_damping else None
         self._ad = [[float(v) for v in row] for row in ad] if ad is not None else None
+        self._inertia_weighted = spec.weighting is Weighting.INVERSE_INERTIA
         self._mu = model.modal_masses.tolist()
         self._beta = tuple(float(b) for b in model.home()[0][2:4])
+        # the command of the law's structure, (u, beta) = command(q, qd, r, rd, rdd, uff); None:
+        # the feedforward alone, which needs no call on the 1 kHz path
+        self._command = {Structure.FEEDFORWARD: None, Structure.SLED_PD: self._pd_law,
+                         Structure.LINEARIZING: self._model_law}[spec.structure]
 
     def compute(self, q_i, qd_i, ref: Reference) -> ControlOutput:
         """Command for measured (q_i, qd_i) (n_i,) and the reference sample."""
@@ -119,14 +215,9 @@ class ControlLaw:
                       list(map(float, ref.qdd)))
         uff = (float(ref.force_ff[0]), float(ref.force_ff[1]))
         reason = ''
-        beta = self._beta
+        command = self._command
         try:
-            if self.name == 'ff':
-                u = uff
-            elif self.name == 'pd':
-                u = self._pd_law(q, qd, r, rd, uff)
-            else:
-                u, beta = self._model_law(q, qd, r, rd, rdd, uff)
+            u, beta = (uff, self._beta) if command is None else command(q, qd, r, rd, rdd, uff)
             if not (math.isfinite(u[0]) and math.isfinite(u[1])):
                 reason = 'non-finite control law output'
         except (LoopClosureError, SingularConfigurationError, ZeroDivisionError,
@@ -145,7 +236,7 @@ class ControlLaw:
         """PD hold of the sleds towards the reference (no model), saturated at the force
         limit, or zero if anything is NaN."""
         try:
-            u = self._pd_law(q, qd, r, rd, (0.0, 0.0))
+            u, _ = self._pd_law(q, qd, r, rd, None, (0.0, 0.0))
         except (TypeError, ValueError):
             return (0.0, 0.0)
         if not all(math.isfinite(v) for v in u):
@@ -153,17 +244,19 @@ class ControlLaw:
         lim = self.force_limit
         return (max(-lim, min(lim, u[0])), max(-lim, min(lim, u[1])))
 
-    def _pd_law(self, q, qd, r, rd, uff):
+    # the commands by structure: (u, beta) from the state, the reference and u_ff (lists)
+
+    def _pd_law(self, q, qd, r, rd, rdd, uff):
         kp, kd = self._pd
         return (uff[0] - kp[0] * (q[0] - r[0]) - kd[0] * (qd[0] - rd[0]),
-                uff[1] - kp[1] * (q[1] - r[1]) - kd[1] * (qd[1] - rd[1]))
+                uff[1] - kp[1] * (q[1] - r[1]) - kd[1] * (qd[1] - rd[1])), self._beta
 
     def _model_law(self, q, qd, r, rd, rdd, uff):
         a00, a01, a11, pa, pb, fs0, fs1, fe, b1, b2, _, _ = self.model.fast.blocks(
             q, qd, self._beta[0], self._beta[1])
         kp, kd = self._kp, self._kd
         v = [rdd[j] - kp[j] * (q[j] - r[j]) - kd[j] * (qd[j] - rd[j]) for j in range(self.n)]
-        if self.name in ('nlc', 'nlc-lqr'):
+        if self._inertia_weighted:
             # W = Mbar^-1: the Schur complement of the elastic block and its bias terms
             m00, m01, m11, u0, u1 = a00, a01, a11, fs0, fs1
             for j, mu in enumerate(self._mu):

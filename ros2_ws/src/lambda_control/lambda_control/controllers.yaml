@@ -24,7 +24,7 @@ manual:                       # used when gain_design is 'manual'
   pd_kd: [150.0, 150.0]       # N s/m
   active_damping: [[0.0, 0.0], [0.0, 0.0]]   # r-nlc-lqr: N/m, N s/m on [e1, e1'] per sled
   active_damping_nlc: [[0.0, 0.0], [0.0, 0.0]]   # nlc-lqr, the same
-observer:                     # the extended Kalman filter (lambda_control.observer); the reason for each value:
+observer:                     # the extended Kalman filter (lambda_control.estimation); the reason for each value:
   tare_samples: 200           # 0.2 s at rest averaged for the gauge offsets: 2 ue noise -> 0.14 ue offset error
   rest_tolerance: 5.0e-6      # m the encoders may move during the tare (5 resolution steps)
   sled_acceleration_noise: 1.0      # m/s^2: the sled friction the reduced model lacks (1.5-2 N on the ~2.3 kg a sled moves)

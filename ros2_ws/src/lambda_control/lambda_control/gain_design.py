@@ -12,8 +12,9 @@ LQR on the error dynamics (scipy.linalg.solve_continuous_are), one method for ev
   sign: k_d > 0 damps, and too much of it destabilizes the sled loop at the 1 kHz sampling
   with one sample of delay. So the elastic gains come from the LQR cost of the whole linearized
   loop, minimized over the diagonal gains r-nlc allows, subject to a stable sampled loop.
-* r-nlc-lqr, nlc-lqr: the r-nlc (nlc) closed loop is linearized (numerically, from the law
-  itself) with an extra force input, LQR on that with the same weights for both, and the
+* the laws with active damping (r-nlc-lqr, nlc-lqr; ``control_laws.REGISTRY`` names each one's
+  base law and gain): the base law's closed loop is linearized (numerically, from the law
+  itself) with an extra force input, LQR on that with the same weights for all, and the
   columns on [e, e'] are the active damping gains.
 
 ``sampled_closed_loop`` checks a law on the *plant* (more shape functions), reading either the
@@ -34,8 +35,12 @@ import scipy.optimize
 from lambda_dynamics.linear_analysis import linearize, modal_projection
 from lambda_dynamics.model import LambdaModel
 
-from .control_laws import ControlLaw, Gains, Reference
+from .control_laws import REGISTRY, ControlLaw, Gains, Reference
 from .estimation import KalmanObserver
+
+# the laws with active damping: each gets its gain (the LawSpec's Gains field) from LQR on the
+# loop of its base law
+_ACTIVE_DAMPING_LAWS = tuple(spec for spec in REGISTRY.values() if spec.active_damping)
 
 
 def lqr(A, B, Q, R) -> np.ndarray:
@@ -142,8 +147,8 @@ def design_gains(model: LambdaModel, config: dict, q_i=None) -> Gains:
         m = config['manual']
         return Gains(kp=tuple(m['kp']), kd=tuple(m['kd']), pd_kp=tuple(m['pd_kp']),
                      pd_kd=tuple(m['pd_kd']),
-                     active_damping=tuple(tuple(r) for r in m['active_damping']),
-                     active_damping_nlc=tuple(tuple(r) for r in m['active_damping_nlc']),
+                     **{spec.active_damping: tuple(tuple(r) for r in m[spec.active_damping])
+                        for spec in _ACTIVE_DAMPING_LAWS},
                      meta={'method': 'manual'})
     if config['gain_design'] != 'lqr':
         raise ValueError(f"gain_design must be 'lqr' or 'manual', got {config['gain_design']!r}")
@@ -159,13 +164,12 @@ def design_gains(model: LambdaModel, config: dict, q_i=None) -> Gains:
                  pd_kp=tuple(m_eff * kp_s), pd_kd=tuple(m_eff * kd_s),
                  active_damping=tuple(tuple(r) for r in np.zeros((2, 2 * n_e))))
     ad = w['active_damping']
-    K_ad = {name: active_damping_gains(model, ControlLaw(name, model, base, force_limit=np.inf),
-                                       q_i, ad['elastic_weight'], ad['elastic_rate_weight'],
-                                       ad['sled_weight'], ad['input_weight'])
-            for name in ('r-nlc', 'nlc')}
+    K_ad = {spec.active_damping: active_damping_gains(
+        model, ControlLaw(spec.base, model, base, force_limit=np.inf), q_i,
+        ad['elastic_weight'], ad['elastic_rate_weight'], ad['sled_weight'], ad['input_weight'])
+        for spec in _ACTIVE_DAMPING_LAWS}
     return Gains(kp=base.kp, kd=base.kd, pd_kp=base.pd_kp, pd_kd=base.pd_kd,
-                 active_damping=tuple(tuple(float(v) for v in r) for r in K_ad['r-nlc']),
-                 active_damping_nlc=tuple(tuple(float(v) for v in r) for r in K_ad['nlc']),
+                 **{gain: tuple(tuple(float(v) for v in r) for r in K) for gain, K in K_ad.items()},
                  meta={'method': 'lqr', 'weights': w, 'design_pose_q_i': list(map(float, q_i))})
 
 

@@ -1,6 +1,8 @@
 """Control laws: zero feedback on the reference, closed loop against the plant, saturation,
-fallbacks, determinism, stability of the designed gains along both paths."""
+fallbacks, determinism, stability of the designed gains along both paths, the registry of the
+laws (and the docs' table of it)."""
 import dataclasses
+import pathlib
 
 import numpy as np
 import pytest
@@ -8,7 +10,18 @@ import scipy.optimize
 
 from lambda_control import assembly
 from lambda_control.closed_loop import run_closed_loop
-from lambda_control.control_laws import FEEDBACK_LAWS, LAWS, ControlLaw, Gains, Reference
+from lambda_control.control_laws import (
+    FEEDBACK_LAWS,
+    LAWS,
+    REGISTRY,
+    ControlLaw,
+    Gains,
+    LawSpec,
+    Reference,
+    Structure,
+    Weighting,
+    law_spec,
+)
 from lambda_control.estimation import ObserverSettings, make_observer
 from lambda_control.gain_design import design_gains, sampled_closed_loop, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
@@ -247,3 +260,63 @@ def test_runs_are_deterministic_with_sensor_noise(models, gains, trajectories, f
 def test_unknown_law_is_refused(models, gains):
     with pytest.raises(ValueError, match='unknown control law'):
         ControlLaw('mpc', models[1], gains, FORCE_LIMIT)
+
+
+# --- the registry -------------------------------------------------------------------------------
+
+CONTROLLERS_DOC = pathlib.Path(__file__).resolve().parents[4] / 'docs' / 'controllers.md'
+
+
+def test_the_registry_names_every_law_and_what_it_is():
+    assert LAWS == ('r-nlc', 'r-nlc-lqr', 'nlc', 'nlc-lqr', 'pd', 'ff')
+    assert FEEDBACK_LAWS == LAWS[:-1] and not REGISTRY['ff'].feedback
+    assert {n for n in LAWS if REGISTRY[n].elastic_feedback} == {'r-nlc', 'r-nlc-lqr', 'nlc-lqr'}
+    for name, spec in REGISTRY.items():
+        assert spec.name == name and spec.description
+        if spec.active_damping:         # its base law plus the active damping
+            base = REGISTRY[spec.base]
+            assert (spec.structure, spec.weighting) == (base.structure, base.weighting)
+            assert spec.active_damping in Gains.__dataclass_fields__
+    assert REGISTRY['nlc'].weighting is Weighting.INVERSE_INERTIA
+    assert law_spec('pd') is REGISTRY['pd']
+    with pytest.raises(ValueError, match="unknown control law 'mpc' .known: r-nlc, r-nlc-lqr"):
+        law_spec('mpc')
+    with pytest.raises(ValueError, match='weighting'):
+        LawSpec('x', 'a PD law with a weighting', Structure.SLED_PD, Weighting.IDENTITY)
+
+
+@pytest.mark.parametrize('law', LAWS)
+def test_a_law_reads_the_gains_its_registry_entry_names(law, models, gains):
+    """Every gain the entry does not name made NaN: the same command off the reference."""
+    reduced = models[1]
+    q_d = reduced.home()[0][reduced.independent]
+    ref = Reference(q=q_d, qd=np.zeros(3), qdd=np.array([0.3, -0.2, 0.5]),
+                    force_ff=np.array([0.4, -0.1]))
+    q, qd = q_d + [0.002, -0.001, 0.0005], np.array([0.01, 0.02, -0.03])
+    unread = {name: np.full(np.shape(getattr(gains, name)), np.nan)
+              for name in ('kp', 'kd', 'pd_kp', 'pd_kd', 'active_damping', 'active_damping_nlc')
+              if name not in REGISTRY[law].gains}
+    full = ControlLaw(law, reduced, gains, force_limit=1e9).compute(q, qd, ref)
+    partial = ControlLaw(law, reduced, dataclasses.replace(gains, **unread),
+                         force_limit=1e9).compute(q, qd, ref)
+    assert partial.fallback_reason == '' and partial.force == full.force
+
+
+def law_table() -> list:
+    """The table of the laws in docs/controllers.md, as the registry says it."""
+    rows = ['| law | what it is | weighting W | elastic feedback | active damping | gains read |',
+            '|---|---|---|---|---|---|']
+    for spec in REGISTRY.values():
+        damping = f'`{spec.active_damping}` (LQR on {spec.base}\'s loop)' \
+            if spec.active_damping else '-'
+        rows.append(f'| {spec.name} | {spec.description} | '
+                    f"{spec.weighting.value if spec.weighting else '-'} | "
+                    f"{'yes' if spec.elastic_feedback else 'no'} | {damping} | "
+                    f"{', '.join(f'`{g}`' for g in spec.gains) or '-'} |")
+    return rows
+
+
+def test_the_documented_list_of_laws_is_the_registry():
+    if not CONTROLLERS_DOC.exists():
+        pytest.skip('the package outside its repository: no docs/')
+    assert '\n'.join(law_table()) in CONTROLLERS_DOC.read_text(), '\n'.join(law_table())

@@ -6,7 +6,10 @@ Two estimators, chosen by name (``ESTIMATORS``) and made by one factory (``make_
 * ``oracle``: the plant's true state projected onto the reduced model (``oracle``), a labelled
   research option, impossible on hardware.
 
-``settings`` holds the filter's tuning, ``estimate`` what every estimator returns.
+``settings`` holds the filter's tuning, ``estimate`` what every estimator returns; the filter's
+parts are ``tare`` (the gauge offsets at rest), ``health`` (gates, gauges taken out, NIS, the
+unhealthy latch) and ``linear`` (the filter in steady state as a linear system, for the loop
+analysis).
 """
 from __future__ import annotations
 
@@ -15,10 +18,13 @@ from dataclasses import dataclass
 from lambda_dynamics.model import LambdaModel
 from lambda_hardware.sensors import SensorLayout, SensorReading
 
-from .ekf import KalmanObserver, LinearObserver
+from .ekf import KalmanObserver
 from .estimate import Estimate
+from .health import FilterHealth
+from .linear import LinearObserver, linearize_observer
 from .oracle import OracleEstimator
 from .settings import ObserverSettings
+from .tare import GaugeTare
 
 ESTIMATORS = ('ekf', 'oracle')
 
@@ -84,5 +90,6 @@ def make_estimator(name: str, reduced: LambdaModel, settings: ObserverSettings |
     return StateEstimator(name, observer, oracle)
 
 
-__all__ = ['ESTIMATORS', 'Estimate', 'KalmanObserver', 'LinearObserver', 'ObserverSettings',
-           'OracleEstimator', 'StateEstimator', 'make_estimator', 'make_observer']
+__all__ = ['ESTIMATORS', 'Estimate', 'FilterHealth', 'GaugeTare', 'KalmanObserver',
+           'LinearObserver', 'ObserverSettings', 'OracleEstimator', 'StateEstimator',
+           'linearize_observer', 'make_estimator', 'make_observer']

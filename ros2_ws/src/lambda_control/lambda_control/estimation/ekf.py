@@ -22,65 +22,30 @@ refreshed by finite differences one column per period (all six every six periods
 moves by millimetres in that time, the Jacobian by a fraction of a percent), which keeps the
 cost per period constant.
 
-Gauge offsets are removed at start-up while the robot is at rest (a tare, as strain-gauge
-amplifiers are zeroed): the first ``tare_samples`` readings are averaged, with the sleds checked
-to stay within ``rest_tolerance`` and every gauge to scatter by its white noise alone (the arm
-at rest too; else the tare starts again), and the strain of the reduced model's static
-deflection there is subtracted (zero in the horizontal plane; the sag under in-plane gravity).
-Estimating offsets as states would add four weakly observable states (an offset and the static
-deflection look alike) for a constant that a tare measures.
-
-Health: every gauge's normalized innovation is gated (``gate`` standard deviations), an encoder
-reading further than ``encoder_gate`` from its prediction and beyond ``gate`` standard deviations
-of it is rejected (a jump no sled makes in one period; a statistical gate alone would reject the
-best sensor exactly when the model is wrong, e.g. at the friction's breakaway, and a fixed one
-alone after a gap between samples, when the prediction has spread); a rejected or non-finite
-value is skipped. A gauge is taken out of the filter when it is non-finite or beyond
-``fault_gate`` standard deviations (a fault, not the model error that the soft gate skips: near
-the base joint the higher modes' strain reaches 13 standard deviations on the eight) for
-``fail_samples`` samples in a row, or stuck (bit-identical for ``stuck_samples`` samples, with
-noisy sensors).
-The normalized innovation squared (NIS) averaged over ``nis_window`` samples and per measurement
-is 1 for a consistent filter; above ``nis_limit`` the filter counts as inconsistent. Unhealthy
-(latched until ``reset``): non-finite estimate, NIS above the limit, no working encoder for
-``fail_samples`` samples, or no working gauge. The controller then stops commanding.
+The filter owns its parts, one module each: the gauge tare at rest (``tare``: the offsets),
+the health bookkeeping (``health``: gates, gauges taken out, NIS, the unhealthy latch) and its
+steady-state linearization for the loop analysis (``linear``).
 """
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
+from operator import attrgetter
 
 import numpy as np
-import scipy.linalg
 
 from lambda_dynamics.codegen import KERNEL_OK, loop_solve_error
-from lambda_dynamics.linear_analysis import linearize
 from lambda_dynamics.model import LambdaModel, LoopClosureError
 from lambda_hardware.sensors import SensorLayout, SensorReading
 
 from .estimate import Estimate
+from .health import FilterHealth, determines
+from .linear import LinearObserver, linearize_observer
 from .settings import ObserverSettings
+from .tare import GaugeTare
 
 # the longest gap between two sensor samples the filter predicts through (0.5 s at 1 kHz)
 MAX_PREDICTION_PERIODS = 500
-
-
-@dataclass(frozen=True)
-class LinearObserver:
-    """The observer as a linear system at one pose (``KalmanObserver.linearized``).
-
-    With the prior x_pri (2 n_i,) at a sample and the measurements y = [s1, s2, strain of
-    ``gauges``] (2 + G_used,): the estimate x = x_pri + gain (y - output_matrix x_pri), and the
-    next prior transition @ x + input_matrix @ u, u (2,) the drives' force over the period (N).
-    """
-
-    transition: np.ndarray       # (2 n_i, 2 n_i)
-    input_matrix: np.ndarray     # (2 n_i, 2)
-    output_matrix: np.ndarray    # (2 + G_used, 2 n_i)
-    gain: np.ndarray             # (2 n_i, 2 + G_used)
-    covariance: np.ndarray       # (2 n_i, 2 n_i) of the estimate, steady state
-    gauges: tuple                # the layout's gauge indices in y[2:]
 
 
 class KalmanObserver:
@@ -88,7 +53,8 @@ class KalmanObserver:
 
     reduced: the controllers' model; layout: the robot's sensors; settings: the tuning;
     period: s per step (the control period). The per-period path works on Python floats
-    where the arrays are tiny (numpy's per-call cost dominates at this size).
+    where the arrays are tiny (numpy's per-call cost dominates at this size). ``tare`` (the
+    gauge offsets) and ``health`` (gates, gauges taken out, NIS, the latch) are its parts.
     """
 
     name = 'ekf'
@@ -108,7 +74,6 @@ class KalmanObserver:
         self.gauges = tuple(int(g) for g in np.flatnonzero(nonzero))
         self.unused_gauges = tuple(int(g) for g in np.flatnonzero(~nonzero))
         self.C = rows[list(self.gauges)]
-        self._gauge_rows = rows
         self._rows = [tuple(float(v) for v in r) for r in self.C]
         self.r_encoder = max(layout.encoder_resolution ** 2 / 12.0, 1e-18)
         self.r_gauge = layout.gauge_noise ** 2 + settings.gauge_model_noise ** 2
@@ -121,15 +86,16 @@ class KalmanObserver:
         s0 = settings.initial_sigma
         self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e)
                           ** 2)
-        self.gate2 = settings.gate ** 2
-        self._fault_gate2 = settings.fault_gate ** 2
         self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
         self._F0 = np.eye(self.n_x)
         self._F0[:n_i, n_i:] += h * np.eye(n_i)
         self._accelerations = reduced.kernels.accelerations
         self._updates = {}
-        self.offsets = [0.0] * layout.n_gauges
-        self._tared, self._tare, self._tare_start = False, [], None
+        self.tare = GaugeTare(rows, self.rest_deflection, settings.tare_samples,
+                              settings.rest_tolerance)
+        # exact readings at rest repeat legitimately: no stuck gauges without noise
+        self.health = FilterHealth(settings, self.C, self.gauges, layout.n_gauges,
+                                   detect_stuck=not (layout.ideal or layout.gauge_noise == 0.0))
         self.reset()
 
     # --- state -----------------------------------------------------------------------------
@@ -151,75 +117,107 @@ class KalmanObserver:
         self._beta = tuple(float(b) for b in self.model.branch_angles(q[:2]))
         self._F = self._F0.copy()           # refreshed column by column (see _predict)
         self._A_col = 0
-        self._nis = deque(maxlen=self.settings.nis_window)
-        self._nis_sum = [0.0, 0]
-        self._last_nis = 0.0
-        self._enc_misses = [0, 0]
-        self._gauge_misses = [0] * len(self.gauges)
-        self._same = [0] * self.layout.n_gauges
-        self._last_strain = [math.nan] * self.layout.n_gauges
-        self.failed = set()
-        self._failed_checked = 0
+        self.health.reset()
         self._last_time = None
         self._last_force = (0.0, 0.0)
-        self.healthy, self.reason = True, ''
 
-    @property
-    def ready(self) -> bool:
-        """The tare is done: the gauges (and with them the elastic state) are in the filter."""
-        return self._tared
+    # what the parts hold, read through the filter
+    ready = property(attrgetter('tare.done'), doc='The tare is done: the gauges (and with them '
+                     'the elastic state) are in the filter.')
+    offsets = property(attrgetter('tare.offsets'),
+                       doc="The gauges' offsets (G,) strain, from the tare (zero before it).")
+    healthy = property(attrgetter('health.healthy'), doc='False (latched until ``reset``) when '
+                       'the controller must stop; ``reason`` says why.')
+    reason = property(attrgetter('health.reason'), doc="Why unhealthy ('' while healthy).")
+    failed = property(attrgetter('health.failed'), doc='Layout indices of the gauges taken out.')
+    nis_mean = property(attrgetter('health.nis_mean'), doc='Windowed normalized innovation '
+                        'squared per measurement (1: consistent).')
 
-    @property
-    def nis_mean(self) -> float:
-        """Windowed normalized innovation squared per measurement (1: consistent)."""
-        return self._nis_sum[0] / self._nis_sum[1] if self._nis_sum[1] else 0.0
+    def rest_deflection(self, sled_position) -> np.ndarray:
+        """The elastic coordinates (m) of the reduced model at rest with the sleds at
+        ``sled_position``: the static deflection under in-plane gravity (zero without), from
+        the elastic rows of the equations (no sled force reaches them, Bbar = [I2; 0])."""
+        m = self.model
+        if not any(m.params.gravity):
+            return np.zeros(self.n_i - 2)
+        q_i = np.concatenate([np.asarray(sled_position, dtype=float), np.zeros(self.n_i - 2)])
+        q, qd = m.complete(q_i, np.zeros(self.n_i))
+        return m.applied_forces(q, qd)[4:] / m.modal_stiffnesses
+
+    def linearized(self, q_i) -> LinearObserver:
+        """The filter in steady state, linearized at rest at the reduced pose q_i (n_i,), for
+        the linear analysis of the loop (``linear.linearize_observer``)."""
+        return linearize_observer(self, q_i)
 
     # --- one period --------------------------------------------------------------------------
 
     def step(self, reading: SensorReading, force=None) -> Estimate:
         """Predict from the previous sample to ``reading`` with ``force`` (2,) N held (default:
         the reading's drive_force, the force the drives applied) and update with ``reading``."""
+        health = self.health
         strain, enc = reading.strain, reading.sled_position
         force = reading.drive_force if force is None else force
         if len(strain) != self.layout.n_gauges or len(enc) != 2:
-            self._fail(f'sensor reading of the wrong size ({len(enc)} encoders, {len(strain)} '
-                       f'gauges; expected 2 and {self.layout.n_gauges})')
-        if not self.healthy:
+            health.fail(f'sensor reading of the wrong size ({len(enc)} encoders, '
+                        f'{len(strain)} gauges; expected 2 and {self.layout.n_gauges})')
+        if not health.healthy:
             return self._estimate(reading.time, 0, 0)
         strain = strain.tolist() if isinstance(strain, np.ndarray) else [float(v) for v in strain]
         enc = enc.tolist() if isinstance(enc, np.ndarray) else [float(v) for v in enc]
-        if self._from_first_reading and all(math.isfinite(v) for v in enc):
-            try:
-                self._beta = tuple(float(b) for b in self.model.branch_angles(enc))
-                self.x = np.concatenate([enc, self.x[2:]])
-                self._from_first_reading = False
-            except LoopClosureError:
-                pass                            # no pose the robot can be in: wait for one
-        if not self._tared:
+        if self._from_first_reading:
+            self._start_at(enc)
+        if not self.tare.done:
             self._collect_tare(enc, strain)
-        self._check_stuck(strain)
+        health.check_stuck(strain)
         u = (float(force[0]), float(force[1]))
         if not (math.isfinite(u[0]) and math.isfinite(u[1])):
             u = self._last_force            # a drive without a valid report: the last one
         self._last_force = u
-        periods = 1
-        if self._last_time is not None:
-            periods = round((reading.time - self._last_time) / self.h)
-            if not 0 <= periods <= MAX_PREDICTION_PERIODS:
-                self._fail(f'sensor samples {reading.time - self._last_time:.3g} s apart: '
-                           'the estimate is lost')
-                return self._estimate(reading.time, 0, 0)
-        self._last_time = reading.time
+        periods = self._periods_to(reading.time)
+        if periods is None:
+            return self._estimate(reading.time, 0, 0)
         for _ in range(periods):
             self._predict(u)
         used = rejected = 0
-        if self.healthy:
+        if health.healthy:
             used, rejected = self._update(enc, strain)
         if not (math.isfinite(float(self.P.sum())) and math.isfinite(float(self.x.sum()))):
-            self._fail('the estimate is not finite (filter diverged)')
+            health.fail('the estimate is not finite (filter diverged)')
         return self._estimate(reading.time, used, rejected)
 
+    def _start_at(self, enc) -> None:
+        """Start at the first reading's sleds (encoders (2,) m) when they are a pose."""
+        if not all(math.isfinite(v) for v in enc):
+            return
+        try:
+            self._beta = tuple(float(b) for b in self.model.branch_angles(enc))
+            self.x = np.concatenate([enc, self.x[2:]])
+            self._from_first_reading = False
+        except LoopClosureError:
+            pass                            # no pose the robot can be in: wait for one
+
+    def _collect_tare(self, enc, strain) -> None:
+        """One reading into the tare; when that completes it, gauges mostly invalid during it
+        are taken out and the elastic state starts at the rest deflection."""
+        if self.tare.add(enc, strain):
+            self.health.take_out(self.tare.invalid)
+            self.x = np.concatenate([self.x[:2], self.tare.rest, self.x[self.n_i:]])
+
+    def _periods_to(self, time: float) -> int | None:
+        """Control periods from the previous sample to ``time`` (s) (1 for the first); None,
+        and the filter fails, when the samples are further apart than it predicts through."""
+        periods = 1
+        if self._last_time is not None:
+            periods = round((time - self._last_time) / self.h)
+            if not 0 <= periods <= MAX_PREDICTION_PERIODS:
+                self.health.fail(f'sensor samples {time - self._last_time:.3g} s apart: '
+                                 'the estimate is lost')
+                return None
+        self._last_time = time
+        return periods
+
     def _predict(self, u) -> None:
+        """One period's prediction of x and P with the force u (2,) N held over it."""
         n_i, h, fd = self.n_i, self.h, self._fd
         j = self._A_col
         acc = self._accelerations
@@ -234,11 +232,11 @@ class KalmanObserver:
                 if status != KERNEL_OK:
                     x_now, b1, b2 = x_j, b1_j, b2_j
         except ZeroDivisionError as error:
-            self._fail(f'model evaluation failed: {error}')
+            self.health.fail(f'model evaluation failed: {error}')
             return
         if status != KERNEL_OK:
             error = loop_solve_error(status, float(x_now[0]), float(x_now[1]), b1, b2)
-            self._fail(f'model evaluation failed: {error}')
+            self.health.fail(f'model evaluation failed: {error}')
             return
         self._beta = (b1, b2)
         x, a, a_j = x_now.tolist(), a.tolist(), a_j.tolist()
@@ -254,97 +252,64 @@ class KalmanObserver:
         F = self._F
         self.P = F @ self.P @ F.T + self.Q
 
+    # --- the update, in its parts -------------------------------------------------------------
+
     def _update(self, enc, strain) -> tuple[int, int]:
-        n_i, P, gate2 = self.n_i, self.P, self.gate2
+        """The update with the readings (encoders (2,) m, gauges (G,) strain) that pass the
+        gates; (scalar measurements used, readings rejected)."""
         x = self.x.tolist()
-        block = P[:n_i, :n_i].tolist()
-        rejected = 0
-        enc_ok, nu = [], []
-        for k in (0, 1):
-            v = enc[k] - x[k]
-            ok = math.isfinite(v)
-            # a glitch is a jump beyond both the limit and what the prediction allows (after a
-            # gap between samples its covariance has grown)
-            if ok and abs(v) > self.settings.encoder_gate and \
-                    v * v > gate2 * (block[k][k] + self.r_encoder):
-                ok = False
-                rejected += 1
-            enc_ok.append(ok)
-            self._enc_misses[k] = 0 if ok else self._enc_misses[k] + 1
-            if ok:
-                nu.append(v)
-        if max(self._enc_misses) >= self.settings.fail_samples:
-            self._fail(f'no valid encoder reading for {self.settings.fail_samples} samples')
+        block = self.P[:self.n_i, :self.n_i].tolist()      # the prior covariance of q_i
+        enc_ok, nu, rejected = self._gate_encoders(enc, x, block)
+        if not self.health.healthy:
             return 0, rejected
-        g_ok, z = [], []
-        if self._tared:
-            e = x[2:n_i]
-            n_e = n_i - 2
-            for k, g in enumerate(self.gauges):
-                c = self._rows[k]
-                zk = strain[g] - self.offsets[g]
-                v = zk
-                for ci, ei in zip(c, e):
-                    v -= ci * ei
-                ok = g not in self.failed and math.isfinite(v)
-                faulty = not ok
-                if ok:
-                    var = self.r_gauge
-                    for a in range(n_e):
-                        row = block[2 + a]
-                        for b in range(n_e):
-                            var += c[a] * row[2 + b] * c[b]
-                    if v * v > gate2 * var:
-                        ok = False
-                        rejected += 1
-                        faulty = v * v > self._fault_gate2 * var
-                g_ok.append(ok)
-                if ok:
-                    z.append(zk)
-                if not faulty:
-                    self._gauge_misses[k] = 0
-                elif g not in self.failed:
-                    self._gauge_misses[k] += 1
-                    if self._gauge_misses[k] >= self.settings.fail_samples:
-                        self.failed.add(g)
-        if len(self.failed) != self._failed_checked:
-            self._check_observable()
-            if not self.healthy:
-                return 0, rejected
+        g_ok, z = (), []
+        if self.tare.done:
+            g_ok, z, gauges_rejected = self._gate_gauges(strain, x, block)
+            rejected += gauges_rejected
+        self.health.check_observable()
+        if not self.health.healthy:
+            return 0, rejected
         update = self._update_for(tuple(enc_ok), tuple(g_ok))
         if update.index is None:
             return 0, rejected
-        residual = 0.0
-        if update.L is not None:
-            z_e = []
-            for row, xe in zip(update.L, x[2:n_i]):
-                ze = 0.0
-                for lk, zk in zip(row, z):
-                    ze += lk * zk
-                z_e.append(ze)
-                nu.append(ze - xe)
-            for zk, c in zip(z, update.rows):
-                for ci, ze in zip(c, z_e):
-                    zk -= ci * ze
-                residual += zk * zk
-        idx = update.index
-        if isinstance(idx, slice):
-            S = [[v + r for v, r in zip(row, r_row)] for row, r_row in zip(block, update.R)]
-            M = P[:, :n_i]
-        else:
-            S = (P[np.ix_(idx, idx)] + np.array(update.R)).tolist()
-            M = P[:, idx]
-        S_inv = _inverse(S)
-        nis = 0.0
-        for na, row in zip(nu, S_inv):
-            for nb, sab in zip(nu, row):
-                nis += na * sab * nb
-        K = M @ np.array(S_inv)
-        self.x = self.x + K @ np.array(nu)
-        P = P - K @ M.T
-        self.P = 0.5 * (P + P.T)           # round-off must not build up an asymmetric part
-        self._record_nis(nis + residual / self.r_gauge, update.measurements)
+        residual = self._combine_gauges(update, z, x, nu)
+        nis = self._apply_update(update, nu, block)
+        self.health.record_nis(nis + residual / self.r_gauge, update.measurements,
+                               self.tare.done)
         return update.measurements, rejected
+
+    def _gate_encoders(self, enc, x, block) -> tuple[list, list, int]:
+        """The encoders' innovations (m) against the prior x (2 n_i,) with its covariance
+        block (n_i, n_i), through the health's gate; (accepted (2,), innovations of the
+        accepted, rejected)."""
+        r = self.r_encoder
+        innovations = [enc[0] - x[0], enc[1] - x[1]]
+        accepted, rejected = self.health.gate_encoders(
+            innovations, [block[0][0] + r, block[1][1] + r])
+        return accepted, [v for v, ok in zip(innovations, accepted) if ok], rejected
+
+    def _gate_gauges(self, strain, x, block) -> tuple[list, list, int]:
+        """The used gauges' tared readings and innovations (strain) against the prior's
+        elastic coordinates, through the health's gate; (accepted (G_used,), the accepted
+        tared readings, rejected)."""
+        n_i = self.n_i
+        e, n_e, offsets, r = x[2:n_i], n_i - 2, self.tare.offsets, self.r_gauge
+        readings, innovations, variances = [], [], []
+        for c, g in zip(self._rows, self.gauges):
+            zk = strain[g] - offsets[g]
+            v = zk
+            for ci, ei in zip(c, e):
+                v -= ci * ei
+            var = r                         # c^T P_ee c + R of the scalar reading
+            for a in range(n_e):
+                row = block[2 + a]
+                for b in range(n_e):
+                    var += c[a] * row[2 + b] * c[b]
+            readings.append(zk)
+            innovations.append(v)
+            variances.append(var)
+        accepted, rejected = self.health.gate_gauges(innovations, variances)
+        return accepted, [zk for zk, ok in zip(readings, accepted) if ok], rejected
 
     def _update_for(self, enc_ok: tuple, g_ok: tuple) -> _UpdateStructure:
         """The update's structure for this combination of usable measurements (cached)."""
@@ -359,7 +324,7 @@ class KalmanObserver:
         C = self.C[working]
         L = rows = None
         R_e = np.zeros((0, 0))
-        if _determines(C):
+        if determines(C):
             G_inv = np.linalg.inv(C.T @ C)
             L = (G_inv @ C.T).tolist()
             rows = [tuple(v) for v in C.tolist()]
@@ -378,133 +343,56 @@ class KalmanObserver:
         self._updates[key] = found
         return found
 
-    # --- health -----------------------------------------------------------------------------
+    def _combine_gauges(self, update: _UpdateStructure, z: list, x: list, nu: list) -> float:
+        """The accepted gauges' tared readings z as one least-squares measurement of the
+        elastic coordinates, L z: its innovations against the prior x appended to ``nu``;
+        returns the square sum (strain^2) of the residual no elastic state explains (0 without
+        enough gauges)."""
+        residual = 0.0
+        if update.L is None:
+            return residual
+        z_e = []
+        for row, xe in zip(update.L, x[2:self.n_i]):
+            ze = 0.0
+            for lk, zk in zip(row, z):
+                ze += lk * zk
+            z_e.append(ze)
+            nu.append(ze - xe)
+        for zk, c in zip(z, update.rows):
+            for ci, ze in zip(c, z_e):
+                zk -= ci * ze
+            residual += zk * zk
+        return residual
 
-    def _check_observable(self) -> None:
-        """After a gauge was taken out: the working gauges must still determine the elastic
-        coordinates."""
-        self._failed_checked = len(self.failed)
-        working = np.array([g not in self.failed for g in self.gauges], dtype=bool)
-        if not _determines(self.C[working]):
-            self._fail(f'too few working strain gauges (failed: '
-                       f'{", ".join(map(str, sorted(self.failed)))}): the elastic state is not '
-                       'observable')
-
-    def _collect_tare(self, enc, strain) -> None:
-        st = self.settings
-        if self._tare_start is None or max(abs(a - b) for a, b in zip(enc, self._tare_start)) \
-                > st.rest_tolerance:
-            self._tare_start = list(enc)        # (re)start: the robot must be at rest
-            self._tare = []
-        self._tare.append(strain)
-        if len(self._tare) >= st.tare_samples:
-            samples = np.array(self._tare)
-            finite = np.isfinite(samples)
-            if not self._arm_at_rest(samples[:, finite.all(axis=0)]):
-                self._tare = []                 # the arm still vibrates: start again
-                return
-            for g in np.flatnonzero(finite.mean(axis=0) < 0.5):
-                self.failed.add(int(g))         # mostly invalid during the tare
-            sums = np.where(finite, samples, 0.0).sum(axis=0)
-            counts = np.maximum(finite.sum(axis=0), 1)
-            rest = self.rest_deflection(enc)
-            self.offsets = (sums / counts - self._gauge_rows @ rest).tolist()
-            self.x = np.concatenate([self.x[:2], rest, self.x[self.n_i:]])
-            self._tared = True
-            self._tare = []
-
-    @staticmethod
-    def _arm_at_rest(samples: np.ndarray) -> bool:
-        """Whether gauge readings (N, G) over the tare window scatter by their white noise
-        alone. The noise is measured from the readings themselves (differences of consecutive
-        samples: a vibration of the arm, at 2 Hz, hardly changes from one millisecond to the
-        next), so the check holds for any noise level; a vibration adds A^2/2 to the variance
-        and shows once its amplitude exceeds about 1.4 noise standard deviations."""
-        if samples.size == 0:
-            return True
-        total = samples.var(axis=0)
-        white = np.diff(samples, axis=0).var(axis=0) / 2.0
-        return bool(np.all(total <= 2.0 * white + (0.5e-6) ** 2))
-
-    def linearized(self, q_i) -> LinearObserver:
-        """The filter in steady state, linearized at rest at the reduced pose q_i (n_i,), for
-        the linear analysis of the loop (gain_design.sampled_closed_loop).
-
-        The mean's step (acceleration held over the period) and the covariance's transition
-        use the reduced model's Jacobian there; the gain is the steady-state Kalman gain of
-        that transition with this filter's Q and R (discrete Riccati equation), for the
-        encoders and the gauges the model uses, all accepted (no gating). The update with the
-        gauges' least-squares combination (``_update``) is a sufficient statistic of the
-        gauges: the same gain.
-        """
-        n_i, h = self.n_i, self.h
-        lin = linearize(self.model, np.asarray(q_i, dtype=float)[:n_i])
-        Minv = np.linalg.inv(lin.mass)
-        A21, A22, B2 = -Minv @ lin.stiffness, -Minv @ lin.damping, Minv @ lin.input_matrix
-        eye = np.eye(n_i)
-        # qd+ = qd + h (A21 q + A22 qd + B2 u); q+ = q + h (qd + qd+) / 2
-        g = 0.5 * h * h
-        mean = np.block([[eye + g * A21, h * eye + g * A22], [h * A21, eye + h * A22]])
-        mean_input = np.vstack([g * B2, h * B2])
-        covariance = np.block([[eye, h * eye], [h * A21, eye + h * A22]])
-        H = np.zeros((2 + len(self.gauges), self.n_x))
-        H[:2, :2] = np.eye(2)
-        H[2:, 2:n_i] = self.C
-        R = np.diag([self.r_encoder] * 2 + [self.r_gauge] * len(self.gauges))
-        prior = scipy.linalg.solve_discrete_are(covariance.T, H.T, self.Q, R)
-        gain = prior @ H.T @ np.linalg.inv(H @ prior @ H.T + R)
-        return LinearObserver(transition=mean, input_matrix=mean_input, output_matrix=H,
-                              gain=gain, covariance=(np.eye(self.n_x) - gain @ H) @ prior,
-                              gauges=self.gauges)
-
-    def rest_deflection(self, sled_position) -> np.ndarray:
-        """The elastic coordinates (m) of the reduced model at rest with the sleds at
-        ``sled_position``: the static deflection under in-plane gravity (zero without), from
-        the elastic rows of the equations (no sled force reaches them, Bbar = [I2; 0])."""
-        m = self.model
-        if not any(m.params.gravity):
-            return np.zeros(self.n_i - 2)
-        q_i = np.concatenate([np.asarray(sled_position, dtype=float), np.zeros(self.n_i - 2)])
-        q, qd = m.complete(q_i, np.zeros(self.n_i))
-        return m.applied_forces(q, qd)[4:] / m.modal_stiffnesses
-
-    def _check_stuck(self, strain) -> None:
-        if self.layout.ideal or self.layout.gauge_noise == 0.0:
-            return                          # exact readings at rest repeat legitimately
-        limit = self.settings.stuck_samples
-        for g, (v, last) in enumerate(zip(strain, self._last_strain)):
-            self._same[g] = self._same[g] + 1 if v == last else 0
-            if self._same[g] >= limit:
-                self.failed.add(g)
-        self._last_strain = strain
-
-    def _record_nis(self, nis: float, m: int) -> None:
-        if len(self._nis) == self._nis.maxlen:
-            old_nis, old_m = self._nis[0]
-            self._nis_sum[0] -= old_nis
-            self._nis_sum[1] -= old_m
-        self._nis.append((nis, m))
-        self._nis_sum[0] += nis
-        self._nis_sum[1] += m
-        self._last_nis = nis
-        if self._tared and len(self._nis) == self._nis.maxlen and self.nis_mean > \
-                self.settings.nis_limit:
-            self._fail(f'inconsistent filter: mean normalized innovation squared '
-                       f'{self.nis_mean:.3g} per measurement over {len(self._nis)} samples '
-                       f'(limit {self.settings.nis_limit})')
-
-    def _fail(self, reason: str) -> None:
-        if self.healthy:
-            self.healthy, self.reason = False, reason
+    def _apply_update(self, update: _UpdateStructure, nu: list, block: list) -> float:
+        """The Kalman update of x and P with the innovations nu of ``update``'s measurements
+        (block: the prior covariance of q_i as lists); returns their NIS."""
+        n_i, P, idx = self.n_i, self.P, update.index
+        if isinstance(idx, slice):
+            S = [[v + r for v, r in zip(row, r_row)] for row, r_row in zip(block, update.R)]
+            M = P[:, :n_i]
+        else:
+            S = (P[np.ix_(idx, idx)] + np.array(update.R)).tolist()
+            M = P[:, idx]
+        S_inv = _inverse(S)
+        nis = 0.0
+        for na, row in zip(nu, S_inv):
+            for nb, sab in zip(nu, row):
+                nis += na * sab * nb
+        K = M @ np.array(S_inv)
+        self.x = self.x + K @ np.array(nu)
+        P = P - K @ M.T
+        self.P = 0.5 * (P + P.T)           # round-off must not build up an asymmetric part
+        return nis
 
     def _estimate(self, time: float, used: int, rejected: int) -> Estimate:
-        n_i, x = self.n_i, self.x
+        n_i, x, health = self.n_i, self.x, self.health
         # views: x and P are replaced, never changed in place, so these stay what they were
         return Estimate(time=float(time), q=x[:n_i], qd=x[n_i:],
-                        variance=self.P.diagonal(), nis=self._last_nis if used else 0.0,
-                        nis_mean=self.nis_mean, measurements=used, rejected=rejected,
-                        failed_gauges=tuple(sorted(self.failed)), ready=self._tared,
-                        healthy=self.healthy, reason=self.reason)
+                        variance=self.P.diagonal(), nis=health.last_nis if used else 0.0,
+                        nis_mean=health.nis_mean, measurements=used, rejected=rejected,
+                        failed_gauges=tuple(sorted(health.failed)), ready=self.tare.done,
+                        healthy=health.healthy, reason=health.reason)
 
 
 @dataclass(frozen=True)
@@ -518,11 +406,6 @@ class _UpdateStructure:
     L: list | None
     rows: list | None
     measurements: int
-
-
-def _determines(C: np.ndarray) -> bool:
-    """Whether gauge rows C (G, n_e) determine the elastic coordinates (full column rank)."""
-    return C.shape[0] >= C.shape[1] > 0 and np.linalg.matrix_rank(C) == C.shape[1]
 
 
 def _inverse(S: list) -> list:
