@@ -327,9 +327,10 @@ class ControlLoop:
         if self.late_stop is None:
             return
         line = self._instants
-        for flag in [1] * missed + [0] * (instants - missed):
-            if len(line) == line.maxlen:
-                self._missed -= line.popleft()
+        for i in range(instants):          # no list built: this runs every period
+            flag = 1 if i < missed else 0
+            if len(line) == line.maxlen:   # the append drops the oldest instant
+                self._missed -= line[0]
             line.append(flag)
             self._missed += flag
         share, window = self.late_stop
