@@ -284,17 +284,18 @@ def main(argv=None) -> int:
         law, reduced, gains, plant.params.force_limit), ff[path]['stable'], observer)
         for path in cfg['paths']} for law in cfg['controllers']}
     args.out.mkdir(parents=True, exist_ok=True)
-    series = {id(r): r.pop('series') for r in rows if 'series' in r}
+    results = [{k: v for k, v in r.items() if k != 'series'} for r in rows]   # series: plots
+
     def baseline(r):
         return r['feedforward'] == 'rigid' or r['controller'] == 'ff'
-    nominal = [dict(r, gains=gains.as_dict()) for r in rows
+    nominal = [dict(r, gains=gains.as_dict()) for r in results
                if r['case'] == 'nominal' and not baseline(r)]
     report = {
         'plant': plant_model,
         'estimator': 'ekf',          # every case but 'oracle'
         'runs': nominal,
-        'baselines': [r for r in rows if r['case'] == 'nominal' and baseline(r)],
-        'robustness': [r for r in rows if r['case'] != 'nominal'],
+        'baselines': [r for r in results if r['case'] == 'nominal' and baseline(r)],
+        'robustness': [r for r in results if r['case'] != 'nominal'],
         'gains': gains.as_dict(), 'gain_design': gains.meta,
         'stability': stability,
         'feedforward': {p: {'method': v['stable'].meta['method'],
@@ -303,12 +304,8 @@ def main(argv=None) -> int:
         'wall_time_s': time.perf_counter() - started,
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
-    print(format_table(rows))
-    # the figures last: the results are written whatever a figure does
-    for r in rows:
-        if id(r) in series:
-            r['series'] = series[id(r)]
-    files = plot(rows, args.out)
+    print(format_table(results))
+    files = plot(rows, args.out)    # last: the results are written whatever a figure does
     print('stability along the paths (ffrf plant linearized at every 0.1 s of the path, arm '
           'deformed as planned; 1 kHz, one sample delay; the law reading the observer, and in '
           'brackets the true state):')
