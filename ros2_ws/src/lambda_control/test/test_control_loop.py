@@ -323,13 +323,13 @@ def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line
 
 
 def test_a_loop_late_for_more_than_its_share_of_instants_stops_the_robot(reduced, line):
-    """control.late_stop (5 % of 200 instants): instants passed without a fresh command are
-    counted over the window; the one past the share halts the controller (a controlled stop,
-    its reason latched: references refused, the sleds brought to rest) until activated again.
-    The deadlines' clock is the test's: each period on time, or late by half a period (the
-    next instant passed: one instant missed)."""
-    loop = make_loop(reduced, outbox_size=100000)
-    assert loop.late_stop == (0.05, 200)
+    """A late stop of 5 % of 200 instants (robot.yaml's control.late_stop is the default):
+    instants passed without a fresh command are counted over the window; the one past the
+    share halts the controller (a controlled stop, its reason latched: references refused, the
+    sleds brought to rest) until activated again. The deadlines' clock is the test's: each
+    period on time, or late by half a period (the next instant passed: one instant missed)."""
+    assert make_loop(reduced).late_stop == PARAMS.late_stop
+    loop = make_loop(reduced, outbox_size=100000, late_stop=(0.05, 200))
     now = [0.0]
     loop.clock = lambda: now[0]
 
@@ -388,10 +388,13 @@ class SlowRobot:
 
 
 def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
-    """Real time, the plant made 3 ms slow per step after the tare: every instant is late, the
-    loop halts the controller with the reason (however loaded the machine: being late only
-    comes sooner), and what it commands stays finite and within the force limit."""
+    """Real time, the plant made 3 ms slow per step after the tare: two or three of every
+    three or four instants are late, past robot.yaml's share; the loop halts the controller
+    with the reason (however loaded the machine: being late only comes sooner), and what it
+    commands stays finite and within the force limit."""
     loop = make_loop(reduced, clock_mode='realtime', outbox_size=100000)
+    share, _ = loop.late_stop
+    assert share < 2 / 3
     loop.driver = SlowRobot(loop.driver, 0.003)
     loop.start()
     try:
@@ -399,7 +402,8 @@ def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
         loop.driver.slow = True
         assert wait(lambda: loop.late_reason or not loop.running, 60.0)
         assert loop.running and loop.error is None
-        assert 'sampling instants (more than 5 %): controlled stop' in loop.late_reason
+        assert f'sampling instants (more than {100 * share:g} %): controlled stop' \
+            in loop.late_reason
     finally:
         loop.stop()
     records = loop.take_records(0.0)

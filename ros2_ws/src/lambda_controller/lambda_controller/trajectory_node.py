@@ -163,7 +163,8 @@ class TrajectoryNode(LambdaNode):
                     return f'refused: the controller is stopped ({st.stop_reason})'
             if time.monotonic() > deadline:     # an inactive one may be activated meanwhile
                 if st is not None and st.mode == ControllerStatus.MODE_INACTIVE:
-                    return 'refused: the controller is inactive (activate it first)'
+                    return ('refused: the controller is inactive (activate it first)'
+                            + (f': {st.stop_reason}' if st.stop_reason else ''))
                 if st is not None and st.mode in ready:
                     return f'refused: {self.references_heard()[1]}'
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
@@ -335,7 +336,8 @@ class TrajectoryNode(LambdaNode):
                 if st is not None and st.mode == ControllerStatus.MODE_INACTIVE \
                         and self.fresh(self.last_status_wall):
                     return self._abort(goal_handle, 'the controller was deactivated (it stops '
-                                                    'the sleds smoothly and holds them)')
+                                                    'the sleds smoothly and holds them)'
+                                       + (f': {st.stop_reason}' if st.stop_reason else ''))
                 t_state, tip_x, tip_y = state
                 if t_state >= t_end:
                     return None
