@@ -12,10 +12,16 @@ two test runs on one machine never see each other's topics, and no test meets wh
 one left in its domain (the shared-memory ports of the processes it killed, which Fast DDS
 2.14 can reopen as zombies for a new node with the same participant id: docs/known-issues.md;
 a participant that outlives its test). Subprocesses started by tests inherit both variables.
+
+A process a test started that outlives it (found by the test's domain in its environment) is
+killed and fails the test: at 1 kHz a leftover stack takes most of a core and starves every
+later test.
 """
 import itertools
 import os
 import pathlib
+import signal
+import time
 
 import pytest
 
@@ -64,7 +70,65 @@ def isolated_ros_domain(session_ros_domain):
         return
     with _domain() as domain:
         os.environ['ROS_DOMAIN_ID'] = str(domain)
+        started = _boot_ticks()
         try:
             yield domain
         finally:
             os.environ['ROS_DOMAIN_ID'] = str(session_ros_domain)
+            left = _outliving(domain, started)
+            if left:
+                pytest.fail('processes the test started outlived it (killed now): '
+                            + '; '.join(f'{pid}: {cmd[:120]}' for pid, cmd in left.items()),
+                            pytrace=False)
+
+
+# Python's own helpers, started by a test but living for the session by design
+_SESSION_HELPERS = ('multiprocessing.resource_tracker', 'multiprocessing.forkserver')
+
+
+def _boot_ticks() -> int:
+    """Now, in the clock ticks since boot that /proc/<pid>/stat's start times use."""
+    with open('/proc/uptime') as f:
+        return int(float(f.read().split()[0]) * os.sysconf('SC_CLK_TCK'))
+
+
+def _in_domain(domain: int, started: int) -> dict:
+    """{pid: command line} of the processes started since ``started`` (boot ticks) with
+    ROS_DOMAIN_ID=domain in their environment, other than this one and its session helpers."""
+    mark = f'ROS_DOMAIN_ID={domain}'.encode()
+    found = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat', 'rb') as f:
+                start = int(f.read().rsplit(b')', 1)[1].split()[19])
+            if start < started:
+                continue
+            with open(f'/proc/{entry}/environ', 'rb') as f:
+                if mark not in f.read().split(b'\0'):
+                    continue
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                cmd = f.read().replace(b'\0', b' ').decode(errors='replace').strip()
+        except (OSError, IndexError, ValueError):
+            continue                        # gone meanwhile, or not ours to read
+        if cmd and not any(h in cmd for h in _SESSION_HELPERS):
+            found[int(entry)] = cmd
+    return found
+
+
+def _outliving(domain: int, started: int, grace: float = 5.0) -> dict:
+    """The test's processes still alive ``grace`` s after it ended, killed (SIGKILL)."""
+    if not os.path.isdir('/proc'):
+        return {}
+    end = time.monotonic() + grace
+    left = _in_domain(domain, started)
+    while left and time.monotonic() < end:
+        time.sleep(0.2)
+        left = _in_domain(domain, started)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    return left

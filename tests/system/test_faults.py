@@ -165,7 +165,10 @@ def test_controller_killed_mid_run_then_restarted(running):
     for attempt in range(OBSERVATION_ATTEMPTS):
         goal, complete = kill_controller_mid_motion(stack, probe)
         restart_controller(stack, probe, attempt)
-        assert wait_result(goal, 30) is not None                  # the killed run's goal
+        result = wait_result(goal, 30)                           # the killed run's goal
+        assert result is not None and not result.result.success, 'a goal nobody controls'
+        assert 'no controller status' in result.result.message \
+            or 'the controller restarted' in result.result.message, result.result.message
         if complete:
             break
     else:

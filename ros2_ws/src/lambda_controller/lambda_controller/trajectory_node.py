@@ -46,6 +46,9 @@ from lambda_dynamics.parameters import ROBOT_PARAMETERS, load_parameters
 from lambda_msgs.action import FollowPath
 from lambda_msgs.msg import ControllerStatus, ReferenceChunk, RobotState
 
+# s a controller may report STOPPED before its goal aborts (a stall it recovers from is shorter)
+STOPPED_GRACE = 0.5
+
 PARAMS = (
     ROBOT_PARAMETERS,
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
@@ -63,9 +66,9 @@ PARAMS = (
     Param('start_tolerance', 0.005, 'm: a goal is refused when the tip is further than this '
           'from the start of its path', 1e-5, 1.0),
     Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
-    Param('state_timeout', 2.0, 'wall s without a state sample before the goal aborts (the '
-          'robot itself is safe sooner: controller deadline, simulator watchdog); long enough '
-          'for lockstep pauses',
+    Param('state_timeout', 2.0, 'wall s without a state sample, or without a controller '
+          'status, before the goal aborts (the robot itself is safe sooner: controller '
+          'deadline, simulator watchdog); long enough for lockstep pauses',
           0.01, 60.0),
     Param('controller_ready_timeout', 60.0, 'wall s a goal waits for the controller to finish '
           'its start-up tare (and to hear the references) before it is refused', 0.0, 600.0),
@@ -105,6 +108,7 @@ class TrajectoryNode(LambdaNode):
                                  slow_qos(), callback_group=group, raw=True)
         self.last_status = None
         self.last_status_wall = 0.0
+        self.stopped_since: float | None = None     # monotonic s, the status STOPPED since
         self.server = ActionServer(self, FollowPath, FOLLOW_PATH_ACTION, self.execute,
                                    goal_callback=self.on_goal, cancel_callback=self.on_cancel,
                                    callback_group=group)
@@ -171,6 +175,33 @@ class TrajectoryNode(LambdaNode):
                         'or still calibrating)' if st is None or st.mode ==
                         ControllerStatus.MODE_CALIBRATE else 'refused: no controller status')
             time.sleep(0.01)
+
+    def nobody_controls(self) -> str:
+        """Why no controller steers the robot through the goal ('' while one does): it was
+        deactivated, restarted or stopped commanding, or its status stopped arriving (a dead
+        one)."""
+        st = self.status()
+        if st is None or not self.fresh(self.last_status_wall):
+            return (f"no controller status for {self.v['state_timeout']} s: the controller "
+                    'died or its stream is lost')
+        reason = f': {st.stop_reason}' if st.stop_reason else ''
+        if st.mode == ControllerStatus.MODE_INACTIVE:
+            return ('the controller was deactivated (it stops the sleds smoothly and holds '
+                    f'them){reason}')
+        if st.mode == ControllerStatus.MODE_CALIBRATE:      # only at a controller's start
+            return 'the controller restarted (it is calibrating): it does not follow the goal'
+        if st.mode != ControllerStatus.MODE_STOPPED:
+            self.stopped_since = None
+            return ''
+        # a stale stream the controller recovers from (a stall of the machine) is not the
+        # goal's end; a latched stop (the estimator's) is
+        now = time.monotonic()
+        if self.stopped_since is None:
+            self.stopped_since = now
+        if now - self.stopped_since < STOPPED_GRACE:
+            return ''
+        return (f'the controller stopped commanding for {STOPPED_GRACE} s (the robot\'s '
+                f'watchdog takes over){reason}')
 
     def references_heard(self) -> tuple[bool, str]:
         """(whether the controller's reference reader, and that of each recorder, is in the
@@ -309,6 +340,7 @@ class TrajectoryNode(LambdaNode):
                            else 'lookahead']
         feedback = FollowPath.Feedback()
         last_feedback = last_marker = 0.0
+        self.stopped_since = None
         while True:
             now = self.now()
             while sent < len(traj) and t_start + traj.t[sent] <= now + lookahead:
@@ -332,12 +364,9 @@ class TrajectoryNode(LambdaNode):
                 self.publish_planned_path(traj.tip)
                 last_marker = time.monotonic()
             if time.monotonic() - last_feedback > 0.1:
-                st = self.status()
-                if st is not None and st.mode == ControllerStatus.MODE_INACTIVE \
-                        and self.fresh(self.last_status_wall):
-                    return self._abort(goal_handle, 'the controller was deactivated (it stops '
-                                                    'the sleds smoothly and holds them)'
-                                       + (f': {st.stop_reason}' if st.stop_reason else ''))
+                nobody = self.nobody_controls()
+                if nobody:
+                    return self._abort(goal_handle, nobody)
                 t_state, tip_x, tip_y = state
                 if t_state >= t_end:
                     return None
