@@ -27,18 +27,14 @@ import time
 from .deployments import DEFAULT_DEPLOYMENT, DEPLOYMENTS, EXECUTABLES
 from .processes import NodeProcesses
 
-DEFAULT_PARAMS = pathlib.Path(__file__).resolve().parent.parent / 'config' / 'lambda.yaml'
 RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
 RECORDER_NODE = 'recorder'
 
 
 def default_params_file() -> pathlib.Path:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return pathlib.Path(get_package_share_directory('lambda_bringup')) / 'config' / \
-            'lambda.yaml'
-    except (LookupError, ValueError):
-        return DEFAULT_PARAMS
+    """The package's parameter file, config/lambda.yaml (installed, else the source tree's)."""
+    from lambda_dynamics.config import config_file
+    return config_file('lambda_bringup', 'lambda.yaml')
 
 
 class GoalClient:
@@ -261,21 +257,23 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def node_parameters(path: pathlib.Path) -> dict:
     """{node: {parameter: value}} of a ROS parameter file (``node: {ros__parameters: {...}}``);
-    ValueError naming the file and the key when it is no such file."""
-    import yaml
-    try:
-        data = yaml.safe_load(pathlib.Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ValueError(f'{path}: cannot read the parameter file: {error}') from None
-    if not isinstance(data, dict) or not data:
-        raise ValueError(f'{path}: not a parameter file (expected node: {{ros__parameters: '
-                         f'{{...}}}} sections, got {type(data).__name__})')
-    out = {}
-    for node, section in data.items():
-        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
-            raise ValueError(f'{path}: {node}: expected a ros__parameters mapping')
-        out[node] = section['ros__parameters']
-    return out
+    ConfigError (a ValueError) naming the file and the key when it is no such file."""
+    from typing import Annotated, Any
+
+    from pydantic import ConfigDict, Field, RootModel
+
+    from lambda_dynamics.config import Model, load
+
+    class NodeSection(Model):
+        model_config = ConfigDict(extra='ignore')
+        ros__parameters: dict[str, Any]
+
+    class ParameterFile(RootModel):
+        model_config = ConfigDict(strict=True)
+        root: Annotated[dict[str, NodeSection], Field(min_length=1)]
+
+    data, _ = load(ParameterFile, path)
+    return {node: section['ros__parameters'] for node, section in data.items()}
 
 
 def validate(args, parser_error) -> None:

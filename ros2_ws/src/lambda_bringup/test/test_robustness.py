@@ -60,8 +60,26 @@ def test_a_malformed_configuration_is_refused_with_the_reason(tmp_path, config):
     both = dict(config, draws={'x': {'keys': ['arm1.tip_mass'], 'scale': [1, 2],
                                      'uniform': [0, 1]}})
     (tmp_path / 'c.yaml').write_text(yaml.safe_dump(both))
-    with pytest.raises(StudyError, match='exactly one of'):
+    with pytest.raises(StudyError, match=r'c\.yaml: draws\.x: needs exactly one of'):
         load_config(tmp_path / 'c.yaml')
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'samples': 'many'}, r'samples: Input should be a valid integer'),
+    ({'sampels': 24}, r'sampels: unknown key'),
+    ({'max_saturated_fraction': 1.5}, r'max_saturated_fraction: Input should be less than'),
+    ({'draws': {'x': {'keys': ['sensors.seed'], 'choice': [1, 2]}}}, r'draws\.x\.p: one '),
+    ({'estimator': 'ukf'}, r'estimator: one of'),
+])
+def test_a_refused_configuration_names_the_key_path(tmp_path, config, change, message):
+    (tmp_path / 'r.yaml').write_text(yaml.safe_dump(dict(config, **change)))
+    with pytest.raises(StudyError, match=rf'r\.yaml: {message}'):
+        load_config(tmp_path / 'r.yaml')
+    data = dict(config)
+    del data['seed']
+    (tmp_path / 's.yaml').write_text(yaml.safe_dump(data))
+    with pytest.raises(StudyError, match=r's\.yaml: seed: missing'):
+        load_config(tmp_path / 's.yaml')
 
 
 def metrics(**changes):

@@ -70,10 +70,10 @@ def refused(args) -> str:
 
 def test_a_parameter_file_that_is_no_parameter_mapping_is_refused(tmp_path):
     bare = write(tmp_path, 'eight\n', 'bare.yaml')
-    assert 'not a parameter file' in refused(parse_args(['--path', 'line', '--params',
-                                                         str(bare)]))
+    assert 'expected a mapping' in refused(parse_args(['--path', 'line', '--params',
+                                                       str(bare)]))
     sectionless = write(tmp_path, 'trajectory: {stop_time: 1.0}\n', 'flat.yaml')
-    assert 'trajectory: expected a ros__parameters mapping' in refused(
+    assert 'flat.yaml: trajectory.ros__parameters: missing' in refused(
         parse_args(['--path', 'line', '--params', str(sectionless)]))
 
 

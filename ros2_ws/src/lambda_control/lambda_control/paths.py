@@ -11,15 +11,26 @@ from __future__ import annotations
 
 import copy
 import math
-import pathlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
-import yaml
+from pydantic import model_validator
 
-DEFAULT_PATHS_FILE = pathlib.Path(__file__).with_name('paths.yaml')
+from lambda_dynamics.config import (
+    ConfigError,
+    Finite,
+    Model,
+    NonNegative,
+    Positive,
+    config_file,
+    invalid,
+    load,
+    validate,
+)
+
+DEFAULT_PATHS_FILE = config_file('lambda_control', 'paths.yaml')
 # phase codes of the samples, as lambda_msgs/ReferenceChunk's PHASE_* constants
 PHASE_PRE, PHASE_MOTION, PHASE_POST, PHASE_STOP = 0, 1, 2, 3
 
@@ -30,8 +41,37 @@ _PATH_KEYS = {'line': {'type', 'length', 'direction_deg', 'duration'},
               'eight': {'type', 'width', 'height', 'duration'}}
 
 
-class PathError(ValueError):
-    """A path request that cannot be honoured (unknown name, bad parameter)."""
+class PathError(ConfigError):
+    """A path request or path file that cannot be honoured (unknown name, bad parameter)."""
+
+
+class PathSpec(Model):
+    """One path of paths.yaml: its type and exactly that type's parameters."""
+
+    type: Literal['line', 'eight']
+    length: Positive | None = None
+    direction_deg: Finite | None = None
+    width: Positive | None = None
+    height: Positive | None = None
+    duration: Positive
+
+    @model_validator(mode='after')
+    def _keys_of_the_type(self):
+        given, expected = set(self.model_fields_set), _PATH_KEYS[self.type]
+        if given != expected:
+            raise invalid('', f'a {self.type} has the keys {sorted(expected)}, got {sorted(given)}')
+        return self
+
+
+class PathsFile(Model):
+    """paths.yaml."""
+
+    pre_actuation: NonNegative
+    post_actuation: NonNegative
+    bvp_tolerance: Positive
+    min_singularity_sin: Finite
+    min_output_gain: Finite
+    paths: dict[str, PathSpec]
 
 
 def blend(tau: np.ndarray, order: int = 0) -> np.ndarray:
@@ -108,13 +148,9 @@ class EndEffectorPath:
 
 
 def load_path_config(path=None) -> dict:
-    path = pathlib.Path(path) if path is not None else DEFAULT_PATHS_FILE
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise PathError(f'{path}: cannot read path file: {error}') from None
-    if not isinstance(data, dict) or not isinstance(data.get('paths'), dict):
-        raise PathError(f'{path}: expected a mapping with a "paths" section')
+    """The path file (default: the package's paths.yaml), validated; PathError naming the file
+    and the key path."""
+    data, _ = load(PathsFile, path if path is not None else DEFAULT_PATHS_FILE, PathError)
     return data
 
 
@@ -128,17 +164,10 @@ def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
     phase settings 'pre_actuation' / 'post_actuation'.
     """
     config = copy.deepcopy(dict(config if config is not None else load_path_config()))
-    config['sample_rate'] = sample_rate
     paths = config['paths']
     if name not in paths:
         raise PathError(f"unknown path '{name}' (known: {', '.join(sorted(paths))})")
     spec = dict(paths[name])
-    kind = spec.get('type')
-    if kind not in _PATH_KEYS:
-        raise PathError(f"path '{name}': unknown type {kind!r} (known: line, eight)")
-    if set(spec) != _PATH_KEYS[kind]:
-        raise PathError(f"path '{name}': expected keys {sorted(_PATH_KEYS[kind])}, "
-                        f'got {sorted(spec)}')
     for key, value in (overrides or {}).items():
         if key in ('pre_actuation', 'post_actuation'):
             config[key] = value
@@ -146,24 +175,16 @@ def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
             spec[key] = value
         else:
             raise PathError(f"path '{name}': unknown parameter '{key}'")
+    validate(PathsFile, {**config, 'paths': {name: spec}}, f"path '{name}'", PathError)
+    if isinstance(sample_rate, bool) or not isinstance(sample_rate, (int, float)) \
+            or not sample_rate > 0 or not math.isfinite(sample_rate):
+        raise PathError(f'sample_rate must be a positive number, got {sample_rate!r}')
+    kind = spec['type']
     params = {k: v for k, v in spec.items() if k != 'type'}
-    for key, value in list(params.items()) + [(k, config[k]) for k in
-                                              ('pre_actuation', 'post_actuation', 'sample_rate')]:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise PathError(f"path '{name}': {key} must be a finite number, got {value!r}")
-    for key in ('duration', 'length', 'width', 'height'):
-        if key in params and not params[key] > 0:
-            raise PathError(f"path '{name}': {key} must be positive, got {params[key]!r}")
-    for key in ('pre_actuation', 'post_actuation'):
-        if not config[key] >= 0:
-            raise PathError(f'{key} must not be negative, got {config[key]!r}')
-    if not config['sample_rate'] > 0:
-        raise PathError(f"sample_rate must be positive, got {config['sample_rate']!r}")
     settings = {k: float(config[k]) for k in ('bvp_tolerance', 'min_singularity_sin',
                                               'min_output_gain')}
     return EndEffectorPath(name=name, kind=kind, params={k: float(v) for k, v in params.items()},
                            start=(float(start[0]), float(start[1])),
                            pre_actuation=float(config['pre_actuation']),
                            post_actuation=float(config['post_actuation']),
-                           sample_rate=float(config['sample_rate']), settings=settings)
+                           sample_rate=float(sample_rate), settings=settings)

@@ -1,33 +1,72 @@
-"""Loading of the controller package's YAML settings (controllers.yaml, paths.yaml)."""
+"""Loading of the controller package's YAML settings (config/controllers.yaml)."""
 from __future__ import annotations
 
-import pathlib
+from typing import Annotated, Literal
 
-import yaml
+from pydantic import Field
 
-CONTROLLERS_FILE = pathlib.Path(__file__).with_name('controllers.yaml')
+from lambda_dynamics.config import Finite, Model, config_file, load
+
+from .estimation.settings import ObserverConfig
+
+CONTROLLERS_FILE = config_file('lambda_control', 'controllers.yaml')
+
+Pair = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+Gains = Annotated[list[list[Finite]], Field(min_length=2, max_length=2)]   # one row per sled
+
+
+class SledWeights(Model):
+    position_weight: Finite
+    velocity_weight: Finite
+    input_weight: Finite
+
+
+class ActiveDampingWeights(Model):
+    elastic_weight: Finite
+    elastic_rate_weight: Finite
+    sled_weight: Finite
+    input_weight: Finite
+
+
+class LqrWeights(Model):
+    sled: SledWeights
+    elastic: SledWeights
+    active_damping: ActiveDampingWeights
+
+
+class ManualGains(Model):
+    kp: list[Finite]              # [sled, sled, elastic...]
+    kd: list[Finite]
+    pd_kp: Pair
+    pd_kd: Pair
+    active_damping: Gains
+    active_damping_nlc: Gains
+
+
+class ControllersFile(Model):
+    """controllers.yaml."""
+
+    gain_design: Literal['lqr', 'manual']
+    lqr: LqrWeights
+    manual: ManualGains
+    observer: ObserverConfig
 
 
 def load_controller_config(path=None) -> dict:
-    """Control-law settings and gain-design weights (default: the package's controllers.yaml)."""
-    path = pathlib.Path(path) if path is not None else CONTROLLERS_FILE
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ValueError(f'{path}: cannot read controller settings: {error}') from None
-    for key in ('gain_design', 'lqr', 'manual'):
-        if not isinstance(data, dict) or key not in data:
-            raise ValueError(f'{path}: missing key {key!r}')
+    """Control-law settings and gain-design weights (default: the package's controllers.yaml),
+    validated; ConfigError naming the file and the key path."""
+    data, _ = load(ControllersFile, path if path is not None else CONTROLLERS_FILE)
     return data
 
 
 def load_controller_inputs(robot_file: str = '', settings_file: str = ''):
     """What a controller is built from: (robot parameters, controllers.yaml settings,
     observer settings), from the files given or the packages' defaults ('' each);
-    ValueError naming the file and the key."""
+    ValueError (ConfigError) naming the file and the key."""
     from lambda_dynamics.parameters import load_parameters
 
     from .estimation import ObserverSettings
     params = load_parameters(robot_file or None)
-    settings = load_controller_config(settings_file or None)
-    return params, settings, ObserverSettings.from_config(settings)
+    path = settings_file or CONTROLLERS_FILE
+    settings = load_controller_config(path)
+    return params, settings, ObserverSettings.from_config(settings, str(path))

@@ -401,6 +401,8 @@ def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
         assert wait(lambda: loop.counter > 400 or not loop.running, 60.0)
         loop.driver.slow = True
         assert wait(lambda: loop.late_reason or not loop.running, 60.0)
+        halted = loop.counter               # the period that halted decided before the halt
+        assert wait(lambda: loop.counter > halted + 1 or not loop.running, 60.0)
         assert loop.running and loop.error is None
         assert f'sampling instants (more than {100 * share:g} %): controlled stop' \
             in loop.late_reason

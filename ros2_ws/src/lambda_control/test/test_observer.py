@@ -264,9 +264,9 @@ def test_settings_are_checked():
     bad = {'observer': {**CONFIG['observer'], 'gate': -1.0}}
     with pytest.raises(ValueError, match='observer.gate'):
         ObserverSettings.from_config(bad)
-    with pytest.raises(ValueError, match='unknown keys'):
+    with pytest.raises(ValueError, match=r'observer\.gian: unknown key'):
         ObserverSettings.from_config({'observer': {**CONFIG['observer'], 'gian': 1}})
-    with pytest.raises(ValueError, match='missing'):
+    with pytest.raises(ValueError, match=r'observer\.tare_samples: missing'):
         ObserverSettings.from_config({'observer': {}})
 
 

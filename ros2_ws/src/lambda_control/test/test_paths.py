@@ -47,9 +47,9 @@ def test_eight_is_centred_with_width_and_height():
 @pytest.mark.parametrize('name, overrides, match', [
     ('circle', {}, 'unknown path'),
     ('line', {'colour': 1}, 'unknown parameter'),
-    ('line', {'duration': -1.0}, 'duration must be positive'),
+    ('line', {'duration': -1.0}, r'paths\.line\.duration: .*greater than 0'),
     ('line', {'length': float('nan')}, 'finite'),
-    ('eight', {'pre_actuation': -0.5}, 'must not be negative'),
+    ('eight', {'pre_actuation': -0.5}, 'pre_actuation: .*greater than or equal to 0'),
 ])
 def test_bad_requests_are_refused(name, overrides, match):
     with pytest.raises(PathError, match=match):

@@ -1,27 +1,27 @@
 """The robot's parameter set: loading, validation and hashing; and the descriptor of a declared
 (node) parameter with the one error every refused parameter raises.
 
-Every physical number comes from one YAML file (default: the package's ``robot.yaml``). Loading
-checks every key against the default file's structure, so an unknown key, a wrong type or an
-out-of-range value is refused with a message that names the key.
+Every physical number comes from one YAML file (default: the package's ``config/robot.yaml``).
+Loading checks it against the model of the file (``lambda_dynamics.robot_config``), so an unknown
+key, a wrong type or an out-of-range value is refused with a message that names the key path.
 """
 from __future__ import annotations
 
 import copy
 import hashlib
 import json
-import math
 import pathlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import yaml
+from .config import ConfigError, config_file, read_yaml, validate
+from .robot_config import RobotFile
 
-DEFAULT_PATH = pathlib.Path(__file__).with_name('robot.yaml')
+DEFAULT_PATH = config_file('lambda_dynamics', 'robot.yaml')
 
 
-class ParameterError(ValueError):
+class ParameterError(ConfigError):
     """A parameter (set, file) the software refuses: a robot parameter set that cannot describe a
     lambda robot, or a node's parameter at start-up; the message names the key."""
 
@@ -58,9 +58,10 @@ class ModelConfig:
 class RobotParameters:
     """Validated parameter set. ``data`` is the plain nested dict; attributes are shortcuts."""
 
-    def __init__(self, data: Mapping[str, Any]):
+    def __init__(self, data: Mapping[str, Any], source: str = 'robot parameters'):
         self.data = copy.deepcopy(dict(data))
-        _validate(self.data)
+        self.source = str(source)
+        validate(RobotFile, self.data, self.source, ParameterError)
         d = self.data
         self.travel = tuple(float(v) for v in d['rail']['travel'])
         self.sled_mass = float(d['sleds']['mass'])
@@ -121,7 +122,8 @@ class RobotParameters:
         for dotted, value in overrides.items():
             node, leaf = _parent(data, dotted)
             node[leaf] = value
-        return RobotParameters(data)
+        suffix = ' (with overrides)'
+        return RobotParameters(data, self.source.removesuffix(suffix) + suffix)
 
     @property
     def hash(self) -> str:
@@ -147,176 +149,12 @@ def load_parameters(path=None, overrides: Mapping[str, Any] | None = None) -> Ro
     """Load and validate a parameter file (default: the package's robot.yaml)."""
     path = pathlib.Path(path) if path is not None else DEFAULT_PATH
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ParameterError(f'{path}: cannot read parameter file: {error}') from None
-    if not isinstance(data, dict):
-        raise ParameterError(f'{path}: expected a mapping at the top level')
-    params = RobotParameters(data)
+        data = read_yaml(path)
+    except ConfigError as error:
+        raise ParameterError(str(error)) from None
+    params = RobotParameters(data, path)
     return params.with_overrides(overrides) if overrides else params
 
 
 def default_parameters() -> RobotParameters:
     return load_parameters(DEFAULT_PATH)
-
-
-# --- validation -------------------------------------------------------------------------------
-
-def _schema() -> dict:
-    return yaml.safe_load(DEFAULT_PATH.read_text())
-
-
-# lists whose length is the user's choice (one entry per sensor)
-VARIABLE_LENGTH_LISTS = ('sensors.strain_gauges.arm', 'sensors.strain_gauges.position')
-
-
-def _check_structure(data, schema, prefix=''):
-    """Same keys and compatible types as the default file; `models` may name any configurations."""
-    if not isinstance(data, dict):
-        raise ParameterError(f'{prefix.rstrip(".") or "top level"}: expected a mapping')
-    for key in data:
-        if key not in schema:
-            raise ParameterError(f'{prefix}{key}: unknown parameter')
-    for key, ref in schema.items():
-        name = f'{prefix}{key}'
-        if key not in data:
-            raise ParameterError(f'{name}: missing')
-        if name == 'models':
-            if not isinstance(data[key], dict):
-                raise ParameterError('models: expected a mapping of configurations')
-            for config_name, config in data[key].items():
-                _check_structure(config, ref['plant'], f'models.{config_name}.')
-        else:
-            _check_value(name, data[key], ref)
-
-
-def _check_value(name, value, ref):
-    if isinstance(ref, dict):
-        _check_structure(value, ref, name + '.')
-    elif isinstance(ref, list):
-        if name in VARIABLE_LENGTH_LISTS:
-            if not isinstance(value, list):
-                raise ParameterError(f'{name}: expected a list of numbers, got {value!r}')
-        elif not isinstance(value, list) or len(value) != len(ref):
-            raise ParameterError(f'{name}: expected a list of {len(ref)} numbers, got {value!r}')
-        for v in value:
-            _number(name, v)
-    elif isinstance(ref, bool):
-        if not isinstance(value, bool):
-            raise ParameterError(f'{name}: expected true or false, got {value!r}')
-    elif isinstance(ref, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f'{name}: expected an integer, got {value!r}')
-    else:
-        _number(name, value)
-
-
-def _number(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(f'{name}: expected a finite number, got {value!r}')
-
-
-def _validate(d):
-    _check_structure(d, _schema())
-
-    def positive(name, value):
-        if not value > 0:
-            raise ParameterError(f'{name}: must be positive, got {value!r}')
-
-    for name in ('sleds.mass', 'sleds.force_limit', 'arm1.length', 'arm1.joint_position',
-                 'arm2.length', 'section.youngs_modulus', 'section.density', 'section.width',
-                 'section.thickness', 'fe.n_elements', 'simulation.step', 'control.period'):
-        section, key = name.split('.')
-        positive(name, d[section][key])
-    for name in ('arm1.tip_mass', 'section.damping_ratio', 'sleds.friction.viscous',
-                 'sleds.friction.coulomb', 'sleds.drive.time_constant',
-                 'sleds.drive.force_resolution'):
-        *path, key = name.split('.')
-        node = d
-        for p in path:
-            node = node[p]
-        if node[key] < 0:
-            raise ParameterError(f'{name}: must not be negative, got {node[key]!r}')
-    friction = d['sleds']['friction']
-    positive('sleds.friction.smoothing_velocity', friction['smoothing_velocity'])
-    positive('sleds.friction.stribeck_velocity', friction['stribeck_velocity'])
-    if friction['static'] < friction['coulomb']:
-        raise ParameterError('sleds.friction.static: must be at least sleds.friction.coulomb')
-    exact = d['exact_plant']
-    for key in ('arm1_elements', 'arm2_elements', 'newton_relative_tolerance',
-                'newton_absolute_tolerance'):
-        positive(f'exact_plant.{key}', exact[key])
-    if exact['arm1_elements'] < 2:
-        raise ParameterError('exact_plant.arm1_elements: at least 2 (a node at the joint)')
-    if not 0.0 <= exact['spectral_radius'] <= 1.0:
-        raise ParameterError('exact_plant.spectral_radius: must lie in [0, 1]')
-    _validate_sensors(d['sensors'])
-    if d['control']['command_delay_samples'] < 1:
-        # the command answering sample k is computed after t_k: it cannot act before t_(k+1)
-        raise ParameterError('control.command_delay_samples: at least 1 (a command cannot act '
-                             'on the period of the sample it answers)')
-    late = d['control']['late_stop']
-    if not 0.0 < late['miss_share'] <= 1.0:
-        raise ParameterError('control.late_stop.miss_share: must lie in (0, 1]')
-    if not late['window'] >= d['control']['period']:
-        raise ParameterError('control.late_stop.window: at least one control period')
-    steps = d['control']['period'] / d['simulation']['step']
-    if abs(steps - round(steps)) > 1e-9 * steps:
-        raise ParameterError(f"simulation.step: {d['simulation']['step']} s does not divide "
-                             f"control.period {d['control']['period']} s")
-    lo, hi = d['rail']['travel']
-    if not lo < hi:
-        raise ParameterError(f'rail.travel: lower end {lo} must be below upper end {hi}')
-    if d['arm1']['joint_position'] >= d['arm1']['length']:
-        raise ParameterError('arm1.joint_position: must lie inside arm 1 (below arm1.length)')
-    for i, s in enumerate(d['sleds']['home']):
-        if not lo <= s <= hi:
-            raise ParameterError(f'sleds.home: sled {i + 1} at {s} m is outside rail.travel')
-    gap = d['sleds']['home'][1] - d['sleds']['home'][0]
-    a, b = d['arm1']['joint_position'], d['arm2']['length']
-    if not abs(a - b) < abs(gap) < a + b:
-        raise ParameterError(
-            f'sleds.home: the loop cannot close at the home pose: sled distance {abs(gap)} m is '
-            f'not between |arm1.joint_position - arm2.length| = {abs(a - b)} m and their sum '
-            f'{a + b} m')
-    for name, cfg in d['models'].items():
-        for arm in ('arm1_modes', 'arm2_modes'):
-            if cfg[arm] < 0:
-                raise ParameterError(f'models.{name}.{arm}: must not be negative')
-        if cfg['arm1_modes'] + cfg['arm2_modes'] > 3 * d['fe']['n_elements']:
-            raise ParameterError(f'models.{name}: more shape functions than FE degrees of freedom')
-    for required in ('plant', 'reduced'):
-        if required not in d['models']:
-            raise ParameterError(f'models.{required}: missing')
-    # The stack is about the flexible end-effector arm: the reduced model's elastic coordinate
-    # (q_i in R^3 for the controllers) is arm 1's first mode, and a plant coarser than the
-    # model of the controllers would make the comparison meaningless.
-    plant, reduced = d['models']['plant'], d['models']['reduced']
-    if reduced['arm1_modes'] < 1:
-        raise ParameterError('models.reduced.arm1_modes: must be at least 1 (the controllers '
-                             'need the elastic coordinate of arm 1)')
-    for arm in ('arm1_modes', 'arm2_modes'):
-        if plant[arm] < reduced[arm]:
-            raise ParameterError(f'models.plant.{arm}: must be at least models.reduced.{arm} '
-                                 f'({reduced[arm]}), got {plant[arm]}')
-
-
-def _validate_sensors(sensors):
-    gauges = sensors['strain_gauges']
-    if len(gauges['arm']) != len(gauges['position']):
-        raise ParameterError('sensors.strain_gauges: arm and position need one entry per gauge '
-                             f"({len(gauges['arm'])} and {len(gauges['position'])} given)")
-    for arm in gauges['arm']:
-        if arm not in (1, 2):
-            raise ParameterError(f'sensors.strain_gauges.arm: 1 or 2, got {arm!r}')
-    for x in gauges['position']:
-        if not 0.0 <= x <= 1.0:
-            raise ParameterError(f'sensors.strain_gauges.position: a fraction in [0, 1], got {x!r}')
-    for name, value in (('encoder_resolution', sensors['encoder_resolution']),
-                        ('strain_gauges.noise', gauges['noise']),
-                        ('strain_gauges.offset', gauges['offset']),
-                        ('accelerometer.noise', sensors['accelerometer']['noise'])):
-        if value < 0:
-            raise ParameterError(f'sensors.{name}: must not be negative, got {value!r}')
-    if not gauges['filter_corner'] > 0:
-        raise ParameterError('sensors.strain_gauges.filter_corner: must be positive')

@@ -16,9 +16,10 @@ import os
 import pathlib
 import sys
 import time
+from typing import Annotated, Any
 
 import numpy as np
-import yaml
+from pydantic import Field, field_validator
 
 from lambda_common.progress import Progress
 from lambda_control import assembly
@@ -29,72 +30,77 @@ from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import compute_feedforward
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
+from lambda_dynamics.config import ConfigError, Finite, Model, config_file, invalid, load
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 
-DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent / 'compare.yaml'
+DEFAULT_CONFIG = config_file('lambda_bringup', 'compare.yaml')
 FIGURE_LAWS = ('nlc', 'r-nlc', 'nlc-lqr', 'r-nlc-lqr')    # the family (control_laws)
 TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
               'settling_time_s', 'peak_force_n', 'rms_force_n', 'saturated_s')
 
 
-CASE_KEYS = ('plant_scale', 'plant_set', 'estimator')
+def one_of(known, value, what='name'):
+    """``value`` if it is in ``known``; else the error a model's validator raises."""
+    if value not in known:
+        raise invalid('', f"unknown {what} {value!r} (known: {', '.join(known)})")
+    return value
 
 
-class ConfigError(ValueError):
-    """A comparison configuration that cannot run; the message names the key."""
+class Case(Model):
+    """One robustness case: plant parameters scaled or set (dotted robot.yaml keys), estimator."""
+
+    plant_scale: dict[str, Finite] = {}
+    plant_set: dict[str, Any] = {}
+    estimator: str = 'ekf'
+
+    @field_validator('estimator')
+    @classmethod
+    def _estimator(cls, value):
+        from lambda_control.estimation import ESTIMATORS
+        return one_of(ESTIMATORS, value, 'estimator')
+
+
+class CompareFile(Model):
+    """compare.yaml."""
+
+    plant_model: str
+    paths: Annotated[list[str], Field(min_length=1)]
+    controllers: Annotated[list[str], Field(min_length=1)]
+    cases: Annotated[dict[str, Case | None], Field(min_length=1)]
+
+    @field_validator('plant_model')
+    @classmethod
+    def _plant(cls, value):
+        return one_of(PLANT_MODELS, value, 'plant model')
+
+    @field_validator('paths')
+    @classmethod
+    def _paths(cls, names):
+        from lambda_control.paths import load_path_config
+        known = sorted(load_path_config()['paths'])
+        return [one_of(known, name) for name in names]
+
+    @field_validator('controllers')
+    @classmethod
+    def _controllers(cls, names):
+        from lambda_control.control_laws import LAWS
+        return [one_of(LAWS, name) for name in names]
 
 
 def load_config(path: pathlib.Path) -> dict:
     """The comparison's configuration (compare.yaml's layout), checked before anything runs:
     the plant, paths of paths.yaml, laws, and every case's keys, plant parameters and estimator;
     ConfigError naming the file and the key."""
-    from lambda_control.control_laws import LAWS
-    from lambda_control.estimation import ESTIMATORS
-    from lambda_control.paths import load_path_config
     from lambda_dynamics.parameters import ParameterError
-
-    def fail(key, why):
-        raise ConfigError(f'{path}: {key}: {why}')
-    try:
-        cfg = yaml.safe_load(pathlib.Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'{path}: cannot read the configuration: {error}') from None
-    if not isinstance(cfg, dict):
-        raise ConfigError(f'{path}: expected a mapping (plant_model, paths, controllers, cases)')
-    unknown = set(cfg) - {'plant_model', 'paths', 'controllers', 'cases'}
-    if unknown:
-        fail(sorted(unknown)[0], 'unknown key')
-    if cfg.get('plant_model') not in PLANT_MODELS:
-        fail('plant_model', f"one of {', '.join(PLANT_MODELS)}, got {cfg.get('plant_model')!r}")
-    for key, known in (('paths', sorted(load_path_config()['paths'])), ('controllers', LAWS)):
-        names = cfg.get(key)
-        if not isinstance(names, list) or not names:
-            fail(key, 'a non-empty list')
-        for name in names:
-            if name not in known:
-                fail(key, f"unknown name {name!r} (known: {', '.join(known)})")
-    cases = cfg.get('cases')
-    if not isinstance(cases, dict) or not cases:
-        fail('cases', 'a non-empty mapping of case names')
+    cfg, model = load(CompareFile, path, ConfigError)
     nominal = default_parameters()
-    for name, case in cases.items():
-        case = case or {}
-        if not isinstance(case, dict):
-            fail(f'cases.{name}', 'a mapping (or empty)')
-        for key in case:
-            if key not in CASE_KEYS:
-                fail(f'cases.{name}.{key}', f"unknown key (known: {', '.join(CASE_KEYS)})")
-        if case.get('estimator', 'ekf') not in ESTIMATORS:
-            fail(f'cases.{name}.estimator', f"one of {', '.join(ESTIMATORS)}")
-        for key in ('plant_scale', 'plant_set'):
-            if not isinstance(case.get(key, {}), dict):
-                fail(f'cases.{name}.{key}', 'a mapping of dotted robot parameters')
+    for name, case in model.cases.items():
         try:
-            case_parameters(case, nominal)
+            case_parameters((case or Case()).model_dump(), nominal)
         except (ParameterError, TypeError) as error:
-            fail(f'cases.{name}', str(error))
+            raise ConfigError(f'{path}: cases.{name}: {error}') from None
     return cfg
 
 

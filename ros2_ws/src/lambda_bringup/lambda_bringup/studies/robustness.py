@@ -23,13 +23,15 @@ import pathlib
 import sys
 import time
 import zlib
+from typing import Annotated, Any
 
 import numpy as np
-import yaml
+from pydantic import Field, field_validator, model_validator
 
 from lambda_common.progress import Progress
+from lambda_dynamics.config import ConfigError, Finite, Model, StrictInt, config_file, invalid, load
 
-DEFAULT_CONFIG = pathlib.Path(__file__).resolve().parent / 'robustness.yaml'
+DEFAULT_CONFIG = config_file('lambda_bringup', 'robustness.yaml')
 SUMMARY_METRICS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
                    'settling_time_s', 'peak_force_n', 'rms_force_n')
 PLOTTED = (('rms_error_mm', 'RMS tip error in motion (mm)'),
@@ -37,43 +39,87 @@ PLOTTED = (('rms_error_mm', 'RMS tip error in motion (mm)'),
            ('residual_vibration_mm', 'residual vibration (mm)'))
 
 
-class StudyError(ValueError):
+class StudyError(ConfigError):
     """A malformed configuration or results file (the message says which and why)."""
 
 
+Range = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+DISTRIBUTIONS = ('scale', 'uniform', 'integer', 'choice')
+
+
+class Draw(Model):
+    """One draw: robot.yaml keys (dotted) set from one random number of one distribution."""
+
+    keys: Annotated[list[str], Field(min_length=1)]
+    scale: Range | None = None
+    uniform: Range | None = None
+    integer: Annotated[list[StrictInt], Field(min_length=2, max_length=2)] | None = None
+    choice: Annotated[list[Any], Field(min_length=1)] | None = None
+    p: list[Finite] | None = None
+
+    @model_validator(mode='after')
+    def _one_distribution(self):
+        kinds = [k for k in DISTRIBUTIONS if getattr(self, k) is not None]
+        if len(kinds) != 1:
+            raise invalid('', f"needs exactly one of {', '.join(DISTRIBUTIONS)}")
+        if (self.p is not None or kinds == ['choice']) and \
+                len(self.p or ()) != len(self.choice or ()):
+            raise invalid('p', 'one probability per choice')
+        return self
+
+
+class RobustnessFile(Model):
+    """robustness.yaml."""
+
+    plant_model: str
+    estimator: str
+    paths: Annotated[list[str], Field(min_length=1)]
+    controllers: Annotated[list[str], Field(min_length=1)]
+    samples: Annotated[int, Field(strict=True, ge=1)]
+    seed: StrictInt
+    max_saturated_fraction: Annotated[float, Field(strict=True, ge=0.0, le=1.0)]
+    draws: dict[str, Draw]
+
+    @field_validator('plant_model')
+    @classmethod
+    def _plant(cls, value):
+        from lambda_hardware.driver import PLANT_MODELS
+        if value not in PLANT_MODELS:
+            raise invalid('', f"one of {', '.join(PLANT_MODELS)}, got {value!r}")
+        return value
+
+    @field_validator('estimator')
+    @classmethod
+    def _estimator(cls, value):
+        from lambda_control.estimation import ESTIMATORS
+        if value not in ESTIMATORS:
+            raise invalid('', f"one of {', '.join(ESTIMATORS)}, got {value!r}")
+        return value
+
+    @model_validator(mode='after')
+    def _known_names(self):
+        from lambda_control.control_laws import FEEDBACK_LAWS
+        from lambda_control.paths import load_path_config
+        unknown = [c for c in self.controllers if c not in FEEDBACK_LAWS]
+        unknown += [p for p in self.paths if p not in load_path_config()['paths']]
+        if unknown:
+            raise invalid('', f'unknown controllers or paths: {", ".join(unknown)}')
+        return self
+
+
 def load_config(path: pathlib.Path) -> dict:
-    """The study configuration, checked: every draw names existing robot.yaml keys and one
-    known distribution."""
-    from lambda_control.control_laws import FEEDBACK_LAWS
-    from lambda_control.paths import load_path_config
+    """The study configuration, checked: its keys and types, known laws and paths, and every
+    draw names existing robot.yaml keys and one known distribution; StudyError naming the file
+    and the key path."""
     from lambda_dynamics.parameters import ParameterError, default_parameters
-    try:
-        cfg = yaml.safe_load(pathlib.Path(path).read_text())
-    except (OSError, yaml.YAMLError) as error:
-        raise StudyError(f'{path}: cannot read the study configuration: {error}') from None
-    if not isinstance(cfg, dict):
-        raise StudyError(f'{path}: expected a mapping at the top level')
-    for key in ('plant_model', 'estimator', 'paths', 'controllers', 'samples', 'seed', 'draws',
-                'max_saturated_fraction'):
-        if key not in cfg:
-            raise StudyError(f'{path}: missing key {key!r}')
-    unknown = [c for c in cfg['controllers'] if c not in FEEDBACK_LAWS]
-    unknown += [p for p in cfg['paths'] if p not in load_path_config()['paths']]
-    if unknown:
-        raise StudyError(f'{path}: unknown controllers or paths: {", ".join(unknown)}')
+    cfg, model = load(RobustnessFile, path, StudyError)
     nominal = default_parameters()
-    for name, draw in cfg['draws'].items():
-        kinds = [k for k in ('scale', 'uniform', 'integer', 'choice') if k in draw]
-        if len(kinds) != 1 or not draw.get('keys'):
-            raise StudyError(f'{path}: draw {name!r} needs keys and exactly one of scale, '
-                             'uniform, integer, choice')
-        if kinds[0] == 'choice' and len(draw.get('p', ())) != len(draw['choice']):
-            raise StudyError(f'{path}: draw {name!r}: p needs one probability per choice')
-        for key in draw['keys']:
+    for name, draw in model.draws.items():
+        for key in draw.keys:
             try:
                 nominal.value(key)
             except ParameterError as error:
-                raise StudyError(f'{path}: draw {name!r}: {error}') from None
+                raise StudyError(f'{path}: draws.{name}.keys: {error}') from None
     return cfg
 
 

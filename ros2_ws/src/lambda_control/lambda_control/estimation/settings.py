@@ -2,6 +2,31 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
+
+from pydantic import Field
+
+from lambda_dynamics.config import ConfigError, Model, Positive, validate
+
+Count = Annotated[int, Field(strict=True, ge=1)]
+
+
+class ObserverConfig(Model):
+    """The ``observer`` mapping of controllers.yaml."""
+
+    tare_samples: Count
+    rest_tolerance: Positive
+    sled_acceleration_noise: Positive
+    elastic_acceleration_noise: Positive
+    gauge_model_noise: Positive
+    initial_sigma: Annotated[list[Positive], Field(min_length=4, max_length=4)]
+    gate: Positive
+    fault_gate: Positive
+    encoder_gate: Positive
+    fail_samples: Count
+    stuck_samples: Count
+    nis_window: Count
+    nis_limit: Positive
 
 
 @dataclass(frozen=True)
@@ -23,25 +48,10 @@ class ObserverSettings:
     nis_limit: float
 
     @classmethod
-    def from_config(cls, config: dict) -> ObserverSettings:
-        """From the ``observer`` mapping of controllers.yaml; ValueError naming a bad key."""
-        try:
-            o = dict(config['observer'])
-            values = {name: o.pop(name) for name in cls.__dataclass_fields__}
-        except KeyError as error:
-            raise ValueError(f'controller settings: observer.{error.args[0]} missing') from None
-        if o:
-            raise ValueError(f"controller settings: observer: unknown keys {', '.join(o)}")
-        values['initial_sigma'] = tuple(float(v) for v in values['initial_sigma'])
-        if len(values['initial_sigma']) != 4:
-            raise ValueError('controller settings: observer.initial_sigma needs 4 values')
-        for name in ('tare_samples', 'fail_samples', 'stuck_samples', 'nis_window'):
-            if int(values[name]) != values[name] or values[name] < 1:
-                raise ValueError(f'controller settings: observer.{name}: a positive integer')
-        for name in ('rest_tolerance', 'sled_acceleration_noise', 'elastic_acceleration_noise',
-                     'gauge_model_noise', 'gate', 'fault_gate', 'encoder_gate', 'nis_limit'):
-            if not float(values[name]) > 0:
-                raise ValueError(f'controller settings: observer.{name}: must be positive')
-        if not all(v > 0 for v in values['initial_sigma']):
-            raise ValueError('controller settings: observer.initial_sigma: must be positive')
+    def from_config(cls, config: dict, source: str = 'controller settings') -> ObserverSettings:
+        """From the ``observer`` mapping of controllers.yaml; ConfigError naming the key path."""
+        if not isinstance(config, dict) or 'observer' not in config:
+            raise ConfigError(f'{source}: observer: missing')
+        values = validate(ObserverConfig, config['observer'], source, at='observer').model_dump()
+        values['initial_sigma'] = tuple(values['initial_sigma'])
         return cls(**values)
