@@ -345,6 +345,10 @@ def test_param_verbs(active):
         'False\n'
     assert 'Parameter not set' in fails('param', 'get', '/control_loop', 'nosuch', env=active)
 
+    read_only = fails('param', 'set', '/control_loop', 'plant_model', 'exact', env=active)
+    assert read_only.startswith('Setting parameter failed: ') and 'read-only' in read_only
+    assert '    Read only: true' in ok('param', 'describe', '/control_loop', 'plant_model',
+                                      env=active).splitlines()
     refused = fails('param', 'set', '/control_loop', 'stop_time', '100.0', env=active)
     assert refused.startswith('Setting parameter failed: ') and 'out of range' in refused
     assert 'Setting parameter failed: ' in fails('param', 'set', '/control_loop', 'stop_time',

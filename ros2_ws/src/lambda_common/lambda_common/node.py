@@ -5,7 +5,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -58,7 +63,7 @@ def declare_all(node, params: Sequence[Param]) -> dict:
             raise ParameterError(f"{node.get_name()}: unknown parameter '{key}'")
     values = {}
     for p in params:
-        desc = ParameterDescriptor(description=p.description)
+        desc = ParameterDescriptor(description=p.description, read_only=not p.runtime)
         if p.low is not None:
             if isinstance(p.default, int) and not isinstance(p.default, bool):
                 desc.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high),
@@ -94,10 +99,34 @@ class LambdaNode(Node):
 
     def __init__(self, name: str, params: Sequence[Param], **kwargs):
         super().__init__(name, **kwargs)
-        self.parameters = declare_all(self, tuple(COMMON_PARAMS) + tuple(params))
+        declared = tuple(COMMON_PARAMS) + tuple(params)
+        self.parameters = declare_all(self, declared)
         self.process_options = self.parameters
         self.exit_code = 0
         self.drain_time = 0.0
+        self._runtime = {p.name: p for p in declared if p.runtime}
+        # after the declarations: rclpy calls these callbacks for each declaration too
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """A runtime parameter set while the node runs (rclpy has checked its type, range and
+        that it is not read-only): its choices checked, then applied to ``parameters`` and
+        passed to ``parameter_changed``; all or none of a request."""
+        changed = [p for p in parameters if p.name in self._runtime]
+        for p in changed:
+            choices = self._runtime[p.name].choices
+            if choices and p.value not in choices:
+                return SetParametersResult(successful=False, reason=(
+                    f"parameter '{p.name}' must be one of {', '.join(choices)}, got "
+                    f'{p.value!r}'))
+        for p in changed:
+            self.parameters[p.name] = p.value
+            self.parameter_changed(p.name, p.value)
+        return SetParametersResult(successful=True)
+
+    def parameter_changed(self, name: str, value) -> None:
+        """A runtime parameter (``Param.runtime``) was set to ``value``; ``parameters`` already
+        holds it. Nodes that copied it elsewhere update that copy here."""
 
     def draining(self) -> bool:
         """Asked by ``run_node`` after each slice of spinning once a stop was requested:

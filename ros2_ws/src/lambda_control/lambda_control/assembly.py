@@ -44,7 +44,8 @@ CONTROLLER_PARAMS = (
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
     Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
-          'deactivated mid-motion (or the in-process loop stops for being late)', 0.05, 10.0),
+          'deactivated mid-motion (or the in-process loop stops for being late)', 0.05, 10.0,
+          runtime=True),
 )
 
 

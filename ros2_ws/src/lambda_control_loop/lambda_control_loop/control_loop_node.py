@@ -85,6 +85,10 @@ class ControlLoopNode(ManagedNode):
         super().__init__('control_loop', PARAMS, **kwargs)
         self.loop = None
 
+    def parameter_changed(self, name: str, value) -> None:
+        if name == 'stop_time' and self.loop is not None:
+            self.loop.stop_time = value         # the late stop's (a float: atomic for the loop)
+
     def activate(self) -> None:
         self._transition(True)
 

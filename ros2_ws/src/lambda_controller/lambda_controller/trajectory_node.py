@@ -53,25 +53,35 @@ PARAMS = (
     ROBOT_PARAMETERS,
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
     Param('feedforward', 'stable', "'stable' inversion or the naive 'rigid' feedforward",
-          choices=('stable', 'rigid')),
-    Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot'),
-    Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0),
+          choices=('stable', 'rigid'),
+          runtime=True),
+    Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot',
+          runtime=True),
+    Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0,
+          runtime=True),
     Param('lookahead_simulated_time', 10.0, 's of references streamed ahead on simulated time '
           '(lockstep): the simulator waits for the controller, not for this node, so a long '
-          'lead keeps a slow trajectory node from falling behind the robot', 0.01, 20.0),
+          'lead keeps a slow trajectory node from falling behind the robot', 0.01, 20.0,
+          runtime=True),
     Param('chunk_duration', 0.02, 's of samples per reference message (fewer, larger messages '
-          'cost far less CPU in every node than one message per sample)', 0.001, 1.0),
+          'cost far less CPU in every node than one message per sample)', 0.001, 1.0,
+          runtime=True),
     Param('start_delay', 0.3, 's between accepting a goal and the start of its horizon',
-          0.0, 10.0),
+          0.0, 10.0,
+          runtime=True),
     Param('start_tolerance', 0.005, 'm: a goal is refused when the tip is further than this '
-          'from the start of its path', 1e-5, 1.0),
-    Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0),
+          'from the start of its path', 1e-5, 1.0,
+          runtime=True),
+    Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0,
+          runtime=True),
     Param('state_timeout', 2.0, 'wall s without a state sample, or without a controller '
           'status, before the goal aborts (the robot itself is safe sooner: controller '
           'deadline, simulator watchdog); long enough for lockstep pauses',
-          0.01, 60.0),
+          0.01, 60.0,
+          runtime=True),
     Param('controller_ready_timeout', 60.0, 'wall s a goal waits for the controller to finish '
-          'its start-up tare (and to hear the references) before it is refused', 0.0, 600.0),
+          'its start-up tare (and to hear the references) before it is refused', 0.0, 600.0,
+          runtime=True),
     Param('controller_nodes', ['controller', 'control_loop'], 'names of the nodes that steer '
           'the robot by the references: a goal streams only once a reference reader of one of '
           'them is in the graph and every reader there has matched this node'),

@@ -29,8 +29,10 @@ class ParameterError(ConfigError):
 @dataclass(frozen=True)
 class Param:
     """A declared parameter: name, default (its type is the parameter's type), description,
-    optional numeric range [low, high] or allowed string choices. ROS-free: the libraries list
-    the parameters of what they build, the nodes declare them (lambda_common.node)."""
+    optional numeric range [low, high] or allowed string choices; ``runtime``: a value set
+    while the node runs applies from then on (the node reads it where it uses it), else the
+    parameter is read-only once declared. ROS-free: the libraries list the parameters of what
+    they build, the nodes declare them (lambda_common.node)."""
 
     name: str
     default: Any
@@ -38,6 +40,7 @@ class Param:
     low: float | None = None
     high: float | None = None
     choices: Sequence[str] = ()
+    runtime: bool = False
 
 
 ROBOT_PARAMETERS = Param('robot_parameters', '', 'robot parameter file (YAML); empty: the '
