@@ -82,6 +82,40 @@ def isolated_ros_domain(session_ros_domain):
                             pytrace=False)
 
 
+# --- shared fixtures: what many tests build from the default robot, built once per session ---
+
+@pytest.fixture(scope='session')
+def reduced():
+    """The controllers' reduced model of the default robot (lambda_dynamics.model)."""
+    from lambda_dynamics.model import LambdaModel
+    from lambda_dynamics.parameters import default_parameters
+    return LambdaModel(default_parameters(), 'reduced')
+
+
+@pytest.fixture(scope='session')
+def gains(reduced):
+    """Every law's gains, designed on ``reduced`` from the default controllers.yaml."""
+    from lambda_control.gain_design import design_gains
+    from lambda_control.settings import load_controller_config
+    return design_gains(reduced, load_controller_config())
+
+
+@pytest.fixture(scope='session')
+def trajectories(reduced):
+    """{'line', 'eight'}: the stable-inversion feedforward of the default paths from the home
+    tip at the control rate (read-only: shared by every test)."""
+    from lambda_control.inversion import stable_inversion
+    from lambda_control.paths import make_path
+    tip = reduced.tip_position(reduced.home()[0])
+    return {name: stable_inversion(reduced, make_path(
+        name, tip, sample_rate=reduced.params.control_rate)) for name in ('line', 'eight')}
+
+
+@pytest.fixture(scope='session')
+def line(trajectories):
+    return trajectories['line']
+
+
 # Python's own helpers, started by a test but living for the session by design
 _SESSION_HELPERS = ('multiprocessing.resource_tracker', 'multiprocessing.forkserver')
 

@@ -19,6 +19,7 @@ from rclpy.task import Future
 
 from lambda_bringup.deployments import EXECUTABLES
 from lambda_bringup.processes import NodeProcesses
+from lambda_common.cdr import decode_actuator_command, decode_robot_state
 from lambda_common.lifecycle import LifecycleClient
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
@@ -69,10 +70,10 @@ class Received:
     """Messages of one topic taken raw: the executor thread only keeps the receive time and
     the bytes, so a loaded test process keeps up with 1 kHz topics (decoded messages cost it
     enough to fall seconds behind and overflow the reader's queue); decoded into rows, by
-    ``row(receive time, message)``, when read."""
+    ``row(receive time, decode(bytes))``, when read."""
 
-    def __init__(self, msg_type, row):
-        self.msg_type, self.row = msg_type, row
+    def __init__(self, decode, row):
+        self.decode, self.row = decode, row
         self.raw: list[tuple[float, bytes]] = []
         self.decoded: list = []
         self.lock = threading.Lock()
@@ -87,16 +88,20 @@ class Received:
     def rows(self) -> list:
         with self.lock:
             for t, data in self.raw[len(self.decoded):]:
-                self.decoded.append(self.row(t, deserialize_message(data, self.msg_type)))
+                self.decoded.append(self.row(t, self.decode(data)))
             return self.decoded
 
 
-def _state_row(t: float, m: RobotState) -> tuple:
-    values = [*m.sled_position, *m.sled_velocity, *m.joint_angle, *m.joint_rate,
-              *m.elastic_position, *m.elastic_velocity, m.tip_position.x, m.tip_position.y,
-              *m.applied_force]
-    return (t, m.counter, tuple(m.applied_force), m.status, tuple(m.sled_velocity),
-            all(math.isfinite(v) for v in values), to_seconds(m.header.stamp))
+def _state_row(t: float, m) -> tuple:
+    """A RobotState (``decode_robot_state``'s fields: as rclpy message objects the 1 kHz ground
+    truth costs a test process beside a stack that fills the cores more than it gets) as
+    (receive time, counter, applied force, status, sled velocity, all finite, stamp)."""
+    force, velocity = m.applied_force.tolist(), m.sled_velocity.tolist()
+    values = (m.sled_position.tolist() + velocity + m.joint_angle.tolist()
+              + m.joint_rate.tolist() + m.elastic_position.tolist()
+              + m.elastic_velocity.tolist() + m.tip_position.tolist()[:2] + force)
+    return (t, m.counter, tuple(force), m.status, tuple(velocity),
+            all(map(math.isfinite, values)), m.sec + 1e-9 * m.nanosec)
 
 
 class Probe:
@@ -113,11 +118,11 @@ class Probe:
         # stalls, so a stall delays the probe's receive times but loses no sample
         qos = loop_qos()
         qos.depth = 10000
-        self._states = Received(RobotState, _state_row)
-        self._commands = Received(ActuatorCommand, lambda t, m: (t, m.state_counter,
-                                                                  tuple(m.force)))
-        self._status = Received(ControllerStatus, lambda t, m: (t, m.mode,
-                                                                 to_seconds(m.header.stamp)))
+        self._states = Received(decode_robot_state, _state_row)
+        self._commands = Received(decode_actuator_command, lambda t, m: (
+            t, m.state_counter, tuple(m.force.tolist())))
+        self._status = Received(lambda data: deserialize_message(data, ControllerStatus),
+                                lambda t, m: (t, m.mode, to_seconds(m.header.stamp)))
         for msg_type, topic, received in ((RobotState, GROUND_TRUTH_TOPIC, self._states),
                                           (ActuatorCommand, COMMAND_TOPIC, self._commands),
                                           (ControllerStatus, CONTROLLER_STATUS_TOPIC,

@@ -201,7 +201,11 @@ def test_simulator_killed_controller_stops_and_goal_aborts(running):
            probe_lag_at_kill_s=last_sample - killed)
     assert stopped < 0.05 + 0.5           # state_timeout 50 ms plus scheduling and transport
     assert not late_commands
-    assert not result.result.success and 'state stream lost' in result.result.message
+    # the controller reports the stale stream (STOPPED) first; the trajectory node's own
+    # timeout names the lost stream if that report came late
+    message = result.result.message
+    assert not result.result.success and ('measurement stream stale' in message
+                                          or 'state stream lost' in message), message
 
 
 def kill_trajectory_mid_path(stack, probe, name, also_kill=(), loaded=False):

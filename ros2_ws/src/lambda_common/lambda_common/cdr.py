@@ -1,9 +1,10 @@
 """The per-period messages as CDR bytes, without rclpy message objects.
 
 Over topics every period carries a SensorSample (robot -> controller), an ActuatorCommand
-(controller -> robot) and the ground truth, a RobotState (robot -> recorder). rclpy builds a
-Python message object for each sample it takes and serializes one for each it publishes: about
-15-35 us per message on a small machine, several times the work of reading the numbers.
+(controller -> robot) and the ground truth, a RobotState (robot -> recorder, test probes).
+rclpy builds a Python message object for each sample it takes and serializes one for each it
+publishes: about 15-35 us per message on a small machine, several times the work of reading the
+numbers.
 These codecs read the numbers straight from the CDR buffer of a raw subscription (numpy views,
 no copy) and write a message's bytes into a template whose layout is fixed per robot (its
 gauges, accelerometer and elastic coordinates), for a raw publish. The robot's markers (a
@@ -75,6 +76,29 @@ class CommandFields(NamedTuple):
     frame_id: str
     state_counter: int
     force: np.ndarray
+
+
+class StateFields(NamedTuple):
+    """A RobotState's fields: stamp (s, ns), frame_id, counter, numpy arrays (read-only views
+    of the buffer: float64 sled_position, sled_velocity, joint_angle, joint_rate (2,),
+    elastic_position, elastic_velocity (E,), tip_position, tip_velocity (3,: x, y, z),
+    applied_force (2,); uint8 elastic_arm (E,)) and status."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    counter: int
+    sled_position: np.ndarray
+    sled_velocity: np.ndarray
+    joint_angle: np.ndarray
+    joint_rate: np.ndarray
+    elastic_position: np.ndarray
+    elastic_velocity: np.ndarray
+    elastic_arm: np.ndarray
+    tip_position: np.ndarray
+    tip_velocity: np.ndarray
+    applied_force: np.ndarray
+    status: int
 
 
 class _Reader:
@@ -175,6 +199,21 @@ def decode_sensor_sample(data: bytes) -> SensorFields:
     acceleration = r.doubles('acceleration')
     return SensorFields(sec, nanosec, frame_id, counter, sled, strain, strain_arm,
                         strain_position, drive, acceleration, r.octet('status'))
+
+
+def decode_robot_state(data: bytes) -> StateFields:
+    """A RobotState's CDR bytes (the 1 kHz ground truth) -> its fields. CdrError if malformed.
+    About a twentieth of rclpy's deserialize_message, which builds a message object."""
+    r = _Reader(data, 'RobotState')
+    sec, nanosec, frame_id = r.header()
+    counter = r.u64('counter')
+    pairs = [r.doubles(name, 2) for name in ('sled_position', 'sled_velocity', 'joint_angle',
+                                              'joint_rate')]
+    elastic = r.doubles('elastic_position'), r.doubles('elastic_velocity')
+    arm = r.octets('elastic_arm')
+    tip, tip_velocity = r.doubles('tip_position', 3), r.doubles('tip_velocity', 3)
+    return StateFields(sec, nanosec, frame_id, counter, *pairs, *elastic, arm, tip,
+                       tip_velocity, r.doubles('applied_force', 2), r.octet('status'))
 
 
 def decode_actuator_command(data: bytes) -> CommandFields:

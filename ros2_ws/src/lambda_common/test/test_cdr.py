@@ -13,6 +13,7 @@ from lambda_common.cdr import (
     RobotStateEncoder,
     SensorSampleEncoder,
     decode_actuator_command,
+    decode_robot_state,
     decode_sensor_sample,
     encode_marker_array,
 )
@@ -119,6 +120,38 @@ def test_robot_state_written_as_rclpy_reads_it(elastic):
     first, m = check(-7)
     check(12)                     # the template reused: the bytes returned before stay
     assert deserialize_message(first, RobotState) == m
+
+
+@pytest.mark.parametrize('elastic', [6, 1, 0])
+def test_robot_state_read_as_rclpy_reads_it(elastic):
+    """rclpy's RobotState bytes (its own serializer, a frame id of any length) decoded field
+    by field, floats bit for bit."""
+    rng = np.random.default_rng(10 + elastic)
+    m = RobotState(counter=2 ** 63 + elastic, status=RobotState.STATUS_FAULT,
+                   elastic_arm=[int(a) for a in rng.integers(1, 3, elastic)])
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = -3, 7, 'r' * elastic
+    for name in ('sled_position', 'sled_velocity', 'joint_angle', 'joint_rate',
+                 'applied_force'):
+        setattr(m, name, rng.normal(size=2))
+    elastic_position = rng.normal(size=elastic)
+    elastic_position[:1] = np.nan
+    m.elastic_position, m.elastic_velocity = elastic_position, rng.normal(size=elastic)
+    m.tip_position.x, m.tip_position.y, m.tip_position.z = rng.normal(size=3)
+    m.tip_velocity.x, m.tip_velocity.y, m.tip_velocity.z = rng.normal(size=3)
+    f = decode_robot_state(serialize_message(m))
+    assert (f.sec, f.nanosec, f.frame_id, f.counter, f.status) == (
+        -3, 7, 'r' * elastic, 2 ** 63 + elastic, RobotState.STATUS_FAULT)
+    for name in ('sled_position', 'sled_velocity', 'joint_angle', 'joint_rate',
+                 'elastic_position', 'elastic_velocity', 'applied_force'):
+        assert getattr(f, name).tobytes() == np.asarray(getattr(m, name), '<f8').tobytes(), name
+    assert f.elastic_arm.tolist() == list(m.elastic_arm)
+    for name in ('tip_position', 'tip_velocity'):
+        v = getattr(m, name)
+        assert getattr(f, name).tolist() == [v.x, v.y, v.z], name
+    exact = RobotStateEncoder(m.elastic_arm).encode(   # no bytes after the status
+        0, 0, 1, np.zeros(4 + elastic), np.zeros(4 + elastic), (0, 0), (0, 0), (0, 0), 0)
+    with pytest.raises(CdrError, match='RobotState.applied_force: 2 float64 past the end'):
+        decode_robot_state(exact[:-9])
 
 
 @pytest.mark.parametrize('points', [(12, 0, 300), (0, 1, 2), ()])

@@ -26,8 +26,13 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from lambda_common.cdr import CdrError, decode_actuator_command, decode_sensor_sample
-from lambda_msgs.msg import ActuatorCommand, SensorSample
+from lambda_common.cdr import (
+    CdrError,
+    decode_actuator_command,
+    decode_robot_state,
+    decode_sensor_sample,
+)
+from lambda_msgs.msg import ActuatorCommand, RobotState, SensorSample
 
 CASES = 10000            # per decoder: a few seconds of CPU each on a small machine
 SLOWEST_DECODE = 0.25    # s of CPU: no decode may cost what a claimed length would
@@ -53,10 +58,19 @@ SENSOR = Spec('SensorSample', decode_sensor_sample, SensorSample, HEADER + (
     ('status', 'status', 'u8')))
 COMMAND = Spec('ActuatorCommand', decode_actuator_command, ActuatorCommand, HEADER + (
     ('state_counter', 'state_counter', 'u64'), ('force', 'force', 'f64[]')))
+STATE = Spec('RobotState', decode_robot_state, RobotState, HEADER + (
+    ('counter', 'counter', 'u64'), ('sled_position', 'sled_position', 'f64[2]'),
+    ('sled_velocity', 'sled_velocity', 'f64[2]'), ('joint_angle', 'joint_angle', 'f64[2]'),
+    ('joint_rate', 'joint_rate', 'f64[2]'), ('elastic_position', 'elastic_position', 'f64[]'),
+    ('elastic_velocity', 'elastic_velocity', 'f64[]'), ('elastic_arm', 'elastic_arm', 'u8[]'),
+    ('tip_position', 'tip_position', 'f64[3]'), ('tip_velocity', 'tip_velocity', 'f64[3]'),
+    ('applied_force', 'applied_force', 'f64[2]'), ('status', 'status', 'u8')))
+SPECS = (SENSOR, COMMAND, STATE)
 
 # kind: element size (also its alignment), numpy dtype of an array, fixed length
 KINDS = {'i32': (4, None, None), 'u32': (4, None, None), 'u64': (8, None, None),
          'u8': (1, None, None), 'string': (1, None, None), 'f64[2]': (8, '<f8', 2),
+         'f64[3]': (8, '<f8', 3),          # geometry_msgs Point, Vector3: x, y, z
          'f64[]': (8, '<f8', None), 'u8[]': (1, 'u1', None)}
 RANGES = {'i32': (-2 ** 31, 2 ** 31 - 1), 'u32': (0, 2 ** 32 - 1), 'u64': (0, 2 ** 64 - 1),
           'u8': (0, 255)}
@@ -176,6 +190,9 @@ def messages(rng: random.Random, spec: Spec):
             value = array.array('B', rng.randbytes(rng.choice(SIZES)))
         elif kind == 'f64[2]':
             value = np.frombuffer(rng.randbytes(16), '<f8').copy()
+        elif kind == 'f64[3]':
+            x, y, z = struct.unpack('<3d', rng.randbytes(24))
+            value = type(attrgetter(path)(msg))(x=x, y=y, z=z)
         else:
             value = array.array('d', rng.randbytes(8 * rng.choice(SIZES)))
         setattr(attrgetter(owner)(msg) if owner else msg, name, value)
@@ -256,6 +273,8 @@ def check_fields(spec: Spec, got, expected, where: str) -> None:
     assert got._fields == tuple(name for name, _, _ in spec.fields)
     for name, path, kind in spec.fields:
         value, want = getattr(got, name), attrgetter(path)(expected)
+        if kind == 'f64[3]':
+            want = (want.x, want.y, want.z)
         _, dtype, fixed = KINDS[kind]
         what = f'{where}: {name}'
         if dtype:
@@ -295,7 +314,7 @@ def reasons(spec: Spec) -> set[str]:
 STRICTER = ('not little-endian CDR', 'not a NUL-terminated string')
 
 
-@pytest.mark.parametrize('spec', (SENSOR, COMMAND), ids=lambda s: s.name)
+@pytest.mark.parametrize('spec', SPECS, ids=lambda s: s.name)
 def test_mutated_messages_are_read_as_rclpy_reads_them_or_refused_with_the_reason(spec):
     """Each case read as rclpy reads it, or refused for a reason of the decoder's (and not
     where it must be read, nor where rclpy reads it unless on purpose); over all cases every
@@ -348,7 +367,7 @@ def with_frame_id(spec: Spec, frame: bytes) -> bytes:
     return bytes(data)
 
 
-@pytest.mark.parametrize('spec', (SENSOR, COMMAND), ids=lambda s: s.name)
+@pytest.mark.parametrize('spec', SPECS, ids=lambda s: s.name)
 @pytest.mark.parametrize('frame, rclpy_reads', [(b'railx', 'railx'), (b'ra\0l\0', 'ra')])
 def test_a_frame_id_that_is_not_one_nul_terminated_string_is_refused(spec, frame, rclpy_reads):
     """Found by the fuzzer: the decoders took a frame_id's last byte for its NUL without

@@ -230,6 +230,7 @@ def test_equal_positive_gains_do_not_damp_the_first_mode(models):
 
 
 @pytest.mark.parametrize('path', ['line', 'eight'])
+@pytest.mark.slow
 def test_closed_loop_on_the_plant(path, models, gains, trajectories, ffrf_robot):
     plant, reduced = models
     flexible, naive = trajectories[path]
@@ -242,6 +243,7 @@ def test_closed_loop_on_the_plant(path, models, gains, trajectories, ffrf_robot)
         assert run.metrics['saturated_s'] == 0.0 or run.saturated.any()
 
 
+@pytest.mark.slow
 def test_runs_are_deterministic_with_sensor_noise(models, gains, trajectories, ffrf_robot):
     """The default sensors are noisy (seeded, robot.yaml sensors.seed): two runs are equal."""
     reduced = models[1]

@@ -14,26 +14,12 @@ from lambda_control import assembly
 from lambda_control.control_loop import PostedReference
 from lambda_control.controller import Mode
 from lambda_control.estimation import make_estimator
-from lambda_control.inversion import stable_inversion
-from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
-from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
 from lambda_hardware.supervisor import CommandSupervisor
 
 PARAMS = default_parameters()
-
-
-@pytest.fixture(scope='module')
-def reduced():
-    return LambdaModel(PARAMS, 'reduced')
-
-
-@pytest.fixture(scope='module')
-def line(reduced):
-    tip = reduced.tip_position(reduced.home()[0])
-    return stable_inversion(reduced, make_path('line', tip, sample_rate=PARAMS.control_rate))
 
 
 def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **kwargs):
@@ -55,6 +41,7 @@ def post(loop, traj, t0, goal='g'):
             traj.tip[a:b].ravel()))
 
 
+@pytest.mark.slow
 def test_tare_then_tracking_the_line_from_posted_references(reduced, line):
     loop = make_loop(reduced, outbox_size=100000)
     records = [loop.step() for _ in range(400)]
@@ -179,6 +166,7 @@ def test_an_unhealthy_estimator_stops_the_commands_and_the_watchdog_ramps(reduce
     assert loop.counter == 1 and not loop.controller.stop_reason
 
 
+@pytest.mark.slow
 def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
     loop = make_loop(reduced)
     for _ in range(5):
@@ -272,6 +260,7 @@ def test_lockstep_thread_at_fifo_priority_hands_every_record_to_a_normal_consume
     assert loop.monitor.total_dropped == 0
 
 
+@pytest.mark.slow
 def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line):
     """Inactive (drives off, controller inactive): the observer tares, no command, zero force;
     activated: it holds and tracks; deactivated mid-motion: references refused, the sleds
@@ -322,6 +311,7 @@ def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line
     assert record.decision.mode == Mode.HOLD and np.allclose(record.decision.ref.q[:2], held)
 
 
+@pytest.mark.slow
 def test_a_loop_late_for_more_than_its_share_of_instants_stops_the_robot(reduced, line):
     """A late stop of 5 % of 200 instants (robot.yaml's control.late_stop is the default):
     instants passed without a fresh command are counted over the window; the one past the
@@ -387,6 +377,7 @@ class SlowRobot:
         return self._robot.step(force, period)
 
 
+@pytest.mark.slow
 def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
     """Real time, the plant made 3 ms slow per step after the tare: two or three of every
     three or four instants are late, past robot.yaml's share; the loop halts the controller

@@ -14,16 +14,10 @@ from lambda_control.inversion import (
     stable_inversion,
 )
 from lambda_control.paths import load_path_config, make_path
-from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_dynamics.simulation import FixedStepIntegrator
 
 RATE = default_parameters().control_rate   # Hz, the robot's sampling of the feedforward
-
-
-@pytest.fixture(scope='module')
-def reduced():
-    return LambdaModel(default_parameters(), 'reduced')
 
 
 @pytest.fixture(scope='module')

@@ -10,12 +10,8 @@ from lambda_control import assembly
 from lambda_control.closed_loop import run_closed_loop
 from lambda_control.control_laws import FEEDBACK_LAWS
 from lambda_control.estimation import KalmanObserver, ObserverSettings, make_observer
-from lambda_control.gain_design import design_gains
-from lambda_control.inversion import stable_inversion
-from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.linear_analysis import modal_projection
-from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
 from lambda_hardware.sensors import SensorLayout, SensorReading
@@ -23,23 +19,6 @@ from lambda_hardware.sensors import SensorLayout, SensorReading
 PARAMS = default_parameters()
 CONFIG = load_controller_config()
 SETTINGS = ObserverSettings.from_config(CONFIG)
-
-
-@pytest.fixture(scope='module')
-def reduced():
-    return LambdaModel(PARAMS, 'reduced')
-
-
-@pytest.fixture(scope='module')
-def gains(reduced):
-    return design_gains(reduced, CONFIG)
-
-
-@pytest.fixture(scope='module')
-def trajectories(reduced):
-    tip = reduced.tip_position(reduced.home()[0])
-    return {name: stable_inversion(reduced, make_path(name, tip, sample_rate=PARAMS.control_rate))
-            for name in ('line', 'eight')}
 
 
 def control(name, reduced, gains, estimator='ekf'):
@@ -80,6 +59,7 @@ def with_strain(reading, strain):
 # --- accuracy ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize('path', ['line', 'eight'])
+@pytest.mark.slow
 def test_observer_alone_on_both_paths(path, reduced, gains, trajectories):
     """The observer beside the oracle-driven loop (so its errors do not act back on the motion),
     default sensors, exact plant."""

@@ -4,13 +4,6 @@ import pytest
 
 from lambda_control.paths import PHASE_STOP
 from lambda_control.stop import plan_stop, stop_profile
-from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import default_parameters
-
-
-@pytest.fixture(scope='module')
-def reduced():
-    return LambdaModel(default_parameters(), 'reduced')
 
 
 def moving_state(reduced):
@@ -33,6 +26,7 @@ def test_stop_starts_from_the_state_and_ends_at_rest(reduced):
     assert np.all(np.isfinite(stop.force)) and stop.meta['duration_s'] == T
 
 
+@pytest.mark.slow
 def test_plan_stop_lengthens_the_stop_until_the_force_fits(reduced):
     q0, v0 = moving_state(reduced)
     short = stop_profile(reduced, q0, v0, 0.1, 0.001)

@@ -2,6 +2,7 @@
 only. A numpy scalar pickles far slower than a float (docs/realtime.md), in the thread that
 shares the interpreter with the real-time loop."""
 import numpy as np
+import pytest
 
 from lambda_control import assembly
 from lambda_control.controller import Mode
@@ -23,6 +24,7 @@ def plain_values_only(value, path=()) -> list:
     return [] if type(value) in PLAIN else [(path, type(value).__name__)]
 
 
+@pytest.mark.slow
 def test_every_field_of_a_compact_record_is_a_plain_value():
     robot = simulated_robot(PARAMS, 'ffrf')
     loop = assembly.build(PARAMS, 'r-nlc').control_loop(

@@ -38,6 +38,7 @@ def test_loop_constraint_holds_after_every_step():
         np.testing.assert_allclose(model.constraint_jacobian(sim.q) @ sim.qd, 0.0, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_default_step_matches_variable_step_reference():
     """The default fixed step resolves the plant's highest kept mode (113 Hz): tip and
     elastic coordinates agree with a tight solve_ivp solution under a held, changing input."""
@@ -154,6 +155,7 @@ def test_diverging_integration_is_a_plant_fault():
     assert sim.time == 0.0
 
 
+@pytest.mark.slow
 def test_kernel_source_is_cached_under_the_cache_root(tmp_path, monkeypatch):
     """The kernel's source is written under the cache root with numba's cache beside it; a
     cache root that cannot be written still gives a working kernel (compiled from a temporary
