@@ -45,7 +45,10 @@ def running(tmp_path):
         # exactly (the exact plant's drives add their lag), and fast enough for 1 kHz anywhere
         stack.start_node('simulator', 'plant_model:=ffrf')
         stack.start_node('controller')
-        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
+        # references 1 s ahead (default 0.3 s): beside a 1 kHz stack that fills both cores of
+        # a slow VM the trajectory node can be starved for longer than 0.3 s, its chunks then
+        # come late and are refused, and the restarted controller's goal would measure that
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}', 'lookahead:=1.0')
         # the controller's reference reader too (the probe's own is the other)
         assert wait_for(lambda: probe.connected(subscribers=(SENSOR_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC))

@@ -379,14 +379,14 @@ class SlowRobot:
 
 @pytest.mark.slow
 def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
-    """Real time, the plant made 3 ms slow per step after the tare: two or three of every
-    three or four instants are late, past robot.yaml's share; the loop halts the controller
-    with the reason (however loaded the machine: being late only comes sooner), and what it
-    commands stays finite and within the force limit."""
+    """Real time, the plant made 6 ms slow per step after the tare: at least six of every seven
+    instants are late, past robot.yaml's share; the loop halts the controller with the reason
+    (however loaded the machine: being late only comes sooner), and what it commands stays
+    finite and within the force limit."""
     loop = make_loop(reduced, clock_mode='realtime', outbox_size=100000)
     share, _ = loop.late_stop
-    assert share < 2 / 3
-    loop.driver = SlowRobot(loop.driver, 0.003)
+    assert share < 6 / 7
+    loop.driver = SlowRobot(loop.driver, 0.006)
     loop.start()
     try:
         assert wait(lambda: loop.counter > 400 or not loop.running, 60.0)

@@ -69,10 +69,10 @@ control:                      # the sampled loop of the drives; every node and s
   command_delay_samples: 1     # d >= 1: the command answering sample k acts over [t_(k+d), t_(k+d+1)]
                                # (lambda_hardware CommandSupervisor: the one delay line)
   late_stop:                   # a loop that knows it is late (the in-process loop, real time): more
-    miss_share: 0.5            # sampling instants without a fresh command than this share of the
+    miss_share: 0.75           # sampling instants without a fresh command than this share of the
     window: 2.0                # last window (s) -> a controlled stop, its reason latched. A loop
                                # whose period costs more than the period misses most instants; one
-                               # on a loaded 2-vCPU VM misses bursts of up to ~35 % of a 1 s window
-                               # and still tracks (docs/realtime.md, "late stop")
+                               # on a loaded 2-vCPU VM misses bursts of up to about half a 2 s
+                               # window and still tracks (docs/realtime.md, "late stop")
 simulation:
   step: 0.0005                 # fixed integration step, s (a whole number of steps per period)
