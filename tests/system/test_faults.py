@@ -62,8 +62,11 @@ OBSERVATION_ATTEMPTS = 3     # kills until the probe has seen every sample of on
 
 def kill_controller_mid_motion(stack, probe) -> tuple:
     """SIGKILL the controller in mid-motion and check, in robot time, what the robot does
-    without it. Returns (the goal's result future, whether the probe saw every sample from
-    the controller's last command to zero force: only then is the ramp itself measured).
+    without it. Returns (the goal's result future, whether this kill is the observation: the
+    robot was moving and pushing before the controller's last command, and the probe saw
+    every sample from that command to zero force; only then is the ramp itself measured).
+    A loaded machine can hold the robot back at the goal's start (the feedback then says
+    mid-motion of a robot that has not begun): the watchdog's checks hold on such a kill too.
     A loaded probe can miss samples (its reliable writer keeps only 10, and after a kill the
     simulator's writes to the dead reader's shared-memory port can stall:
     docs/known-issues.md); every other check holds on whatever was seen. Only what arrived
@@ -94,6 +97,8 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
     zero = next((t, c) for t, c, f, _ in after if f == (0.0, 0.0))
     force_before = max(abs(x) for _, _, f, *_ in before for x in f)
     speed_before = max(abs(x) for *_, v, _, _ in before for x in v)
+    # killed in motion, pushing (at rest the hold needs about 0.1 N)
+    in_motion = speed_before > 0.05 and force_before > 0.2
     seen = {c for _, c, *_ in probe.states[sent:]}
     complete = all(c in seen for c in range(last_answered, zero[1] + 1))
     report('controller SIGKILL', force_before_n=force_before,
@@ -101,9 +106,7 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
            zero_force_after_s=zero[0] - killed, ramp_samples=zero[1] - ramp_start,
            zero_force_samples_after_last_command=zero[1] - last_answered,
            probe_missed_samples=counters[-1] - counters[0] + 1 - len(counters),
-           ramp_seen_whole=complete)
-    # killed in motion, pushing (at rest the hold needs about 0.1 N)
-    assert speed_before > 0.05 and force_before > 0.2
+           ramp_seen_whole=complete, killed_in_motion=bool(in_motion))
     # in robot time (the robot's own clock, whatever the probe's scheduling): the last command
     # acts one sample late, then timeout 5 samples, ramp 20 samples (+1 of command latching);
     # the timeout runs from when that command arrived, up to 3 periods after its sample (the
@@ -117,7 +120,7 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
     assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
                for _, c, f, st in after if zero[1] < c <= zero[1] + 500)
     assert all(s[5] for s in probe.states)                        # never NaN
-    return goal, complete
+    return goal, complete and in_motion
 
 
 RESTART_PARTICIPANT_ID = 100   # above the ids Fast DDS gives a test's nodes; < 120, the
@@ -161,9 +164,9 @@ def restart_controller(stack, probe, restarts: int) -> None:
 
 def test_controller_killed_mid_run_then_restarted(running):
     """The robot ramps its force to zero and holds it there within a bound in robot time; a
-    restarted controller takes over and the next goal tracks as before. The kill is repeated
-    (after a restart) while the probe missed samples of the ramp, up to
-    OBSERVATION_ATTEMPTS times."""
+    restarted controller takes over and the next goal tracks as before; the killed one's
+    goal aborts. The kill is repeated (after a restart) while it found the robot at rest or
+    the probe missed samples of the ramp, up to OBSERVATION_ATTEMPTS times."""
     stack, probe = running
     for attempt in range(OBSERVATION_ATTEMPTS):
         goal, complete = kill_controller_mid_motion(stack, probe)
@@ -175,8 +178,8 @@ def test_controller_killed_mid_run_then_restarted(running):
         if complete:
             break
     else:
-        raise AssertionError(f'the probe missed samples of the ramp in all '
-                             f'{OBSERVATION_ATTEMPTS} kills')
+        raise AssertionError(f'in all {OBSERVATION_ATTEMPTS} kills the robot was at rest or the '
+                             'probe missed samples of the ramp')
     result = wait_result(probe.send_goal('line'), 60)
     report('controller restarted', rms_error_mm=result.result.rms_error_mm,
            peak_force_n=result.result.peak_force_n)
