@@ -68,4 +68,6 @@ def test_the_parameter_error_is_the_configuration_error():
 def test_the_values_are_those_of_the_file():
     data = yaml.safe_load(DEFAULT_PATH.read_text())
     params = load_parameters()
-    assert params.data == data and params.late_stop == (0.5, 2000)
+    late, period = data['control']['late_stop'], data['control']['period']
+    assert params.data == data
+    assert params.late_stop == (late['miss_share'], round(late['window'] / period))
