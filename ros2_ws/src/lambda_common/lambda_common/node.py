@@ -78,11 +78,18 @@ def declare_all(node, params: Sequence[Param]) -> dict:
         except (InvalidParameterTypeException, InvalidParameterValueException,
                 ParameterException, TypeError) as error:
             raise ParameterError(f"{node.get_name()}: parameter '{p.name}': {error}") from None
-        if p.choices and value not in p.choices:
-            raise ParameterError(f"{node.get_name()}: parameter '{p.name}' must be one of "
-                                 f"{', '.join(p.choices)}, got {value!r}")
+        refused = not_a_choice(p, value)
+        if refused:
+            raise ParameterError(f'{node.get_name()}: {refused}')
         values[p.name] = value
     return values
+
+
+def not_a_choice(p: Param, value) -> str:
+    """Why ``value`` is not among the parameter's choices ('' if it is, or it has none)."""
+    if not p.choices or value in p.choices:
+        return ''
+    return f"parameter '{p.name}' must be one of {', '.join(p.choices)}, got {value!r}"
 
 
 class LambdaNode(Node):
@@ -114,11 +121,9 @@ class LambdaNode(Node):
         passed to ``parameter_changed``; all or none of a request."""
         changed = [p for p in parameters if p.name in self._runtime]
         for p in changed:
-            choices = self._runtime[p.name].choices
-            if choices and p.value not in choices:
-                return SetParametersResult(successful=False, reason=(
-                    f"parameter '{p.name}' must be one of {', '.join(choices)}, got "
-                    f'{p.value!r}'))
+            refused = not_a_choice(self._runtime[p.name], p.value)
+            if refused:
+                return SetParametersResult(successful=False, reason=refused)
         for p in changed:
             self.parameters[p.name] = p.value
             self.parameter_changed(p.name, p.value)

@@ -19,7 +19,7 @@ import yaml
 from pydantic import ConfigDict, Field, Strict
 
 __all__ = ['ConfigError', 'Finite', 'Model', 'NonNegative', 'Positive', 'StrictInt',
-           'config_file', 'invalid', 'load', 'read_yaml', 'validate']
+           'config_file', 'invalid', 'load', 'one_of', 'read_yaml', 'validate']
 
 
 class ConfigError(ValueError):
@@ -52,6 +52,13 @@ class _Invalid(ValueError):
 def invalid(key: str, why: str) -> ValueError:
     """The error a model's cross-check raises for ``key`` (dotted, relative to the model)."""
     return _Invalid(key, why)
+
+
+def one_of(value, known, key: str = ''):
+    """``value`` if it is among ``known`` (names), else the model error that lists them."""
+    if value not in known:
+        raise invalid(key, f"one of {', '.join(known)}, got {value!r}")
+    return value
 
 
 def _source_dir(package: str) -> pathlib.Path:

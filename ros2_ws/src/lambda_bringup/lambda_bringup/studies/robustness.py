@@ -29,7 +29,16 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from lambda_common.progress import Progress
-from lambda_dynamics.config import ConfigError, Finite, Model, StrictInt, config_file, invalid, load
+from lambda_dynamics.config import (
+    ConfigError,
+    Finite,
+    Model,
+    StrictInt,
+    config_file,
+    invalid,
+    load,
+    one_of,
+)
 
 DEFAULT_CONFIG = config_file('lambda_bringup', 'robustness.yaml')
 SUMMARY_METRICS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
@@ -84,17 +93,13 @@ class RobustnessFile(Model):
     @classmethod
     def _plant(cls, value):
         from lambda_hardware.driver import PLANT_MODELS
-        if value not in PLANT_MODELS:
-            raise invalid('', f"one of {', '.join(PLANT_MODELS)}, got {value!r}")
-        return value
+        return one_of(value, PLANT_MODELS)
 
     @field_validator('estimator')
     @classmethod
     def _estimator(cls, value):
         from lambda_control.estimation import ESTIMATORS
-        if value not in ESTIMATORS:
-            raise invalid('', f"one of {', '.join(ESTIMATORS)}, got {value!r}")
-        return value
+        return one_of(value, ESTIMATORS)
 
     @model_validator(mode='after')
     def _known_names(self):
