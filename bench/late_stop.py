@@ -31,7 +31,7 @@ LOADS = {'none': None,
 def run(plant: str, load: str, duration: float, priority: int) -> tuple[np.ndarray, float]:
     """(per sampling instant after the tare: 1 missed (no fresh command), 0 met; the period s)."""
     from lambda_control import assembly
-    from lambda_control.control_loop import ControlLoop, PostedReference
+    from lambda_control.control_loop import ControlLoop, trajectory_chunks
     from lambda_control.inversion import compute_feedforward
     from lambda_control.paths import make_path
     from lambda_hardware.driver import simulated_robot
@@ -74,12 +74,8 @@ def run(plant: str, load: str, duration: float, priority: int) -> tuple[np.ndarr
     try:
         while time.monotonic() < end and loop.running:
             start = loop.time_base + loop.ticks * loop.period + 0.3
-            for a in range(0, len(traj), 20):
-                b = min(a + 20, len(traj))
-                loop.post_reference(PostedReference(
-                    'late', start + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
-                    traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
-                    traj.tip[a:b].ravel()))
+            for chunk in trajectory_chunks('late', start, traj):
+                loop.post_reference(chunk)
             while time.time() < start + traj.t[-1] + 0.2:
                 time.sleep(0.2)
     finally:

@@ -214,7 +214,7 @@ def floor(plant: str, args) -> dict:
     import numpy as np
 
     from lambda_control import assembly
-    from lambda_control.control_loop import PostedReference
+    from lambda_control.control_loop import trajectory_chunks
     from lambda_control.inversion import compute_feedforward
     from lambda_control.paths import make_path
     from lambda_hardware.driver import simulated_robot
@@ -241,12 +241,8 @@ def floor(plant: str, args) -> dict:
     end = time.monotonic() + args.duration
     while time.monotonic() < end and loop.running:
         start = loop.time_base + loop.ticks * loop.period + 0.3
-        for a in range(0, len(traj), 20):
-            b = min(a + 20, len(traj))
-            loop.post_reference(PostedReference(
-                'floor', start + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
-                traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
-                traj.tip[a:b].ravel()))
+        for chunk in trajectory_chunks('floor', start, traj):
+            loop.post_reference(chunk)
         while time.time() < start + traj.t[-1] + 0.2:      # the robot's clock: the wall's
             time.sleep(0.5)
             drain()

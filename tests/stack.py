@@ -101,7 +101,7 @@ def _state_row(t: float, m) -> tuple:
               + m.joint_rate.tolist() + m.elastic_position.tolist()
               + m.elastic_velocity.tolist() + m.tip_position.tolist()[:2] + force)
     return (t, m.counter, tuple(force), m.status, tuple(velocity),
-            all(map(math.isfinite, values)), m.sec + 1e-9 * m.nanosec)
+            all(map(math.isfinite, values)), to_seconds(m))
 
 
 class Probe:

@@ -203,7 +203,7 @@ def decode_sensor_sample(data: bytes) -> SensorFields:
 
 def decode_robot_state(data: bytes) -> StateFields:
     """A RobotState's CDR bytes (the 1 kHz ground truth) -> its fields. CdrError if malformed.
-    About a twentieth of rclpy's deserialize_message, which builds a message object."""
+    A fraction of rclpy's deserialize_message, which builds a message object."""
     r = _Reader(data, 'RobotState')
     sec, nanosec, frame_id = r.header()
     counter = r.u64('counter')

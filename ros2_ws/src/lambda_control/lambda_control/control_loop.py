@@ -83,6 +83,20 @@ class PostedReference:
     tip: object
 
 
+def trajectory_chunks(goal_id: str, t0: float, traj, size: int = 20) -> list[PostedReference]:
+    """A feedforward ``traj`` (lambda_control.inversion: t (N,) s, q_i, qd_i, qdd_i, force, tip
+    per sample) from ``t0`` (s, the stamps' clock) on, in chunks of ``size`` samples as the
+    trajectory node streams it; for ``ControlLoop.post_reference``."""
+    out = []
+    for a in range(0, len(traj), size):
+        b = min(a + size, len(traj))
+        out.append(PostedReference(
+            goal_id, t0 + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
+            traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
+            traj.tip[a:b].ravel()))
+    return out
+
+
 class ControlLoop:
     """The control loop of one robot.
 

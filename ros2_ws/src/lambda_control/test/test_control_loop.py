@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from lambda_control import assembly
-from lambda_control.control_loop import PostedReference
+from lambda_control.control_loop import PostedReference, trajectory_chunks
 from lambda_control.controller import Mode
 from lambda_control.estimation import make_estimator
 from lambda_control.settings import load_controller_config
@@ -33,12 +33,8 @@ def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **k
 
 def post(loop, traj, t0, goal='g'):
     """The trajectory as the trajectory node streams it: 20-sample chunks from t0 on."""
-    for a in range(0, len(traj), 20):
-        b = min(a + 20, len(traj))
-        loop.post_reference(PostedReference(
-            goal, t0 + traj.t[a], traj.t[a:b] - traj.t[a], traj.q_i[a:b].ravel(),
-            traj.qd_i[a:b].ravel(), traj.qdd_i[a:b].ravel(), traj.force[a:b].ravel(),
-            traj.tip[a:b].ravel()))
+    for chunk in trajectory_chunks(goal, t0, traj):
+        loop.post_reference(chunk)
 
 
 @pytest.mark.slow

@@ -49,6 +49,11 @@ from lambda_msgs.msg import ControllerStatus, ReferenceChunk, RobotState
 # s a controller may report STOPPED before its goal aborts (a stall it recovers from is shorter)
 STOPPED_GRACE = 0.5
 
+def stop_reason(status: ControllerStatus) -> str:
+    """': <the status's stop reason>' to end a message with, '' without one."""
+    return f': {status.stop_reason}' if status.stop_reason else ''
+
+
 PARAMS = (
     ROBOT_PARAMETERS,
     Param('paths_file', '', 'paths.yaml with the path definitions; empty: the package default'),
@@ -178,7 +183,7 @@ class TrajectoryNode(LambdaNode):
             if time.monotonic() > deadline:     # an inactive one may be activated meanwhile
                 if st is not None and st.mode == ControllerStatus.MODE_INACTIVE:
                     return ('refused: the controller is inactive (activate it first)'
-                            + (f': {st.stop_reason}' if st.stop_reason else ''))
+                            + stop_reason(st))
                 if st is not None and st.mode in ready:
                     return f'refused: {self.references_heard()[1]}'
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
@@ -194,7 +199,7 @@ class TrajectoryNode(LambdaNode):
         if st is None or not self.fresh(self.last_status_wall):
             return (f"no controller status for {self.v['state_timeout']} s: the controller "
                     'died or its stream is lost')
-        reason = f': {st.stop_reason}' if st.stop_reason else ''
+        reason = stop_reason(st)
         if st.mode == ControllerStatus.MODE_INACTIVE:
             return ('the controller was deactivated (it stops the sleds smoothly and holds '
                     f'them){reason}')
