@@ -12,6 +12,7 @@ import threading
 import time
 
 import rclpy
+import yaml
 from rclpy.action import ActionClient
 from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
@@ -32,7 +33,7 @@ from lambda_common.topics import (
     loop_qos,
     reference_qos,
 )
-from lambda_dynamics.parameters import default_parameters
+from lambda_dynamics.parameters import DEFAULT_PATH, default_parameters
 from lambda_msgs.action import FollowPath
 from lambda_msgs.msg import ActuatorCommand, ControllerStatus, ReferenceChunk, RobotState
 from lambda_msgs.srv import ResetSimulator
@@ -48,9 +49,24 @@ PARAMS = (pathlib.Path(__file__).resolve().parent.parent / 'ros2_ws' / 'src' / '
 FORCE_LIMIT = default_parameters().force_limit     # N: the parameter file's robot
 
 
+def robot_file_without_late_stop(folder: pathlib.Path) -> pathlib.Path:
+    """robot.yaml with the in-process loop's late stop off (``miss_share`` 1: never), written
+    to ``folder``. Whether a loaded machine keeps the 1 ms period is wall-clock timing, which
+    no test may depend on: a late stop deactivates the controller in the middle of a claim that
+    is not about it. The late stop itself is tested on a test clock and with a plant made slow
+    on purpose (lambda_control/test/test_control_loop.py)."""
+    robot = yaml.safe_load(DEFAULT_PATH.read_text())
+    robot['control']['late_stop']['miss_share'] = 1.0
+    path = pathlib.Path(folder) / 'robot_without_late_stop.yaml'
+    path.write_text(yaml.safe_dump(robot))
+    return path
+
+
 class Stack(NodeProcesses):
     """The stack's node processes (the experiment runner's supervisor), started by node name
-    with the experiment's parameter file; logs in ``log_dir``."""
+    with the experiment's parameter file; logs in ``log_dir``. The in-process loop runs
+    without its late stop unless a test gives its own robot file
+    (``robot_file_without_late_stop``)."""
 
     def start_node(self, name: str, *params: str, kind: str | None = None,
                    prefix: tuple = (), env: dict | None = None) -> subprocess.Popen:
@@ -61,6 +77,10 @@ class Stack(NodeProcesses):
         args = ['--params-file', str(PARAMS)]
         if kind and kind != name:
             args += ['-r', f'__node:={name}']
+        if (kind or name) == 'control_loop' and \
+                not any(p.startswith('robot_parameters:=') for p in params):
+            params = (*params,
+                      f'robot_parameters:={robot_file_without_late_stop(self.log_dir)}')
         for p in params:
             args += ['-p', p]
         return self.start(name, package, executable, args, prefix, env)

@@ -120,9 +120,15 @@ def test_a_goal_waits_until_the_controller_and_the_recorder_hear_the_references(
         executor.add_node(status_node)
 
         def follow() -> str:
-            """The goal's result message."""
-            goal = client.send_goal_async(FollowPath.Goal(path_name='line'))
-            executor.spin_until_future_complete(goal, timeout_sec=30)
+            """The goal's result message. A goal request sent while the server has not yet
+            matched this client's reply reader goes unanswered (docs/known-issues.md, "A
+            service request can go unanswered"): sent again after 10 s, when a goal that did
+            arrive has ended (refused after controller_ready_timeout)."""
+            for _ in range(3):
+                goal = client.send_goal_async(FollowPath.Goal(path_name='line'))
+                executor.spin_until_future_complete(goal, timeout_sec=10)
+                if goal.done():
+                    break
             assert goal.done() and goal.result().accepted
             result = goal.result().get_result_async()
             executor.spin_until_future_complete(result, timeout_sec=60)

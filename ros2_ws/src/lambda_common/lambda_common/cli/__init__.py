@@ -33,7 +33,19 @@ def add_commands(commands) -> None:
 
 def main(args, run) -> int:
     """Run the verb ``args`` selected; ``run(package, executable, argv)`` runs an executable
-    in place of this process (the `ros2 run` of the shim)."""
+    in place of this process (the `ros2 run` of the shim). A verb whose middleware teardown
+    hung ends the process here with its exit code (``os._exit``: the interpreter's exit would
+    wait on the same middleware)."""
+    from .base import teardown_hung
+    code = _run_verb(args, run)
+    if teardown_hung():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _run_verb(args, run) -> int:
     from .base import CliError, Exec
     if args.main is None:                     # a command without a verb: its help
         args.command_parser.print_help()

@@ -12,6 +12,8 @@ on a loaded machine nodes showed up to 3 s after the verb's start, seconds apart
 from __future__ import annotations
 
 import os
+import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -21,6 +23,15 @@ SPIN_TIME = 3.0          # s: the default --spin-time (ros2cli's: 0.5, with a da
 QUIET = 1.0              # s without a change in the graph before it counts as discovered
 DISCOVERY_LIMIT = 10.0   # s at most for discovery
 TIMEOUT = 10.0           # s a verb waits for a service or action server it calls, by default
+TEARDOWN_LIMIT = 5.0     # s the middleware's teardown may take before the verb exits without it
+
+_teardown_hung = threading.Event()
+
+
+def teardown_hung() -> bool:
+    """Whether a session's teardown did not end within TEARDOWN_LIMIT (the process must then
+    end without the interpreter's own teardown: ``os._exit``)."""
+    return _teardown_hung.is_set()
 
 
 class CliError(RuntimeError):
@@ -62,12 +73,19 @@ class Session:
     """One hidden node (`_ros2cli_<verb>_<pid>`, hidden as ros2cli's are, so it shows in no
     list) on its own executor, on the domain of the environment; closed with ``close``.
 
-    rclpy's signal handlers are off: Ctrl-C raises KeyboardInterrupt in the main thread
-    between two slices of spinning, with the context still usable (send_goal cancels its goal
-    then, as ros2cli does).
+    rclpy's signal handlers are off. Ctrl-C only marks the session interrupted; the mark is
+    raised as KeyboardInterrupt between two slices of spinning (``spin_until``, ``discover``),
+    never inside rclpy's executor or a callback, so the context stays usable (send_goal cancels
+    its goal then, as ros2cli does) and the teardown finds every handle released. A second
+    Ctrl-C before the first was raised raises at once. The teardown (``close``) is bounded by
+    TEARDOWN_LIMIT: a middleware that hangs in it does not keep the verb from ending.
     """
 
     def __init__(self, verb: str):
+        self._interrupted = False
+        self._previous_handler = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous_handler = signal.signal(signal.SIGINT, self._on_sigint)
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
@@ -79,6 +97,18 @@ class Session:
         self._stop = threading.Event()
         self._spinner = None
 
+    def _on_sigint(self, _signum, _frame) -> None:
+        if self._interrupted:               # not yet raised: the user insists
+            self._interrupted = False
+            raise KeyboardInterrupt
+        self._interrupted = True
+
+    def raise_if_interrupted(self) -> None:
+        """KeyboardInterrupt if Ctrl-C came since the last one was raised."""
+        if self._interrupted:
+            self._interrupted = False
+            raise KeyboardInterrupt
+
     def __enter__(self):
         return self
 
@@ -89,9 +119,11 @@ class Session:
         """Spin in slices until ``done()`` (True) or ``timeout`` s (None: no limit)."""
         end = None if timeout is None else time.monotonic() + timeout
         while not done():
+            self.raise_if_interrupted()
             if end is not None and time.monotonic() >= end:
                 return False
             self.executor.spin_once(timeout_sec=0.05)
+        self.raise_if_interrupted()
         return True
 
     def result(self, future, timeout: float | None, what: str):
@@ -131,6 +163,7 @@ class Session:
             if (now - start >= spin_time and now - changed >= QUIET) or now - start >= limit:
                 return found() if found is not None else True
             time.sleep(0.05)
+            self.raise_if_interrupted()
             graph = self._graph()
             if graph != last:
                 last, changed = graph, time.monotonic()
@@ -160,10 +193,24 @@ class Session:
         return full
 
     def close(self) -> None:
-        from lambda_common.process import end_ros
+        """Stop spinning and tear the node and the context down, for TEARDOWN_LIMIT s at most
+        (a Fast DDS participant's deletion can deadlock with its receive threads,
+        lambda_common.process.end_ros); past it ``teardown_hung()`` is true."""
+        from lambda_common import process
         self._stop.set()
         if self._spinner is not None:
             self._spinner.join(timeout=5)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        end_ros()
+
+        def teardown():
+            self.executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            process.end_ros()
+        worker = threading.Thread(target=teardown, daemon=True, name='ros2cli_teardown')
+        worker.start()
+        worker.join(TEARDOWN_LIMIT)
+        if worker.is_alive():
+            _teardown_hung.set()
+            print(f'ros2: the middleware did not shut down within {TEARDOWN_LIMIT:g} s; '
+                  'exiting without it', file=sys.stderr)
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGINT, self._previous_handler)

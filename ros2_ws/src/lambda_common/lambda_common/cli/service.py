@@ -78,6 +78,7 @@ def call(args):
                 print(f'response:\n{response!r}\n')
                 if args.rate is None:
                     return 0
-                time.sleep(max(0.0, sent + 1.0 / args.rate - time.monotonic()))
+                session.spin_until(lambda sent=sent: time.monotonic() >= sent + 1.0 / args.rate,
+                                   None)
         except KeyboardInterrupt:
             return 0

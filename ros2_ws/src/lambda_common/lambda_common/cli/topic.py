@@ -366,11 +366,12 @@ def hz(args):
         session.node.create_subscription(
             _load_type(types[0], f"The message type '{types[0]}' is invalid"), topic,
             lambda _, info: rate.arrived(info['received_timestamp']), qos, raw=True)
+        def show() -> bool:
+            text = rate.line()
+            if text:
+                print(text)
+            return False                  # on until Ctrl-C
         try:
-            while True:
-                session.executor.spin_once(timeout_sec=0.05)
-                text = rate.line()
-                if text:
-                    print(text)
+            session.spin_until(show, None)
         except KeyboardInterrupt:
             return 0
