@@ -12,9 +12,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import serialize_message
+from std_srvs.srv import Trigger
 
 from lambda_common.cdr import decode_actuator_command, decode_sensor_sample
 from lambda_controller.controller_node import ControllerNode
+from lambda_hardware.supervisor import IMPLAUSIBLE
 from lambda_msgs.msg import ActuatorCommand, ReferenceChunk, SensorSample
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context
@@ -57,15 +59,20 @@ def test_simulator_survives_any_command(nodes, force, counter):
                                             if counter < 2 ** 63 else counter), force=force)
     sim.on_command(serialize_message(msg))
     assert (c.accepted + c.rejected) - sum(before) == 1           # every message counted
-    valid = (len(force) == 2 and all(math.isfinite(f) for f in force)
-             and msg.state_counter <= sim.counter)
+    plausible = len(force) == 2 and all(math.isfinite(f) and abs(f) <= IMPLAUSIBLE * LIMIT
+                                        for f in force)
+    valid = plausible and msg.state_counter <= sim.counter
     if not valid:
         assert c.rejected == before[1] + 1
+    # refused, not clamped: a non-finite or implausible force trips the drives
+    assert bool(sim.supervisor.trip) == (len(force) == 2 and not plausible)
     sim.clock.tick()                                               # latch, integrate, publish
     assert all(math.isfinite(f) and abs(f) <= LIMIT for f in sim.clock.latched)
     assert finite_state(sim) or sim.fault                          # a fault stops the plant
     if sim.fault:                                                  # e.g. 60 N held too long:
         sim.on_reset(type('R', (), {'use_home': True})(), type('S', (), {})())
+    if sim.supervisor.trip:                      # a reset keeps it: only the acknowledge
+        assert sim.on_acknowledge(None, Trigger.Response()).success
 
 
 @SETTINGS

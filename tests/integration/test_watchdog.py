@@ -4,9 +4,11 @@ import math
 
 import pytest
 import rclpy
+from std_srvs.srv import Trigger
 
 from lambda_common.topics import COMMAND_TOPIC, GROUND_TRUTH_TOPIC, loop_qos
 from lambda_msgs.msg import ActuatorCommand, RobotState
+from lambda_msgs.srv import ResetSimulator
 from lambda_robot_sim.simulator_node import SimulatorNode
 from ros_helpers import make_node, ros_context, spinning, wait_for
 from stack import FORCE_LIMIT
@@ -74,6 +76,21 @@ def test_watchdog_ramps_to_zero_and_recovers(plant_model):
             c = sim.supervisor.counts
             assert c.rejected_non_finite >= 1 and c.rejected_length >= 1
             assert c.rejected_stale >= 1 and c.rejected_future >= 1
+            # the non-finite one tripped the drives: the robot reports a fault, a reset (its
+            # counter back to 0) keeps the trip, the acknowledge clears it, naming it
+            assert 'non-finite force' in sim.supervisor.trip
+            seen = len(fake.states)
+            assert sim.on_reset(ResetSimulator.Request(use_home=True),
+                                ResetSimulator.Response()).success
+            assert wait_for(lambda: len(fake.states) > seen + 5, 10)
+            after_reset = fake.states[seen + 1:]
+            assert 'non-finite force' in sim.supervisor.trip
+            assert max(c for c, *_ in after_reset) < min(c for c, *_ in fake.states[seen - 5:seen])
+            assert all(st == RobotState.STATUS_FAULT and f == (0.0, 0.0)
+                       for _, f, st, _ in after_reset)
+            answer = sim.on_acknowledge(None, Trigger.Response())
+            assert answer.success and 'non-finite force' in answer.message
+            assert not sim.supervisor.trip
             # commands return: the watchdog clears and the force is applied again
             fake.active = True
             resumed_at = sim.counter

@@ -27,6 +27,7 @@ MARKERS_TOPIC = '/lambda/markers'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 RESET_SERVICE = '/lambda/reset'
+ACKNOWLEDGE_SERVICE = '/lambda/acknowledge'   # std_srvs/Trigger: clears a drive trip
 FOLLOW_PATH_ACTION = '/lambda/follow_path'
 
 JOINT_NAMES = ['sled1', 'sled2', 'arm1_base', 'arm2_base']

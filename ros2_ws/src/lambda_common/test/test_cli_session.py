@@ -6,6 +6,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from lambda_common.cli.base import TEARDOWN_LIMIT
 
 
@@ -55,6 +57,7 @@ def test_a_second_ctrl_c_before_the_first_was_raised_raises_at_once():
     assert out.stdout.strip() == 'raised at once', out.stdout
 
 
+@pytest.mark.slow                 # it waits out the teardown's limit
 def test_a_verb_whose_middleware_teardown_hangs_ends_with_its_exit_code():
     out = run('''
         import argparse, sys, threading

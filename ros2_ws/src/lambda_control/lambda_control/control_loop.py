@@ -157,6 +157,7 @@ class ControlLoop:
         self.monitor = LoopMonitor()
         self.counter = 0
         self.fault = ''
+        self.acknowledged = ''             # the trip the last acknowledge cleared
         self.priority_error = ''
         self.references_rejected = 0
         self.references_late = 0
@@ -192,6 +193,15 @@ class ControlLoop:
         done = threading.Event()
         with self._inbox_lock:
             self._inbox.append(('reset', sled_position, done))
+        return done
+
+    def request_acknowledge(self) -> threading.Event:
+        """Queue the acknowledge of a drive trip (``CommandSupervisor.acknowledge``); the
+        returned event is set once done, ``acknowledged`` then holds the reason cleared ('' if
+        none was latched)."""
+        done = threading.Event()
+        with self._inbox_lock:
+            self._inbox.append(('acknowledge', None, done))
         return done
 
     def request_activation(self, active: bool, stop_time: float = 0.5) -> threading.Event:
@@ -326,7 +336,8 @@ class ControlLoop:
         arms = self.driver.deformed_arms() \
             if self.arms_every and self.counter % self.arms_every == 0 else None
         record = PeriodRecord(k, t, reading, sample, estimate, decision, tuple(force),
-                              self.supervisor.watchdog_active, self.fault, t4 - t0,
+                              self.supervisor.watchdog_active,
+                              self.fault or self.supervisor.fault, t4 - t0,
                               self.time_base + t, periods, window, arms,
                               self.supervisor.enabled)
         self._hand_over(record)
@@ -398,7 +409,9 @@ class ControlLoop:
         if kind == 'reset':
             self._reset(argument, done)
             return
-        if kind == 'activate':            # also the acknowledge of a late stop
+        if kind == 'acknowledge':
+            self.acknowledged = self.supervisor.acknowledge(t)
+        elif kind == 'activate':            # also the acknowledge of a late stop
             self.supervisor.enable(t)
             self.controller.activate()
             self.waiting = False

@@ -142,6 +142,33 @@ class Failing:
         self.inner.reset()
 
 
+def test_a_drive_trip_is_reported_survives_a_reset_and_ends_with_the_acknowledge(reduced):
+    """A command the loop's supervisor refuses as implausible (here offered to it directly:
+    the laws saturate at the limit) trips the drives: the records report the fault and the
+    applied force ramps to zero; a reset keeps it; the acknowledge, through the loop's inbox,
+    clears it and the controller's commands act again."""
+    loop = make_loop(reduced, estimator='oracle')
+    for _ in range(50):
+        loop.step()
+    assert loop.supervisor.offer(loop.counter, (1e308, 0.0), loop.counter, 0.05)
+    records = [loop.step() for _ in range(40)]
+    assert all(r.fault.startswith('drives tripped: force (1e+308, 0) N beyond 2 x')
+               for r in records)
+    assert records[-1].applied_force == (0.0, 0.0)
+    loop.request_reset()
+    records = [loop.step() for _ in range(5)]
+    assert records[-1].counter < 5 and all(r.fault.startswith('drives tripped') for r in records)
+    done = loop.request_acknowledge()
+    loop.step()
+    assert done.is_set() and 'beyond 2 x' in loop.acknowledged
+    accepted = loop.supervisor.counts.accepted
+    records = [loop.step() for _ in range(10)]
+    assert not any(r.fault for r in records)
+    # the hold's commands are applied again (not only answers), and nothing times out
+    assert loop.supervisor.counts.accepted == accepted + 10
+    assert not any(r.watchdog_active for r in records)
+
+
 def test_an_unhealthy_estimator_stops_the_commands_and_the_watchdog_ramps(reduced):
     loop = make_loop(reduced, estimator='oracle')
     loop.estimator = Failing(loop.estimator, 300)

@@ -22,10 +22,14 @@ import multiprocessing
 import sys
 import threading
 
+from std_srvs.srv import Trigger
+
+from lambda_common.messages.robot import acknowledged
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
+    ACKNOWLEDGE_SERVICE,
     REFERENCE_TOPIC,
     RESET_SERVICE,
     reference_qos,
@@ -130,6 +134,7 @@ class ControlLoopNode(ManagedNode):
         self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
+        self.own(self.create_service(Trigger, ACKNOWLEDGE_SERVICE, self.on_acknowledge))
         layout = self.robot.sensor_layout
         self.publisher_settings = PublisherSettings(
             clock_mode=self.clock_mode, control_law=law.name, estimator=self.estimator.name,
@@ -188,6 +193,18 @@ class ControlLoopNode(ManagedNode):
         else:
             response.success = not self.loop.reset_error
             response.message = self.loop.reset_error
+        return response
+
+    def on_acknowledge(self, _request, response):
+        """The operator's acknowledge of a drive trip (the reason logged)."""
+        if not self.configured:
+            response.success, response.message = False, 'the control loop is not configured'
+            return response
+        if not self.loop.request_acknowledge().wait(5.0):
+            response.success, response.message = False, 'the control loop did not answer'
+            return response
+        response.success, response.message = acknowledged(self.get_logger(),
+                                                          self.loop.acknowledged)
         return response
 
     # --- the forwarding thread -------------------------------------------------------------

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 WATCHDOG_TIMEOUT = 0.005    # s without a valid command before the ramp (the nodes' default)
 WATCHDOG_RAMP_TIME = 0.02   # s of the ramp to zero (the nodes' default)
+IMPLAUSIBLE = 2.0           # a command beyond this many times the force limit trips the drives
 
 
 @dataclass
@@ -24,12 +25,13 @@ class CommandCounts:
     rejected_stale: int = 0
     rejected_future: int = 0
     rejected_malformed: int = 0   # bytes that are no ActuatorCommand (refuse_malformed)
-    not_applied: int = 0          # valid, but the drives were disabled
+    rejected_implausible: int = 0  # beyond IMPLAUSIBLE x the force limit (a trip)
+    not_applied: int = 0          # valid, but the drives were disabled or tripped
 
     @property
     def rejected(self) -> int:
         return (self.rejected_non_finite + self.rejected_length + self.rejected_stale
-                + self.rejected_future + self.rejected_malformed)
+                + self.rejected_future + self.rejected_malformed + self.rejected_implausible)
 
 
 @dataclass
@@ -46,6 +48,12 @@ class CommandSupervisor:
     Drives disabled (``disable``, a managed simulator that is inactive): the force ramps to
     zero as the watchdog ramps it, and valid commands still count as answers (``last_counter``:
     a lockstep clock keeps its pace) but are not applied until ``enable``.
+
+    Drives tripped (``trip``: the reason, latched): a command no controller can mean, a
+    non-finite force or one beyond IMPLAUSIBLE x the force limit, is refused, not clamped, and
+    trips the drives: the held force ramps to zero as the watchdog ramps it, and valid commands
+    count as answers but are not applied until ``acknowledge``. A reset of the robot does not
+    clear it.
     """
 
     force_limit: float
@@ -60,6 +68,7 @@ class CommandSupervisor:
             # the command answering sample k is computed after t_k: it cannot act before t_(k+1)
             raise ValueError(f'delay_samples must be an integer >= 1, got {self.delay_samples}')
         self.enabled = True
+        self.trip = ''
         self.reset(0.0)
 
     @classmethod
@@ -77,7 +86,7 @@ class CommandSupervisor:
         self.last_valid_time = now
         self.watchdog_active = False
         self._ramp_start_force = (0.0, 0.0)
-        self._ramp_start_time = None if self.enabled else now
+        self._ramp_start_time = None if self.enabled and not self.trip else now
         self._line = collections.deque([(0.0, 0.0)] * (int(self.delay_samples) - 1))
 
     def refuse_malformed(self) -> None:
@@ -92,7 +101,12 @@ class CommandSupervisor:
         f0, f1 = float(force[0]), float(force[1])
         if not (math.isfinite(f0) and math.isfinite(f1)):
             self.counts.rejected_non_finite += 1
-            return 'non-finite force'
+            return self._trip(f'non-finite force ({f0!r}, {f1!r})', now)
+        lim = self.force_limit
+        if max(abs(f0), abs(f1)) > IMPLAUSIBLE * lim:
+            self.counts.rejected_implausible += 1
+            return self._trip(f'force ({f0:g}, {f1:g}) N beyond {IMPLAUSIBLE:g} x the '
+                              f'{lim:g} N limit', now)
         if counter > newest_published:
             self.counts.rejected_future += 1
             return f'counter {counter} answers no published state (newest {newest_published})'
@@ -100,16 +114,41 @@ class CommandSupervisor:
             self.counts.rejected_stale += 1
             return f'stale counter {counter} (last accepted {self.last_counter})'
         self.last_counter = counter
-        if not self.enabled:
+        if not self.enabled or self.trip:
             self.counts.not_applied += 1
             return ''
-        lim = self.force_limit
         self.held = (max(-lim, min(lim, f0)), max(-lim, min(lim, f1)))
         self.last_valid_time = now
         self.counts.accepted += 1
         self.watchdog_active = False
         self._ramp_start_time = None
         return ''
+
+    def _trip(self, reason: str, now: float) -> str:
+        """Latch a trip (the first reason stays) and ramp the held force to zero from ``now``;
+        returns the refusal."""
+        if not self.trip:
+            self.trip = reason
+            if self._ramp_start_time is None:
+                self._ramp_start_time = now
+                self._ramp_start_force = self.held
+        return f'{reason}: drives tripped'
+
+    @property
+    def fault(self) -> str:
+        """The latched trip as the robot's fault ('' while none is latched)."""
+        return f'drives tripped: {self.trip}' if self.trip else ''
+
+    def acknowledge(self, now: float) -> str:
+        """Clear a trip (the operator's acknowledge): the drives go on at zero force and the
+        next valid command is applied. Returns the reason cleared ('' if none was latched)."""
+        reason, self.trip = self.trip, ''
+        if reason and self.enabled:
+            self.held = (0.0, 0.0)
+            self.last_valid_time = now
+            self.watchdog_active = False
+            self._ramp_start_time = None
+        return reason
 
     def disable(self, now: float) -> None:
         """Drives off from ``now``: the held force ramps to zero over ``ramp_time``."""
@@ -123,6 +162,8 @@ class CommandSupervisor:
         watchdog counts from now)."""
         if not self.enabled:
             self.enabled = True
+            if self.trip:                 # stays at zero until acknowledged
+                return
             self.held = (0.0, 0.0)
             self.last_valid_time = now
             self.watchdog_active = False
@@ -139,7 +180,8 @@ class CommandSupervisor:
         return self._line.popleft()
 
     def _latched(self, now: float) -> tuple[float, float]:
-        if self.enabled and now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
+        if self.enabled and not self.trip \
+                and now - self.last_valid_time <= self.watchdog_timeout + 1e-12:
             return self.held
         if self._ramp_start_time is None:
             self.watchdog_active = True

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from lambda_hardware.supervisor import CommandSupervisor
+from lambda_hardware.supervisor import IMPLAUSIBLE, CommandSupervisor
 
 LIMIT = 60.0            # N
 TIMEOUT = 0.005         # s
@@ -16,7 +16,8 @@ def sup():
 
 
 def test_valid_command_is_held_and_saturated(sup):
-    assert sup.offer(0, (10.0, -200.0), newest_published=0, now=0.0) == ''
+    # within IMPLAUSIBLE x the limit: saturated (a law at its limit, a drive a little off)
+    assert sup.offer(0, (10.0, -IMPLAUSIBLE * LIMIT), newest_published=0, now=0.0) == ''
     assert sup.force_for_step(0.001) == (10.0, -LIMIT)
     assert sup.force_for_step(TIMEOUT) == (10.0, -LIMIT)     # the timeout itself still holds
     assert sup.counts.accepted == 1 and sup.counts.rejected == 0
@@ -37,6 +38,40 @@ def test_bad_commands_are_rejected_and_counted(sup, counter, force, field):
     assert reason
     assert getattr(sup.counts, field) == 1 and sup.counts.rejected == 1
     assert sup.held == (5.0, 5.0)               # a rejected command changes nothing
+
+
+@pytest.mark.parametrize('force, words', [
+    ((1e308, 0.0), 'beyond 2 x the 60 N limit'),
+    ((0.0, -IMPLAUSIBLE * LIMIT - 0.01), 'beyond 2 x the 60 N limit'),
+    ((math.nan, 1.0), 'non-finite force'),
+    ((0.0, -math.inf), 'non-finite force'),
+])
+def test_an_implausible_command_trips_the_drives_until_acknowledged(sup, force, words):
+    """Refused, not clamped: the held force ramps to zero, valid commands are answers that are
+    not applied, a reset of the robot (its counter back to 0) keeps the trip, and only the
+    acknowledge clears it, naming the reason."""
+    assert sup.offer(0, (30.0, -12.0), 0, now=0.0) == ''
+    reason = sup.offer(1, force, 1, now=0.001)
+    assert words in reason and 'tripped' in reason and words in sup.trip
+    assert sup.fault == f'drives tripped: {sup.trip}'
+    assert sup.force_for_step(0.001) == (30.0, -12.0)                 # the ramp starts here
+    assert sup.force_for_step(0.001 + RAMP / 2) == pytest.approx((15.0, -6.0))
+    assert sup.offer(2, (5.0, 5.0), 2, now=0.002) == ''                # an answer, not applied
+    assert sup.counts.not_applied == 1
+    assert sup.force_for_step(0.001 + RAMP) == pytest.approx((0.0, 0.0))
+    assert 'non-finite force' in sup.offer(3, (math.nan, 0.0), 3, now=0.003)
+    assert words in sup.trip                                          # the first reason stays
+    sup.reset(0.01)                                                   # the robot's reset
+    assert sup.trip and sup.offer(0, (5.0, 5.0), 0, now=0.011) == ''
+    assert sup.force_for_step(0.012) == (0.0, 0.0)
+    sup.disable(0.02)
+    sup.enable(0.02)                                  # an activation does not clear it either
+    assert sup.trip and sup.force_for_step(0.021) == (0.0, 0.0)
+    assert words in sup.acknowledge(0.03) and not sup.trip and not sup.fault
+    assert sup.acknowledge(0.03) == ''
+    assert sup.force_for_step(0.03) == (0.0, 0.0) and not sup.watchdog_active
+    assert sup.offer(1, (4.0, 4.0), 1, now=0.031) == ''
+    assert sup.force_for_step(0.032) == (4.0, 4.0)
 
 
 def test_a_repeated_or_older_counter_is_stale(sup):

@@ -44,7 +44,9 @@ float64[2] applied_force
 uint8 STATUS_OK=0
 uint8 STATUS_WATCHDOG=1   # no valid command within the timeout: forces ramped towards zero
 uint8 STATUS_FAULT=2      # plant stopped: numerical failure (singular loop, diverging step) or
-                          # a sled beyond the rail travel (limit switch)
+                          # a sled beyond the rail travel (limit switch); or the drives tripped
+                          # on an implausible command (non-finite, beyond 2x the force limit):
+                          # forces ramped to zero, latched until /lambda/acknowledge
 uint8 STATUS_DRIVES_OFF=3 # drives disabled (managed simulator inactive): commands not applied,
                           # forces ramped to zero
 uint8 status

@@ -33,11 +33,13 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common.cdr import CdrError, decode_actuator_command
 from lambda_common.messages.robot import (
     RobotMessages,
+    acknowledged,
     diagnostics,
     loop_statistics,
     robot_status,
@@ -47,6 +49,7 @@ from lambda_common.pacing import ReaderPacing, lockstep_depth
 from lambda_common.process import run_node
 from lambda_common.stamps import to_stamp
 from lambda_common.topics import (
+    ACKNOWLEDGE_SERVICE,
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -259,6 +262,7 @@ class SimulatorNode(ManagedNode):
                                       loop_qos(reliability=v['loop_reliability'],
                                                simulated_time=lockstep), raw=True))
         own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
+        own(self.create_service(Trigger, ACKNOWLEDGE_SERVICE, self.on_acknowledge))
         self.messages = RobotMessages.for_robot(self.robot, round(10.0 * v['markers_rate_hz']))
         self.stamp = to_stamp(0.0)
         self.sample = self.robot.sample()
@@ -286,6 +290,11 @@ class SimulatorNode(ManagedNode):
             self.robot.close()          # ends the exact plant's solver thread
             self.robot = None
         self.pacing = None              # its publishers are released with the node's own
+
+    @property
+    def robot_fault(self) -> str:
+        """The plant's fault or the drives' latched trip ('' if neither)."""
+        return self.fault or self.supervisor.fault
 
     @property
     def sim_time(self) -> float:
@@ -362,6 +371,17 @@ class SimulatorNode(ManagedNode):
         self.monitor.command_received(msg.state_counter, received)
         self.clock.command_accepted(msg.state_counter)
 
+    def on_acknowledge(self, _request, response):
+        """The operator's acknowledge of a drive trip (the reason logged); a reset of the
+        robot does not clear one."""
+        if not self.configured:
+            response.success, response.message = False, 'the simulator is not configured'
+            return response
+        with self.lock:
+            reason = self.supervisor.acknowledge(self.sim_time)
+        response.success, response.message = acknowledged(self.get_logger(), reason)
+        return response
+
     def on_reset(self, request, response):
         if not self.configured:
             response.success, response.message = False, 'the simulator is not configured'
@@ -389,7 +409,7 @@ class SimulatorNode(ManagedNode):
         """The sample of the current instant: sensors first (the loop's input), then the
         ground truth and /clock."""
         stamp = to_stamp(self.time_base + self.sim_time)
-        status = robot_status(self.fault, self.supervisor.watchdog_active,
+        status = robot_status(self.robot_fault, self.supervisor.watchdog_active,
                               self.supervisor.enabled)
         self.stamp = stamp
         self.monitor.sample_published(self.counter, time.perf_counter())
@@ -437,13 +457,14 @@ class SimulatorNode(ManagedNode):
             'commands_accepted': c.accepted, 'commands_rejected': c.rejected,
             'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
             'rejected_malformed': c.rejected_malformed,
+            'rejected_implausible': c.rejected_implausible,
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
-            'watchdog_active': self.supervisor.watchdog_active, 'fault': self.fault,
+            'watchdog_active': self.supervisor.watchdog_active, 'fault': self.robot_fault,
             'drives_enabled': self.supervisor.enabled,
             'commands_not_applied': c.not_applied,
         }
         self.diag_pub.publish(diagnostics('lambda_robot_sim: loop', 'lambda_robot_sim', values,
-                                          self.fault, self.supervisor.watchdog_active,
+                                          self.robot_fault, self.supervisor.watchdog_active,
                                           self.stamp))
         gc.collect(1)   # young generations only, off the step (lambda_common.process)
 

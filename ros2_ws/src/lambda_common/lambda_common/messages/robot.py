@@ -34,6 +34,15 @@ def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True)
             RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
 
 
+def acknowledged(logger, reason: str) -> tuple[bool, str]:
+    """(success, message) of the acknowledge service (std_srvs/Trigger) that cleared the drive
+    trip ``reason`` ('' if none was latched); the clearing is logged."""
+    if not reason:
+        return True, 'no drive trip latched'
+    logger.warning(f'drive trip acknowledged: {reason}')
+    return True, f'drive trip cleared: {reason}'
+
+
 class Trail:
     """The newest ``length`` tip positions, oldest first, as (N, 3) points (z = 0)."""
 
