@@ -414,3 +414,49 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
         assert publisher.exitcode == -signal.SIGKILL
     else:
         assert publisher.exitcode == 0
+
+
+def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
+    """Real time: the loop's publisher process stuck (SIGSTOP: as a publish that blocks in the
+    middleware, e.g. on the port of a reader that was killed) is killed once it has taken no
+    records for PUBLISHER_STALL_S, and a new one publishes the robot's topics again; the loop
+    itself never waited (the robot's clock went on: its sample counter kept counting)."""
+    from rclpy.serialization import deserialize_message
+
+    from lambda_common.topics import GROUND_TRUTH_TOPIC, loop_qos
+    from lambda_control_loop.control_loop_node import PUBLISHER_STALL_S, ControlLoopNode
+    from ros_helpers import make_node, ros_context, spinning
+    with ros_context() as ctx:
+        import rclpy
+        node = make_node(ControlLoopNode, ctx, plant_model='ffrf', gc_mode='default')
+        reader = rclpy.create_node('truth_reader', context=ctx)
+        counters = []
+        reader.create_subscription(
+            RobotState, GROUND_TRUTH_TOPIC,
+            lambda data: counters.append(deserialize_message(data, RobotState).counter),
+            loop_qos(), raw=True)
+        first = node.publisher_process
+        try:
+            with spinning(ctx, node, reader):
+                assert wait_for(lambda: len(counters) > 100, 60)
+                os.kill(first.pid, signal.SIGSTOP)
+                stopped_at, stopped_counter = time.monotonic(), node.loop.counter
+                assert wait_for(lambda: node.publisher_restarts == 1, 60)
+                replaced_after = time.monotonic() - stopped_at
+                restarted_counter, seen = node.loop.counter, len(counters)
+                assert wait_for(lambda: counters[-1] >= restarted_counter, 60), \
+                    'the topics never resumed'
+                resumed = counters[seen:]
+        finally:
+            if first.is_alive():
+                first.kill()
+            reader.destroy_node()
+            node.destroy_node()
+    report('publisher process stalled', replaced_after_s=replaced_after)
+    assert first.exitcode == -signal.SIGKILL and node.publisher_process is not first
+    assert replaced_after >= PUBLISHER_STALL_S
+    # the loop went on while the old one stood (robot time: at least a second of samples
+    # in those 5 s), and the new one publishes the samples since, in order (first the
+    # outbox's oldest, up to outbox_size records back)
+    assert restarted_counter > stopped_counter + 1000
+    assert all(b > a for a, b in zip(resumed, resumed[1:]))

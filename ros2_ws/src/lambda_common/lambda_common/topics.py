@@ -26,6 +26,9 @@ JOINT_STATES_TOPIC = '/joint_states'
 MARKERS_TOPIC = '/lambda/markers'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
+# std_msgs/String, latched: the robot's resolved parameter set as JSON
+# (RobotParameters.to_json), so that a recording says which robot it holds
+ROBOT_PARAMETERS_TOPIC = '/lambda/robot_parameters'
 RESET_SERVICE = '/lambda/reset'
 ACKNOWLEDGE_SERVICE = '/lambda/acknowledge'   # std_srvs/Trigger: clears a drive trip
 FOLLOW_PATH_ACTION = '/lambda/follow_path'
@@ -70,6 +73,14 @@ def reference_qos(writer: bool = False) -> QoSProfile:
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if writer
                       else DurabilityPolicy.VOLATILE)
+
+
+def latched_qos() -> QoSProfile:
+    """A description published once (the robot's parameters): reliable, depth 1, transient
+    local, so that a reader (the recorder) that matches later still gets it."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def slow_qos() -> QoSProfile:

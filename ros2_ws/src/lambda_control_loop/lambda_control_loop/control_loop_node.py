@@ -21,10 +21,12 @@ import math
 import multiprocessing
 import sys
 import threading
+import time
 
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from lambda_common.messages.robot import acknowledged
+from lambda_common.messages.robot import acknowledged, robot_parameters_message
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
@@ -32,6 +34,8 @@ from lambda_common.topics import (
     ACKNOWLEDGE_SERVICE,
     REFERENCE_TOPIC,
     RESET_SERVICE,
+    ROBOT_PARAMETERS_TOPIC,
+    latched_qos,
     reference_qos,
 )
 from lambda_control import assembly
@@ -51,6 +55,7 @@ from lambda_msgs.srv import ResetSimulator
 
 FORWARDER_STOP_S = 5.0     # s the forwarder may take for its last batch
 PUBLISHER_STOP_S = 10.0    # s the publisher process may take to publish what it holds and end
+PUBLISHER_STALL_S = 5.0    # s without taking a batch before a real-time publisher is replaced
 
 PARAMS = merge_params(ROBOT_PARAMS, assembly.CONTROLLER_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime (absolute deadlines on the monotonic clock) or '
@@ -135,6 +140,9 @@ class ControlLoopNode(ManagedNode):
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         self.own(self.create_service(Trigger, ACKNOWLEDGE_SERVICE, self.on_acknowledge))
+        # which robot this is, for every recording of it (latched: a late recorder gets it)
+        self.own(self.create_publisher(String, ROBOT_PARAMETERS_TOPIC, latched_qos())).publish(
+            robot_parameters_message(params))
         layout = self.robot.sensor_layout
         self.publisher_settings = PublisherSettings(
             clock_mode=self.clock_mode, control_law=law.name, estimator=self.estimator.name,
@@ -142,18 +150,11 @@ class ControlLoopNode(ManagedNode):
             status_every=self.status_every, estimate_every=self.estimate_every,
             elastic_arm=self.robot.elastic_arm.tolist(), gauge_arm=list(layout.gauge_arm),
             gauge_x=list(layout.gauge_x), trail_points=round(10.0 * v['markers_rate_hz']))
-        context = multiprocessing.get_context('spawn')
-        receiver, sender = context.Pipe(duplex=False)
-        acknowledged, acknowledge = context.Pipe(duplex=False) \
-            if self.clock_mode == 'lockstep' else (None, None)
-        self.publisher_process = context.Process(
-            target=publisher_main, args=(receiver, acknowledge, self.publisher_settings),
-            name='control_loop_publisher', daemon=True)
-        self.sender = BatchSender(sender, acknowledged, self.publisher_process.is_alive)
-        self.publisher_process.start()
-        receiver.close()
-        if acknowledge is not None:
-            acknowledge.close()
+        self.publisher_restarts = 0
+        self.sending_since: float | None = None      # monotonic s: the pipe write under way
+        self._start_publisher()
+        if self.clock_mode == 'realtime':
+            self.own(self.create_timer(1.0, self._watch_publisher))
         self.references_rejected = 0      # malformed chunks (the loop counts its own refusals)
         self.rejected_reported = 0
         self._stop = threading.Event()
@@ -209,27 +210,77 @@ class ControlLoopNode(ManagedNode):
 
     # --- the forwarding thread -------------------------------------------------------------
 
+    def _start_publisher(self) -> None:
+        """The publisher process and the pipe to it (lockstep: and the pipe of its answers)."""
+        context = multiprocessing.get_context('spawn')
+        receiver, sender = context.Pipe(duplex=False)
+        acknowledged, acknowledge = context.Pipe(duplex=False) \
+            if self.clock_mode == 'lockstep' else (None, None)
+        self.publisher_process = context.Process(
+            target=publisher_main, args=(receiver, acknowledge, self.publisher_settings),
+            name='control_loop_publisher', daemon=True)
+        self.sender = BatchSender(sender, acknowledged, self.publisher_process.is_alive)
+        self.publisher_process.start()
+        receiver.close()
+        if acknowledge is not None:
+            acknowledge.close()
+
+    def _watch_publisher(self) -> None:
+        """Real time, on the executor: a publisher process that has taken no batch for
+        PUBLISHER_STALL_S (stuck in the middleware, e.g. on the shared-memory port of a reader
+        that was killed: docs/known-issues.md) is killed; the forwarder then starts a new one.
+        The loop never waits for it (its outbox drops the oldest records, counted)."""
+        since = self.sending_since
+        if since is not None and not self._stop.is_set() \
+                and time.monotonic() - since > PUBLISHER_STALL_S:
+            self.get_logger().error(f'the publisher process took no records for '
+                                    f'{PUBLISHER_STALL_S:.0f} s: killed')
+            self.publisher_process.kill()
+
+    def _restart_publisher(self, reason: str) -> None:
+        old = self.publisher_process
+        if old.is_alive():
+            old.kill()
+        old.join(PUBLISHER_STOP_S)
+        self.sender.close()
+        self.publisher_restarts += 1
+        self.get_logger().error(f'{reason}: publisher process restarted (restart '
+                                f'{self.publisher_restarts}); the records meanwhile are lost')
+        self._start_publisher()
+
     def forward(self) -> None:
         """Records to the publisher process, in batches (one pipe write per batch). The only
         writer of the pipe: once stopped (``release``: the loop first), it sends what the
-        loop did last and ends."""
+        loop did last and ends. In real time a publisher process that ended or stalled is
+        replaced (the robot's topics resume); in lockstep, where the loop waits for it, its end
+        ends the node."""
         loop = self.loop
-        try:
-            while not self._stop.is_set():
-                self.send(loop.take_records(0.1))
-                if loop.error is not None:
-                    self.fail(f'control loop ended: {loop.error!r}')
+        while True:
+            try:
+                while not self._stop.is_set():
+                    self.send(loop.take_records(0.1))
+                    if loop.error is not None:
+                        self.fail(f'control loop ended: {loop.error!r}')
+                        return
+                    if not self.publisher_process.is_alive():
+                        reason = ('the publisher process ended (exit code '
+                                  f'{self.publisher_process.exitcode})')
+                        if self.clock_mode != 'realtime':
+                            self.fail(reason)
+                            return
+                        self._restart_publisher(reason)
+                self.send(loop.take_records(0.0))
+                return
+            except OSError:
+                if self._stop.is_set():
                     return
-                if not self.publisher_process.is_alive():
-                    self.fail('the publisher process ended (exit code '
-                              f'{self.publisher_process.exitcode})')
+                if self.clock_mode != 'realtime':
+                    self.fail('the pipe to the publisher process broke')
                     return
-            self.send(loop.take_records(0.0))
-        except OSError:
-            if not self._stop.is_set():
-                self.fail('the pipe to the publisher process broke')
-        except Exception as error:  # noqa: BLE001 - a silent forwarder would hide the robot
-            self.fail(f'forwarding to the publisher failed: {error!r}')
+                self._restart_publisher('the pipe to the publisher process broke')
+            except Exception as error:  # noqa: BLE001 - a silent forwarder would hide the robot
+                self.fail(f'forwarding to the publisher failed: {error!r}')
+                return
 
     def send(self, records) -> None:
         if not records:
@@ -237,7 +288,11 @@ class ControlLoopNode(ManagedNode):
         batch = [compact(r, self.controller, self.publisher_settings,
                          self.diagnostics() if r.window is not None else None)
                  for r in records]
-        self.sender.send(dumps(batch))
+        self.sending_since = time.monotonic()
+        try:
+            self.sender.send(dumps(batch))
+        finally:
+            self.sending_since = None
 
     def diagnostics(self) -> dict:
         """/diagnostics values with a statistics window (totals since start-up)."""
@@ -245,13 +300,15 @@ class ControlLoopNode(ManagedNode):
         m = loop.monitor
         values = {'clock_mode': self.clock_mode, 'steps': loop.counter,
                   'overruns': m.total_overruns, 'deadline_misses': m.total_deadline_misses,
-                  'records_dropped': m.total_dropped, 'commands_accepted': c.accepted,
+                  'records_dropped': m.total_dropped,
+                  'publisher_restarts': self.publisher_restarts, 'commands_accepted': c.accepted,
                   'commands_rejected': c.rejected,
                   'commands_rejected_in_window': c.rejected - self.rejected_reported,
                   'references_rejected': loop.references_rejected + self.references_rejected,
                   'references_late': loop.references_late,
                   'references_refused_inactive': loop.references_inactive,
-                  'watchdog_active': loop.supervisor.watchdog_active, 'fault': loop.fault,
+                  'watchdog_active': loop.supervisor.watchdog_active,
+                  'fault': loop.fault or loop.supervisor.fault,
                   'drives_enabled': loop.supervisor.enabled,
                   'controller_active': loop.controller.active,
                   'late_stop': loop.late_reason,

@@ -119,6 +119,29 @@ class RobotParameters:
         node, leaf = _parent(self.data, dotted)
         return node[leaf]
 
+    def to_json(self) -> str:
+        """The parameter set as one JSON text (``data``, its ``hash`` and ``source``), as the
+        robot publishes it for its recordings; ``from_json`` reads it back."""
+        return json.dumps({'hash': self.hash, 'source': self.source, 'data': self.data},
+                          sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str, source: str) -> RobotParameters:
+        """The parameter set of ``to_json``'s text, validated; ParameterError (naming
+        ``source``) when it is no such text or its hash does not match its data."""
+        try:
+            record = json.loads(text)
+            data, stated = record['data'], record['hash']
+        except (ValueError, TypeError, KeyError) as error:
+            raise ParameterError(f'{source}: not a robot parameter set ({error!r})') from None
+        if not isinstance(data, dict):
+            raise ParameterError(f'{source}: not a robot parameter set (data is no mapping)')
+        params = cls(data, source)
+        if params.hash != stated:
+            raise ParameterError(f'{source}: parameter hash {stated} does not match its data '
+                                 f'({params.hash})')
+        return params
+
     def with_overrides(self, overrides: Mapping[str, Any]) -> RobotParameters:
         """A new parameter set with dotted keys replaced, e.g. {'arm1.tip_mass': 0.12}."""
         data = copy.deepcopy(self.data)

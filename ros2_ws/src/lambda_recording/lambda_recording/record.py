@@ -43,6 +43,7 @@ from lambda_common.topics import (
     LOOP_STATISTICS_TOPIC,
     MARKERS_TOPIC,
     REFERENCE_TOPIC,
+    ROBOT_PARAMETERS_TOPIC,
     SENSOR_TOPIC,
 )
 
@@ -50,7 +51,8 @@ from .mcap_writer import McapRecordingWriter, qos_yaml
 
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
-                  JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC]
+                  JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
+                  ROBOT_PARAMETERS_TOPIC]
 
 PARAMS = (
     Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),

@@ -10,6 +10,7 @@ import numpy as np
 import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
+from std_msgs.msg import String
 
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
@@ -20,13 +21,14 @@ from lambda_common.topics import (
     GROUND_TRUTH_TOPIC,
     LOOP_STATISTICS_TOPIC,
     REFERENCE_TOPIC,
+    ROBOT_PARAMETERS_TOPIC,
     SENSOR_TOPIC,
 )
 from lambda_control.estimation import OracleEstimator
 from lambda_control.metrics import estimation_metrics, run_metrics
 from lambda_control.reference import ReferenceBuffer
 from lambda_dynamics.model import LambdaModel
-from lambda_dynamics.parameters import default_parameters
+from lambda_dynamics.parameters import ParameterError, RobotParameters, default_parameters
 from lambda_msgs.msg import (
     ActuatorCommand,
     ControllerStatus,
@@ -40,7 +42,7 @@ from lambda_msgs.msg import (
 TYPES = {SENSOR_TOPIC: SensorSample, GROUND_TRUTH_TOPIC: RobotState,
          COMMAND_TOPIC: ActuatorCommand, ESTIMATE_TOPIC: StateEstimate,
          REFERENCE_TOPIC: ReferenceChunk, CONTROLLER_STATUS_TOPIC: ControllerStatus,
-         LOOP_STATISTICS_TOPIC: LoopStatistics}
+         LOOP_STATISTICS_TOPIC: LoopStatistics, ROBOT_PARAMETERS_TOPIC: String}
 
 
 def read_topics(path, topics=tuple(TYPES) + (DIAGNOSTICS_TOPIC,)) -> dict:
@@ -53,6 +55,21 @@ def read_topics(path, topics=tuple(TYPES) + (DIAGNOSTICS_TOPIC,)) -> dict:
             out[channel.topic].append((message.log_time,
                                        deserialize_message(message.data, types[channel.topic])))
     return out
+
+
+def recorded_robot(path, data: dict) -> tuple[RobotParameters, str]:
+    """The robot a recording holds (the newest /lambda/robot_parameters of ``data``, as
+    ``read_topics`` returns it) and where it came from: 'recording', or 'default' for a
+    recording that holds none (made before the robot published it). ValueError when the
+    recorded set is malformed."""
+    recorded = data.get(ROBOT_PARAMETERS_TOPIC) or []
+    if not recorded:
+        return default_parameters(), 'default'
+    try:
+        return RobotParameters.from_json(recorded[-1][1].data,
+                                         f'{path}: {ROBOT_PARAMETERS_TOPIC}'), 'recording'
+    except ParameterError as error:
+        raise ValueError(str(error)) from None
 
 
 def recorder_statistics(path) -> dict:
@@ -140,7 +157,8 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     the reference's horizon."""
     path = pathlib.Path(path)
     data = read_topics(path)
-    reduced = LambdaModel(default_parameters(), 'reduced')
+    robot, robot_from = recorded_robot(path, data)
+    reduced = LambdaModel(robot, 'reduced')
     reference = _last_goal_reference(path, [m for _, m in data[REFERENCE_TOPIC]])
     truth = [m for _, m in data[GROUND_TRUTH_TOPIC]]
     if ReferenceChunk.PHASE_MOTION not in reference.phases:
@@ -157,6 +175,7 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
                                              [m for _, m in data[ESTIMATE_TOPIC]], reference)
     report = {
         'path': path_name, 'controller': controller, **metrics,
+        'robot': {'hash': robot.hash, 'from': robot_from},
         'estimation': estimation,
         'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
         **_loop_report(path, data, reference),

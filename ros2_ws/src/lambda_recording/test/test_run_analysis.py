@@ -75,3 +75,40 @@ def test_missing_samples_are_counted_from_the_series_step():
     assert missing_samples(t) == 0 and missing_samples(t[:1]) == 0
     kept = np.r_[t[:40], t[80:300], t[320:]]          # two chunks, then one, lost
     assert missing_samples(kept) == 60
+
+
+def test_a_recording_says_which_robot_it_holds(tmp_path):
+    """/lambda/robot_parameters, written by the recorder as any topic, is read back as the
+    robot the analysis uses; a recording without it is analysed with the default robot and
+    says so; a malformed one is refused with the topic named."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from lambda_common.topics import ROBOT_PARAMETERS_TOPIC
+    from lambda_dynamics.parameters import default_parameters
+    from lambda_recording.mcap_writer import McapRecordingWriter
+    from lambda_recording.run_analysis import read_topics, recorded_robot
+
+    def recording(name, *texts):
+        path = tmp_path / name
+        out = McapRecordingWriter(path)
+        out.add_topic(ROBOT_PARAMETERS_TOPIC, 'std_msgs/msg/String')
+        for i, text in enumerate(texts):
+            out.write(ROBOT_PARAMETERS_TOPIC, serialize_message(String(data=text)), i + 1)
+        out.close()
+        return path, read_topics(path)
+
+    heavier = default_parameters().with_overrides({'arm1.tip_mass': 0.12})
+    path, data = recording('heavier.mcap', heavier.to_json())
+    robot, source = recorded_robot(path, data)
+    assert source == 'recording' and robot.hash == heavier.hash != default_parameters().hash
+    assert robot.data['arm1']['tip_mass'] == 0.12
+    path, data = recording('none.mcap')
+    robot, source = recorded_robot(path, data)
+    assert source == 'default' and robot.hash == default_parameters().hash
+    tampered = heavier.to_json().replace('"tip_mass": 0.12', '"tip_mass": 0.13')
+    for text, words in ((tampered, 'does not match its data'), ('{}', 'not a robot parameter'),
+                        ('[1, 2]', 'not a robot parameter')):
+        path, data = recording('bad.mcap', text)
+        with pytest.raises(ValueError, match=f'{ROBOT_PARAMETERS_TOPIC}: .*{words}'):
+            recorded_robot(path, data)

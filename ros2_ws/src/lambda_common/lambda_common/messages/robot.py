@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from visualization_msgs.msg import Marker
 
 from lambda_common.cdr import (
@@ -32,6 +33,11 @@ def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True)
     return (RobotState.STATUS_FAULT if fault else
             RobotState.STATUS_DRIVES_OFF if not drives_enabled else
             RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
+
+
+def robot_parameters_message(params) -> String:
+    """/lambda/robot_parameters: the robot's parameter set (RobotParameters.to_json)."""
+    return String(data=params.to_json())
 
 
 def acknowledged(logger, reason: str) -> tuple[bool, str]:
