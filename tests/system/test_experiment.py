@@ -92,6 +92,13 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert metrics['loop']['simulator']['commands_rejected'] == '0'
     assert metrics['robot_fault'] == {'samples': 0, 'after_goal_start_s': None, 'reason': ''}
     assert_robot_time_measured(metrics)
+    # the recording says how it was made and with which robot (not the default: ideal
+    # sensors), and was analysed with that robot
+    ideal = default_parameters().with_overrides({'sensors.ideal': True})
+    assert metrics['robot'] == {'hash': ideal.hash, 'from': 'recording'}
+    assert ideal.hash != default_parameters().hash
+    assert metrics['run']['parameter_file'] == str(params)
+    assert metrics['run']['command_line'].startswith('ros2 run lambda_bringup experiment')
     # the run's own timing statistics are in the recording
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']

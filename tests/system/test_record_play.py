@@ -1,8 +1,10 @@
 """Recording to MCAP and replaying it: rosbag2's layout, readable by the mcap reader and decodable
 with mcap-ros2-support; play then record again gives the same counts and identical payloads."""
+import re
 import shutil
 import time
 
+import numpy as np
 import pytest
 import rclpy
 import yaml
@@ -202,3 +204,38 @@ def test_missing_recording_is_refused_not_called_damaged(tmp_path):
     assert player.returncode == 2
     assert 'no such file' in player.stderr and 'damaged' not in player.stderr
     assert 'Traceback' not in player.stderr
+
+
+def test_a_recording_says_how_the_run_was_made(tmp_path):
+    """The recorder stores its run description (the runner's command line, parameter file,
+    commit) as the MCAP metadata record lambda_run, which the analysis reads back; a
+    description that is no object of strings is refused at the start, naming the file."""
+    import json
+
+    from lambda_bringup.experiment import default_params_file, parse_args, run_description
+    from lambda_common.node import ParameterError
+    from lambda_recording.run_analysis import recorded_run
+    argv = ['--path', 'line', '--controller', 'pd']
+    description = run_description(parse_args(argv), default_params_file(), argv)
+    described = tmp_path / 'run.json'
+    described.write_text(json.dumps(description))
+    path, plain = tmp_path / 'described.mcap', tmp_path / 'plain.mcap'
+    with ros_context() as ctx:
+        for output, extra in ((path, {'run_description': str(described)}), (plain, {})):
+            rec = make_node(RecorderNode, ctx, output=str(output), topics=[REFERENCE_TOPIC],
+                            gc_mode='default', **extra)
+            rec.shutdown_hook()
+            rec.destroy_node()
+        for text in ('[1, 2]', '{"a": 1}', 'not json'):
+            described.write_text(text)
+            with pytest.raises(ParameterError, match=f'run_description {described}'):
+                make_node(RecorderNode, ctx, output=str(tmp_path / 'refused.mcap'),
+                          run_description=str(described), gc_mode='default')
+    run = recorded_run(path)
+    assert run == description
+    assert run['command_line'] == 'ros2 run lambda_bringup experiment --path line --controller pd'
+    assert json.loads(run['arguments'])['controller'] == 'pd'
+    assert run['parameter_file_text'] == default_params_file().read_text()
+    assert re.fullmatch(r'[0-9a-f]{40}( \+ uncommitted changes)?|unknown', run['commit'])
+    assert json.loads(run['versions'])['numpy'] == np.__version__
+    assert recorded_run(plain) == {}                  # a recording without a description

@@ -324,16 +324,57 @@ def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
     return record
 
 
+def source_commit() -> str:
+    """The commit of the checkout this package runs from ('+ uncommitted changes' when the
+    tree differs from it), or 'unknown' outside a git checkout."""
+    import subprocess
+    here = pathlib.Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(['git', '-C', str(here), 'rev-parse', 'HEAD'], check=True,
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(['git', '-C', str(here), 'status', '--porcelain'], check=True,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
+    return commit + (' + uncommitted changes' if dirty else '')
+
+
+def run_description(args, params: pathlib.Path, argv=None) -> dict[str, str]:
+    """How a run is made, as string pairs for its recording (the recorder's run_description):
+    the command line, the runner's arguments, the parameter file and its text, the commit and
+    the versions of the numerical packages."""
+    import importlib.metadata
+    import shlex
+    versions = {}
+    for name in ('numpy', 'scipy', 'numba', 'exudyn', 'mcap', 'ros-jazzy-rclpy'):
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = 'not installed'
+    return {
+        'command_line': shlex.join(['ros2', 'run', 'lambda_bringup', 'experiment',
+                                    *(sys.argv[1:] if argv is None else argv)]),
+        'arguments': json.dumps({k: str(v) if isinstance(v, pathlib.Path) else v
+                                 for k, v in sorted(vars(args).items())}),
+        'parameter_file': str(params), 'parameter_file_text': params.read_text(),
+        'commit': source_commit(), 'versions': json.dumps(versions),
+        'started': datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds'),
+    }
+
+
 def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path, args) -> None:
-    """Recorder, the control loop (or simulator and controller, separate or composed),
-    trajectory node."""
+    """Recorder (with the run's description), the control loop (or simulator and controller,
+    separate or composed), trajectory node."""
     common = ['--params-file', str(params)]
+    description = procs.log_dir / 'run_description.json'
+    description.write_text(json.dumps(run_description(args, params), indent=1))
     sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
     # stopped after the other nodes, the recorder takes its whole backlog (a loaded machine
     # can leave it seconds behind) and ends as soon as it is idle
     procs.start('recorder', *EXECUTABLES['recorder'],
                 common + ['-r', f'__node:={RECORDER_NODE}', '-p', f'output:={record}',
-                          '-p', f'drain_time:={RECORDER_DRAIN_TIME}'] + sim_time)
+                          '-p', f'drain_time:={RECORDER_DRAIN_TIME}',
+                          '-p', f'run_description:={description}'] + sim_time)
     # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
     # command), so the controller's wall-clock stale-state deadline must be much longer
     sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]

@@ -131,6 +131,10 @@ class McapRecordingWriter:
                               'type_description_hash': ''}
         self.counts[topic] = 0
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """An MCAP metadata record ``name`` of string pairs (e.g. how the run was made)."""
+        self.writer.add_metadata(name=name, data=dict(data))
+
     def write(self, topic: str, data: bytes, log_time_ns: int) -> None:
         self.writer.add_message(channel_id=self.channels[topic], log_time=log_time_ns,
                                 data=data, publish_time=log_time_ns)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import pathlib
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,6 +50,8 @@ from lambda_common.topics import (
 
 from .mcap_writer import McapRecordingWriter, qos_yaml
 
+RUN_METADATA = 'lambda_run'     # the MCAP metadata record that says how the run was made
+
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
                   JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
@@ -66,6 +69,9 @@ PARAMS = (
           'it after SIGINT/SIGTERM, until it is idle (no message for '
           f'{DRAIN_IDLE_TIME} s; a backlog on a loaded machine; publishers that still run keep '
           'it busy for all of it)', 0.0, 60.0),
+    Param('run_description', '', 'JSON file with string pairs that say how the run was made '
+          '(the experiment runner writes it: command line, commit, parameter files), stored as '
+          f'the MCAP metadata record "{RUN_METADATA}"; empty: none'),
     Param('count_lost_messages', False, "count the middleware's message-lost events per topic "
           '(can deadlock the recorder with rmw_fastrtps 8.4.3, see the module docstring)'),
 )
@@ -79,6 +85,8 @@ class RecorderNode(LambdaNode):
             self.out = McapRecordingWriter(v['output'], v['chunk_size'], v['compression'])
         except OSError as error:
             raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
+        if v['run_description']:
+            self.out.add_metadata(RUN_METADATA, read_run_description(v['run_description']))
         self.wanted = list(v['topics'])
         self.subs = {}
         self.lost: dict[str, int] | None = {} if v['count_lost_messages'] else None
@@ -187,6 +195,19 @@ class RecorderNode(LambdaNode):
         lost = (f'; lost (middleware events): {sum(self.lost.values())}'
                 if self.lost is not None else '')
         print(f'recorder: {where}; messages received per topic: {counts}{lost}', flush=True)
+
+
+def read_run_description(path) -> dict[str, str]:
+    """The string pairs of a run description file (JSON object); ParameterError naming the
+    file when it is unreadable or no such object."""
+    try:
+        data = json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ParameterError(f'recorder: run_description {path}: {error}') from None
+    if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                             for k, v in data.items()):
+        raise ParameterError(f'recorder: run_description {path}: not an object of strings')
+    return data
 
 
 def message_class(type_name: str):

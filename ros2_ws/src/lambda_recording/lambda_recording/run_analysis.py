@@ -72,6 +72,18 @@ def recorded_robot(path, data: dict) -> tuple[RobotParameters, str]:
         raise ValueError(str(error)) from None
 
 
+def recorded_run(path) -> dict[str, str]:
+    """How the run was made (the recorder's run_description: the MCAP metadata record
+    lambda_run), {} for a recording that holds none."""
+    from .record import RUN_METADATA
+    with open(path, 'rb') as f:
+        try:
+            records = list(make_reader(f).iter_metadata())
+        except Exception:       # noqa: BLE001 - an unindexed (killed) file has no metadata
+            return {}
+    return next((dict(r.metadata) for r in records if r.name == RUN_METADATA), {})
+
+
 def recorder_statistics(path) -> dict:
     """The recorder's per-topic counts from the rosbag2 metadata record ({} when absent, e.g.
     after the recorder was killed): {'messages_received': {...}, 'messages_lost': {...}}."""
@@ -176,6 +188,7 @@ def analyse_recording(path, path_name: str = '', controller: str = '', plot: boo
     report = {
         'path': path_name, 'controller': controller, **metrics,
         'robot': {'hash': robot.hash, 'from': robot_from},
+        'run': recorded_run(path),
         'estimation': estimation,
         'goals_time_s': list(reference.goals_time),     # robot time, first to last reference
         **_loop_report(path, data, reference),
