@@ -5,9 +5,10 @@ There is no ros2 daemon here, so each verb discovers the graph itself, as ros2cl
 its daemon: it waits at least ``--spin-time`` s and then until the graph has been unchanged for
 QUIET s, DISCOVERY_LIMIT s at the most; a verb that names a node, topic, service or action goes
 on as soon as that one is there (an info verb then until the graph is QUIET again: the rest of
-its endpoints). The default spin time is 3 s, not ros2cli's 0.5 s: a new
-participant learns of the others within one announcement period of theirs (Fast DDS: 3 s), and
-on a loaded machine nodes showed up to 3 s after the verb's start, seconds apart.
+its endpoints) and reports it missing only after DISCOVERY_LIMIT s. The default spin time is
+3 s, not ros2cli's 0.5 s: a new participant learns of the others within one announcement
+period of theirs (Fast DDS: 3 s), and on a loaded machine nodes showed up to 3 s after the
+verb's start, seconds apart.
 """
 from __future__ import annotations
 
@@ -152,7 +153,10 @@ class Session:
     def discover(self, spin_time: float = SPIN_TIME,
                  found: Callable[[], bool] | None = None) -> bool:
         """Wait for discovery (see the module docstring); returns ``found()`` (True without
-        it). The graph is the middleware's: it fills without spinning."""
+        it). The graph is the middleware's: it fills without spinning. With ``found`` (a verb
+        that names what it wants) the wait ends when it is there or at the limit, not when the
+        graph has been quiet: on a loaded machine a node's announcement can come after a quiet
+        second, and a node that exists was then reported missing."""
         start = time.monotonic()
         limit = max(DISCOVERY_LIMIT, spin_time + QUIET)
         last, changed = self._graph(), start
@@ -160,7 +164,8 @@ class Session:
             if found is not None and found():
                 return True
             now = time.monotonic()
-            if (now - start >= spin_time and now - changed >= QUIET) or now - start >= limit:
+            settled = found is None and now - start >= spin_time and now - changed >= QUIET
+            if settled or now - start >= limit:
                 return found() if found is not None else True
             time.sleep(0.05)
             self.raise_if_interrupted()
