@@ -23,10 +23,9 @@ import sys
 import threading
 import time
 
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from lambda_common.messages.robot import acknowledged, robot_parameters_message
+from lambda_common.messages.robot import acknowledged, advertise_robot
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
@@ -34,8 +33,6 @@ from lambda_common.topics import (
     ACKNOWLEDGE_SERVICE,
     REFERENCE_TOPIC,
     RESET_SERVICE,
-    ROBOT_PARAMETERS_TOPIC,
-    latched_qos,
     reference_qos,
 )
 from lambda_control import assembly
@@ -140,9 +137,7 @@ class ControlLoopNode(ManagedNode):
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         self.own(self.create_service(Trigger, ACKNOWLEDGE_SERVICE, self.on_acknowledge))
-        # which robot this is, for every recording of it (latched: a late recorder gets it)
-        self.own(self.create_publisher(String, ROBOT_PARAMETERS_TOPIC, latched_qos())).publish(
-            robot_parameters_message(params))
+        advertise_robot(self, params)
         layout = self.robot.sensor_layout
         self.publisher_settings = PublisherSettings(
             clock_mode=self.clock_mode, control_law=law.name, estimator=self.estimator.name,

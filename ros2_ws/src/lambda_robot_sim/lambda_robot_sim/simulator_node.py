@@ -33,7 +33,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -41,9 +40,9 @@ from lambda_common.cdr import CdrError, decode_actuator_command
 from lambda_common.messages.robot import (
     RobotMessages,
     acknowledged,
+    advertise_robot,
     diagnostics,
     loop_statistics,
-    robot_parameters_message,
     robot_status,
 )
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
@@ -62,11 +61,9 @@ from lambda_common.topics import (
     LOOP_STATISTICS_TOPIC,
     MARKERS_TOPIC,
     RESET_SERVICE,
-    ROBOT_PARAMETERS_TOPIC,
     SENSOR_MONITOR_TOPIC,
     SENSOR_TOPIC,
     clock_qos,
-    latched_qos,
     loop_qos,
     slow_qos,
 )
@@ -256,9 +253,7 @@ class SimulatorNode(ManagedNode):
         self.stats_pub = pub(LoopStatistics, LOOP_STATISTICS_TOPIC, slow_qos(), self.diag_every)
         self.clock_pub = pub(Clock, CLOCK_TOPIC, clock_qos(), self.clock_every) \
             if lockstep else None
-        # which robot this is, for every recording of it (latched: a late recorder gets it)
-        own(self.create_publisher(String, ROBOT_PARAMETERS_TOPIC, latched_qos())).publish(
-            robot_parameters_message(self.robot_params))
+        advertise_robot(self, self.robot_params)
         # lockstep: a recorder that falls behind holds the simulator back (and the controller
         # with it), instead of losing samples
         self.pacing = ReaderPacing([p for p in (

@@ -17,7 +17,7 @@ from lambda_common.cdr import (
     SensorSampleEncoder,
     encode_marker_array,
 )
-from lambda_common.topics import JOINT_NAMES
+from lambda_common.topics import JOINT_NAMES, ROBOT_PARAMETERS_TOPIC, latched_qos
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
 from lambda_hardware.sensors import SensorReading
@@ -35,9 +35,12 @@ def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True)
             RobotState.STATUS_WATCHDOG if watchdog_active else RobotState.STATUS_OK)
 
 
-def robot_parameters_message(params) -> String:
-    """/lambda/robot_parameters: the robot's parameter set (RobotParameters.to_json)."""
-    return String(data=params.to_json())
+def advertise_robot(node, params) -> None:
+    """Publish the robot's parameter set (RobotParameters.to_json) once, latched, on
+    /lambda/robot_parameters from the managed ``node`` (released at its cleanup): which robot
+    this is, for every recording of it (a recorder that matches late still gets it)."""
+    publisher = node.own(node.create_publisher(String, ROBOT_PARAMETERS_TOPIC, latched_qos()))
+    publisher.publish(String(data=params.to_json()))
 
 
 def acknowledged(logger, reason: str) -> tuple[bool, str]:
