@@ -115,9 +115,10 @@ class TrajectoryNode(LambdaNode):
         # The decimated state (100 Hz) is enough for liveness, feedback and the result's metrics
         # (the experiment runner computes them from every recorded sample); the 1 kHz stream
         # would cost this node half a core. Raw: samples are decoded only for the metrics.
-        self.create_subscription(RobotState, GROUND_TRUTH_MONITOR_TOPIC, self.on_state,
-                                 monitor_qos(self.get_parameter('use_sim_time').value),
-                                 callback_group=group, raw=True)
+        self.state_sub = self.create_subscription(
+            RobotState, GROUND_TRUTH_MONITOR_TOPIC, self.on_state,
+            monitor_qos(self.get_parameter('use_sim_time').value), callback_group=group,
+            raw=True)
         # the controller's status (100 Hz): its readiness, and the tip it estimates
         self.create_subscription(ControllerStatus, CONTROLLER_STATUS_TOPIC, self.on_status,
                                  slow_qos(), callback_group=group, raw=True)
@@ -158,25 +159,39 @@ class TrajectoryNode(LambdaNode):
 
     def current(self):
         """(robot time s, tip x, tip y) of the newest sample: the ground truth when it is
-        published, else the tip the controller estimates; None when neither is alive."""
+        published, else the tip the controller estimates; None when neither is alive. A
+        controller that reports STOPPED is alive: whether its stop ends the goal is
+        ``nobody_controls``'s to say (a stale measurement stream it recovers from does not)."""
         if self.last_state is not None and self.fresh(self.last_state_wall):
             m = self.state(self.last_state)
             return to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y
         st = self.status()
-        if st is not None and self.fresh(self.last_status_wall) \
-                and st.mode != ControllerStatus.MODE_STOPPED:
+        if st is not None and self.fresh(self.last_status_wall):
             return to_seconds(st.header.stamp), st.tip_estimate[0], st.tip_estimate[1]
         return None
 
+    def ground_truth_heard(self) -> bool:
+        """Whether this node receives the robot's ground truth wherever it is published: its
+        reader has matched every publisher in the graph and a sample arrived. A node's
+        endpoints match one by one (seconds apart on a loaded machine); a goal started before
+        would judge the robot by the controller's status alone, and compute its metrics from
+        part of the run."""
+        published = self.count_publishers(GROUND_TRUTH_MONITOR_TOPIC)
+        return published == 0 or (self.state_sub.get_publisher_count() >= published
+                                  and self.last_state is not None
+                                  and self.fresh(self.last_state_wall))
+
     def wait_for_controller(self) -> str:
-        """'' once the controller commands from a finished tare and hears the references, else
-        why the goal cannot start."""
+        """'' once the controller commands from a finished tare and hears the references, and
+        this node hears the robot's ground truth where it is published; else why the goal cannot
+        start."""
         deadline = time.monotonic() + self.v['controller_ready_timeout']
         ready = (ControllerStatus.MODE_HOLD, ControllerStatus.MODE_TRACK)
         while True:
             st = self.status()
             if st is not None and self.fresh(self.last_status_wall):
-                if st.mode in ready and self.references_heard()[0]:
+                if st.mode in ready and self.references_heard()[0] \
+                        and self.ground_truth_heard():
                     return ''
                 if st.mode == ControllerStatus.MODE_STOPPED:
                     return f'refused: the controller is stopped ({st.stop_reason})'
@@ -185,6 +200,9 @@ class TrajectoryNode(LambdaNode):
                     return ('refused: the controller is inactive (activate it first)'
                             + stop_reason(st))
                 if st is not None and st.mode in ready:
+                    if not self.ground_truth_heard():
+                        return (f'refused: the robot publishes {GROUND_TRUTH_MONITOR_TOPIC} '
+                                'but this node does not receive it')
                     return f'refused: {self.references_heard()[1]}'
                 return ('refused: the controller is not ready (no /lambda/controller_status, '
                         'or still calibrating)' if st is None or st.mode ==

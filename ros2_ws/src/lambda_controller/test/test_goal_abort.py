@@ -55,3 +55,40 @@ def test_a_stop_aborts_the_goal_once_it_lasts_longer_than_a_stall(monkeypatch):
     held = node(ControllerStatus.MODE_HOLD)
     held.stopped_since = now[0] - 10.0
     assert TrajectoryNode.nobody_controls(held) == '' and held.stopped_since is None
+
+
+def test_a_stopped_controller_still_tells_the_robot_time():
+    """Without ground truth the goal follows the robot by the controller's status; a status that
+    says STOPPED is still a live stream (a stale measurement it recovers from), so the goal is
+    not lost at once: ``nobody_controls`` ends it after STOPPED_GRACE if the stop lasts."""
+    status = ControllerStatus(mode=ControllerStatus.MODE_STOPPED, tip_estimate=[0.1, -0.2])
+    status.header.stamp.sec = 12
+    view = node(ControllerStatus.MODE_STOPPED)
+    view.last_state, view.last_state_wall, view.status = None, 0.0, lambda: status
+    assert TrajectoryNode.current(view) == (12.0, 0.1, -0.2)
+    view.last_status_wall = time.monotonic() - TIMEOUT - 0.5         # a dead controller
+    assert TrajectoryNode.current(view) is None
+
+
+def ground_truth_view(publishers: int, matched: int, age: float | None):
+    """The node with ``publishers`` ground-truth publishers in the graph, ``matched`` of them
+    matched by its reader, the newest sample ``age`` s old (None: none arrived)."""
+    view = node()
+    view.count_publishers = lambda topic: publishers
+    view.state_sub = types.SimpleNamespace(get_publisher_count=lambda: matched)
+    view.last_state = None if age is None else b'sample'
+    view.last_state_wall = time.monotonic() - (age or 0.0)
+    return view
+
+
+@pytest.mark.parametrize('publishers, matched, age, heard', [
+    (0, 0, None, True),                 # a robot without ground truth (the hardware)
+    (1, 1, 0.01, True),
+    (1, 0, None, False),                # in the graph, the reader not matched yet
+    (1, 1, None, False),                # matched, nothing arrived yet
+    (1, 1, TIMEOUT + 0.5, False),       # the stream stopped
+    (2, 1, 0.01, False),                # a second publisher not matched yet
+])
+def test_a_goal_starts_once_the_ground_truth_is_heard(publishers, matched, age, heard):
+    view = ground_truth_view(publishers, matched, age)
+    assert TrajectoryNode.ground_truth_heard(view) is heard
