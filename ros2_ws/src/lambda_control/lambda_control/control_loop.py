@@ -13,10 +13,11 @@ The edges are two bounded buffers:
 
 Period k (robot time t_k): read sample k (sensors and true state), take the force for
 [t_k, t_(k+1)] from the supervisor (the command answering k - d, d =
-control.command_delay_samples: its delay line, the one of the separate deployment's simulator
-too; the offline closed loop runs this same step), estimate, decide, hand the command answering
-k to the supervisor, integrate [t_k, t_(k+1)], hand the record over, sleep to t_(k+1). In
-lockstep t_(k+1) = t_k + period. In real time the
+control.command_delay_samples: its delay line), estimate, decide, hand the command answering
+k to the supervisor, integrate [t_k, t_(k+1)], hand the record over, sleep to t_(k+1). The
+robot's side of that (numbering, robot time, delay line, integration, the plant's stop) is
+``lambda_hardware.period.RobotPeriod``, which the separate deployment's simulator steps too;
+the offline closed loop runs this same step. In lockstep t_(k+1) = t_k + period. In real time the
 robot's clock is the wall clock, as a real robot's is: a command written after the next
 sampling instant is a deadline miss, and the robot coasts on the command it holds through the
 instants that passed (t_(k+1) is then the first instant after the write; the skipped periods
@@ -33,8 +34,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from lambda_hardware.driver import PlantFault, RobotDriver, RobotSample
+from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopMonitor, LoopWindow
+from lambda_hardware.period import RobotPeriod
 from lambda_hardware.sensors import SensorReading
 from lambda_hardware.supervisor import CommandSupervisor
 
@@ -140,7 +142,6 @@ class ControlLoop:
                              f"{', '.join(CLOCK_MODES)})")
         if not (period > 0 and math.isfinite(period)):
             raise ValueError(f'period must be positive and finite, got {period}')
-        self.driver = driver
         self.controller = controller
         self.estimator = estimator
         self.reset_estimator = reset_estimator
@@ -150,13 +151,11 @@ class ControlLoop:
         self.statistics_every = max(1, int(statistics_every))
         self.priority = priority
         self.arms_every = max(0, int(arms_every))
-        self.ticks = 0                   # robot time of the newest sample in periods
+        self.robot_period = RobotPeriod(driver, supervisor, period)
         self.waiting = wait_for_activation and clock_mode == 'lockstep'
         self.stamp_time = stamp_time or (lambda t: t)
         self.time_base = 0.0
         self.monitor = LoopMonitor()
-        self.counter = 0
-        self.fault = ''
         self.acknowledged = ''             # the trip the last acknowledge cleared
         self.priority_error = ''
         self.references_rejected = 0
@@ -241,6 +240,26 @@ class ControlLoop:
             self._thread.join(timeout)
 
     @property
+    def driver(self) -> RobotDriver:
+        """The robot's driver (the robot period's: one object steps it)."""
+        return self.robot_period.driver
+
+    @property
+    def counter(self) -> int:
+        """k: the number of the sample the next period reads."""
+        return self.robot_period.counter
+
+    @property
+    def ticks(self) -> int:
+        """Robot time of that sample in periods."""
+        return self.robot_period.ticks
+
+    @property
+    def fault(self) -> str:
+        """Why the plant stopped ('' while it runs)."""
+        return self.robot_period.fault
+
+    @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
@@ -295,14 +314,15 @@ class ControlLoop:
         clock = time.perf_counter
         t0 = clock()
         self._apply_inbox()
-        k, t = self.counter, self.ticks * self.period
+        robot = self.robot_period
+        k, t = robot.counter, robot.time
         # the window of the periods before this one, complete with their phases
         window = self.monitor.take_window() if k and k % self.statistics_every == 0 else None
         if window is not None:
             window.thread_cpu_percent = self._thread_cpu_percent(t0)
-        reading, sample = self.driver.measure(), self.driver.sample()
+        reading, sample = self.driver.measure(), robot.sample()
         # the force over [t_k, t_(k+1)]: the command answering k - d (held or ramped)
-        force = self.supervisor.force_for_step(t)
+        force = robot.force()
         t1 = clock()
         self.monitor.sample_published(k, t0)
         estimate = self.estimator(reading, sample, self.driver.elastic_arm)
@@ -322,22 +342,14 @@ class ControlLoop:
                 periods = min(MAX_CATCH_UP, 2 + int(late / self.period))
                 self.monitor.overrun(periods - 1)
             self._count_instants(periods - 1 if late > 0 else 0, periods)
-        if not self.fault:
-            try:
-                self.driver.step(force, periods * self.period)
-            except PlantFault as error:
-                self.fault = str(error)
-        if self.fault:                     # a stopped plant applies no force
-            force = (0.0, 0.0)
+        force = robot.integrate(force, periods)      # zero once the plant stopped
         t5 = clock()
-        self.counter += 1
-        self.ticks += periods
+        robot.next_sample(periods)
         self.monitor.step_done(t5 - t4)
         arms = self.driver.deformed_arms() \
-            if self.arms_every and self.counter % self.arms_every == 0 else None
-        record = PeriodRecord(k, t, reading, sample, estimate, decision, tuple(force),
-                              self.supervisor.watchdog_active,
-                              self.fault or self.supervisor.fault, t4 - t0,
+            if self.arms_every and robot.counter % self.arms_every == 0 else None
+        record = PeriodRecord(k, t, reading, sample, estimate, decision, force,
+                              self.supervisor.watchdog_active, robot.robot_fault, t4 - t0,
                               self.time_base + t, periods, window, arms,
                               self.supervisor.enabled)
         self._hand_over(record)
@@ -405,7 +417,7 @@ class ControlLoop:
             self.references_inactive += result == ReferenceResult.INACTIVE
 
     def _request(self, kind: str, argument, done: threading.Event) -> None:
-        t = self.ticks * self.period
+        t = self.robot_period.time
         if kind == 'reset':
             self._reset(argument, done)
             return
@@ -423,16 +435,12 @@ class ControlLoop:
 
     def _reset(self, sled_position, done: threading.Event) -> None:
         try:
-            self.driver.reset(sled_position)
+            self.robot_period.reset(sled_position)
         except ValueError as error:
             self.reset_error = str(error)
         else:
             self.reset_error = ''
-            self.counter = 0
-            self.ticks = 0
             self.time_base = time.time() if self.clock_mode == 'realtime' else 0.0
-            self.fault = ''
-            self.supervisor.reset(0.0)
             self.monitor.reset()
             self.controller.reset()
             if self.reset_estimator is not None:

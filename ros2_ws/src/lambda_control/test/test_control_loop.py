@@ -409,7 +409,7 @@ def test_a_loop_whose_plant_cannot_keep_the_period_stops_the_robot(reduced):
     loop = make_loop(reduced, clock_mode='realtime', outbox_size=100000)
     share, _ = loop.late_stop
     assert share < 6 / 7
-    loop.driver = SlowRobot(loop.driver, 0.006)
+    loop.robot_period.driver = SlowRobot(loop.driver, 0.006)
     loop.start()
     try:
         assert wait(lambda: loop.counter > 400 or not loop.running, 60.0)

@@ -9,7 +9,8 @@ sample k acts over the interval from sample k+d to k+d+1 (d = control.command_de
 the robot's parameters, the supervisor's delay line: the same in both clock modes, in the
 in-process loop and in the offline closed loop), like a drive that latches its input at the
 sampling instants (so the plant does not depend on how early within the period a command
-arrived):
+arrived). Both clocks step the robot through ``lambda_hardware.period.RobotPeriod``, the robot's
+side of the in-process loop's period too:
 
 * realtime: steps on a wall-clock timer. The tick at t_k publishes sample k first (like a drive
   sampling at t_k) and latches the command answering sample k-1 into the delay line (a
@@ -24,7 +25,6 @@ arrived):
 """
 from __future__ import annotations
 
-import dataclasses
 import gc
 import threading
 import time
@@ -68,9 +68,10 @@ from lambda_common.topics import (
     slow_qos,
 )
 from lambda_dynamics.parameters import load_parameters
-from lambda_hardware.driver import PlantFault, simulated_robot
+from lambda_hardware.driver import simulated_robot
 from lambda_hardware.loop_monitor import LoopMonitor
 from lambda_hardware.node_parameters import ROBOT_PARAMS
+from lambda_hardware.period import RobotPeriod
 from lambda_hardware.supervisor import CommandSupervisor
 from lambda_msgs.msg import ActuatorCommand, LoopStatistics, RobotState, SensorSample
 from lambda_msgs.srv import ResetSimulator
@@ -220,9 +221,8 @@ class SimulatorNode(ManagedNode):
             self.robot_params, v['watchdog_timeout'], v['watchdog_ramp_time'],
             max_age=max(1, int(v['watchdog_timeout'] / self.period)))
         self.supervisor.disable(0.0)
-        self.lock = threading.Lock()
-        self.counter = 0
-        self.fault = ''
+        self.robot_period = RobotPeriod(self.robot, self.supervisor, self.period)
+        self.lock = threading.Lock()     # the supervisor's: commands arrive on the executor
         self.monitor = LoopMonitor()
         self.max_step_time = 0.0
         self.rejected_reported = 0
@@ -296,11 +296,22 @@ class SimulatorNode(ManagedNode):
     @property
     def robot_fault(self) -> str:
         """The plant's fault or the drives' latched trip ('' if neither)."""
-        return self.fault or self.supervisor.fault
+        return self.robot_period.robot_fault
+
+    @property
+    def fault(self) -> str:
+        """Why the plant stopped ('' while it runs)."""
+        return self.robot_period.fault
+
+    @property
+    def counter(self) -> int:
+        """The number of the newest published sample."""
+        return self.robot_period.counter
 
     @property
     def sim_time(self) -> float:
-        return self.counter * self.period
+        """Its robot time (s)."""
+        return self.robot_period.time
 
     # --- stepping (shared by both clock modes) -----------------------------------------------
 
@@ -308,19 +319,17 @@ class SimulatorNode(ManagedNode):
         """Force of the held command (or watchdog ramp) from now on, and the newest sample a
         command has answered."""
         with self.lock:
-            return self.supervisor.force_for_step(self.sim_time), self.supervisor.last_counter
+            return self.robot_period.force(), self.supervisor.last_counter
 
     def integrate(self, force) -> None:
         """Integrate the period after the newest published sample with ``force`` held (the
         result is the next sample, published by the next step or tick)."""
         t0 = time.perf_counter()
-        if not self.fault:
-            try:
-                self.sample = self.robot.step(force, self.period)
-            except PlantFault as error:
-                self.fault = str(error)
-                self.sample = dataclasses.replace(self.sample, applied_force=(0.0, 0.0))
-                self.get_logger().error(f'plant stopped: {error}')
+        running = not self.robot_period.fault
+        self.robot_period.integrate(force)
+        if running and self.robot_period.fault:
+            self.get_logger().error(f'plant stopped: {self.robot_period.fault}')
+        self.sample = self.robot_period.sample()
         self.next_ready = True
         self.integration_time = time.perf_counter() - t0
         self.monitor.phase('integrate', self.integration_time)
@@ -333,7 +342,7 @@ class SimulatorNode(ManagedNode):
     def publish_next(self) -> None:
         """Publish the integrated sample as the next one, then the decimated topics."""
         t0 = time.perf_counter()
-        self.counter += 1
+        self.robot_period.next_sample()
         self.next_ready = False
         self.publish_state()
         published = time.perf_counter() - t0
@@ -390,11 +399,8 @@ class SimulatorNode(ManagedNode):
             return response
         try:
             with self.lock:
-                self.sample = self.robot.reset(None if request.use_home
-                                               else list(request.sled_position))
-                self.supervisor.reset(0.0)
-                self.counter = 0
-                self.fault = ''
+                self.sample = self.robot_period.reset(None if request.use_home
+                                                 else list(request.sled_position))
                 self.monitor.reset()
                 self.clock.reset()
                 self.next_ready = False
