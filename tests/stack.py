@@ -246,16 +246,19 @@ class Probe:
         return (all(self.node.count_publishers(t) >= 1 for t in publishers)
                 and all(self.node.count_subscribers(t) >= 1 for t in subscribers))
 
-    def send_goal(self, path: str, overrides: dict | None = None):
-        """Sends a goal (``overrides``: {path parameter: value}); returns the future of its
-        result (None if not accepted in 30 s). Its feedback's ``time_s`` (s into the goal's
-        horizon, by the newest robot state the trajectory node holds) is kept in
-        ``goal_times``, with the monotonic time it arrived."""
+    def send_goal(self, path: str, overrides: dict | None = None,
+                  path_tolerance_mm: float = 0.0):
+        """Sends a goal (``overrides``: {path parameter: value}; ``path_tolerance_mm`` as
+        FollowPath's: 0 the default, negative none); returns the future of its result (None if
+        not accepted in 30 s). Its feedback's ``time_s`` (s into the goal's horizon, by the
+        newest robot state the trajectory node holds) is kept in ``goal_times``, with the
+        monotonic time it arrived."""
         if not self.action.wait_for_server(timeout_sec=60):
             return None
         overrides = overrides or {}
         goal = FollowPath.Goal(path_name=path, parameter_names=list(overrides),
-                               parameter_values=[float(v) for v in overrides.values()])
+                               parameter_values=[float(v) for v in overrides.values()],
+                               path_tolerance_mm=float(path_tolerance_mm))
         times = self.goal_times = []
         with self._paused():
             future = self.action.send_goal_async(
@@ -312,7 +315,11 @@ def start_motion(probe, attempts: int = 3):
     LATE_BY into it the faster sled is above 125 mm/s in every 0.2 s (52 mm/s at the
     slowest instant, where the sleds turn)."""
     for _ in range(attempts):
-        goal = probe.send_goal(*MID_MOTION_PATH)
+        # without the path tolerance: a robot nobody controls any more leaves it within a
+        # fraction of a second, and the goal would abort on that symptom before the stack
+        # noticed the fault itself, which is what these tests check (the tolerance has its
+        # own: tests/integration/test_closed_loop_ros.py)
+        goal = probe.send_goal(*MID_MOTION_PATH, path_tolerance_mm=-1.0)
         assert goal is not None
         times = probe.goal_times
         def in_motion(times=times):

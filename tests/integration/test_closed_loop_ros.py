@@ -1,6 +1,9 @@
 """Closed loop through the real topics, in lockstep: simulator, controller and trajectory nodes
 in one process (private context, isolated domain) follow the line path; the tip RMS error agrees
 with the offline closed loop of the same configuration."""
+import re
+
+import numpy as np
 import pytest
 import rclpy
 from rclpy.action import ActionClient
@@ -19,6 +22,18 @@ def action_client(ctx):
     """A node with a FollowPath action client."""
     client_node = rclpy.create_node('test_client', context=ctx)
     return client_node, ActionClient(client_node, FollowPath, FOLLOW_PATH_ACTION)
+
+
+def ffrf_lockstep_nodes(ctx, tmp_path, **trajectory):
+    """Simulator (ffrf plant), r-nlc controller and trajectory node (``trajectory``: its
+    parameters) in lockstep on the context ``ctx``."""
+    sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
+                    lockstep_timeout=1.0, plant_model='ffrf')
+    ctl = make_node(ControllerNode, ctx, control_law='r-nlc', use_sim_time=True,
+                    gc_mode='default', state_timeout=2.0)
+    trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
+                    gc_mode='default', state_timeout=5.0, **trajectory)
+    return sim, ctl, trj
 
 
 @pytest.mark.slow
@@ -50,6 +65,10 @@ def test_lockstep_line_matches_offline(tmp_path):
             assert wait_for(result.done, 180), 'the goal did not finish'
             res = result.result().result
     assert res.success, res.message
+    assert res.error_code == FollowPath.Result.SUCCESSFUL
+    # paths.yaml's default tolerances applied, the robot at rest near the path's end
+    assert (res.path_tolerance_mm, res.goal_tolerance_mm) == (50.0, 5.0)
+    assert 0.0 <= res.final_error_mm < 1.0
     assert ctl.late_references == 0
     # the same loop as the offline closed loop (one-sample delay, same lead); the action's RMS
     # is taken over the 100 Hz monitor samples, the offline one over every sample
@@ -65,12 +84,7 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
     with ros_context() as ctx:
         # the ffrf plant: the stop is the trajectory node's and the controller's, and this
         # test runs 7 s of robot time in one process (the exact plant: the lockstep line test)
-        sim = make_node(SimulatorNode, ctx, clock_mode='lockstep', gc_mode='default',
-                        lockstep_timeout=1.0, plant_model='ffrf')
-        ctl = make_node(ControllerNode, ctx, control_law='r-nlc', use_sim_time=True,
-                        gc_mode='default', state_timeout=2.0)
-        trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
-                        gc_mode='default', state_timeout=5.0, stop_time=0.5)
+        sim, ctl, trj = ffrf_lockstep_nodes(ctx, tmp_path, stop_time=0.5)
         client_node, client = action_client(ctx)
         reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
         speeds = []
@@ -131,3 +145,50 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
                                                           sled_position=[0.0, 2.0]))
             assert wait_for(bad.done, 20)
             assert not bad.result().success and 'rail travel' in bad.result().message
+
+
+def run_goal(client, goal, timeout=180):
+    """Send ``goal`` and return its result (the FollowPath result message)."""
+    sent = client.send_goal_async(goal)
+    assert wait_for(sent.done, 30) and sent.result().accepted
+    result = sent.result().get_result_async()
+    assert wait_for(result.done, timeout), 'the goal did not finish'
+    return result.result().result
+
+
+@pytest.mark.slow
+def test_a_goal_out_of_its_tolerances_aborts(tmp_path):
+    """As joint_trajectory_controller's goals: a tip error beyond the goal tolerance at the end
+    of the horizon aborts the goal with its metrics; a robot that does not follow (its drives
+    off) leaves the default path tolerance and the goal aborts mid-path, where the eight or the
+    line would otherwise "succeed" with the robot standing still."""
+    from lambda_common.topics import RESET_SERVICE
+    from lambda_msgs.srv import ResetSimulator
+    with ros_context() as ctx:
+        sim, ctl, trj = ffrf_lockstep_nodes(ctx, tmp_path)
+        client_node, client = action_client(ctx)
+        reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
+        with spinning(ctx, sim, ctl, trj, client_node):
+            assert client.wait_for_server(timeout_sec=20)
+            assert wait_for(lambda: sim.counter > 10, 20)
+            # 0.1 um at the end: the ffrf robot tracks to microns, not to that
+            res = run_goal(client, FollowPath.Goal(path_name='line', goal_tolerance_mm=1e-4))
+            assert not res.success and res.error_code == \
+                FollowPath.Result.GOAL_TOLERANCE_VIOLATED, res.message
+            assert 'goal tolerance violated' in res.message and '(tolerance 0.0 mm)' in res.message
+            assert res.goal_tolerance_mm == 1e-4 and res.path_tolerance_mm == 50.0
+            assert 1e-4 < res.final_error_mm < 1.0 and 0.0 < res.rms_error_mm < 1.0
+            assert reset.wait_for_service(timeout_sec=10)
+            done = reset.call_async(ResetSimulator.Request(use_home=True))
+            assert wait_for(done.done, 20) and done.result().success
+            # the drives off: the controller commands, the robot stays where it is
+            assert sim.trigger_deactivate() is not None and not sim.supervisor.enabled
+            res = run_goal(client, FollowPath.Goal(path_name='line'))
+            assert not res.success and res.error_code == \
+                FollowPath.Result.PATH_TOLERANCE_VIOLATED, res.message
+            seen = re.match(r'path tolerance violated: tip error ([\d.]+) mm', res.message)
+            assert seen and float(seen.group(1)) >= 50.0, res.message
+            assert np.isnan(res.final_error_mm)
+            # it did not follow the 150 mm line (on the frictionless ffrf rail the sleds drift a
+            # little after the drives ramped off the hold force)
+            assert np.hypot(*(sim.sample.tip - trj.home_tip)) < 0.01

@@ -9,6 +9,7 @@ different robot times (the offline loop starts right after the tare, the nodes a
 discovery) agree to round-off from the path's start on (lambda_control.closed_loop)."""
 import pytest
 import yaml
+from rclpy.qos import HistoryPolicy
 
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import GROUND_TRUTH_TOPIC, REFERENCE_TOPIC, loop_qos, reference_qos
@@ -120,11 +121,16 @@ def test_the_separate_deployment_honours_the_delay(tmp_path, trajectory):
         trj = make_node(TrajectoryNode, ctx, use_sim_time=True, cache_dir=str(tmp_path),
                         robot_parameters=str(robot_file), gc_mode='default', state_timeout=5.0)
         probe = rclpy.create_node('probe', context=ctx)
+        # every sample, as the recorder takes them: a reliable reader that keeps all it has not
+        # taken holds the lockstep simulator back (lambda_common.pacing); one that keeps the
+        # last 10 lost 5 % of them when this process's threads fell behind
+        every_sample = loop_qos(simulated_time=True)
+        every_sample.history = HistoryPolicy.KEEP_ALL
         probe.create_subscription(
             RobotState, GROUND_TRUTH_TOPIC,
             lambda m: tips.append((to_seconds(m.header.stamp), (m.tip_position.x,
                                                                  m.tip_position.y))),
-            loop_qos(simulated_time=True))
+            every_sample)
         probe.create_subscription(ReferenceChunk, REFERENCE_TOPIC,
                                   lambda m: starts.append(to_seconds(m.header.stamp)),
                                   reference_qos())

@@ -7,14 +7,16 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
+import time
 
 import pytest
 import yaml
 
 from lambda_dynamics.parameters import default_parameters
 from ros_helpers import ros2_run
-from stack import PARAMS
+from stack import PARAMS, report
 
 ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
@@ -258,3 +260,82 @@ def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, messa
     assert result.returncode == 2
     assert message in result.stderr and 'Traceback' not in result.stderr
     assert not record.with_suffix('.logs').exists()         # no node was started
+
+
+def slow_real_time_params(tmp_path):
+    """The experiment's parameter file for a real-time run on the ffrf plant (its loop without
+    the late stop: tests/stack.py) with the eight slowed to 6 s of motion, so that a signal
+    sent 4 s after the goal lands in mid-motion, loaded machine or not."""
+    from lambda_control.paths import DEFAULT_PATHS_FILE
+    from stack import robot_file_without_late_stop
+    paths = yaml.safe_load(DEFAULT_PATHS_FILE.read_text())
+    paths['paths']['eight']['duration'] = 6.0
+    paths_file = tmp_path / 'paths_slow_eight.yaml'
+    paths_file.write_text(yaml.safe_dump(paths))
+    params = yaml.safe_load(PARAMS.read_text())
+    params['trajectory']['ros__parameters']['paths_file'] = str(paths_file)
+    for node in ('simulator', 'control_loop'):
+        params[node]['ros__parameters']['plant_model'] = 'ffrf'
+    params['control_loop']['ros__parameters']['robot_parameters'] = \
+        str(robot_file_without_late_stop(tmp_path))
+    out = tmp_path / 'lambda_real_time.yaml'
+    out.write_text(yaml.safe_dump(params))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('deployment', ['loop', 'separate'])
+def test_ctrl_c_mid_motion_ends_the_run_at_rest(tmp_path, deployment):
+    """Ctrl-C (SIGINT) to the runner in mid-motion: it stops the nodes one after the other,
+    the controller first, which brings the robot to rest before its process ends, the recorder
+    last, so the recording shows the stop; the runner ends within seconds with exit code 1,
+    says it was interrupted, and prints no traceback. Judged in robot time from the
+    recording."""
+    from lambda_common.stamps import to_seconds
+    from lambda_common.topics import CONTROLLER_STATUS_TOPIC, GROUND_TRUTH_TOPIC
+    from lambda_msgs.msg import ControllerStatus, RobotState
+    from lambda_recording.run_analysis import read_topics
+    record = tmp_path / 'interrupted.mcap'
+    runner = subprocess.Popen(
+        [ROS2, 'run', 'lambda_bringup', 'experiment', '--path', 'eight', '--controller', 'r-nlc',
+         '--deployment', deployment, '--record', str(record),
+         '--params', str(slow_real_time_params(tmp_path))],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out = []
+        for line in runner.stdout:
+            out.append(line)
+            if 'sending goal' in line:
+                break
+        time.sleep(4.0)       # pre-actuation 1 s + start delay 0.3 s: 2.7 s into the 6 s motion
+        os.kill(runner.pid, signal.SIGINT)
+        interrupted = time.monotonic()
+        out += runner.stdout.readlines()
+        code = runner.wait(timeout=60)
+        took = time.monotonic() - interrupted
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+    text = ''.join(out)
+    assert code == 1 and 'experiment failed: interrupted' in text, text[-3000:]
+    assert 'Traceback' not in text and 'ExternalShutdownException' not in text, text[-3000:]
+    codes = ast.literal_eval(re.search(r'exit codes (\{.*?\})', text).group(1))
+    assert set(codes.values()) == {0}, codes
+    recorded = read_topics(record, (GROUND_TRUTH_TOPIC, CONTROLLER_STATUS_TOPIC))
+    states = [(to_seconds(m.header.stamp), max(map(abs, m.sled_velocity)), m.status)
+              for _, m in recorded[GROUND_TRUTH_TOPIC]]
+    statuses = [(to_seconds(m.header.stamp), m.mode) for _, m in recorded[CONTROLLER_STATUS_TOPIC]]
+    tracking = min(t for t, mode in statuses if mode == ControllerStatus.MODE_TRACK)
+    t_off = min(t for t, mode in statuses if mode == ControllerStatus.MODE_INACTIVE
+                and t > tracking)                   # the stop's (not the one before activation)
+    # the end of control: the first state of the robot's watchdog after the stop (separate:
+    # the controller's process ended), or the last state of the in-process loop
+    end = min((t for t, _, st in states if st == RobotState.STATUS_WATCHDOG and t > t_off),
+              default=states[-1][0])
+    moving = max(v for t, v, _ in states if t_off - 1.0 <= t <= t_off)
+    resting = max(v for t, v, _ in states if end - 0.05 <= t <= end)
+    report(f'experiment Ctrl-C mid-motion ({deployment})', runner_exit_s=took,
+           sled_speed_mm_s=1e3 * moving, speed_at_the_end_mm_s=1e3 * resting,
+           controlled_after_inactive_s=end - t_off)
+    assert moving > 0.05, 'the signal came after the motion'
+    assert resting < 0.01 and end - t_off >= 0.5

@@ -2,6 +2,7 @@
 through their lifecycle services (separate processes, real time, the ffrf plant), every
 transition, a deactivation mid-motion, an activation while a goal runs, a failed configure
 reported with its reason by the experiment runner."""
+import signal
 import time
 
 import pytest
@@ -316,3 +317,51 @@ def test_an_unexpected_error_in_configure_releases_what_was_built_and_says_why(m
             assert SENSORS in [p.topic_name for p in node.publishers]
         finally:
             node.destroy_node()
+
+
+@pytest.mark.parametrize('deployment', ['separate', 'loop'])
+def test_sigint_mid_motion_ends_at_rest(tmp_path, deployment):
+    """SIGINT to the node that controls the robot, in mid-motion: it deactivates (the robot is
+    brought to rest within stop_time and held), and only then does its process end, with exit
+    code 0. Judged in robot time from the states' stamps, from the stop's INACTIVE status to
+    the end of control: separate, the first state of the simulator's watchdog (the
+    controller's commands ended with its process); in-process, the last state the loop
+    published. The sleds moved before, are slow after stop_time and at rest at the end."""
+    name = 'controller' if deployment == 'separate' else 'control_loop'
+    with running_stack(tmp_path) as (stack, probe):
+        if deployment == 'separate':
+            stack.start_node('simulator', 'plant_model:=ffrf')
+        stack.start_node(name, *(('plant_model:=ffrf',) if deployment == 'loop' else ()))
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
+        assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,
+                                                             GROUND_TRUTH_MONITOR_TOPIC))
+                        and len(probe.states) > 1000, 90), stack.log(name)
+        goal = start_motion(probe)
+        signalled, signalled_wall = stack.signal(name, signal.SIGINT), time.time()
+        inactive = probe.first_status(ControllerStatus.MODE_INACTIVE, signalled, 20,
+                                      stamped_after=signalled_wall - 1.0)
+        assert inactive is not None, stack.log(name)
+        assert stack.wait(name, 20) == 0, stack.log(name)
+        result = wait_result(goal, 20)
+        assert result is not None and not result.result.success
+        assert 'deactivated' in result.result.message, result.result.message
+        t_off = inactive[2]
+
+        def watchdog_from():
+            return min((stamp for _, _, _, st, _, _, stamp in probe.states
+                        if st == RobotState.STATUS_WATCHDOG and stamp > t_off), default=None)
+        if deployment == 'separate':
+            assert wait_for(lambda: watchdog_from() is not None, 20)
+        else:
+            assert wait_for(lambda: quiet(probe.states, 1.0), 20)
+    end = watchdog_from() if deployment == 'separate' else probe.states[-1][6]
+    moving = sled_speed(probe, t_off - 0.5, t_off)
+    stopped = sled_speed(probe, t_off + 0.6, t_off + 0.7)          # stop_time 0.5 s
+    resting = sled_speed(probe, end - 0.05, end)
+    report(f'SIGINT mid-motion ({deployment})', sled_speed_mm_s=1e3 * moving,
+           speed_0_6_to_0_7_s_mm_s=1e3 * stopped, speed_at_the_end_mm_s=1e3 * resting,
+           controlled_after_inactive_s=end - t_off)
+    assert moving > 0.05, 'the signal came after the motion'
+    assert stopped < 0.25 * moving and resting < 0.01
+    assert end - t_off >= 0.5                       # controlled through the stop
+    assert 'stop requested: bringing the robot to rest first' in stack.log(name)

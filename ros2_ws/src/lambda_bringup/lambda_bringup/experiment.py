@@ -11,6 +11,10 @@ waits until they are connected, sends the follow-path goal (--repeat times, up t
 one), waits for the results, stops everything cleanly (also on Ctrl-C or when a child dies),
 then computes the metrics and loop statistics from the recording, adds the CPU use of every
 process while the goals ran, and writes <name>.metrics.json and plots next to the MCAP.
+
+Exit codes: 0 the goals succeeded and the recording is whole; 1 a goal or the run failed (the
+reason on stderr); 2 bad arguments; 3 the goals succeeded but the recording lost data (robot
+states, reference samples or loop periods: the summary's WARNING says which).
 """
 from __future__ import annotations
 
@@ -29,6 +33,7 @@ from .processes import NodeProcesses
 
 RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
 RECORDER_NODE = 'recorder'
+EXIT_DATA_LOST = 3            # the goals succeeded, the recording lost data
 
 
 def default_params_file() -> pathlib.Path:
@@ -45,13 +50,16 @@ class GoalClient:
         import rclpy
         from rclpy.action import ActionClient
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
 
         from lambda_common.stamps import to_seconds
         from lambda_common.topics import FOLLOW_PATH_ACTION, GROUND_TRUTH_MONITOR_TOPIC, slow_qos
         from lambda_msgs.action import FollowPath
         from lambda_msgs.msg import RobotState
 
-        rclpy.init(args=[])
+        # no rclpy signal handler: Ctrl-C is the runner's (a KeyboardInterrupt in the main
+        # thread, which stops the run), not a shutdown of the context under the spin thread
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('experiment')
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -229,7 +237,9 @@ def _wait(future, timeout, procs):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog='experiment', description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog='experiment', description=__doc__.splitlines()[0],
+        epilog=__doc__[__doc__.index('Exit codes:'):].strip())
     parser.add_argument('--path', default='eight', help='path name (line, eight)')
     parser.add_argument('--controller', default='r-nlc',
                         help='control law: r-nlc, r-nlc-lqr, nlc, nlc-lqr, pd, ff')
@@ -426,7 +436,23 @@ def write_report(record: pathlib.Path, result: dict, args) -> int:
     if not result['success']:
         print(f'experiment: {goal_outcome(result)}', file=sys.stderr)
         return 1
+    lost = data_lost(report)
+    if lost:
+        print(f'experiment: the goal succeeded, but the recording lost data ({lost}); exit code '
+              f'{EXIT_DATA_LOST}', file=sys.stderr)
+        return EXIT_DATA_LOST
     return 0
+
+
+def data_lost(report: dict) -> str:
+    """What the recording lost ('' if nothing): robot states (the counter's gaps), samples of
+    the goal's references, periods the in-process loop dropped before they were published."""
+    recorder, loop = report.get('recorder', {}), report.get('loop_statistics', {})
+    lost = [f'{n} {what}' for n, what in (
+        (recorder.get('state_counter_gaps') or 0, 'robot states'),
+        (recorder.get('reference_samples_missing') or 0, 'reference samples'),
+        (loop.get('records_dropped') or 0, 'loop periods dropped before publishing')) if n]
+    return ', '.join(lost)
 
 
 def goal_outcome(result: dict) -> str:
@@ -477,6 +503,10 @@ def summary(report: dict, args, record: pathlib.Path, metrics_file: pathlib.Path
                      f"{fault['after_goal_start_s']:.3f} s after the goal started"
                      f"{': ' + fault['reason'] if fault.get('reason') else ''}; the metrics "
                      'include the stopped part of the run')
+    lost = data_lost(report)
+    if lost:
+        lines.append(f'WARNING: the recording lost data ({lost}): the metrics are computed from '
+                     f'what arrived; exit code {EXIT_DATA_LOST}')
     if miss is not None and miss > 0.01:
         lines.append(f'WARNING: the loop missed {100 * miss:.1f} % of its deadlines: commands '
                      'often came too late, so this run does not show what the controller does '
@@ -518,8 +548,11 @@ def main(argv=None) -> int:
         error = str(exc)
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        codes = procs.stop([n for n in reversed(procs.children) if n != 'recorder'])
-        codes.update(procs.stop(['recorder']))
+        # one after the other, the reverse of the start: the controller brings the robot to
+        # rest while the robot still runs, and the recorder, last, records that
+        codes = {}
+        for name in [n for n in reversed(procs.children) if n != 'recorder'] + ['recorder']:
+            codes.update(procs.stop([name]))
         signal.signal(signal.SIGINT, previous)
     print(f'experiment: stopped all nodes (exit codes {codes}); logs in {procs.log_dir}')
     if error or interrupted:

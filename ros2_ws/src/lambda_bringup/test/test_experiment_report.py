@@ -73,3 +73,39 @@ def test_the_summary_says_plainly_when_the_robot_faulted_or_the_loop_is_unmeasur
     lockstep = summary(unmeasured, parse_args(['--path', 'eight', '--lockstep']),
                        tmp_path / 'r.mcap', tmp_path / 'r.json')
     assert 'WARNING' not in lockstep
+
+
+def test_lost_data_is_a_warning_and_its_own_exit_code(tmp_path):
+    """A recording that lost robot states, reference samples or loop periods: the summary warns,
+    and the run ends with EXIT_DATA_LOST although its goal succeeded."""
+    from lambda_bringup.experiment import EXIT_DATA_LOST, data_lost, parse_args, summary
+    args = parse_args(['--path', 'eight'])
+    whole = report_with(0.004)
+    assert data_lost(whole) == ''
+    assert 'WARNING' not in summary(whole, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    lossy = report_with(0.004)
+    lossy['recorder'].update(state_counter_gaps=12, reference_samples_missing=40)
+    lossy['loop_statistics']['records_dropped'] = 3
+    assert data_lost(lossy) == ('12 robot states, 40 reference samples, 3 loop periods dropped '
+                                'before publishing')
+    text = summary(lossy, args, tmp_path / 'r.mcap', tmp_path / 'r.json')
+    assert f'WARNING: the recording lost data (12 robot states, 40 reference samples, 3 loop ' \
+           f'periods dropped before publishing): the metrics are computed from what arrived; ' \
+           f'exit code {EXIT_DATA_LOST}' in text
+    assert EXIT_DATA_LOST not in (0, 1, 2)
+
+
+def test_a_run_that_lost_data_exits_with_its_code(tmp_path, monkeypatch, capsys):
+    from lambda_bringup.experiment import EXIT_DATA_LOST, parse_args, write_report
+    from lambda_recording import run_analysis
+    args = parse_args(['--path', 'eight'])
+    for gaps, code in ((0, 0), (7, EXIT_DATA_LOST)):
+        report = report_with(0.004)
+        report['recorder']['state_counter_gaps'] = gaps
+        monkeypatch.setattr(run_analysis, 'analyse_recording', lambda *_, r=report: r)
+        result = {'success': True, 'message': '', 'cpu_percent': {}}
+        assert write_report(tmp_path / 'run.mcap', result, args) == code
+    assert 'the goal succeeded, but the recording lost data (7 robot states)' \
+        in capsys.readouterr().err
+    failed = {'success': False, 'message': 'path tolerance violated', 'cpu_percent': {}}
+    assert write_report(tmp_path / 'run.mcap', failed, args) == 1     # the failure comes first

@@ -141,6 +141,16 @@ class LambdaNode(Node):
     def shutdown_hook(self) -> None:
         """Called once by ``run_node`` when the process stops, before ``destroy_node``."""
 
+    def begin_stop(self) -> float:
+        """Called once by ``run_node`` when SIGINT or SIGTERM asks the process to stop, while
+        the executor still spins: a node that moves the robot starts bringing it to rest and
+        returns the seconds that takes (the process spins that long before it ends); 0 for
+        the others."""
+        return 0.0
+
+
+STOP_HOLD_S = 0.5      # s a stopping node holds the robot (its arms' vibration decaying) before
+                       # its process ends
 
 MANAGED_PARAMS = (
     Param('autostart', True, 'configure and activate at start-up (false: wait for the '
@@ -162,11 +172,26 @@ class ManagedNode(LambdaNode, LifecycleNode):
     configures and activates the node before it spins: ``ros2 run`` alone gives a working node.
     """
 
+    #: whether deactivating the node brings the robot to rest (within its ``stop_time``
+    #: parameter): then SIGINT or SIGTERM deactivates it and its process lives on until the
+    #: robot is at rest (``begin_stop``) instead of leaving it to the drives' watchdog
+    stops_robot = False
+
     def __init__(self, name: str, params: Sequence[Param], **kwargs):
         super().__init__(name, tuple(params) + MANAGED_PARAMS, **kwargs)
         self.transition_error = ''
         self.configured = False
+        self.is_active = False
         self._owned = []
+
+    def begin_stop(self) -> float:
+        """An active node that ``stops_robot`` is deactivated (a controlled stop); the seconds
+        the stop takes and STOP_HOLD_S of holding after it. 0 for the others."""
+        if not (self.stops_robot and self.is_active):
+            return 0.0
+        self.get_logger().info('stop requested: bringing the robot to rest first')
+        self.trigger_deactivate()
+        return float(self.parameters['stop_time']) + STOP_HOLD_S
 
     def own(self, entity):
         """Register a publisher, subscription, service or timer for destruction at cleanup;
@@ -209,11 +234,13 @@ class ManagedNode(LambdaNode, LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.activate()
+        self.is_active = True
         self.get_logger().info('active')
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.deactivate()
+        self.is_active = False
         self.get_logger().info('inactive')
         return TransitionCallbackReturn.SUCCESS
 
@@ -225,6 +252,7 @@ class ManagedNode(LambdaNode, LifecycleNode):
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         if state.label == 'active':
             self.deactivate()
+            self.is_active = False
         self._release()
         return TransitionCallbackReturn.SUCCESS
 

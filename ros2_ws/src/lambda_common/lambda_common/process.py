@@ -91,17 +91,28 @@ def end_ros(context: rclpy.Context | None = None) -> None:
 DRAIN_IDLE_TIME = 0.5
 
 
-def drain(executor, nodes, slice_time: float = 0.05, idle_time: float = DRAIN_IDLE_TIME) -> None:
+def stop_motion(executor, nodes, forced: Future, slice_time: float = 0.05) -> None:
+    """After a stop request, before anything is destroyed: each node that moves the robot
+    brings it to rest (``begin_stop``: the seconds that takes), the executor spinning meanwhile
+    (the stop's commands answer the robot's samples). A second SIGINT or SIGTERM (``forced``)
+    ends it at once: the robot's drives then ramp the force to zero on their own."""
+    end = time.monotonic() + max([node.begin_stop() for node in nodes], default=0.0)
+    while time.monotonic() < end and not forced.done() and rclpy.ok():
+        executor.spin_until_future_complete(forced, timeout_sec=slice_time)
+
+
+def drain(executor, nodes, slice_time: float = 0.05, idle_time: float = DRAIN_IDLE_TIME,
+          forced: Future | None = None) -> None:
     """After a stop request, spin on while a node still takes messages, for up to the largest
-    ``drain_time`` of ``nodes``; it ends once no node has taken one for ``idle_time`` s. A
-    recorder starved on a loaded machine holds a backlog in the middleware that closing at once
-    would lose; with its publishers stopped first (the experiment runner) it ends soon after it
-    is idle."""
+    ``drain_time`` of ``nodes``; it ends once no node has taken one for ``idle_time`` s, or at
+    once on ``forced``. A recorder starved on a loaded machine holds a backlog in the middleware
+    that closing at once would lose; with its publishers stopped first (the experiment runner)
+    it ends soon after it is idle."""
     start = time.monotonic()
     end = start + max(node.drain_time for node in nodes)
     busy_at = start
-    never = Future()
-    while time.monotonic() < end and rclpy.ok():
+    never = forced if forced is not None else Future()
+    while time.monotonic() < end and not never.done() and rclpy.ok():
         executor.spin_until_future_complete(never, timeout_sec=slice_time)
         now = time.monotonic()
         if any([node.draining() for node in nodes]):       # every node asked
@@ -174,7 +185,12 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
         # spin_once would cost an rclpy.ok() per event
         while not stopped.done() and rclpy.ok():
             executor.spin_until_future_complete(stopped, timeout_sec=0.1)
-        drain(executor, nodes)
+        # a second SIGINT, or SIGTERM after SIGINT, cuts the stop and the drain short
+        forced = Future()
+        for sig in previous:
+            signal.signal(sig, lambda *_: forced.done() or forced.set_result(True))
+        stop_motion(executor, nodes, forced)
+        drain(executor, nodes, forced=forced)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

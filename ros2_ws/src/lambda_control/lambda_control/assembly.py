@@ -44,7 +44,8 @@ CONTROLLER_PARAMS = (
     Param('max_reference_ahead', 30.0, 's: references stamped further ahead are rejected',
           0.1, 3600.0),
     Param('stop_time', 0.5, 's of the smooth stop of the sleds when the controller is '
-          'deactivated mid-motion (or the in-process loop stops for being late)', 0.05, 10.0,
+          'deactivated mid-motion (or stopped by a signal, or the in-process loop stops for '
+          "being late, or a goal's reference leaves the rail)", 0.05, 10.0,
           runtime=True),
 )
 
@@ -80,14 +81,15 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
           settings: dict | None = None, observer_settings: ObserverSettings | None = None, *,
           reduced: LambdaModel | None = None, gains: Gains | None = None,
           shadow_observer: bool = False, active: bool = True,
-          max_reference_ahead: float = 30.0) -> ControlStack:
+          max_reference_ahead: float = 30.0, stop_time: float = 0.5) -> ControlStack:
     """The controller running ``law`` with ``estimator`` for the robot ``params`` (default: the
     package's robot.yaml), with ``settings`` (default: controllers.yaml) and the observer's
     ``observer_settings`` (default: from ``settings``). ``reduced`` and ``gains``: already made
     for these params and settings (a study reuses them for many runs). ``shadow_observer``:
     with the oracle, run the observer beside it (its errors are reported). ``active``: commands
-    from the start (a managed controller starts inactive). ValueError for an unknown law or
-    estimator, naming the known ones."""
+    from the start (a managed controller starts inactive). ``stop_time``: s of the sleds'
+    smooth stop when a goal's reference is refused (``Controller``). ValueError for an unknown
+    law or estimator, naming the known ones."""
     params = params or default_parameters()
     settings = settings if settings is not None else load_controller_config()
     if observer_settings is None:
@@ -98,7 +100,7 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
     state_estimator = make_estimator(estimator, reduced, observer_settings,
                                      shadow=shadow_observer)
     controller = Controller(control_law, reduced, params.feedforward_lead, max_reference_ahead,
-                            active=active)
+                            active=active, stop_time=stop_time)
     return ControlStack(params, settings, reduced, gains, control_law, state_estimator,
                         controller)
 
@@ -109,7 +111,8 @@ def from_parameters(values: Mapping, **options) -> ControlStack:
     try:
         return from_files(values['robot_parameters'], values['controller_settings'],
                           values['control_law'], values['estimator'], active=False,
-                          max_reference_ahead=values['max_reference_ahead'], **options)
+                          max_reference_ahead=values['max_reference_ahead'],
+                          stop_time=values['stop_time'], **options)
     except ValueError as error:
         raise ParameterError(str(error)) from None
 

@@ -161,6 +161,7 @@ class ControlLoop:
         self.references_rejected = 0
         self.references_late = 0
         self.references_inactive = 0     # refused: the controller was inactive
+        self.references_out_of_travel = 0    # refused: past the rail (controller.reference_error)
         self.reset_error = ''            # why the last reset request was refused ('' if not)
         self.late_stop, self.stop_time = late_stop, stop_time
         self.clock = time.monotonic      # the deadlines' clock (a test may step its own)
@@ -171,6 +172,7 @@ class ControlLoop:
         self._inbox: list = []
         self._inbox_lock = threading.Lock()
         self._outbox: collections.deque = collections.deque()
+        self._taking = threading.Lock()     # a record taken is the publisher's (window carry)
         self._outbox_size = max(1, int(outbox_size))
         self._records_ready = threading.Event()
         self._room = threading.Event()
@@ -220,8 +222,9 @@ class ControlLoop:
             return []
         self._records_ready.clear()
         out = []
-        while self._outbox:
-            out.append(self._outbox.popleft())
+        with self._taking:
+            while self._outbox:
+                out.append(self._outbox.popleft())
         self._room.set()
         return out
 
@@ -395,10 +398,24 @@ class ControlLoop:
                     self._room.clear()
                     self._room.wait(0.05)
             else:
-                box.popleft()
-                self.monitor.dropped(1)
+                self._drop_oldest(record)
         box.append(record)
         self._records_ready.set()
+
+    def _drop_oldest(self, newest: PeriodRecord) -> None:
+        """Drop the oldest record (counted). Its statistics window goes on with the record after
+        it (merged into that one's own, which follows it): the statistics, misses and drops of
+        a second are never lost with a period, least of all under the overload that drops
+        periods. Under the lock: the publisher may be taking the records meanwhile."""
+        with self._taking:
+            if not self._outbox:
+                return
+            old = self._outbox.popleft()
+            self.monitor.dropped(1)
+            if old.window is not None:
+                after = self._outbox[0] if self._outbox else newest
+                after.window = old.window if after.window is None \
+                    else old.window.merged(after.window)
 
     def _apply_inbox(self) -> None:
         if not self._inbox:
@@ -415,6 +432,7 @@ class ControlLoop:
             self.references_rejected += result == ReferenceResult.REJECTED
             self.references_late += result == ReferenceResult.LATE
             self.references_inactive += result == ReferenceResult.INACTIVE
+            self.references_out_of_travel += result == ReferenceResult.OUT_OF_TRAVEL
 
     def _request(self, kind: str, argument, done: threading.Event) -> None:
         t = self.robot_period.time

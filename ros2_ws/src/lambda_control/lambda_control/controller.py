@@ -54,6 +54,11 @@ class ReferenceResult(IntEnum):
     REJECTED = 1      # malformed, non-finite, not newer than the buffer, or too far ahead
     LATE = 2          # accepted, but its first sample is older than the newest state
     INACTIVE = 3      # refused: the controller is inactive
+    OUT_OF_TRAVEL = 4   # refused: a sled position outside the rail's travel (reference_error)
+
+
+STOP_MARGIN = 0.002     # m inside the rail's travel a stop brings the sleds to rest
+MIN_STOP_TIME = 0.05    # s: the shortest stop (its deceleration grows as 1 / duration)
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,20 @@ class SledStop:
     q0: np.ndarray
     v0: np.ndarray
     duration: float
+
+    @classmethod
+    def within(cls, travel: tuple, t0: float, q0, v0, duration: float,
+               margin: float = STOP_MARGIN) -> SledStop:
+        """The stop lasting ``duration`` s, or shorter where that is needed for both sleds to
+        come to rest ``margin`` m inside the rail's ``travel`` (lo, hi) (the blend covers
+        v0 duration / 2), but not shorter than MIN_STOP_TIME."""
+        q0, v0 = np.asarray(q0, dtype=float), np.asarray(v0, dtype=float)
+        lo, hi = travel
+        for q, v in zip(q0, v0):
+            room = (hi - q if v > 0 else q - lo) - margin
+            if v != 0:
+                duration = min(duration, 2.0 * max(room, 0.0) / abs(v))
+        return cls(t0, q0, v0, max(duration, MIN_STOP_TIME))
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sled position, velocity, acceleration at time t (rest after the end)."""
@@ -85,7 +104,8 @@ class Controller:
     """
 
     def __init__(self, law: ControlLaw, reduced: LambdaModel, lead: float,
-                 max_reference_ahead: float = 30.0, active: bool = True):
+                 max_reference_ahead: float = 30.0, active: bool = True,
+                 stop_time: float = 0.5):
         self.law = law
         self.reduced = reduced
         self.lead = lead
@@ -102,6 +122,9 @@ class Controller:
         self.stop: SledStop | None = None        # the smooth stop of a deactivation
         self._last_ref: Reference | None = None
         self._beta = None                        # loop angles of the last tip estimate
+        self.reference_error = ''                # why the last chunk out of travel was refused
+        self.refused_goal: str | None = None     # the goal whose reference left the travel
+        self.stop_time = stop_time               # s of the stop when a goal is refused
 
     def activate(self) -> None:
         """Command from the next sample on: hold, or track the references that arrive; the
@@ -131,8 +154,22 @@ class Controller:
         self.active = False
         ref = self._last_ref
         if self.commanding and ref is not None and math.isfinite(self.last_time):
-            self.stop = SledStop(self.last_time, np.array(ref.q[:2]), np.array(ref.qd[:2]),
-                                 duration)
+            self.stop = SledStop.within(self.reduced.params.travel, self.last_time, ref.q[:2],
+                                        ref.qd[:2], duration)
+        self.refs.clear()
+        self.goal_id = None
+
+    def _refuse_goal(self, goal_id: str, reason: str) -> None:
+        """A goal whose reference leaves the rail: the rest of it is refused too, what is
+        buffered of it dropped, and the sleds brought to rest from the desired state in
+        ``stop_time`` s, or sooner where the rail's end needs it (``SledStop.within``, as a
+        deactivation does; the controller stays active and holds them there)."""
+        self.reference_error = reason
+        self.refused_goal = goal_id
+        ref = self._last_ref
+        if self.commanding and self.refs and ref is not None and math.isfinite(self.last_time):
+            self.stop = SledStop.within(self.reduced.params.travel, self.last_time, ref.q[:2],
+                                        ref.qd[:2], self.stop_time)
         self.refs.clear()
         self.goal_id = None
 
@@ -145,6 +182,7 @@ class Controller:
         self.last_time = -math.inf
         self.stop = None
         self._last_ref = None
+        self.refused_goal = None
 
     def release_hold(self) -> None:
         """The next sample takes a new hold position (after a pause in the stream)."""
@@ -162,6 +200,18 @@ class Controller:
         newest = self.refs.end_time if goal_id == self.goal_id else -math.inf
         if ok and newest > -math.inf and t0 > newest + self.max_ahead:
             ok = False
+        if ok and goal_id == self.refused_goal:
+            return ReferenceResult.OUT_OF_TRAVEL          # the rest of a refused goal
+        if ok:
+            # the edge's own check: a reference past the rail's end would drive a sled into
+            # its limit switch (the trajectory node refuses such paths; a controller cannot
+            # rely on every sender doing so). Non-finite values are the buffer's to refuse.
+            sleds = np.asarray(q, dtype=float).reshape(N, self.n)[:, :2]
+            outside = self.reduced.params.outside_travel(sleds) \
+                if np.all(np.isfinite(sleds)) else ''
+            if outside:
+                self._refuse_goal(goal_id, f'reference of goal {goal_id}: {outside}')
+                return ReferenceResult.OUT_OF_TRAVEL
         if ok and goal_id != self.goal_id:
             self.refs.clear()
             self.goal_id = goal_id

@@ -45,8 +45,17 @@ class PathError(ConfigError):
     """A path request or path file that cannot be honoured (unknown name, bad parameter)."""
 
 
+class Tolerances(Model):
+    """The tip error a goal allows (m): ``path`` at every instant of the horizon, ``goal`` at
+    its end."""
+
+    path: Positive
+    goal: Positive
+
+
 class PathSpec(Model):
-    """One path of paths.yaml: its type and exactly that type's parameters."""
+    """One path of paths.yaml: its type, exactly that type's parameters, and optionally its own
+    tolerances."""
 
     type: Literal['line', 'eight']
     length: Positive | None = None
@@ -54,10 +63,11 @@ class PathSpec(Model):
     width: Positive | None = None
     height: Positive | None = None
     duration: Positive
+    tolerances: Tolerances | None = None
 
     @model_validator(mode='after')
     def _keys_of_the_type(self):
-        given, expected = set(self.model_fields_set), _PATH_KEYS[self.type]
+        given, expected = set(self.model_fields_set) - {'tolerances'}, _PATH_KEYS[self.type]
         if given != expected:
             raise invalid('', f'a {self.type} has the keys {sorted(expected)}, got {sorted(given)}')
         return self
@@ -71,6 +81,7 @@ class PathsFile(Model):
     bvp_tolerance: Positive
     min_singularity_sin: Finite
     min_output_gain: Finite
+    tolerances: Tolerances
     paths: dict[str, PathSpec]
 
 
@@ -171,7 +182,7 @@ def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
     for key, value in (overrides or {}).items():
         if key in ('pre_actuation', 'post_actuation'):
             config[key] = value
-        elif key in spec and key != 'type':
+        elif key in spec and key not in ('type', 'tolerances'):
             spec[key] = value
         else:
             raise PathError(f"path '{name}': unknown parameter '{key}'")
@@ -180,7 +191,7 @@ def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
             or not sample_rate > 0 or not math.isfinite(sample_rate):
         raise PathError(f'sample_rate must be a positive number, got {sample_rate!r}')
     kind = spec['type']
-    params = {k: v for k, v in spec.items() if k != 'type'}
+    params = {k: v for k, v in spec.items() if k not in ('type', 'tolerances')}
     settings = {k: float(config[k]) for k in ('bvp_tolerance', 'min_singularity_sin',
                                               'min_output_gain')}
     return EndEffectorPath(name=name, kind=kind, params={k: float(v) for k, v in params.items()},
@@ -188,3 +199,46 @@ def make_path(name: str, start, overrides: Mapping[str, Any] | None = None,
                            pre_actuation=float(config['pre_actuation']),
                            post_actuation=float(config['post_actuation']),
                            sample_rate=float(sample_rate), settings=settings)
+
+
+@dataclass(frozen=True)
+class GoalTolerances:
+    """The tolerances of one goal's tip error |y - y_d| (m; None: not checked), as
+    joint_trajectory_controller's path and goal tolerances: ``path`` at every instant of the
+    horizon, ``goal`` at its end."""
+
+    path: float | None
+    goal: float | None
+
+    @classmethod
+    def for_goal(cls, name: str, path_mm: float = 0.0, goal_mm: float = 0.0,
+                 config: Mapping[str, Any] | None = None) -> GoalTolerances:
+        """The tolerances of a goal on path ``name``: per tolerance (mm, as FollowPath's goal
+        fields) 0 takes the path's own (paths.yaml: the path's ``tolerances``, else the file's),
+        a negative value checks nothing. PathError for an unknown path or a non-finite value."""
+        config = config if config is not None else load_path_config()
+        if name not in config['paths']:
+            raise PathError(f"unknown path '{name}' (known: {', '.join(sorted(config['paths']))})")
+        defaults = config['paths'][name].get('tolerances') or config['tolerances']
+        values = []
+        for key, mm in (('path', path_mm), ('goal', goal_mm)):
+            mm = float(mm)
+            if not math.isfinite(mm):
+                raise PathError(f'{key}_tolerance_mm must be finite (0: the path\'s default, '
+                                f'negative: not checked), got {mm!r}')
+            values.append(float(defaults[key]) if mm == 0 else None if mm < 0 else 1e-3 * mm)
+        return cls(*values)
+
+    def violated(self, which: str, error: float) -> str:
+        """Why a tip error of ``error`` (m) violates the ``which`` ('path' or 'goal')
+        tolerance; '' if it does not (or it is not checked)."""
+        limit = self.path if which == 'path' else self.goal
+        if limit is None or error <= limit:
+            return ''
+        where = 'during the path' if which == 'path' else 'at the end of the horizon'
+        return (f'{which} tolerance violated: tip error {1e3 * error:.1f} mm {where} (tolerance '
+                f'{1e3 * limit:.1f} mm)')
+
+    def in_mm(self) -> tuple[float, float]:
+        """(path, goal) in mm, NaN where not checked (FollowPath's result fields)."""
+        return tuple(math.nan if v is None else 1e3 * v for v in (self.path, self.goal))

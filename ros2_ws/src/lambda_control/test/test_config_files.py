@@ -46,6 +46,10 @@ def test_a_refused_controller_file_names_the_key_path(tmp_path, change, message)
     (lambda d: d['paths']['line'].pop('duration'), r'paths\.line\.duration: missing'),
     (lambda d: d.update(pre_actuation=-1.0), r'pre_actuation: Input should be greater than or'),
     (lambda d: d['paths']['eight'].update(length=0.1), r'paths\.eight: a eight has the keys'),
+    (lambda d: d.pop('tolerances'), r'tolerances: missing'),
+    (lambda d: d['tolerances'].update(path=0.0), r'tolerances\.path: Input should be greater'),
+    (lambda d: d['paths']['line'].update(tolerances={'path': 0.01}),
+     r'paths\.line\.tolerances\.goal: missing'),
 ])
 def test_a_refused_path_file_names_the_key_path(tmp_path, change, message):
     path = write(tmp_path, DEFAULT_PATHS_FILE, change, 'paths.yaml')

@@ -22,12 +22,14 @@ from lambda_hardware.supervisor import CommandSupervisor
 PARAMS = default_parameters()
 
 
-def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', **kwargs):
-    """r-nlc on the ffrf plant (fast), the loop's robot with the robot.yaml defaults."""
+def make_loop(reduced, clock_mode='lockstep', estimator='ekf', plant='ffrf', robot=PARAMS,
+              **kwargs):
+    """r-nlc on the ffrf plant (fast), the loop's robot with the robot.yaml defaults (the
+    simulated robot's: ``robot``)."""
     built = assembly.build(PARAMS, 'r-nlc', estimator, load_controller_config(),
                            reduced=reduced)
     supervisor = CommandSupervisor.for_robot(PARAMS, 0.005, 0.02, max_age=5)
-    return built.control_loop(simulated_robot(PARAMS, plant), supervisor,
+    return built.control_loop(simulated_robot(robot, plant), supervisor,
                               clock_mode=clock_mode, **kwargs)
 
 
@@ -93,13 +95,54 @@ class Shifted:
         return len(self.t)
 
 
-def test_a_reference_past_the_rail_end_trips_the_limit_switch(reduced, line):
-    """The loop does not check references (the trajectory node does): one that ends 3 mm past
-    the rail's end drives sled 2 there, and the limit switch stops the plant in the period it
-    crosses; from then on the plant stays where it stopped and applies no force."""
+def test_a_reference_past_the_rail_end_is_refused_at_the_edge(reduced, line):
+    """The controller checks every reference chunk against the rail's travel. A line that ends
+    3 mm past the rail's end, streamed 0.3 s ahead as the trajectory node does: the robot tracks
+    it until the first chunk past the end comes; that chunk and the rest of the goal are
+    refused (counted, the reason named), and the sleds are brought to rest from the desired
+    state within stop_time and held, inside the travel: no limit switch, no fault."""
     hi = PARAMS.travel[1]
     shift = hi - float(line.q_i[:, 1].max()) + 0.003
     loop = make_loop(reduced, estimator='oracle', outbox_size=100000)
+    done = loop.request_reset(line.q_i[0, :2] + shift)
+    loop.step()
+    assert done.is_set() and loop.reset_error == ''
+    for _ in range(100):
+        loop.step()
+    t0 = (loop.counter + 100) * loop.period
+    chunks = trajectory_chunks('g', t0, Shifted.of(line, shift))
+    for _ in range(len(line) + 1500):
+        while chunks and chunks[0].t0 <= loop.counter * loop.period + 0.3:
+            loop.post_reference(chunks.pop(0))
+        loop.step()
+    records = loop.take_records(0.0)
+    assert loop.references_out_of_travel > 1 and loop.references_rejected == 0   # the rest too
+    assert loop.controller.reference_error.startswith('reference of goal g: sled 2 at')
+    assert f'outside the rail travel [{PARAMS.travel[0]}, {hi}] m' \
+        in loop.controller.reference_error
+    track = [r for r in records if r.decision.mode == Mode.TRACK]
+    assert track, 'the line inside the travel was not tracked'
+    after = [r for r in records if r.counter > track[-1].counter]
+    speeds = np.array([np.abs(r.sample.qd[:2]).max() for r in records])
+    moving = speeds[track[-1].counter - records[0].counter]
+    assert moving > 0.05                                  # refused in motion
+    # at rest after stop_time (0.5 s) and a little, held, never past the end nor faulted
+    assert all(r.decision.mode == Mode.HOLD for r in after)
+    assert max(np.abs(r.sample.qd[:2]).max() for r in after[700:]) < 0.05 * moving
+    assert not any(r.fault for r in records) and max(r.sample.q[1] for r in records) < hi
+    forces = np.array([r.applied_force for r in records])
+    assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
+
+
+def test_a_sled_past_the_limit_switch_stops_the_plant(reduced, line):
+    """A rail whose limit switches sit 50 mm inside the travel the controller knows: a line
+    that ends 3 mm past the switch drives sled 2 there, and the switch stops the plant in the
+    period it crosses; from then on the plant stays where it stopped and applies no force."""
+    lo, hi = PARAMS.travel
+    switch = hi - 0.05
+    robot = PARAMS.with_overrides({'rail.travel': [lo, switch]})
+    shift = switch - float(line.q_i[:, 1].max()) + 0.003
+    loop = make_loop(reduced, estimator='oracle', outbox_size=100000, robot=robot)
     done = loop.request_reset(line.q_i[0, :2] + shift)
     loop.step()
     assert done.is_set() and loop.reset_error == ''
@@ -109,14 +152,15 @@ def test_a_reference_past_the_rail_end_trips_the_limit_switch(reduced, line):
     for _ in range(len(line) + 300):
         loop.step()
     records = loop.take_records(0.0)
+    assert loop.references_out_of_travel == 0
     faulted = [r for r in records if r.fault]
-    assert faulted, 'the sled never reached the end of the rail'
+    assert faulted, 'the sled never reached the limit switch'
     assert faulted[0].fault.startswith('limit switch: sled 2 at')
     # the record of a period holds the sample at its start: the first faulted period started
-    # inside the travel and crossed the end
-    assert all(r.sample.q[1] <= hi for r in records if r.counter <= faulted[0].counter)
+    # inside the travel and crossed the switch
+    assert all(r.sample.q[1] <= switch for r in records if r.counter <= faulted[0].counter)
     stopped_at = faulted[1].sample.q[1]
-    assert hi < stopped_at < hi + 1e-3
+    assert switch < stopped_at < switch + 1e-3
     assert all(r.sample.q[1] == stopped_at for r in faulted[1:])
     assert all(r.applied_force == (0.0, 0.0) for r in faulted)
     forces = np.array([r.applied_force for r in records])
@@ -212,6 +256,25 @@ def test_bad_requests_are_refused_and_the_loop_goes_on(reduced, line):
         make_estimator('ukf', reduced)
 
 
+def test_statistics_windows_outlive_the_periods_dropped_with_them(reduced):
+    """A window every period and an outbox of 5 nobody empties: every record kept carries a
+    window, the dropped ones' windows are merged into the newest, so the windows taken still
+    cover every period before the newest, back to back."""
+    loop = make_loop(reduced, clock_mode='realtime', statistics_every=1, outbox_size=5)
+    loop.start()
+    give_up = time.monotonic() + 60.0
+    while loop.counter < 60 and loop.running and time.monotonic() < give_up:
+        time.sleep(0.01)
+    loop.stop()
+    taken = loop.take_records(0.0)
+    assert loop.error is None and len(taken) == 5 and loop.monitor.total_dropped > 0
+    windows = [r.window for r in taken]
+    assert all(w is not None for w in windows)
+    assert all(a.last_counter + 1 == b.first_counter for a, b in zip(windows, windows[1:]))
+    assert windows[0].first_counter == 0 and windows[-1].last_counter == taken[-1].counter - 1
+    assert sum(len(w.step_time_us) for w in windows) == taken[-1].counter
+
+
 @pytest.mark.parametrize('drain', [True, False])
 def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain):
     """Real time on the ffrf plant for 120 periods or more: invariants only (a loaded machine
@@ -245,6 +308,11 @@ def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain)
     forces = np.array([r.applied_force for r in taken])
     assert np.all(np.isfinite(forces)) and np.max(np.abs(forces)) <= PARAMS.force_limit
     windows = [r.window for r in taken if r.window is not None]
+    # every statistics window reaches the publisher, also when its period was dropped (here:
+    # without a publisher the outbox keeps the newest 50 periods only): one per 100 periods,
+    # back to back
+    assert len(windows) == (loop.counter - 1) // 100 >= 1
+    assert all(a.last_counter + 1 == b.first_counter for a, b in zip(windows, windows[1:]))
     for w in windows:
         assert list(w.phase_us) == ['read', 'estimate', 'law', 'write', 'integrate', 'handoff']
         assert all(len(v) == w.last_counter - w.first_counter + 1 for v in w.phase_us.values())

@@ -34,3 +34,16 @@ def test_plan_stop_lengthens_the_stop_until_the_force_fits(reduced):
     planned = plan_stop(reduced, q0, v0, 0.1, 0.001, budget)
     assert planned.meta['duration_s'] > 0.1
     assert np.abs(planned.force).max() <= budget
+
+
+def test_a_sled_stop_near_the_rails_end_is_shortened_to_end_inside_it():
+    from lambda_control.controller import MIN_STOP_TIME, STOP_MARGIN, SledStop
+    travel = (-0.5, 0.7)
+    far = SledStop.within(travel, 0.0, [0.0, 0.35], [0.1, 0.2], 0.5)
+    assert far.duration == 0.5                       # room enough: the stop asked for
+    near = SledStop.within(travel, 2.0, [0.0, 0.66], [-0.05, 0.19], 0.5)
+    q_end, qd_end, _ = near.at(2.0 + near.duration)
+    assert near.duration < 0.5 and np.abs(qd_end).max() < 1e-12
+    assert q_end[1] == pytest.approx(0.7 - STOP_MARGIN)          # at rest at the margin
+    left = SledStop.within(travel, 0.0, [-0.499, 0.0], [-0.3, 0.0], 0.5)
+    assert left.duration == MIN_STOP_TIME            # no room: the shortest stop

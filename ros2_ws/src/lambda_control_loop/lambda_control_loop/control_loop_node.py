@@ -87,6 +87,8 @@ class ControlLoopNode(ManagedNode):
     * cleanup / shutdown: the loop stops, what it did last is published, everything released.
     """
 
+    stops_robot = True          # SIGINT/SIGTERM: a controlled stop first (stop_time)
+
     def __init__(self, **kwargs):
         super().__init__('control_loop', PARAMS, **kwargs)
         self.loop = None
@@ -94,6 +96,7 @@ class ControlLoopNode(ManagedNode):
     def parameter_changed(self, name: str, value) -> None:
         if name == 'stop_time' and self.loop is not None:
             self.loop.stop_time = value         # the late stop's (a float: atomic for the loop)
+            self.loop.controller.stop_time = value      # a refused goal's
 
     def activate(self) -> None:
         self._transition(True)
@@ -302,6 +305,8 @@ class ControlLoopNode(ManagedNode):
                   'references_rejected': loop.references_rejected + self.references_rejected,
                   'references_late': loop.references_late,
                   'references_refused_inactive': loop.references_inactive,
+                  'references_out_of_travel': loop.references_out_of_travel,
+                  'reference_error': loop.controller.reference_error,
                   'watchdog_active': loop.supervisor.watchdog_active,
                   'fault': loop.fault or loop.supervisor.fault,
                   'drives_enabled': loop.supervisor.enabled,

@@ -81,8 +81,14 @@ class ControllerNode(ManagedNode):
     * cleanup / shutdown: no more commands; topics and model released.
     """
 
+    stops_robot = True          # SIGINT/SIGTERM: a controlled stop first (stop_time)
+
     def __init__(self, **kwargs):
         super().__init__('controller', PARAMS, **kwargs)
+
+    def parameter_changed(self, name: str, value) -> None:
+        if name == 'stop_time' and self.configured:
+            self.core.stop_time = value          # a refused goal's stop
 
     def activate(self) -> None:
         self.core.activate()
@@ -268,6 +274,10 @@ class ControllerNode(ManagedNode):
             self.inactive_references += 1
             self.warn(f'reference chunk refused: the controller is inactive; '
                       f'{self.inactive_references} so far')
+        elif result == ReferenceResult.OUT_OF_TRAVEL:
+            self.rejected_references += 1
+            self.warn(f'reference chunk refused: {self.core.reference_error}; '
+                      f'{self.rejected_references} rejected so far')
 
     def on_state_deadline(self, _event) -> None:
         self.mark_stale()

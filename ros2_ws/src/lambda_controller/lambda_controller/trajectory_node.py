@@ -8,7 +8,10 @@ without ground truth, as on hardware, the result says so and carries no metrics,
 the controller estimates (/lambda/controller_status) serves for the start check and feedback).
 A goal waits for the controller to finish its observer's tare (and to be active). Cancelling
 brings the robot to rest smoothly (lambda_control.stop: the sleds and the elastic coordinate).
-The action aborts when the robot's streams are lost or the controller is deactivated.
+The action aborts when the robot's streams are lost or the controller is deactivated, and, as
+joint_trajectory_controller's, when the tip error leaves the goal's path tolerance (the robot is
+then brought to rest from where it is) or is beyond its goal tolerance at the end of the horizon
+(the result's error_code says which; lambda_control.paths.GoalTolerances).
 """
 from __future__ import annotations
 
@@ -39,7 +42,7 @@ from lambda_common.topics import (
 )
 from lambda_control.inversion import InfeasiblePathError, compute_feedforward
 from lambda_control.metrics import METRIC_NAMES, run_metrics
-from lambda_control.paths import PathError, load_path_config, make_path
+from lambda_control.paths import GoalTolerances, PathError, load_path_config, make_path
 from lambda_control.stop import plan_stop
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ROBOT_PARAMETERS, load_parameters
@@ -299,20 +302,25 @@ class TrajectoryNode(LambdaNode):
         threading.Thread(target=run, name='goal', daemon=True).start()
         return await done
 
-    def _abort(self, goal_handle, message: str):
+    def _abort(self, goal_handle, message: str, code: int = FollowPath.Result.ABORTED,
+               **fields):
         self.get_logger().error(f'goal aborted: {message}')
         goal_handle.abort()
-        return FollowPath.Result(success=False, message=message)
+        fields = {**dict.fromkeys(('path_tolerance_mm', 'goal_tolerance_mm', 'final_error_mm'),
+                                  math.nan), **fields}
+        return FollowPath.Result(success=False, error_code=code, message=message, **fields)
 
     def _execute(self, goal_handle):
         """Plan the goal, refuse it if it cannot start, stream it, return its metrics."""
         not_ready = self.wait_for_controller()
         if not_ready:
-            return self._abort(goal_handle, not_ready)
+            return self._abort(goal_handle, not_ready, FollowPath.Result.INVALID_GOAL)
         planned = self._plan(goal_handle.request)
         if isinstance(planned, str):
-            return self._abort(goal_handle, planned)
-        path, traj = planned
+            return self._abort(goal_handle, planned, FollowPath.Result.INVALID_GOAL)
+        path, traj, tolerances = planned
+        path_mm, goal_mm = tolerances.in_mm()
+        applied = {'path_tolerance_mm': path_mm, 'goal_tolerance_mm': goal_mm}
         self.goal_counter += 1
         goal_id = self.goal_counter
         dt = float(traj.t[1] - traj.t[0])
@@ -323,30 +331,40 @@ class TrajectoryNode(LambdaNode):
         self.collecting = True
         self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
                                f"{traj.meta['method']}")
-        failure = self._stream(goal_handle, goal_id, traj, t_start)
-        if failure is not None:
-            return failure
+        ended = self._stream(goal_handle, goal_id, traj, t_start, tolerances)
+        if isinstance(ended, FollowPath.Result):       # before the horizon's end
+            for key, value in {**applied, 'final_error_mm': math.nan}.items():
+                setattr(ended, key, value)
+            return ended
+        final_error = ended
         self.collecting = False
         if not self.samples:
-            goal_handle.succeed()
-            message = 'done; no ground truth published: no tracking metrics'
-            self.get_logger().info(f'goal {goal_id} {message}')
-            return FollowPath.Result(success=True, message=message,
-                                     **dict.fromkeys(METRIC_NAMES, math.nan))
-        result = self._metrics(traj, t_start)
+            metrics = dict.fromkeys(METRIC_NAMES, math.nan)
+            message = 'no ground truth published: no tracking metrics'
+        else:
+            metrics, message = self._metrics(traj, t_start)
+        violated = tolerances.violated('goal', final_error)
+        fields = {**metrics, **applied, 'final_error_mm': 1e3 * final_error}
+        if violated:
+            return self._abort(goal_handle, '; '.join(filter(None, (violated, message))),
+                               FollowPath.Result.GOAL_TOLERANCE_VIOLATED, **fields)
         goal_handle.succeed()
-        self.get_logger().info(f'goal {goal_id} done: rms {result.rms_error_mm:.4f} mm, '
-                               f'max {result.max_error_mm:.4f} mm')
-        return result
+        self.get_logger().info(f"goal {goal_id} done: rms {metrics['rms_error_mm']:.4f} mm, "
+                               f"max {metrics['max_error_mm']:.4f} mm, at the end "
+                               f'{1e3 * final_error:.4f} mm')
+        return FollowPath.Result(success=True, error_code=FollowPath.Result.SUCCESSFUL,
+                                 message=message, **fields)
 
     def _plan(self, goal):
-        """(path, feedforward) of a goal, or the reason (str) it is refused."""
+        """(path, feedforward, tolerances) of a goal, or the reason (str) it is refused."""
         if len(goal.parameter_names) != len(goal.parameter_values):
             return 'parameter_names and parameter_values differ in length'
         overrides = dict(zip(goal.parameter_names, goal.parameter_values))
         try:
             path = make_path(goal.path_name, self.home_tip, overrides, self.path_config,
                              sample_rate=self.params.control_rate)
+            tolerances = GoalTolerances.for_goal(goal.path_name, goal.path_tolerance_mm,
+                                                 goal.goal_tolerance_mm, self.path_config)
             traj = compute_feedforward(self.reduced, path, self.v['feedforward'],
                                        cache_dir=self.v['cache_dir'] or None)
         except (PathError, InfeasiblePathError, ValueError) as error:
@@ -360,11 +378,12 @@ class TrajectoryNode(LambdaNode):
             return (f'refused: the tip is {1e3 * offset:.1f} mm from the start of path '
                     f"'{path.name}' (tolerance {1e3 * self.v['start_tolerance']:.1f} mm); reset "
                     'the robot or choose a path that starts there')
-        return path, traj
+        return path, traj, tolerances
 
-    def _stream(self, goal_handle, goal_id, traj, t_start):
+    def _stream(self, goal_handle, goal_id, traj, t_start, tolerances: GoalTolerances):
         """Stream the references ahead of the robot until it reaches the end of the horizon,
-        with feedback; the goal's final result if it was cancelled or lost, else None."""
+        with feedback, the tip error held to the path tolerance; the goal's final result if it
+        was cancelled, lost or out of tolerance, else the tip error (m) at the horizon's end."""
         t_end = t_start + traj.t[-1]
         dt = float(traj.t[1] - traj.t[0])
         sent = 0
@@ -388,11 +407,24 @@ class TrajectoryNode(LambdaNode):
                 self.goal_counter += 1
                 self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now)
                 goal_handle.canceled()
-                return FollowPath.Result(success=False, message='cancelled: brought to rest')
+                return FollowPath.Result(success=False, error_code=FollowPath.Result.CANCELED,
+                                         message='cancelled: brought to rest')
             state = self.current()
             if state is None:
                 return self._abort(goal_handle, 'state stream lost: no robot state for '
                                                 f"{self.v['state_timeout']} s")
+            t_state, tip_x, tip_y = state
+            k = min(len(traj) - 1, max(0, int(round((t_state - t_start) / dt))))
+            error = math.hypot(tip_x - traj.tip[k, 0], tip_y - traj.tip[k, 1])
+            violated = tolerances.violated('path', error)
+            if violated:
+                self.goal_counter += 1
+                self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now,
+                                  from_robot=True)
+                return self._abort(goal_handle, violated,
+                                   FollowPath.Result.PATH_TOLERANCE_VIOLATED)
+            if t_state >= t_end:
+                return error
             if time.monotonic() - last_marker > 1.0:     # for viewers that join late too
                 self.publish_planned_path(traj.tip)
                 last_marker = time.monotonic()
@@ -400,14 +432,9 @@ class TrajectoryNode(LambdaNode):
                 nobody = self.nobody_controls()
                 if nobody:
                     return self._abort(goal_handle, nobody)
-                t_state, tip_x, tip_y = state
-                if t_state >= t_end:
-                    return None
                 feedback.time_s = max(0.0, t_state - t_start)
                 feedback.progress = min(1.0, feedback.time_s / traj.t[-1])
-                k = min(len(traj) - 1, int(round(feedback.time_s / dt)))
-                feedback.tracking_error_mm = 1e3 * math.hypot(tip_x - traj.tip[k, 0],
-                                                              tip_y - traj.tip[k, 1])
+                feedback.tracking_error_mm = 1e3 * error
                 goal_handle.publish_feedback(feedback)
                 last_feedback = time.monotonic()
             time.sleep(0.005)
@@ -438,14 +465,20 @@ class TrajectoryNode(LambdaNode):
             setattr(msg, name, np.asarray(rows, dtype=float).reshape(-1).tolist())
         self.ref_pub.publish(msg)
 
-    def _stream_stop(self, goal_id, traj, t_rel, t0):
+    def _stream_stop(self, goal_id, traj, t_rel, t0, from_robot: bool = False):
         """Bring the robot to rest from the desired state at t_rel, starting at t0 (see
-        lambda_control.stop); the whole stop is sent at once (the robot must stop even if this
-        node dies), in chunks of at most 100 samples so that no message blocks the controller
-        for long."""
+        lambda_control.stop); ``from_robot``: from the sleds' measured state instead (newest
+        ground truth, when it is fresh: a robot far off its path is not pulled back to it
+        first). The whole stop is sent at once (the robot must stop even if this node dies),
+        in chunks of at most 100 samples so that no message blocks the controller for long."""
         dt = traj.t[1] - traj.t[0]
         k = min(int(round(t_rel / dt)), len(traj) - 1)
-        stop = plan_stop(self.reduced, traj.q_i[k], traj.qd_i[k], self.v['stop_time'], dt,
+        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
+        if from_robot and self.last_state is not None and self.fresh(self.last_state_wall):
+            m = self.state(self.last_state)
+            q0[:], v0[:] = 0.0, 0.0                 # the arms' elastic state: at rest
+            q0[:2], v0[:2] = m.sled_position, m.sled_velocity
+        stop = plan_stop(self.reduced, q0, v0, self.v['stop_time'], dt,
                          0.8 * self.params.force_limit)
         times = t0 + stop.t
         for k in range(0, len(times), 100):
@@ -454,10 +487,11 @@ class TrajectoryNode(LambdaNode):
                                stop.q_i[rows], stop.qd_i[rows], stop.qdd_i[rows],
                                stop.beta[rows], stop.force[rows], stop.tip[rows],
                                stop.tip_velocity[rows])
-        self.get_logger().info(f"cancelled: stopping in {stop.meta['duration_s']:.2f} s")
+        self.get_logger().info(f"stopping in {stop.meta['duration_s']:.2f} s")
 
-    def _metrics(self, traj, t_start) -> FollowPath.Result:
-        """The goal's metrics from the decimated states collected while it ran."""
+    def _metrics(self, traj, t_start) -> tuple[dict, str]:
+        """The goal's metrics ({name: value}, METRIC_NAMES) from the decimated states collected
+        while it ran, and a note on lost samples ('' if none)."""
         rows = []
         for raw in list(self.samples):
             m = self.state(raw)
@@ -479,8 +513,7 @@ class TrajectoryNode(LambdaNode):
                         data[:, 7:9], phase)
         if message:
             self.get_logger().warning(message)
-        return FollowPath.Result(success=True, message=message,
-                                 **{k: m[k] for k in METRIC_NAMES})
+        return {k: m[k] for k in METRIC_NAMES}, message
 
 
 def monitor_coverage(counters) -> tuple[int, int]:

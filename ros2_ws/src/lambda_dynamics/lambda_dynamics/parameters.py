@@ -15,6 +15,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .config import ConfigError, config_file, read_yaml, validate
 from .robot_config import RobotFile
 
@@ -106,6 +108,18 @@ class RobotParameters:
         """s from a state's stamp to the middle of the period its command acts over:
         (command_delay_samples + 1/2) periods. Feedforward terms are taken there."""
         return (self.command_delay_samples + 0.5) * self.control_period
+
+    def outside_travel(self, sled_positions) -> str:
+        """Why sled positions (m; (N, 2), or (2,) for one pose) leave the rail's travel: the
+        first sled and sample outside it; '' when all lie inside."""
+        s = np.atleast_2d(np.asarray(sled_positions, dtype=float))
+        lo, hi = self.travel
+        outside = ~((s >= lo) & (s <= hi))            # NaN is outside too
+        if not outside.any():
+            return ''
+        i, k = np.argwhere(outside)[0]
+        return (f'sled {k + 1} at {s[i, k]:.4f} m (sample {i}) is outside the rail travel '
+                f'[{lo}, {hi}] m')
 
     def model_config(self, name: str) -> ModelConfig:
         models = self.data['models']

@@ -54,3 +54,14 @@ def test_hash_changes_with_any_value():
     p = default_parameters()
     assert p.hash == default_parameters().hash
     assert p.with_overrides({'arm1.tip_mass': 0.12}).hash != p.hash
+
+
+def test_outside_travel_names_the_first_sled_and_sample_off_the_rail():
+    p = default_parameters()
+    lo, hi = p.travel
+    assert p.outside_travel([lo, hi]) == ''
+    assert p.outside_travel([[0.0, 0.35], [0.01, 0.36]]) == ''
+    assert p.outside_travel([[0.0, 0.35], [0.0, hi + 0.003]]) == (
+        f'sled 2 at {hi + 0.003:.4f} m (sample 1) is outside the rail travel [{lo}, {hi}] m')
+    assert p.outside_travel([lo - 1e-6, 0.0]).startswith('sled 1 at')
+    assert 'sled 1 at nan m' in p.outside_travel([float('nan'), 0.0])

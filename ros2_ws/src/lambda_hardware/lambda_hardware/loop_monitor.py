@@ -27,6 +27,18 @@ class LoopWindow:
     dropped: int = 0                                 # records the publisher did not get
     thread_cpu_percent: float = math.nan             # the loop thread's CPU, % of one core
 
+    def merged(self, later: LoopWindow) -> LoopWindow:
+        """This window and the ``later`` one after it as one window (its CPU share: the
+        later's)."""
+        phases = {name: [*self.phase_us.get(name, []), *later.phase_us.get(name, [])]
+                  for name in {**self.phase_us, **later.phase_us}}
+        return LoopWindow(self.first_counter, later.last_counter,
+                          self.overruns + later.overruns,
+                          self.deadline_misses + later.deadline_misses,
+                          [*self.latency_us, *later.latency_us],
+                          [*self.step_time_us, *later.step_time_us], phases,
+                          self.dropped + later.dropped, later.thread_cpu_percent)
+
 
 class LoopMonitor:
     """Publish times of the last ``ring`` samples, command latencies, deadline misses, overruns.
