@@ -14,6 +14,7 @@ rclpy, in the workspace's lambda_common.cli (imported only for them): with the w
 import argparse
 import os
 import shlex
+import signal
 import sys
 
 RUN_HELP = 'Run a package specific executable'
@@ -85,6 +86,8 @@ def run_executable(package_name: str, executable_name: str, argv, prefix=None) -
     if prefix is not None:
         cmd = shlex.split(prefix) + cmd
     sys.stdout.flush()
+    if _signalled:          # Ctrl-C before the executable started: it never runs
+        return 0
     try:
         os.execvp(cmd[0], cmd)
     except OSError as error:
@@ -92,8 +95,16 @@ def run_executable(package_name: str, executable_name: str, argv, prefix=None) -
         return 1
 
 
+_signalled = []
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ['run']:
+        # a signal before the exec is noted, not raised (a KeyboardInterrupt traceback from
+        # the command): the executable then never starts; after it, the executable's own
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda signum, _frame: _signalled.append(signum))
     cli = None if argv[:1] == ['run'] else _cli()      # `ros2 run` imports nothing more
     parser = build_parser(cli)
     args = parser.parse_args(argv)

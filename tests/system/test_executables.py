@@ -5,6 +5,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -27,6 +28,7 @@ from lambda_common.topics import (
 from lambda_recording.play import read_messages
 from lambda_recording.run_analysis import recorder_statistics
 from ros_helpers import ros2_run, ros_context, wait_for
+from stack import report
 
 ROS2 = shutil.which('ros2')
 pytestmark = pytest.mark.skipif(ROS2 is None, reason='no ros2 command (source tools/env.sh)')
@@ -53,6 +55,35 @@ def exit_code_and_output(proc, timeout=60):
         out, _ = proc.communicate()
         pytest.fail(f'did not exit on SIGINT:\n{out}')
     return proc.returncode, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('executable', [('lambda_robot_sim', 'simulator', 'plant_model:=ffrf'),
+                                        ('lambda_control_loop', 'control_loop',
+                                         'plant_model:=ffrf'),
+                                        ('lambda_bringup', 'live_view', 'port:={free}')])
+@pytest.mark.parametrize('after', [0.1, 0.3, 0.5, 1.0])
+def test_a_signal_during_start_up_ends_the_node(executable, after):
+    """SIGINT at any moment of the start-up ends the node, once: exit code 0, or the
+    interpreter's own end (KeyboardInterrupt, or killed by the signal) when it came before the
+    executable's entry point took the signals (lambda_common.early), inside Python's or the
+    entry script's own imports, never in the stack's code."""
+    package, name, parameter = executable
+    with socket.socket() as sock:             # a port nobody listens on (the live view's)
+        sock.bind(('127.0.0.1', 0))
+        free = sock.getsockname()[1]
+    proc = start(package, name, '--ros-args', '-p', parameter.format(free=free),
+                 start_new_session=True)
+    time.sleep(after)
+    os.killpg(proc.pid, signal.SIGINT)
+    code, out = exit_code_and_output(proc)
+    raised = [line for line in out.splitlines() if line.lstrip().startswith('File "')]
+    # frames in the stack's modules (the generated entry script, lambda_*/lib/..., is not one)
+    ours = [line for line in raised if '/lambda_' in line and '.py"' in line]
+    report('SIGINT during start-up', executable=name, after_s=after, exit_code=code,
+           traceback_frames=len(raised))
+    assert code in (0, 1, -signal.SIGINT), out[-2000:]
+    assert code == 0 or not ours, out[-2000:]
 
 
 @pytest.fixture

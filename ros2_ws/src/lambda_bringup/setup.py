@@ -25,9 +25,9 @@ setup(
             'model_report = lambda_bringup.studies.model_report:main',
             'compare = lambda_bringup.studies.compare:main',
             'robustness = lambda_bringup.studies.robustness:main',
-            'experiment = lambda_bringup.experiment:main',
-            'composed = lambda_bringup.composed:main',
-            'live_view = lambda_bringup.live_view:main',
+            'experiment = lambda_bringup.entry:experiment',
+            'composed = lambda_bringup.entry:composed',
+            'live_view = lambda_bringup.entry:live_view',
         ],
     },
 )

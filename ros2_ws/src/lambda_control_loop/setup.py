@@ -20,7 +20,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'control_loop = lambda_control_loop.control_loop_node:main',
+            'control_loop = lambda_control_loop.entry:control_loop',
         ],
     },
 )

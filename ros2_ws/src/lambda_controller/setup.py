@@ -19,8 +19,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'controller = lambda_controller.controller_node:main',
-            'trajectory = lambda_controller.trajectory_node:main',
+            'controller = lambda_controller.entry:controller',
+            'trajectory = lambda_controller.entry:trajectory',
         ],
     },
 )

@@ -20,8 +20,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'record = lambda_recording.record:main',
-            'play = lambda_recording.play:main',
+            'record = lambda_recording.entry:record',
+            'play = lambda_recording.entry:play',
         ],
     },
 )

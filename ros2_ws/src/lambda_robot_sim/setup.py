@@ -20,7 +20,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'simulator = lambda_robot_sim.simulator_node:main',
+            'simulator = lambda_robot_sim.entry:simulator',
         ],
     },
 )
