@@ -200,3 +200,50 @@ def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
     behind = chunk(2, 3, [0.0], [0.0, 0.001], int(now) - 1, 8, (0, 0))   # a new goal
     ctl.on_reference(behind)
     assert ctl.late_references == late + 1
+
+
+def test_structured_mutations_are_refused_and_counted_by_the_nodes(nodes):
+    """The structured mutations of tests/cdr_mutations.py (valid messages with a length, the
+    frame_id, the size or bytes mutated; fixed seed) fed to the nodes' raw callbacks: the
+    simulator counts every command, a malformed one as malformed; the controller counts every
+    sensor sample its decoder refuses and answers the others with finite forces within the
+    limit or not at all; no callback raises."""
+    from cdr_mutations import cases
+
+    from lambda_common.cdr import CdrError
+    sim, ctl, published = nodes
+    c = sim.supervisor.counts
+    malformed_commands = 0
+    for _, data in cases('ActuatorCommand', 2000):
+        counted, malformed = c.accepted + c.rejected, c.rejected_malformed
+        sim.on_command(data)
+        try:
+            decode_actuator_command(data)
+            refused = 0
+        except CdrError:
+            refused = 1
+        malformed_commands += refused
+        assert c.accepted + c.rejected == counted + 1
+        assert c.rejected_malformed == malformed + refused
+    if sim.supervisor.trip:                    # an implausible force among them: acknowledged
+        assert sim.on_acknowledge(None, Trigger.Response()).success
+    malformed_samples = 0
+    for _, data in cases('SensorSample', 2000):
+        rejected = ctl.rejected_states
+        del published[:]
+        ctl.on_sensors(data)
+        try:
+            decode_sensor_sample(data)
+            refused = 0
+        except CdrError:
+            refused = 1
+        malformed_samples += refused
+        assert ctl.rejected_states >= rejected + refused
+        assert not (refused and published)
+        for command in published:
+            assert all(math.isfinite(f) and abs(f) <= LIMIT
+                       for f in decode_actuator_command(command).force)
+    report('structured CDR mutations fed to the nodes', commands=2000,
+           malformed_commands=malformed_commands, samples=2000,
+           malformed_samples=malformed_samples)
+    assert malformed_commands > 200 and malformed_samples > 200
