@@ -147,7 +147,7 @@ def test_controller_never_answers_a_sample_with_nan(nodes):
     """Any encoder and strain values (NaN, inf, huge), any number of gauges, any counter: the
     controller answers with finite forces within the limit or not at all, and then because
     its estimator cannot go on: it stops the commands and says why. Each case starts with a
-    robot reset (a good sample, counter 0), which is answered: a controller left stopped by
+    robot reset (good samples, counters 0 and 1), which is answered: a controller left stopped by
     the case before would answer nothing, and nothing would be checked. Both outcomes must
     occur often (fixed seed)."""
     sim, ctl, published = nodes
@@ -165,14 +165,20 @@ def test_controller_never_answers_a_sample_with_nan(nodes):
         ctl.on_sensors(serialize_message(m))
         return [decode_actuator_command(c).force for c in published]
 
+    def reset():
+        """A reset of the robot as the controller sees it: the counter back to 0, confirmed by
+        the next sample (a single lower counter changes nothing); the answers."""
+        sample(0, 0, good.sled_position, good.strain)
+        return sample(1, 1, good.sled_position, good.strain)
+
     @settings(SETTINGS, derandomize=True)
     @given(values=st.lists(wild, min_size=6, max_size=6),
            gauges=st.one_of(st.just(len(good.strain)), st.integers(0, 6)),
-           counter=st.integers(1, 2 ** 64 - 1))
+           counter=st.integers(2, 2 ** 64 - 1))
     def check(values, gauges, counter):
-        assert len(sample(0, 0, good.sled_position, good.strain)) == 1
+        assert len(reset()) == 1
         assert not ctl.core.stop_reason
-        answers = sample(counter, 1, values[0:2], (values[2:6] * 2)[:gauges])
+        answers = sample(counter, 2, values[0:2], (values[2:6] * 2)[:gauges])
         if answers:
             [force] = answers
             assert all(math.isfinite(f) and abs(f) <= LIMIT for f in force)
@@ -247,3 +253,30 @@ def test_structured_mutations_are_refused_and_counted_by_the_nodes(nodes):
            malformed_commands=malformed_commands, samples=2000,
            malformed_samples=malformed_samples)
     assert malformed_commands > 200 and malformed_samples > 200
+
+
+def test_a_latched_stop_survives_a_lower_sensor_counter(nodes):
+    """The estimator's latched stop is cleared by a reset of the robot only: one sample with a
+    lower counter (reordered, corrupted) is skipped and the stop stays; a reset (the counter
+    back, confirmed by the next sample) clears it."""
+    sim, ctl, published = nodes
+    good = decode_sensor_sample(sim.messages.last_sensors)
+
+    def sample(counter):
+        m = SensorSample(counter=counter, sled_position=good.sled_position, strain=good.strain,
+                         strain_arm=good.strain_arm.tolist(),
+                         strain_position=good.strain_position.tolist(),
+                         drive_force=good.drive_force)
+        m.header.stamp.sec = good.sec + counter // 1000
+        m.header.stamp.nanosec = (counter % 1000) * 1_000_000
+        del published[:]
+        ctl.on_sensors(serialize_message(m))
+        return list(published)
+    sample(0)
+    assert sample(1) and sample(500)
+    ctl.core.stop_reason = 'estimator unhealthy: latched for this test'
+    assert not sample(501)                                   # stopped: no answer
+    assert not sample(7) and ctl.core.stop_reason            # one lower counter: skipped
+    assert not sample(502) and ctl.core.stop_reason          # the old stream goes on: stopped
+    assert not sample(0)                                     # a reset, not yet confirmed
+    assert sample(1) and not ctl.core.stop_reason            # confirmed: cleared, answered

@@ -199,6 +199,9 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         # stopped: the sleds at rest after stop_time, held there (commands went on)
         assert stopping < 0.25 * moving and resting < 0.005
         assert len(probe.commands) > commanded + 3000
+        # the stop asked for no more than the drives give (the requested force: the robot's
+        # saturation would hide more in the applied one)
+        assert all(max(map(abs, f)) <= FORCE_LIMIT for _, _, f in probe.commands[commanded:])
         assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
         assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG) for _, st in after)
         assert watchdog < 0.1 * len(after)     # over topics a stall may ramp a few samples

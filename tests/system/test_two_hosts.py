@@ -30,7 +30,7 @@ import pytest
 import yaml
 
 from lambda_common.stamps import to_seconds
-from lambda_common.topics import GROUND_TRUTH_TOPIC, REFERENCE_TOPIC, SENSOR_TOPIC
+from lambda_common.topics import COMMAND_TOPIC, GROUND_TRUTH_TOPIC, REFERENCE_TOPIC, SENSOR_TOPIC
 from lambda_dynamics.parameters import default_parameters
 from lambda_msgs.msg import RobotState
 from lambda_recording.run_analysis import analyse_recording, read_topics
@@ -230,11 +230,17 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
             time.sleep(1.0)
         finally:
             stack.stop()
-    recorded = read_topics(record, (GROUND_TRUTH_TOPIC, SENSOR_TOPIC, REFERENCE_TOPIC))
+    recorded = read_topics(record, (GROUND_TRUTH_TOPIC, SENSOR_TOPIC, REFERENCE_TOPIC,
+                                    COMMAND_TOPIC))
     states = [m for _, m in recorded[GROUND_TRUTH_TOPIC]]
     assert link_statistics['dropped'][0] > 0 and link_statistics['dropped'][1] > 0
     assert all(math.isfinite(v) for m in states
                for v in (*m.applied_force, *m.sled_position, m.tip_position.x, m.tip_position.y))
+    # what the controller asked for (the robot's own saturation and trip would hide a command
+    # beyond the limit in the applied force): finite and within the limit
+    commands = [m.force for _, m in recorded[COMMAND_TOPIC]]
+    assert len(commands) > 1000
+    assert all(math.isfinite(f) and abs(f) <= FORCE_LIMIT for force in commands for f in force)
     assert all(abs(f) <= FORCE_LIMIT for m in states for f in m.applied_force)
     if 'estimator unhealthy' in stack.log('controller'):
         # reliable loop QoS only: a lost sample holds the newer ones back until it is repaired,
@@ -290,12 +296,16 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     # the loop's timing in the recording comes in whole 1 s windows (inside the goal: up to 3;
     # a starved recorder keeps fewer, or none)
     assert loop['steps'] == 1000 * loop['windows']
+    # it followed the path, judged in robot time from the recording: a robot that stands still
+    # is 62 mm off (the eight's largest distance from its start; its goal also leaves the path
+    # tolerance, 50 mm, and aborts). Tracking over this link depends on the machine's load (max
+    # 0.1-0.5 mm on a quiet one, 7.6 mm with reliable loop QoS while another job used a core);
+    # the robot that once stayed at the start on a loaded one is what the trajectory node's
+    # wait for the controller's matched reference reader removed (docs/known-issues.md)
+    assert analysis['max_error_mm'] < 25.0
     # it never ran away: no sled left the rail travel (the limit switches would have stopped the
     # robot: FAULT), and when the link went down it held the end of the path (the eight ends
-    # where it starts). How well it tracked is reported, not asserted: over this link it depends
-    # on the machine's load (max 0.1-0.5 mm on a quiet one, 7.6 mm with reliable loop QoS while
-    # another job used a core, up to 62 mm, the eight's largest distance from its start, on a
-    # loaded one)
+    # where it starts)
     assert not any(m.status == RobotState.STATUS_FAULT for m in states)
     end_tip = recorded[REFERENCE_TOPIC][-1][1].tip_position[-2:]     # the last desired tip
     held = states[cut - 1].tip_position

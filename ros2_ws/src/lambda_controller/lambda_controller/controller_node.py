@@ -116,6 +116,7 @@ class ControllerNode(ManagedNode):
         self.last_counter = -1
         self.last_estimate = None      # of sample last_counter
         self.answered = -1             # the newest sample a command answered
+        self.pending_reset = None      # a lower counter not yet confirmed as a reset
         self.rejected_states = 0
         self.inactive_references = 0
         own = self.own
@@ -211,11 +212,23 @@ class ControllerNode(ManagedNode):
             if counter != self.answered:
                 self.answer(counter, stamp, self.last_estimate, started, started)
             return False
-        if counter < self.last_counter:       # the robot was reset: forget hold, goal, health
-            self.core.reset()
+        if counter < self.last_counter:
+            # a reset of the robot restarts its counter: taken once the next sample confirms it
+            # (it repeats this one, as lockstep re-announces its first, or follows it). A single
+            # sample with a lower counter (reordered, corrupted, another robot's) is skipped and
+            # changes nothing, least of all a latched stop.
+            pending = self.pending_reset
+            if pending is None or counter not in (pending, pending + 1):
+                self.pending_reset = counter
+                self.warn(f'sample counter went back from {self.last_counter} to {counter}: '
+                          'skipped (a reset of the robot once the next sample follows it)')
+                return False
+            self.pending_reset = None
+            self.core.reset()                   # forget hold, goal, health
             if self.observer is not None:
                 self.observer.reset()           # at the next reading's sled positions
             self.get_logger().info('robot reset detected (sample counter went back)')
+        self.pending_reset = None
         self.last_counter = counter
         if not math.isfinite(to_seconds(stamp)):
             self.rejected_states += 1
