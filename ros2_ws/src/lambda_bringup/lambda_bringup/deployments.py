@@ -36,6 +36,12 @@ class Deployment:
         """The processes that run the robot and its controller, in start order."""
         return tuple(dict.fromkeys(process for _, process in self.managed))
 
+    @property
+    def controller_process(self) -> str:
+        """The process of the controller (the last managed node): stopped first, so that it
+        brings the robot to rest while the robot and the recorder still run."""
+        return self.managed[-1][1]
+
 
 DEPLOYMENTS = {d.name: d for d in (
     Deployment('loop', 'driver, observer and law in one real-time thread (the default)',

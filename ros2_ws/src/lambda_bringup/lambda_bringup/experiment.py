@@ -34,6 +34,7 @@ from .processes import NodeProcesses
 RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
 RECORDER_NODE = 'recorder'
 EXIT_DATA_LOST = 3            # the goals succeeded, the recording lost data
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def default_params_file() -> pathlib.Path:
@@ -535,11 +536,17 @@ def main(argv=None) -> int:
     record = prepare_output(args.record, args)
     procs = NodeProcesses(record.with_suffix('.logs'))
     interrupted = []
-    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.append(True))
+    previous = {sig: signal.signal(sig, lambda *_: interrupted.append(True))
+                for sig in STOP_SIGNALS}
     result, error = None, ''
     try:
         start_stack(procs, params, record, args)
-        signal.signal(signal.SIGINT, previous)
+        if interrupted:
+            raise KeyboardInterrupt
+        # from here on Ctrl-C or SIGTERM stops the run, also when the runner was started with
+        # SIGINT ignored (as a script's background job is: Python then leaves it ignored)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, _interrupt)
         result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat,
                           estimator=args.estimator, deployment=args.deployment)
     except KeyboardInterrupt:
@@ -547,13 +554,18 @@ def main(argv=None) -> int:
     except RuntimeError as exc:
         error = str(exc)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        # one after the other, the reverse of the start: the controller brings the robot to
-        # rest while the robot still runs, and the recorder, last, records that
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)
+        # one after the other: the controller first (it brings the robot to rest while the
+        # robot runs, and the trajectory node then ends its goal), then the others in the
+        # reverse of their start, the recorder last (it records the stop)
+        first = DEPLOYMENTS[args.deployment].controller_process
+        order = [first] + [n for n in reversed(procs.children) if n not in (first, 'recorder')]
         codes = {}
-        for name in [n for n in reversed(procs.children) if n != 'recorder'] + ['recorder']:
+        for name in [n for n in order if n in procs.children] + ['recorder']:
             codes.update(procs.stop([name]))
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(f'experiment: stopped all nodes (exit codes {codes}); logs in {procs.log_dir}')
     if error or interrupted:
         print(f'experiment failed: {error or "interrupted"}', file=sys.stderr)
@@ -564,6 +576,10 @@ def main(argv=None) -> int:
               f"{record.with_name(record.name + '.tmp')}", file=sys.stderr)
         return 1
     return write_report(record, result, args)
+
+
+def _interrupt(*_):
+    raise KeyboardInterrupt
 
 
 def _refuse(text: str):
