@@ -239,6 +239,13 @@ class TrajectoryNode(LambdaNode):
         return (f'the controller stopped commanding for {STOPPED_GRACE} s (the robot\'s '
                 f'watchdog takes over){reason}')
 
+    def streams_lost(self) -> str:
+        """Why a goal ends when neither a robot state nor a controller status came for
+        state_timeout: both, what became of the controller (a killed one, whose robot's
+        stream stalled meanwhile) named too."""
+        return (f"state stream lost: no robot state for {self.v['state_timeout']} s; "
+                + self.nobody_controls())
+
     def references_heard(self) -> tuple[bool, str]:
         """(whether the controller's reference reader, and that of each recorder, is in the
         graph and every reader there has matched this node's writer, what is missing
@@ -411,8 +418,7 @@ class TrajectoryNode(LambdaNode):
                                          message='cancelled: brought to rest')
             state = self.current()
             if state is None:
-                return self._abort(goal_handle, 'state stream lost: no robot state for '
-                                                f"{self.v['state_timeout']} s")
+                return self._abort(goal_handle, self.streams_lost())
             t_state, tip_x, tip_y = state
             k = min(len(traj) - 1, max(0, int(round((t_state - t_start) / dt))))
             error = math.hypot(tip_x - traj.tip[k, 0], tip_y - traj.tip[k, 1])

@@ -92,3 +92,13 @@ def ground_truth_view(publishers: int, matched: int, age: float | None):
 def test_a_goal_starts_once_the_ground_truth_is_heard(publishers, matched, age, heard):
     view = ground_truth_view(publishers, matched, age)
     assert TrajectoryNode.ground_truth_heard(view) is heard
+
+
+def test_when_both_streams_are_lost_the_goal_names_the_controller_too():
+    """A killed controller whose robot's stream stalled meanwhile (a writer's send held up by
+    the dead reader): the reason says both, not only the state stream."""
+    view = node(ControllerStatus.MODE_TRACK, age=TIMEOUT + 0.5)
+    view.nobody_controls = lambda: TrajectoryNode.nobody_controls(view)
+    reason = TrajectoryNode.streams_lost(view)
+    assert reason.startswith('state stream lost: no robot state for 2.0 s; ')
+    assert 'no controller status for 2.0 s: the controller died' in reason
