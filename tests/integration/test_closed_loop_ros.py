@@ -67,7 +67,7 @@ def test_lockstep_line_matches_offline(tmp_path):
     assert res.success, res.message
     assert res.error_code == FollowPath.Result.SUCCESSFUL
     # paths.yaml's default tolerances applied, the robot at rest near the path's end
-    assert (res.path_tolerance_mm, res.goal_tolerance_mm) == (50.0, 5.0)
+    assert (res.path_tolerance_mm, res.goal_tolerance_mm) == (50.0, 10.0)
     assert 0.0 <= res.final_error_mm < 1.0
     assert ctl.late_references == 0
     # the same loop as the offline closed loop (one-sample delay, same lead); the action's RMS

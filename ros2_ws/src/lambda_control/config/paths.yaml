@@ -9,7 +9,9 @@ tolerances:                  # of the tip error |y - y_d|, a goal's defaults (it
                              # override them; a path may give its own under the same key)
   path: 0.05                 # m, at every instant of the horizon: beyond it the goal aborts and the
                              # robot is stopped (tracking broke down, or the robot does not move)
-  goal: 0.005                # m, at the end of the horizon (the robot at rest where the path ends)
+  goal: 0.01                 # m, at the end of the horizon (the robot at rest where the path ends;
+                             # `make demo` on the exact plant ends the eight with about 4 mm of
+                             # vibration)
 paths:
   line:                      # rest-to-rest straight line from the home tip position
     type: line
