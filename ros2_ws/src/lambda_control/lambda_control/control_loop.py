@@ -21,8 +21,15 @@ the offline closed loop runs this same step. In lockstep t_(k+1) = t_k + period.
 robot's clock is the wall clock, as a real robot's is: a command written after the next
 sampling instant is a deadline miss, and the robot coasts on the command it holds through the
 instants that passed (t_(k+1) is then the first instant after the write; the skipped periods
-are overruns, counted). Only a stall longer than MAX_CATCH_UP periods lets the robot's clock
-fall behind.
+are overruns, counted).
+
+The drives keep their own clock in real time, in a thread of their own (``_drive_clock``): a loop
+that has not read a sample for ``watchdog_timeout`` past its instant (a law that hangs, a thread
+that died) no longer holds the robot's time. The drives go on without it
+(``RobotPeriod.coast``) on the held command, then the watchdog ramps the forces to zero and
+latches a trip that only an acknowledge clears; a loop that comes back reads the coasted state
+as its next sample (the instants in between are misses and overruns). Only a robot that cannot
+keep up with the wall clock for MAX_CATCH_UP periods lets its clock fall behind.
 """
 from __future__ import annotations
 
@@ -178,6 +185,10 @@ class ControlLoop:
         self._room = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._drives: threading.Thread | None = None      # the drives' own clock (real time)
+        self._robot = threading.Lock()      # the robot period: the loop's thread or the drives'
+        self._mark: tuple[float, int] | None = None   # (monotonic s, ticks) of the next sample
+        self.next_instant = 0.0             # monotonic s of the sample the next period reads
         self.error: BaseException | None = None      # what ended the thread, if anything
         self._cpu_mark: tuple[float, float] | None = None    # thread CPU s, perf_counter s
 
@@ -239,8 +250,9 @@ class ControlLoop:
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
         self._room.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        for thread in (self._thread, self._drives):
+            if thread is not None:
+                thread.join(timeout)
 
     @property
     def driver(self) -> RobotDriver:
@@ -285,7 +297,8 @@ class ControlLoop:
             else:
                 while not self._stop.is_set():
                     if self.waiting:            # until the first activation
-                        self._apply_inbox()
+                        with self._robot:
+                            self._apply_inbox()
                         time.sleep(0.001)
                         continue
                     self.step()
@@ -295,19 +308,28 @@ class ControlLoop:
     def _run_realtime(self) -> None:
         period, clock = self.period, self.clock
         deadline = clock()                 # the instant of the next sample
+        with self._robot:
+            self._mark = (deadline, self.robot_period.ticks)
+        # a loop thread that hangs or ends by an error leaves the drives going on by this
+        # thread, until ``stop``
+        self._drives = threading.Thread(target=self._drive_clock, name='drive_clock',
+                                        daemon=True)
+        self._drives.start()
         while not self._stop.is_set():
             # to the absolute deadline (no drift); when late, still a short sleep: it hands
-            # the GIL to the edges' threads (references in, records out), which an overloaded
-            # loop would otherwise starve
+            # the GIL to the edges' threads (references in, records out), which an
+            # overloaded loop would otherwise starve
             time.sleep(max(deadline - clock(), MIN_SLEEP))
-            record = self.step(next_deadline=deadline + period)
-            deadline += record.periods * period
+            self.step(next_deadline=deadline + period)
+            deadline = self.next_instant
             if clock() - deadline > MAX_CATCH_UP * period:
-                # stalled for longer than the robot may coast on one command: its clock falls
-                # behind the wall clock from here on (counted as overruns)
+                # the robot's clock could not keep up with the wall clock (its drives coast
+                # a silent loop): it falls behind from here on (counted as overruns)
                 lag = int((clock() - deadline) / period)
                 self.monitor.overrun(lag)
                 deadline += lag * period
+                with self._robot:
+                    self._mark = (deadline, self.robot_period.ticks)
 
     # --- one period -------------------------------------------------------------------------
 
@@ -316,16 +338,24 @@ class ControlLoop:
         ``next_deadline``: monotonic time of the next sampling instant (real time)."""
         clock = time.perf_counter
         t0 = clock()
-        self._apply_inbox()
         robot = self.robot_period
-        k, t = robot.counter, robot.time
-        # the window of the periods before this one, complete with their phases
-        window = self.monitor.take_window() if k and k % self.statistics_every == 0 else None
-        if window is not None:
-            window.thread_cpu_percent = self._thread_cpu_percent(t0)
-        reading, sample = self.driver.measure(), robot.sample()
-        # the force over [t_k, t_(k+1)]: the command answering k - d (held or ramped)
-        force = robot.force()
+        with self._robot:
+            self._apply_inbox()
+            # the drives coasted by themselves while the loop was away: sample k is read late
+            away = robot.take_coast()
+            if away:
+                self._late_instants(away)
+                if next_deadline is not None:
+                    next_deadline += away * self.period
+            k, t = robot.counter, robot.time
+            # the window of the periods before this one, complete with their phases
+            window = self.monitor.take_window() if k and k % self.statistics_every == 0 \
+                else None
+            if window is not None:
+                window.thread_cpu_percent = self._thread_cpu_percent(t0)
+            reading, sample = self.driver.measure(), robot.sample()
+            # the force over [t_k, t_(k+1)]: the command answering k - d (held or ramped)
+            force = robot.force()
         t1 = clock()
         self.monitor.sample_published(k, t0)
         estimate = self.estimator(reading, sample, self.driver.elastic_arm)
@@ -333,33 +363,63 @@ class ControlLoop:
         # references are stamped on the stamps' clock (the wall clock in real time)
         decision = self.controller.decide(self.stamp_time(self.time_base + t), estimate)
         t3 = clock()
-        if decision.force is not None:        # the command answering k, for the next period
-            if not self.supervisor.offer(k, decision.force, k, t):
-                self.monitor.command_received(k, clock())
-        t4 = clock()
-        periods = 1
-        if next_deadline is not None:
-            late = self.clock() - next_deadline
-            self.monitor.deadline_check(k if late <= 0 else k - 1, k)
-            if late > 0:     # sample k + 1's instant has passed: the robot coasted through it
-                periods = min(MAX_CATCH_UP, 2 + int(late / self.period))
-                self.monitor.overrun(periods - 1)
-            self._count_instants(periods - 1 if late > 0 else 0, periods)
-        force = robot.integrate(force, periods)      # zero once the plant stopped
-        t5 = clock()
-        robot.next_sample(periods)
-        self.monitor.step_done(t5 - t4)
-        arms = self.driver.deformed_arms() \
-            if self.arms_every and robot.counter % self.arms_every == 0 else None
-        record = PeriodRecord(k, t, reading, sample, estimate, decision, force,
-                              self.supervisor.watchdog_active, robot.robot_fault, t4 - t0,
-                              self.time_base + t, periods, window, arms,
-                              self.supervisor.enabled)
+        with self._robot:
+            if decision.force is not None:        # the command answering k, for the next period
+                if not self.supervisor.offer(k, decision.force, k, robot.now):
+                    self.monitor.command_received(k, clock())
+            t4 = clock()
+            periods = robot.ahead           # > 0: the drives coasted while this law ran
+            if periods:
+                self._late_instants(periods)
+                force = (0.0, 0.0) if robot.fault else force
+            else:
+                periods = 1
+                if next_deadline is not None:
+                    late = self.clock() - next_deadline
+                    self.monitor.deadline_check(k if late <= 0 else k - 1, k)
+                    if late > 0:     # sample k + 1's instant has passed: the robot coasted
+                        periods = min(MAX_CATCH_UP, 2 + int(late / self.period))
+                        self.monitor.overrun(periods - 1)
+                    self._count_instants(periods - 1 if late > 0 else 0, periods)
+                force = robot.integrate(force, periods)      # zero once the plant stopped
+            t5 = clock()
+            robot.next_sample(periods)
+            if next_deadline is not None:     # the instant of the sample the next period reads
+                self.next_instant = next_deadline + (periods - 1) * self.period
+                self._mark = (self.next_instant, robot.ticks)
+            self.monitor.step_done(t5 - t4)
+            arms = self.driver.deformed_arms() \
+                if self.arms_every and robot.counter % self.arms_every == 0 else None
+            record = PeriodRecord(k, t, reading, sample, estimate, decision, force,
+                                  self.supervisor.watchdog_active, robot.robot_fault, t4 - t0,
+                                  self.time_base + t, periods, window, arms,
+                                  self.supervisor.enabled)
         self._hand_over(record)
         t6 = clock()
         for name, a, b in zip(PHASES, (t0, t1, t2, t3, t4, t5), (t1, t2, t3, t4, t5, t6)):
             self.monitor.phase(name, b - a)
         return record
+
+    def _late_instants(self, periods: int) -> None:
+        """``periods`` sampling instants the drives went through by themselves: missed."""
+        self.monitor.deadline_check(-1, 0)
+        if periods > 1:
+            self.monitor.overrun(periods - 1)
+        self._count_instants(periods, periods)
+
+    def _drive_clock(self) -> None:
+        """The drives' own clock (real time, a thread of its own): when the loop has not read a
+        sample for ``watchdog_timeout`` s past its instant, the robot goes on without it, up to
+        the present instant, as real drives do: on the held command, then the watchdog's ramp
+        to zero and its latched trip."""
+        period, timeout = self.period, self.supervisor.watchdog_timeout
+        while not self._stop.wait(max(timeout / 2, period)):
+            mark = self._mark
+            if mark is None or self.clock() - mark[0] <= timeout:
+                continue
+            with self._robot:
+                if self._mark is mark:      # else the loop came back meanwhile
+                    self.robot_period.coast(mark[1] + int((self.clock() - mark[0]) / period))
 
     def _count_instants(self, missed: int, instants: int) -> None:
         """The last ``instants`` sampling instants, ``missed`` of them without a fresh command;

@@ -275,6 +275,82 @@ def test_statistics_windows_outlive_the_periods_dropped_with_them(reduced):
     assert sum(len(w.step_time_us) for w in windows) == taken[-1].counter
 
 
+def test_a_hung_loop_is_stopped_by_the_drives_watchdog_while_the_robot_goes_on(reduced,
+                                                                            trajectories):
+    """The law blocks for 100 ms in mid-motion: the drives' own clock goes on integrating the
+    robot on the held command, then the watchdog ramps the force to zero within
+    watchdog_timeout + the ramp (robot time) and latches a trip; the loop that comes back
+    reads the coasted state, its commands are answers, not applied, until the acknowledge."""
+    loop = make_loop(reduced, clock_mode='realtime', estimator='oracle', outbox_size=100000)
+    sup, robot = loop.supervisor, loop.robot_period
+    log = []                     # (robot time s, force, thread) of every integrated period
+    integrate = loop.driver.step
+
+    def logged(force, dt):
+        log.append((robot.now, tuple(force), threading.current_thread().name))
+        return integrate(force, dt)
+    loop.driver.step = logged
+    hang, decide = threading.Event(), loop.controller.decide
+
+    def hanging(t, estimate):
+        if hang.is_set():
+            hang.clear()
+            time.sleep(0.1)
+        return decide(t, estimate)
+    loop.controller.decide = hanging
+    loop.start()
+    give_up = time.monotonic() + 60.0
+    while loop.counter < 300 and loop.running and time.monotonic() < give_up:
+        time.sleep(0.01)
+    # streamed 0.1 s ahead as the trajectory node streams it (all at once, the first period
+    # would take them all and be the hang)
+    chunks = trajectory_chunks('g', loop.time_base + robot.time + 0.1, trajectories['eight'])
+
+    def stream():
+        for chunk in chunks:
+            while chunk.t0 - loop.time_base > robot.time + 0.1 and loop.running:
+                time.sleep(0.002)
+            loop.post_reference(chunk)
+    feeder = threading.Thread(target=stream, daemon=True)
+    feeder.start()
+    while max(map(abs, sup.held)) < 2.0 and loop.running and time.monotonic() < give_up:
+        time.sleep(0.001)          # in motion: the drives hold a force worth ramping
+    hang.set()
+    while (hang.is_set() or not sup.trip) and loop.running and time.monotonic() < give_up:
+        time.sleep(0.01)
+    back = loop.counter
+    while loop.counter < back + 50 and loop.running and time.monotonic() < give_up:
+        time.sleep(0.01)
+    assert loop.error is None and loop.running
+    last = sup.last_valid_time            # robot time of the last command applied
+    coasted = [(t, f) for t, f, name in log if name == 'drive_clock']
+    assert coasted and robot.coasted == len(coasted)
+    # the robot went on by itself for at least the timeout and the ramp
+    assert coasted[-1][0] - coasted[0][0] >= 0.005 + 0.02
+    assert sup.trip.startswith('drive watchdog: no valid command for')
+    held = [f for t, f in coasted if last < t <= last + 0.005]
+    assert held and all(f == held[0] for f in held) and max(map(abs, held[0])) > 1.0
+    zero_from = last + 0.005 + 0.02 + loop.period
+    assert all(f == (0.0, 0.0) for t, f, _ in log if t >= zero_from)
+    ramp = [max(map(abs, f)) for t, f in coasted if last + 0.005 < t < zero_from]
+    assert ramp and all(a >= b for a, b in zip(ramp, ramp[1:]))
+    records = loop.take_records(0.0)
+    after = [r for r in records if r.counter > back]
+    assert after and all(r.fault.startswith('drives tripped: drive watchdog') for r in after)
+    # the coasted periods are the loop's misses and overruns, no counter is skipped
+    counters = [r.counter for r in records]
+    assert counters == list(range(counters[0], counters[0] + len(counters)))
+    assert loop.monitor.total_overruns >= len(coasted) - 1
+    done = loop.request_acknowledge()
+    assert done.wait(10.0) and 'drive watchdog' in loop.acknowledged
+    accepted = sup.counts.accepted
+    while sup.counts.accepted < accepted + 20 and loop.running \
+            and time.monotonic() < give_up:
+        time.sleep(0.01)
+    loop.stop()
+    assert sup.counts.accepted >= accepted + 20 and not sup.trip
+
+
 @pytest.mark.parametrize('drain', [True, False])
 def test_realtime_thread_records_every_period_or_counts_its_drop(reduced, drain):
     """Real time on the ffrf plant for 120 periods or more: invariants only (a loaded machine

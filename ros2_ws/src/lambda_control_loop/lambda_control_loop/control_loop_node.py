@@ -308,6 +308,7 @@ class ControlLoopNode(ManagedNode):
                   'references_out_of_travel': loop.references_out_of_travel,
                   'reference_error': loop.controller.reference_error,
                   'watchdog_active': loop.supervisor.watchdog_active,
+                  'drive_coasted_periods': loop.robot_period.coasted,
                   'fault': loop.robot_period.robot_fault,
                   'drives_enabled': loop.supervisor.enabled,
                   'controller_active': loop.controller.active,

@@ -41,6 +41,7 @@ class Friction(Model):
 class Drive(Model):
     time_constant: NonNegative
     force_resolution: NonNegative
+    max_slew_rate: Positive
 
 
 class Sleds(Model):

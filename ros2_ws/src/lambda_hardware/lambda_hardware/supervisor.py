@@ -26,12 +26,14 @@ class CommandCounts:
     rejected_future: int = 0
     rejected_malformed: int = 0   # bytes that are no ActuatorCommand (refuse_malformed)
     rejected_implausible: int = 0  # beyond IMPLAUSIBLE x the force limit (a trip)
+    rejected_slew: int = 0        # changing faster than the drive's slew rate (a trip)
     not_applied: int = 0          # valid, but the drives were disabled or tripped
 
     @property
     def rejected(self) -> int:
         return (self.rejected_non_finite + self.rejected_length + self.rejected_stale
-                + self.rejected_future + self.rejected_malformed + self.rejected_implausible)
+                + self.rejected_future + self.rejected_malformed + self.rejected_implausible
+                + self.rejected_slew)
 
 
 @dataclass
@@ -52,8 +54,12 @@ class CommandSupervisor:
     Drives tripped (``trip``: the reason, latched): a command no controller can mean, a
     non-finite force or one beyond IMPLAUSIBLE x the force limit, is refused, not clamped, and
     trips the drives: the held force ramps to zero as the watchdog ramps it, and valid commands
-    count as answers but are not applied until ``acknowledge``. A reset of the robot does not
-    clear it.
+    count as answers but are not applied until ``acknowledge``. So does a command that changes
+    by more than ``max_slew`` N per sample since the last one applied (the drive's slew rate
+    times the period; counted over the samples between the two). A reset of the robot does not
+    clear it. The watchdog trips them too, as a drive's heartbeat monitor does: once a command
+    was applied, a watchdog ramp that reaches zero force (no valid command for
+    ``watchdog_timeout`` + ``ramp_time``) latches the trip; a command within the ramp resumes.
     """
 
     force_limit: float
@@ -61,6 +67,7 @@ class CommandSupervisor:
     ramp_time: float
     max_age: int = 50
     delay_samples: int = 1
+    max_slew: float = math.inf     # N per sample: the largest change between two commands
     counts: CommandCounts = field(default_factory=CommandCounts)
 
     def __post_init__(self):
@@ -77,11 +84,14 @@ class CommandSupervisor:
         """The supervisor of the robot ``params`` (lambda_dynamics RobotParameters) describes:
         its force limit and command delay."""
         return cls(params.force_limit, watchdog_timeout, ramp_time,
-                   delay_samples=params.command_delay_samples, **options)
+                   delay_samples=params.command_delay_samples,
+                   max_slew=params.drive['max_slew_rate'] * params.control_period, **options)
 
     def reset(self, now: float) -> None:
         """Forget the command (the robot was reset); the drives stay as they are."""
         self.held = (0.0, 0.0)
+        self._heartbeat = False       # a command was applied: the watchdog may trip
+        self._applied = None          # (counter, force) of the last command applied
         self.last_counter = -1
         self.last_valid_time = now
         self.watchdog_active = False
@@ -113,11 +123,20 @@ class CommandSupervisor:
         if counter <= self.last_counter or counter < newest_published - self.max_age:
             self.counts.rejected_stale += 1
             return f'stale counter {counter} (last accepted {self.last_counter})'
+        if self._applied is not None and self.enabled and not self.trip:
+            step = max(abs(f0 - self._applied[1][0]), abs(f1 - self._applied[1][1]))
+            if step > self.max_slew * (counter - self._applied[0]) + 1e-9:
+                self.counts.rejected_slew += 1
+                return self._trip(f'force ({f0:g}, {f1:g}) N changed by {step:g} N in '
+                                  f'{counter - self._applied[0]} sample(s), beyond the drive\'s '
+                                  f'{self.max_slew:g} N per sample', now)
         self.last_counter = counter
         if not self.enabled or self.trip:
             self.counts.not_applied += 1
             return ''
+        self._applied = (counter, (f0, f1))
         self.held = (max(-lim, min(lim, f0)), max(-lim, min(lim, f1)))
+        self._heartbeat = True
         self.last_valid_time = now
         self.counts.accepted += 1
         self.watchdog_active = False
@@ -145,6 +164,8 @@ class CommandSupervisor:
         reason, self.trip = self.trip, ''
         if reason and self.enabled:
             self.held = (0.0, 0.0)
+            self._heartbeat = False
+            self._applied = None
             self.last_valid_time = now
             self.watchdog_active = False
             self._ramp_start_time = None
@@ -154,6 +175,7 @@ class CommandSupervisor:
         """Drives off from ``now``: the held force ramps to zero over ``ramp_time``."""
         if self.enabled:
             self.enabled = False
+            self._heartbeat = False
             self._ramp_start_time = now
             self._ramp_start_force = self.held
 
@@ -165,6 +187,7 @@ class CommandSupervisor:
             if self.trip:                 # stays at zero until acknowledged
                 return
             self.held = (0.0, 0.0)
+            self._applied = None
             self.last_valid_time = now
             self.watchdog_active = False
             self._ramp_start_time = None
@@ -190,4 +213,7 @@ class CommandSupervisor:
         a = 1.0 - (now - self._ramp_start_time) / self.ramp_time if self.ramp_time > 0 else 0.0
         a = max(0.0, a)
         self.held = (self._ramp_start_force[0] * a, self._ramp_start_force[1] * a)
+        if a == 0.0 and self.watchdog_active and self._heartbeat and not self.trip:
+            self._trip(f'drive watchdog: no valid command for '
+                       f'{1e3 * (now - self.last_valid_time):.0f} ms', now)
         return self.held

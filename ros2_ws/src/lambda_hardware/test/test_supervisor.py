@@ -3,6 +3,7 @@ import math
 
 import pytest
 
+from lambda_dynamics.parameters import load_parameters
 from lambda_hardware.supervisor import IMPLAUSIBLE, CommandSupervisor
 
 LIMIT = 60.0            # N
@@ -81,17 +82,65 @@ def test_a_repeated_or_older_counter_is_stale(sup):
     assert sup.held == (1.0, 1.0)
 
 
-def test_watchdog_ramps_to_zero_then_recovers(sup):
+def test_a_command_within_the_watchdog_ramp_recovers(sup):
     sup.offer(0, (30.0, -12.0), 0, now=0.0)
     t_engage = TIMEOUT + 0.001
     assert sup.force_for_step(t_engage) == (30.0, -12.0)   # ramp starts at the held force
     assert sup.watchdog_active
     half = sup.force_for_step(t_engage + RAMP / 2)
     assert half == pytest.approx((15.0, -6.0))
+    assert sup.offer(1, (4.0, 4.0), 1, now=t_engage + RAMP / 2) == ''
+    assert not sup.watchdog_active and not sup.trip
+    assert sup.force_for_step(t_engage + RAMP / 2 + 0.001) == (4.0, 4.0)
+
+
+def test_a_watchdog_ramp_that_reaches_zero_latches_a_trip_until_acknowledged(sup):
+    """As a drive's heartbeat monitor: no valid command for the timeout and the ramp trips
+    the drives; later commands are answers, not applied; only the acknowledge clears it."""
+    sup.offer(0, (30.0, -12.0), 0, now=0.0)
+    t_engage = TIMEOUT + 0.001
+    sup.force_for_step(t_engage)
+    assert not sup.trip
     assert sup.force_for_step(t_engage + RAMP) == pytest.approx((0.0, 0.0))
+    assert 'drive watchdog: no valid command for 26 ms' in sup.trip
     assert sup.force_for_step(t_engage + 10 * RAMP) == (0.0, 0.0)    # never negative
     assert sup.offer(1, (4.0, 4.0), 1, now=1.0) == ''
-    assert not sup.watchdog_active and sup.force_for_step(1.001) == (4.0, 4.0)
+    assert sup.force_for_step(1.001) == (0.0, 0.0) and sup.counts.not_applied == 1
+    sup.reset(1.001)                                  # a reset of the robot keeps it
+    assert sup.trip
+    assert 'drive watchdog' in sup.acknowledge(1.002)
+    assert sup.offer(0, (4.0, 4.0), 0, now=1.002) == ''
+    assert sup.force_for_step(1.003) == (4.0, 4.0)
+
+
+def test_the_watchdog_trips_only_once_a_command_was_applied(sup):
+    """Drives enabled with no controller yet (a stack starting) stay at zero, untripped."""
+    assert sup.force_for_step(10 * RAMP) == (0.0, 0.0) and not sup.trip
+    sup.disable(0.3)
+    sup.enable(0.4)
+    assert sup.force_for_step(0.4 + 10 * RAMP) == (0.0, 0.0) and not sup.trip
+
+
+def test_a_command_faster_than_the_drives_slew_rate_trips_them():
+    sup = CommandSupervisor(LIMIT, TIMEOUT, RAMP, max_slew=LIMIT)   # N per sample
+    assert sup.offer(0, (0.0, 55.0), 0, now=0.0) == ''       # the first: from the drives' zero
+    assert sup.offer(1, (50.0, -5.0), 1, now=0.001) == ''    # 60 N in one sample: the limit
+    assert sup.offer(3, (-60.0, 0.0), 3, now=0.003) == ''    # 110 N in two samples
+    reason = sup.offer(4, (0.0, 1.0), 4, now=0.004)          # 60.0 N: still the limit
+    assert reason == ''
+    reason = sup.offer(5, (-61.0, 1.0), 5, now=0.005)
+    assert 'changed by 61 N in 1 sample(s)' in reason and 'tripped' in reason
+    assert sup.counts.rejected_slew == 1 and sup.held == (0.0, 1.0)
+    assert 'changed by 61 N' in sup.acknowledge(0.006)
+    assert sup.offer(6, (-61.0, 1.0), 6, now=0.006) == ''    # after it: from zero again
+
+
+def test_the_robots_drive_slew_rate_is_its_force_limit_per_period():
+    params = load_parameters()
+    sup = CommandSupervisor.for_robot(params, TIMEOUT, RAMP)
+    assert sup.max_slew == pytest.approx(params.drive['max_slew_rate']
+                                         * params.control_period)
+    assert sup.max_slew == pytest.approx(params.force_limit)
 
 
 def test_zero_ramp_time_cuts_at_once():

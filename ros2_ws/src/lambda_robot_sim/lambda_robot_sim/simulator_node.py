@@ -465,7 +465,7 @@ class SimulatorNode(ManagedNode):
             'commands_accepted': c.accepted, 'commands_rejected': c.rejected,
             'rejected_non_finite': c.rejected_non_finite, 'rejected_length': c.rejected_length,
             'rejected_malformed': c.rejected_malformed,
-            'rejected_implausible': c.rejected_implausible,
+            'rejected_implausible': c.rejected_implausible, 'rejected_slew': c.rejected_slew,
             'rejected_stale': c.rejected_stale, 'rejected_future': c.rejected_future,
             'watchdog_active': self.supervisor.watchdog_active, 'fault': self.robot_fault,
             'drives_enabled': self.supervisor.enabled,
