@@ -17,6 +17,7 @@ from rclpy.action import ActionClient
 from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from std_srvs.srv import Trigger
 
 from lambda_bringup.deployments import EXECUTABLES
 from lambda_bringup.processes import NodeProcesses
@@ -24,6 +25,7 @@ from lambda_common.cdr import decode_actuator_command, decode_robot_state
 from lambda_common.lifecycle import LifecycleClient
 from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
+    ACKNOWLEDGE_SERVICE,
     COMMAND_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     FOLLOW_PATH_ACTION,
@@ -154,6 +156,7 @@ class Probe:
         self.requests = rclpy.create_node('fault_probe_client', context=ctx)
         self.action = ActionClient(self.requests, FollowPath, FOLLOW_PATH_ACTION)
         self.reset_client = self.requests.create_client(ResetSimulator, RESET_SERVICE)
+        self.acknowledge_client = self.requests.create_client(Trigger, ACKNOWLEDGE_SERVICE)
         self.lifecycle = LifecycleClient(self.requests)
         self.goal_times = []     # (monotonic receive time, s into the horizon): last goal's
         self._stop = threading.Event()
@@ -277,6 +280,16 @@ class Probe:
             future = self.reset_client.call_async(ResetSimulator.Request(use_home=True))
         response = wait_result(future, 20)
         return response is not None and response.success
+
+    def acknowledge(self) -> str:
+        """The operator's acknowledge of a drive trip: the answer's message ('' if the service
+        gave none in time)."""
+        if not self.acknowledge_client.wait_for_service(timeout_sec=20):
+            return ''
+        with self._paused():
+            future = self.acknowledge_client.call_async(Trigger.Request())
+        response = wait_result(future, 20)
+        return '' if response is None else response.message
 
     def close(self) -> None:
         self._stop.set()

@@ -179,13 +179,17 @@ def test_controller_never_answers_a_sample_with_nan(nodes):
         assert len(reset()) == 1
         assert not ctl.core.stop_reason
         answers = sample(counter, 2, values[0:2], (values[2:6] * 2)[:gauges])
-        if answers:
-            [force] = answers
-            assert all(math.isfinite(f) and abs(f) <= LIMIT for f in force)
-        else:
+        # every answer finite and within the limit: the law's, or the controlled stop's on
+        # the encoders when the estimator stopped (none where they read nothing plausible)
+        assert len(answers) <= 1
+        assert all(math.isfinite(f) and abs(f) <= LIMIT for force in answers for f in force)
+        stopped = bool(ctl.core.stop_reason)
+        if stopped:
             assert not ctl.observer.healthy and ctl.observer.reason
             assert ctl.core.stop_reason == f'estimator unhealthy: {ctl.observer.reason}'
-        outcomes['answered' if answers else 'stopped'] += 1
+        else:
+            assert len(answers) == 1
+        outcomes['stopped' if stopped else 'answered'] += 1
 
     check()
     report('fuzzed states', **outcomes)

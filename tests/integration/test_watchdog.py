@@ -43,7 +43,7 @@ DRIVE_SETTLE = {'ffrf': 0, 'exact': 8}
 
 @pytest.mark.slow
 @pytest.mark.parametrize('plant_model', ['ffrf', 'exact'])
-def test_watchdog_ramps_to_zero_and_recovers(plant_model):
+def test_watchdog_ramps_to_zero_trips_and_recovers_after_the_acknowledge(plant_model):
     settle = DRIVE_SETTLE[plant_model]
     with ros_context() as ctx:
         # lockstep_timeout: the wall time the simulator waits for the fake's answer before it
@@ -63,9 +63,14 @@ def test_watchdog_ramps_to_zero_and_recovers(plant_model):
             assert wait_for(lambda: sim.counter > stopped_at + 40 + settle, 30)
             after = [s for s in fake.states if s[0] > stopped_at + 5 + 20 + 5 + settle]
             assert after and all(f == (0.0, 0.0) for _, f, _, _ in after)
-            assert all(st == RobotState.STATUS_WATCHDOG for _, _, st, _ in after)
+            # the ramp that reached zero tripped the drives, as a heartbeat monitor does
+            assert all(st == RobotState.STATUS_FAULT for _, _, st, _ in after)
+            assert sim.supervisor.trip.startswith('drive watchdog: no valid command for')
             ramp = [f[0] for c, f, _, _ in fake.states if stopped_at + 6 < c < stopped_at + 27]
             assert all(a >= b for a, b in zip(ramp, ramp[1:])) and any(0 < v < 10 for v in ramp)
+            answer = sim.on_acknowledge(None, Trigger.Response())
+            assert answer.success and 'drive watchdog' in answer.message
+            assert not sim.supervisor.trip
             # malformed commands: rejected and counted, the plant keeps running
             before = sim.supervisor.counts.rejected
             fake.send(sim.counter - 1, [float('nan'), 1.0])
@@ -104,9 +109,9 @@ def test_watchdog_ramps_to_zero_and_recovers(plant_model):
 
 @pytest.mark.slow
 def test_real_controller_stopped_and_restarted(tmp_path):
-    """Stop the controller mid-run: the forces reach zero within the timeout plus the ramp;
-    restart it: commands are accepted again and it holds the robot again (in-plane gravity
-    along the rail makes the holding force non-zero)."""
+    """Stop the controller mid-run: the forces reach zero within the timeout plus the ramp and
+    the drives trip; acknowledged and restarted, its commands are accepted again and it holds
+    the robot again (in-plane gravity along the rail makes the holding force non-zero)."""
     import yaml
 
     from lambda_controller.controller_node import ControllerNode
@@ -139,6 +144,8 @@ def test_real_controller_stopped_and_restarted(tmp_path):
             assert wait_for(lambda: sim.counter > stopped_at + 60, 120)
             late = [f for c, f, st in seen if c > stopped_at + 5 + 20 + 5]
             assert late and all(f == (0.0, 0.0) for f in late)
+            # the drives tripped: the operator acknowledges before the new controller
+            assert 'drive watchdog' in sim.on_acknowledge(None, Trigger.Response()).message
             accepted = sim.supervisor.counts.accepted
             with spinning(ctx, make_node(ControllerNode, ctx, use_sim_time=True,
                                          gc_mode='default', state_timeout=5.0,

@@ -58,6 +58,8 @@ def running(tmp_path):
 
 
 OBSERVATION_ATTEMPTS = 3     # kills until the probe has seen every sample of one ramp
+# the watchdog's zero force: its last ramp sample, or the trip it latches there
+STOPPED_DRIVES = (RobotState.STATUS_WATCHDOG, RobotState.STATUS_FAULT)
 
 
 def kill_controller_mid_motion(stack, probe) -> tuple:
@@ -79,7 +81,7 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
     def zero_force_sample():
         """Counter of the first zero-force watchdog sample received since the kill."""
         return next((c for _, c, f, st, *_ in probe.states[received:]
-                     if st == RobotState.STATUS_WATCHDOG and f == (0.0, 0.0)), None)
+                     if st in STOPPED_DRIVES and f == (0.0, 0.0)), None)
     # judged by the samples' counters (robot time): a loaded probe receives them late and in
     # bursts, so a receive time tells nothing about when the robot got there
     assert wait_for(lambda: zero_force_sample() is not None
@@ -117,7 +119,8 @@ def kill_controller_mid_motion(stack, probe) -> tuple:
         assert zero[1] - ramp_start <= 20 + 1
     # (the wall time at this probe, reported, adds transport and this test process's own
     # scheduling: once 1 s when the machine was loaded)
-    assert all(f == (0.0, 0.0) and st == RobotState.STATUS_WATCHDOG
+    # the ramp that reached zero tripped the drives (latched until acknowledged)
+    assert all(f == (0.0, 0.0) and st == RobotState.STATUS_FAULT
                for _, c, f, st in after if zero[1] < c <= zero[1] + 500)
     assert all(s[5] for s in probe.states)                        # never NaN
     return goal, complete and in_motion
@@ -148,6 +151,8 @@ def restart_controller(stack, probe, restarts: int) -> None:
     that reopens it can stay deaf to them (docs/known-issues.md; seen here: the goal after
     the restart ran with the robot standing still)."""
     assert probe.reset()
+    # the watchdog tripped the drives: only the operator's acknowledge lets commands act
+    assert 'drive watchdog' in probe.acknowledge()
     readers = probe.reference_readers()
     restarted = time.monotonic()
     profile = participant_profile(stack, RESTART_PARTICIPANT_ID + restarts)
@@ -321,24 +326,37 @@ def test_in_process_loop_holds_without_a_stall_when_nodes_die(tmp_path, cpu_hog)
 
 
 def test_recorder_killed_loses_at_most_the_flush_interval(tmp_path):
+    """Judged from the recordings' own counters and receive times (a probe's newest counter
+    lags seconds under load): the killed recorder's file holds every sample up to its last
+    without a hole, and it lacks at most the flush interval of what the other recorder had
+    received by the kill."""
+    from rclpy.serialization import deserialize_message
     killed_file, closed_file = tmp_path / 'killed.mcap', tmp_path / 'closed.mcap'
     with running_stack(tmp_path) as (stack, probe):
         stack.start_node('simulator')
         stack.start_node('recorder', f'output:={killed_file}')
         stack.start_node('closer', f'output:={closed_file}', kind='recorder')
         assert wait_for(lambda: probe.connected() and len(probe.states) > 3000, 60)
-        killed = stack.signal('recorder')
-        newest = max(c for t, c, *_ in probe.states if t <= killed)
+        stack.signal('recorder')
+        killed_ns = time.time_ns()
         stack.signal('closer', signal.SIGTERM)
         assert stack.wait('closer') == 0
     partial = killed_file.with_name(killed_file.name + '.tmp')
     assert partial.exists() and not killed_file.exists()
     messages, error = read_messages(partial, topics=[GROUND_TRUTH_TOPIC])
     assert messages and error                            # readable up to the damage, reported
-    from rclpy.serialization import deserialize_message
-    last = deserialize_message(messages[-1][4], RobotState).counter
-    report('recorder SIGKILL', newest_published=newest, last_recorded=last,
-           lost_samples=newest - last)
+
+    def counters(records):
+        return [(deserialize_message(m[4], RobotState).counter, m[3]) for m in records]
+    recorded = [c for c, _ in counters(messages)]
+    last, last_ns = counters(messages[-1:])[0]
+    assert recorded == list(range(recorded[0], last + 1))     # no hole before the damage
+    closed, closed_error = read_messages(closed_file, topics=[GROUND_TRUTH_TOPIC])
+    assert not closed_error
+    received = [c for c, t in counters(closed) if t <= killed_ns]
+    newest = max(received)
+    report('recorder SIGKILL', newest_received_by_the_other=newest, last_recorded=last,
+           lost_samples=newest - last, last_write_before_kill_s=(killed_ns - last_ns) * 1e-9)
     assert newest - last <= 200 + 50                     # flush_period 0.2 s at 1 kHz + in flight
     with open(closed_file, 'rb') as f:                   # SIGTERM: complete and indexed
         summary = make_reader(f).get_summary()

@@ -255,6 +255,16 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
         last_ok = max(i for i, m in enumerate(states) if m.status == RobotState.STATUS_OK)
         assert all(tuple(m.applied_force) == (0, 0) for m in states[last_ok + RAMP_SAMPLES + 2:])
         return
+    faults = [i for i, m in enumerate(states) if m.status == RobotState.STATUS_FAULT]
+    if not result['success'] and faults:
+        # reliable loop QoS only: repairs hold the command stream back for more than the
+        # watchdog's timeout and ramp (25 ms), and the drives trip, as real ones do on a lost
+        # heartbeat. Safe: zero force from the trip on, the goal aborted
+        report(f'two hosts real time, link 1 ms delay 1 % loss, {loop_reliability}', goal=result,
+               drives_tripped=True, link=link_statistics)
+        assert loop_reliability == 'reliable', result['message']
+        assert all(tuple(m.applied_force) == (0, 0) for m in states[faults[0]:])
+        return
     analysis = analyse_recording(record, 'eight', 'r-nlc', plot=False)
     loop = analysis['loop_statistics']
     watchdog = [m.status == RobotState.STATUS_WATCHDOG for m in states]
@@ -305,8 +315,8 @@ def test_lossy_delayed_link_in_real_time_stays_safe(hosts, tmp_path, loop_reliab
     assert analysis['max_error_mm'] < 25.0
     # it never ran away: no sled left the rail travel (the limit switches would have stopped the
     # robot: FAULT), and when the link went down it held the end of the path (the eight ends
-    # where it starts)
-    assert not any(m.status == RobotState.STATUS_FAULT for m in states)
+    # where it starts); the only fault is the drives' trip where the ramp after the cut ends
+    assert all(i >= zero for i in faults)
     end_tip = recorded[REFERENCE_TOPIC][-1][1].tip_position[-2:]     # the last desired tip
     held = states[cut - 1].tip_position
     assert math.hypot(held.x - end_tip[0], held.y - end_tip[1]) < 2e-3

@@ -24,8 +24,8 @@ instants that passed (t_(k+1) is then the first instant after the write; the ski
 are overruns, counted).
 
 The drives keep their own clock in real time, in a thread of their own (``_drive_clock``): a loop
-that has not read a sample for ``watchdog_timeout`` past its instant (a law that hangs, a thread
-that died) no longer holds the robot's time. The drives go on without it
+that leaves its sample unread for ``watchdog_timeout`` while that thread runs (a law that hangs, a
+thread that died) no longer holds the robot's time. The drives go on without it
 (``RobotPeriod.coast``) on the held command, then the watchdog ramps the forces to zero and
 latches a trip that only an acknowledge clears; a loop that comes back reads the coasted state
 as its next sample (the instants in between are misses and overruns). Only a robot that cannot
@@ -408,14 +408,23 @@ class ControlLoop:
         self._count_instants(periods, periods)
 
     def _drive_clock(self) -> None:
-        """The drives' own clock (real time, a thread of its own): when the loop has not read a
-        sample for ``watchdog_timeout`` s past its instant, the robot goes on without it, up to
-        the present instant, as real drives do: on the held command, then the watchdog's ramp
-        to zero and its latched trip."""
+        """The drives' own clock (real time, a thread of its own): when the loop has not read
+        its sample for ``watchdog_timeout`` s of this thread's own running time, the robot goes
+        on without it, up to the present instant, as real drives do: on the held command, then
+        the watchdog's ramp to zero and its latched trip (in robot time, from the last command).
+        Silence is judged while this thread runs: a process that was not scheduled at all
+        (the loop and its drives stalled alike) is the loop's own catch-up, not a hang."""
         period, timeout = self.period, self.supervisor.watchdog_timeout
+        seen = None                 # (mark, when this thread first saw its sample unread)
         while not self._stop.wait(max(timeout / 2, period)):
-            mark = self._mark
-            if mark is None or self.clock() - mark[0] <= timeout:
+            mark, now = self._mark, self.clock()
+            if mark is None or now - mark[0] <= period:
+                seen = None
+                continue
+            if seen is None or seen[0] is not mark:
+                seen = (mark, now)
+                continue
+            if now - seen[1] < timeout:
                 continue
             with self._robot:
                 if self._mark is mark:      # else the loop came back meanwhile

@@ -25,7 +25,8 @@ class Mode(IntEnum):
 
     HOLD = 0          # no active reference: the sled positions held
     TRACK = 1         # following references
-    STOPPED = 2       # no commands: stale measurements or an unhealthy estimator
+    STOPPED = 2       # an unhealthy estimator: a controlled stop on the encoders to rest, then
+                      # no commands (stale measurements: none at all)
     CALIBRATE = 3     # the observer's gauge tare at rest: a PD hold on the encoders
     INACTIVE = 4      # managed controller inactive: no commands before its first activation;
                       # after a deactivation a smooth stop, then the hold
@@ -59,6 +60,8 @@ class ReferenceResult(IntEnum):
 
 STOP_MARGIN = 0.002     # m inside the rail's travel a stop brings the sleds to rest
 MIN_STOP_TIME = 0.05    # s: the shortest stop (its deceleration grows as 1 / duration)
+ENCODER_STOP_HOLD = 0.2   # s an estimator's failure holds the sleds at rest before no command
+MOVING_SPEED = 1e-4       # m/s: a desired sled speed above it is motion that needs a stop
 
 
 @dataclass(frozen=True)
@@ -124,7 +127,11 @@ class Controller:
         self._beta = None                        # loop angles of the last tip estimate
         self.reference_error = ''                # why the last chunk out of travel was refused
         self.refused_goal: str | None = None     # the goal whose reference left the travel
-        self.stop_time = stop_time               # s of the stop when a goal is refused
+        self.stop_time = stop_time               # s of a stop (a refused goal, a failure)
+        self.encoder_stop: SledStop | None = None  # the stop of a failed estimator
+        self._tracked = False                    # the last sample decided on tracked
+        self._healthy = None                     # the newest healthy estimate
+        self._encoders_before = (-math.inf, [0.0, 0.0])   # (s, m) for the stop's velocity
 
     def activate(self) -> None:
         """Command from the next sample on: hold, or track the references that arrive; the
@@ -183,6 +190,8 @@ class Controller:
         self.stop = None
         self._last_ref = None
         self.refused_goal = None
+        self.encoder_stop = self._healthy = None
+        self._tracked = False
 
     def release_hold(self) -> None:
         """The next sample takes a new hold position (after a pause in the stream)."""
@@ -226,21 +235,25 @@ class Controller:
         """The command for the sample at time t (s) from its estimate (an observer's or the
         oracle's ``Estimate``)."""
         self.last_time = t
-        if not estimate.healthy:
+        if not estimate.healthy or self.stop_reason:   # stays stopped until a reset
             first = not self.stop_reason
             if first:
                 self.stop_reason = f'estimator unhealthy: {estimate.reason}'
                 self.hold = None
-            return Decision(Mode.STOPPED, None, None, None, stopped_now=first)
-        if self.stop_reason:          # stays stopped until the robot is reset
-            return Decision(Mode.STOPPED, None, None, None)
+                self.encoder_stop = self._plan_encoder_stop(t, estimate)
+            force, ref = self._stop_on_encoders(t, estimate)
+            return Decision(Mode.STOPPED, force, ref, None, stopped_now=first)
+        self._healthy = estimate
         if not self.commanding:
             return Decision(Mode.INACTIVE, None, None, None)
         q, qd = estimate.q, estimate.qd
         tracking = self.active and estimate.ready and self.refs.covers(t)
+        if self._tracked and not tracking and self.stop is None:
+            self._stop_where_references_end(t)
+        self._tracked = tracking
         if tracking:
             ref, tip_d = self.refs.at(t, self.lead)
-            self.hold = None
+            self.hold = self.stop = None     # (references back after a gap: the path again)
         elif self.stop is not None and estimate.ready:
             ref, tip_d = self._sled_reference(*self.stop.at(t)), None
             self.hold = None
@@ -259,6 +272,49 @@ class Controller:
         out = self.law.compute(q, qd, ref)
         mode = Mode.INACTIVE if not self.active else Mode.TRACK if tracking else Mode.HOLD
         return Decision(mode, tuple(out.force), ref, tip_d, out.saturated, out.fallback_reason)
+
+    def _stop_where_references_end(self, t: float) -> None:
+        """References that end with the sleds in motion (a trajectory node that died or was
+        stopped mid-path, a stream that fell behind): a stop from the last desired state to
+        rest within ``stop_time`` s and the rail, then the hold there. A path's own end is at
+        rest: the hold at once."""
+        ref = self._last_ref
+        if ref is not None and float(np.max(np.abs(ref.qd[:2]))) > MOVING_SPEED:
+            self.stop = SledStop.within(self.reduced.params.travel, t, ref.q[:2], ref.qd[:2],
+                                        self.stop_time)
+
+    def _plan_encoder_stop(self, t: float, estimate) -> SledStop | None:
+        """The controlled stop of an estimator that failed at time t: from the desired state of
+        the last sample decided on (or from the last healthy estimate's sleds) to rest within
+        ``stop_time`` s and the rail. None where nothing commands or nothing is known."""
+        last = self._healthy
+        if not self.commanding or last is None:
+            return None
+        ref = self._last_ref
+        q0, v0 = (ref.q[:2], ref.qd[:2]) if ref is not None else (last.q[:2], last.qd[:2])
+        if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(v0))):
+            return None
+        self._encoders_before = (last.time, [float(v) for v in last.q[:2]])
+        return SledStop.within(self.reduced.params.travel, t, q0, v0, self.stop_time)
+
+    def _stop_on_encoders(self, t: float, estimate) -> tuple:
+        """(force, reference) of the encoder-only law (the sleds' PD, ``safe_command``) on
+        the stop to rest, with the sled velocities from the encoders' differences; (None, None)
+        (no command: the drives' watchdog takes over) once at rest for ENCODER_STOP_HOLD s,
+        without a stop, or when the encoders give no finite reading."""
+        stop = self.encoder_stop
+        enc = estimate.encoders
+        if stop is None or len(enc) != 2 or t > stop.t0 + stop.duration + ENCODER_STOP_HOLD:
+            return None, None
+        enc = [float(enc[0]), float(enc[1])]
+        t_before, enc_before = self._encoders_before
+        if not (all(map(math.isfinite, enc)) and t > t_before) \
+                or self.reduced.params.outside_travel(np.array([enc])):
+            return None, None          # encoders that read nothing a stop could act on
+        velocity = [(a - b) / (t - t_before) for a, b in zip(enc, enc_before)]
+        self._encoders_before = (t, enc)
+        ref = self._sled_reference(*stop.at(t))
+        return self.law.safe_command(enc, velocity, ref.q.tolist(), ref.qd.tolist()), ref
 
     def _sled_reference(self, s, sd=None, sdd=None) -> Reference:
         """A reference of the sleds alone (position, velocity, acceleration; None: 0) with the

@@ -12,7 +12,7 @@ import pytest
 
 from lambda_control import assembly
 from lambda_control.control_loop import PostedReference, trajectory_chunks
-from lambda_control.controller import Mode
+from lambda_control.controller import ENCODER_STOP_HOLD, Mode
 from lambda_control.estimation import make_estimator
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.parameters import default_parameters
@@ -213,19 +213,38 @@ def test_a_drive_trip_is_reported_survives_a_reset_and_ends_with_the_acknowledge
     assert not any(r.watchdog_active for r in records)
 
 
-def test_an_unhealthy_estimator_stops_the_commands_and_the_watchdog_ramps(reduced):
-    loop = make_loop(reduced, estimator='oracle')
-    loop.estimator = Failing(loop.estimator, 300)
+def test_an_unhealthy_estimator_stops_the_sleds_on_the_encoders_then_the_drives_trip(
+        reduced, trajectories):
+    """The estimator fails mid-eight: the controller stops the sleds on the encoder-only law
+    (the sleds' PD on a stop to rest within stop_time), holds them ENCODER_STOP_HOLD s, then
+    commands nothing: the watchdog ramps the force to zero and trips the drives."""
+    loop = make_loop(reduced, estimator='oracle', outbox_size=100000)
+    records = [loop.step() for _ in range(300)]
+    post(loop, trajectories['eight'], (loop.counter + 10) * loop.period)
+    fail_at = loop.counter + 10 + 1500          # 1.5 s into the eight
+    loop.estimator = Failing(loop.estimator, fail_at - loop.counter)
     loop.reset_estimator = loop.estimator.reset
-    records = [loop.step() for _ in range(360)]
+    stop_s = loop.controller.stop_time + ENCODER_STOP_HOLD
+    records = [loop.step() for _ in range(fail_at + round(stop_s / loop.period) + 100
+                                          - loop.counter)]
     stopped = [r for r in records if r.decision.mode == Mode.STOPPED]
-    assert stopped[0].counter == 300 and stopped[0].decision.stopped_now
-    assert all(r.decision.force is None for r in stopped)
-    # timeout 5 samples, ramp 20: zero force from then on, the watchdog reported
-    assert all(r.applied_force == (0.0, 0.0) and r.watchdog_active
-               for r in records if r.counter > 300 + 5 + 20 + 1)
-    ramp = [abs(r.applied_force[0]) for r in records if 305 <= r.counter <= 327]
-    assert all(a >= b for a, b in zip(ramp, ramp[1:]))
+    assert stopped[0].counter == fail_at and stopped[0].decision.stopped_now
+    assert 'estimator unhealthy: test: failed' in loop.controller.stop_reason
+    speed = [max(map(abs, r.sample.qd[:2])) for r in stopped]
+    assert speed[0] > 0.1                        # m/s: in motion when it failed
+    stop_end = fail_at + round(loop.controller.stop_time / loop.period)
+    commanded = [r for r in stopped if r.decision.force is not None]
+    # commands on the encoders until at rest and held, none after
+    assert commanded[-1].counter == fail_at + round(stop_s / loop.period)
+    assert all(r.decision.force is not None for r in stopped if r.counter <= commanded[-1].counter)
+    assert all(r.decision.force is None for r in stopped if r.counter > commanded[-1].counter)
+    assert all(max(map(abs, r.decision.force)) <= PARAMS.force_limit for r in commanded)
+    at_rest = [r for r in stopped if stop_end <= r.counter <= commanded[-1].counter]
+    assert max(max(map(abs, r.sample.qd[:2])) for r in at_rest) < 0.02 * speed[0]
+    # then the watchdog: zero force from timeout + ramp on, the trip latched
+    last = commanded[-1].counter
+    assert all(r.applied_force == (0.0, 0.0) for r in records if r.counter > last + 5 + 20 + 2)
+    assert loop.supervisor.trip.startswith('drive watchdog')
     # a reset brings the robot home and the controller back
     done = loop.request_reset()
     loop.step()
@@ -323,10 +342,10 @@ def test_a_hung_loop_is_stopped_by_the_drives_watchdog_while_the_robot_goes_on(r
         time.sleep(0.01)
     assert loop.error is None and loop.running
     last = sup.last_valid_time            # robot time of the last command applied
-    coasted = [(t, f) for t, f, name in log if name == 'drive_clock']
-    assert coasted and robot.coasted == len(coasted)
-    # the robot went on by itself for at least the timeout and the ramp
-    assert coasted[-1][0] - coasted[0][0] >= 0.005 + 0.02
+    assert robot.coasted == sum(name == 'drive_clock' for *_, name in log)
+    coasted = [(t, f) for t, f, name in log if name == 'drive_clock' and t > last]
+    # the robot went on by itself, from the last command on, past the timeout and the ramp
+    assert coasted and coasted[0][0] - last <= 0.005 and coasted[-1][0] - last >= 0.005 + 0.02
     assert sup.trip.startswith('drive watchdog: no valid command for')
     held = [f for t, f in coasted if last < t <= last + 0.005]
     assert held and all(f == held[0] for f in held) and max(map(abs, held[0])) > 1.0

@@ -246,8 +246,8 @@ class ControllerNode(ManagedNode):
         decision = self.core.decide(to_seconds(stamp), estimate)
         decided = time.perf_counter()
         if decision.stopped_now:
-            self.get_logger().error(f'{self.core.stop_reason}; no commands until the robot is '
-                                    'reset')
+            self.get_logger().error(f'{self.core.stop_reason}; a controlled stop on the '
+                                    'encoders, then no commands until the robot is reset')
         if decision.force is not None:
             cmd = self.command.encode(stamp.sec, stamp.nanosec, counter, decision.force)
             self.command_pub.publish(cmd)

@@ -17,8 +17,9 @@ sleds:
   drive:                       # each sled's drive (exact plant): current loop + resolution
     time_constant: 0.001       # s, first-order lag of the force behind the command
     force_resolution: 0.01     # N, commands are quantized to this step
-    max_slew_rate: 6.0e+4      # N/s, the fastest command change the drive takes (the force limit
-                               # per period); a command changing faster trips the drives
+    max_slew_rate: 1.2e+5      # N/s, the fastest command change the drive takes: its whole range
+                               # (2 x force_limit) per time_constant, the current loop's own slew;
+                               # a command changing faster trips the drives
 arm1:                          # long arm, hinged to sled 1, end-effector at its tip
   length: 0.70
   joint_position: 0.35         # distance from arm 1's base to the revolute joint with arm 2, m

@@ -135,12 +135,12 @@ def test_a_command_faster_than_the_drives_slew_rate_trips_them():
     assert sup.offer(6, (-61.0, 1.0), 6, now=0.006) == ''    # after it: from zero again
 
 
-def test_the_robots_drive_slew_rate_is_its_force_limit_per_period():
+def test_the_robots_drive_slew_rate_is_its_whole_range_per_period():
     params = load_parameters()
     sup = CommandSupervisor.for_robot(params, TIMEOUT, RAMP)
     assert sup.max_slew == pytest.approx(params.drive['max_slew_rate']
                                          * params.control_period)
-    assert sup.max_slew == pytest.approx(params.force_limit)
+    assert sup.max_slew == pytest.approx(2 * params.force_limit)
 
 
 def test_zero_ramp_time_cuts_at_once():

@@ -221,6 +221,7 @@ class SimulatorNode(ManagedNode):
             self.robot_params, v['watchdog_timeout'], v['watchdog_ramp_time'],
             max_age=max(1, int(v['watchdog_timeout'] / self.period)))
         self.supervisor.disable(0.0)
+        self.logged_trip = ''
         self.robot_period = RobotPeriod(self.robot, self.supervisor, self.period)
         self.lock = threading.Lock()     # the supervisor's: commands arrive on the executor
         self.monitor = LoopMonitor()
@@ -329,6 +330,12 @@ class SimulatorNode(ManagedNode):
         self.robot_period.integrate(force)
         if running and self.robot_period.fault:
             self.get_logger().error(f'plant stopped: {self.robot_period.fault}')
+        trip = self.supervisor.trip
+        if trip != self.logged_trip:        # latched here (the watchdog) or by a command
+            if trip:
+                self.get_logger().error(f'drives tripped: {trip}; no command is applied until '
+                                        'the acknowledge (/lambda/acknowledge)')
+            self.logged_trip = trip
         self.sample = self.robot_period.sample()
         self.next_ready = True
         self.integration_time = time.perf_counter() - t0

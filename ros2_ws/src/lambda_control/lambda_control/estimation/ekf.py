@@ -107,6 +107,7 @@ class KalmanObserver:
         another chance). The tare (offsets) is kept once done: the offsets belong to the
         gauges, not to the run."""
         self._from_first_reading = sled_position is None
+        self._encoders = ()
         n_i = self.n_i
         q = self.model.home()[0][self.model.independent].copy()
         if sled_position is not None:
@@ -156,6 +157,7 @@ class KalmanObserver:
         the reading's drive_force, the force the drives applied) and update with ``reading``."""
         health = self.health
         strain, enc = reading.strain, reading.sled_position
+        self._encoders = enc
         force = reading.drive_force if force is None else force
         if len(strain) != self.layout.n_gauges or len(enc) != 2:
             health.fail(f'sensor reading of the wrong size ({len(enc)} encoders, '
@@ -392,7 +394,7 @@ class KalmanObserver:
                         variance=self.P.diagonal(), nis=health.last_nis if used else 0.0,
                         nis_mean=health.nis_mean, measurements=used, rejected=rejected,
                         failed_gauges=tuple(sorted(health.failed)), ready=self.tare.done,
-                        healthy=health.healthy, reason=health.reason)
+                        healthy=health.healthy, reason=health.reason, encoders=self._encoders)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,9 @@ class Estimate:
     [q, qd]; nis: this update's normalized innovation squared; nis_mean: windowed NIS per
     measurement (1 when consistent); measurements / rejected: used / gated in this update;
     failed_gauges: indices taken out; ready: tare done (the laws may use the elastic state);
-    healthy False with ``reason`` when the controller must stop.
+    healthy False with ``reason`` when the controller must stop; encoders (2,): the sled
+    positions (m) read with this sample, raw (the controlled stop of an unhealthy estimator
+    runs on them; empty where none were read).
     """
 
     time: float
@@ -29,3 +31,4 @@ class Estimate:
     ready: bool
     healthy: bool
     reason: str
+    encoders: object = ()

@@ -49,4 +49,5 @@ class OracleEstimator:
         finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and math.isfinite(time))
         return Estimate(time=float(time), q=q, qd=qd, variance=np.zeros(2 * self.n_i), nis=0.0,
                         nis_mean=0.0, measurements=0, rejected=0, failed_gauges=(), ready=True,
-                        healthy=finite, reason='' if finite else 'non-finite ground truth')
+                        healthy=finite, reason='' if finite else 'non-finite ground truth',
+                        encoders=q[:2])
