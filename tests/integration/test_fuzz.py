@@ -203,11 +203,12 @@ def test_controller_counts_a_reference_that_arrives_after_its_time(nodes):
     ctl.on_sensors(sim.messages.last_sensors)
     latest = decode_sensor_sample(sim.messages.last_sensors)
     now = latest.sec + latest.nanosec * 1e-9
-    late = ctl.late_references
-    ahead = chunk(2, 3, [0.0], [0.0, 0.001], int(now) + 2, 7, (0, 0))
+    late, rejected = ctl.late_references, ctl.rejected_references
+    pose = [0.0, 0.35, 0.0]                         # the sleds at home: a reachable pose
+    ahead = chunk(2, 3, pose, [0.0, 0.001], int(now) + 2, 7, (0, 0))
     ctl.on_reference(ahead)                         # streamed ahead, as it should be
-    assert ctl.late_references == late
-    behind = chunk(2, 3, [0.0], [0.0, 0.001], int(now) - 1, 8, (0, 0))   # a new goal
+    assert ctl.late_references == late and ctl.rejected_references == rejected
+    behind = chunk(2, 3, pose, [0.0, 0.001], int(now) - 1, 8, (0, 0))   # a new goal
     ctl.on_reference(behind)
     assert ctl.late_references == late + 1
 

@@ -213,10 +213,11 @@ class Controller:
             return ReferenceResult.OUT_OF_TRAVEL          # the rest of a refused goal
         if ok:
             # the edge's own check: a reference past the rail's end would drive a sled into
-            # its limit switch (the trajectory node refuses such paths; a controller cannot
-            # rely on every sender doing so). Non-finite values are the buffer's to refuse.
+            # its limit switch, one past the workspace would stretch the arms into their
+            # singular pose (the trajectory node refuses such paths; a controller cannot rely
+            # on every sender doing so). Non-finite values are the buffer's to refuse.
             sleds = np.asarray(q, dtype=float).reshape(N, self.n)[:, :2]
-            outside = self.reduced.params.outside_travel(sleds) \
+            outside = self.reduced.params.outside_workspace(sleds) \
                 if np.all(np.isfinite(sleds)) else ''
             if outside:
                 self._refuse_goal(goal_id, f'reference of goal {goal_id}: {outside}')
@@ -294,7 +295,8 @@ class Controller:
         q0, v0 = (ref.q[:2], ref.qd[:2]) if ref is not None else (last.q[:2], last.qd[:2])
         if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(v0))):
             return None
-        self._encoders_before = (last.time, [float(v) for v in last.q[:2]])
+        read = last.encoders if len(last.encoders) == 2 else last.q[:2]
+        self._encoders_before = (last.time, [float(v) for v in read])
         return SledStop.within(self.reduced.params.travel, t, q0, v0, self.stop_time)
 
     def _stop_on_encoders(self, t: float, estimate) -> tuple:

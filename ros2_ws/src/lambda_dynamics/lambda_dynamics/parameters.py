@@ -60,6 +60,9 @@ class ModelConfig:
     friction: bool
 
 
+WORKSPACE_MARGIN = 0.005    # m a reference keeps the sleds' distance from the stretched arms
+
+
 class RobotParameters:
     """Validated parameter set. ``data`` is the plain nested dict; attributes are shortcuts."""
 
@@ -120,6 +123,26 @@ class RobotParameters:
         i, k = np.argwhere(outside)[0]
         return (f'sled {k + 1} at {s[i, k]:.4f} m (sample {i}) is outside the rail travel '
                 f'[{lo}, {hi}] m')
+
+    def outside_workspace(self, sled_positions, margin: float = WORKSPACE_MARGIN) -> str:
+        """Why sled positions (m; (N, 2), or (2,) for one pose) leave what the robot reaches:
+        the rail's travel (``outside_travel``), or a sled distance at which the loop cannot close
+        or that comes within ``margin`` (m) of the arms' stretched, singular poses; '' when all
+        are reachable."""
+        outside = self.outside_travel(sled_positions)
+        if outside:
+            return outside
+        s = np.atleast_2d(np.asarray(sled_positions, dtype=float))
+        d = np.abs(s[:, 1] - s[:, 0])
+        a, b = self.joint_position, self.arm2_length
+        lo, hi = abs(a - b) + margin, a + b - margin
+        bad = ~((d > lo) & (d < hi))
+        if not bad.any():
+            return ''
+        i = int(np.argmax(bad))
+        return (f'sled distance {d[i]:.4f} m (sample {i}) is outside the workspace '
+                f'({lo:.4g}, {hi:.4g}) m: the arms close their loop only {1e3 * margin:g} mm or '
+                'more inside their stretched poses')
 
     def model_config(self, name: str) -> ModelConfig:
         models = self.data['models']

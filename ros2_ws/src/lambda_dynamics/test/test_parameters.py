@@ -65,3 +65,15 @@ def test_outside_travel_names_the_first_sled_and_sample_off_the_rail():
         f'sled 2 at {hi + 0.003:.4f} m (sample 1) is outside the rail travel [{lo}, {hi}] m')
     assert p.outside_travel([lo - 1e-6, 0.0]).startswith('sled 1 at')
     assert 'sled 1 at nan m' in p.outside_travel([float('nan'), 0.0])
+
+
+def test_outside_workspace_refuses_sled_distances_where_the_loop_cannot_close():
+    from lambda_dynamics.parameters import WORKSPACE_MARGIN
+    p = default_parameters()
+    reach = p.joint_position + p.arm2_length                  # the arms stretched: 0.7 m
+    assert p.outside_workspace([[0.0, 0.35], [0.1, 0.5]]) == ''
+    assert p.outside_workspace([0.0, reach - 2 * WORKSPACE_MARGIN]) == ''
+    near = p.outside_workspace([[0.0, 0.35], [0.0, reach - WORKSPACE_MARGIN / 2]])
+    assert near.startswith('sled distance 0.6975 m (sample 1) is outside the workspace')
+    assert 'sled distance 0.0010 m' in p.outside_workspace([0.3, 0.301])   # sleds together
+    assert 'rail travel' in p.outside_workspace([0.0, 5.0])                # the travel first
