@@ -303,11 +303,13 @@ def test_ctrl_c_mid_motion_ends_the_run_at_rest(tmp_path, deployment):
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         out = []
+        # mid-motion by the goal's own progress (robot time): half the horizon (pre-actuation
+        # 1 s, the 6 s eight, 1 s after) is 3 s into the motion, however late a loaded machine
+        # started the goal (a fixed wall-clock wait once signalled before the motion)
         for line in runner.stdout:
             out.append(line)
-            if 'sending goal' in line:
+            if ': 50 %' in line:
                 break
-        time.sleep(4.0)       # pre-actuation 1 s + start delay 0.3 s: 2.7 s into the 6 s motion
         os.kill(runner.pid, signal.SIGINT)
         interrupted = time.monotonic()
         out += runner.stdout.readlines()
