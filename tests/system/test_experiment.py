@@ -265,7 +265,7 @@ def test_unknown_names_are_refused_before_anything_starts(tmp_path, flags, messa
 def slow_real_time_params(tmp_path):
     """The experiment's parameter file for a real-time run on the ffrf plant (its loop without
     the late stop: tests/stack.py) with the eight slowed to 6 s of motion, so that a signal
-    sent 4 s after the goal lands in mid-motion, loaded machine or not."""
+    sent at the goal's half-way progress lands in mid-motion, loaded machine or not."""
     from lambda_control.paths import DEFAULT_PATHS_FILE
     from stack import robot_file_without_late_stop
     paths = yaml.safe_load(DEFAULT_PATHS_FILE.read_text())
