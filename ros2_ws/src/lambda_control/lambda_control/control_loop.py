@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopMonitor, LoopWindow
-from lambda_hardware.period import RobotPeriod
+from lambda_hardware.period import ZERO_FORCE, RobotPeriod
 from lambda_hardware.sensors import SensorReading
 from lambda_hardware.supervisor import CommandSupervisor
 
@@ -187,8 +187,8 @@ class ControlLoop:
         self._thread: threading.Thread | None = None
         self._drives: threading.Thread | None = None      # the drives' own clock (real time)
         self._robot = threading.Lock()      # the robot period: the loop's thread or the drives'
-        self._mark: tuple[float, int] | None = None   # (monotonic s, ticks) of the next sample
-        self.next_instant = 0.0             # monotonic s of the sample the next period reads
+        # (monotonic s, ticks) of the sample the next period reads (real time)
+        self._mark: tuple[float, int] | None = None
         self.error: BaseException | None = None      # what ended the thread, if anything
         self._cpu_mark: tuple[float, float] | None = None    # thread CPU s, perf_counter s
 
@@ -321,7 +321,7 @@ class ControlLoop:
             # overloaded loop would otherwise starve
             time.sleep(max(deadline - clock(), MIN_SLEEP))
             self.step(next_deadline=deadline + period)
-            deadline = self.next_instant
+            deadline = self._mark[0]
             if clock() - deadline > MAX_CATCH_UP * period:
                 # the robot's clock could not keep up with the wall clock (its drives coast
                 # a silent loop): it falls behind from here on (counted as overruns)
@@ -371,7 +371,7 @@ class ControlLoop:
             periods = robot.ahead           # > 0: the drives coasted while this law ran
             if periods:
                 self._late_instants(periods)
-                force = (0.0, 0.0) if robot.fault else force
+                force = ZERO_FORCE if robot.fault else force
             else:
                 periods = 1
                 if next_deadline is not None:
@@ -385,8 +385,7 @@ class ControlLoop:
             t5 = clock()
             robot.next_sample(periods)
             if next_deadline is not None:     # the instant of the sample the next period reads
-                self.next_instant = next_deadline + (periods - 1) * self.period
-                self._mark = (self.next_instant, robot.ticks)
+                self._mark = (next_deadline + (periods - 1) * self.period, robot.ticks)
             self.monitor.step_done(t5 - t4)
             arms = self.driver.deformed_arms() \
                 if self.arms_every and robot.counter % self.arms_every == 0 else None
