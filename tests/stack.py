@@ -151,6 +151,7 @@ class Probe:
                                            self._status)):
             self.node.create_subscription(msg_type, topic, received, qos, raw=True)
         self.reference_end = None      # robot time (s) of the last reference sample received
+        self.stop_start = None         # robot time (s) of the first stop sample received
         self.node.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self._reference,
                                       reference_qos())
         self.requests = rclpy.create_node('fault_probe_client', context=ctx)
@@ -159,6 +160,7 @@ class Probe:
         self.acknowledge_client = self.requests.create_client(Trigger, ACKNOWLEDGE_SERVICE)
         self.lifecycle = LifecycleClient(self.requests)
         self.goal_times = []     # (monotonic receive time, s into the horizon): last goal's
+        self.goal_handle = None  # the last goal accepted
         self._stop = threading.Event()
         # requests are sent only while their executor does not spin: rclpy's action client
         # registers a future after sending, so a fast response could be lost (ros2/rclpy#1123)
@@ -200,6 +202,9 @@ class Probe:
     def _reference(self, m: ReferenceChunk) -> None:
         if m.time_offset:
             self.reference_end = to_seconds(m.header.stamp) + m.time_offset[-1]
+        if self.stop_start is None and ReferenceChunk.PHASE_STOP in m.phase:
+            self.stop_start = to_seconds(m.header.stamp) + \
+                m.time_offset[list(m.phase).index(ReferenceChunk.PHASE_STOP)]
 
     @property
     def states(self) -> list:
@@ -270,8 +275,17 @@ class Probe:
         handle = wait_result(future, 30)
         if handle is None or not handle.accepted:
             return None
+        self.goal_handle = handle
         with self._paused():
             return handle.get_result_async()
+
+    def cancel(self) -> bool:
+        """Cancel the last goal accepted; whether the server took the cancel (False: no answer
+        in 30 s)."""
+        with self._paused():
+            future = self.goal_handle.cancel_goal_async()
+        response = wait_result(future, 30)
+        return response is not None and len(response.goals_canceling) == 1
 
     def reset(self) -> bool:
         if not self.reset_client.wait_for_service(timeout_sec=20):
@@ -326,8 +340,9 @@ def start_motion(probe, attempts: int = 3):
     next one is sent (the eight ends where it starts); a goal that fails first fails the
     call, with its reason. The slow eight moves for 6 s; from INTO_MOTION to INTO_MOTION +
     LATE_BY into it the faster sled is above 125 mm/s in every 0.2 s (52 mm/s at the
-    slowest instant, where the sleds turn)."""
-    for _ in range(attempts):
+    slowest instant, where the sleds turn). The goals it sent are reported."""
+    # a retry of the set-up (a goal's feedback in its mid-motion), not of an assertion
+    for attempt in range(1, attempts + 1):
         # without the path tolerance: a robot nobody controls any more leaves it within a
         # fraction of a second, and the goal would abort on that symptom before the stack
         # noticed the fault itself, which is what these tests check (the tolerance has its
@@ -349,6 +364,7 @@ def start_motion(probe, attempts: int = 3):
                                      f'{recent} robot states in the last 3 s')
             continue              # its feedback came after its end: the next one
         if times[-1][1] <= PRE_ACTUATION + INTO_MOTION + LATE_BY:
+            report('start_motion', goals_sent=attempt)
             return goal
         assert wait_result(goal, 60) is not None
     raise AssertionError(f'the feedback of {attempts} goals came after their mid-motion')

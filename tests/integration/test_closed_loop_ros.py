@@ -6,16 +6,18 @@ import re
 import numpy as np
 import pytest
 import rclpy
+from action_msgs.msg import GoalStatus
 from rclpy.action import ActionClient
 
 from lambda_common.topics import FOLLOW_PATH_ACTION
+from lambda_control.controller import Mode
 from lambda_controller.controller_node import ControllerNode
 from lambda_controller.trajectory_node import TrajectoryNode
 from lambda_msgs.action import FollowPath
 from lambda_robot_sim.simulator_node import SimulatorNode
 from offline import offline_metrics
 from ros_helpers import make_node, ros_context, spinning, wait_for
-from stack import FORCE_LIMIT
+from stack import FORCE_LIMIT, report
 
 
 def action_client(ctx):
@@ -77,13 +79,25 @@ def test_lockstep_line_matches_offline(tmp_path):
     assert res.peak_force_n < FORCE_LIMIT
 
 
+# m/s per sample (1 ms): above the eight's own largest change of the desired sled speed
+# (25 m/s^2 at its sharpest turn), below any jump onto another trajectory
+SPEED_STEP = 0.03
+
+
 @pytest.mark.slow
-def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
+def test_cancel_stops_at_once_without_a_jump_and_reset_restarts(tmp_path):
+    """A cancel of the eight at full speed: the goal's references end where the cancel found
+    them and the controller brings the sleds to rest from that desired state (SledStop), so
+    the desired sled speed goes on without a jump and no reference arrives late; the goal
+    returns CANCELED once the robot is at rest. Judged from the controller's own decisions,
+    sample by sample in robot time (the stop planned after the cancel used to be joined part
+    way: a jump of the desired speed, a reference counted late). Then a new goal away from
+    the path's start is refused, and a reset restarts."""
     from lambda_common.topics import RESET_SERVICE
     from lambda_msgs.srv import ResetSimulator
     with ros_context() as ctx:
-        # the ffrf plant: the stop is the trajectory node's and the controller's, and this
-        # test runs 7 s of robot time in one process (the exact plant: the lockstep line test)
+        # the ffrf plant: the stop is the controller's, and this test runs 7 s of robot time
+        # in one process (the exact plant: the lockstep line test)
         sim, ctl, trj = ffrf_lockstep_nodes(ctx, tmp_path, stop_time=0.5)
         client_node, client = action_client(ctx)
         reset = client_node.create_client(ResetSimulator, RESET_SERVICE)
@@ -97,6 +111,17 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
                            max(map(abs, m.applied_force))))
             statuses.append(m.status)
         client_node.create_subscription(RobotState, GROUND_TRUTH_TOPIC, on_state, loop_qos())
+        # every decision of the controller: (robot time s, mode, desired sled velocity m/s,
+        # commanded force N)
+        decisions = []
+        decide = ctl.core.decide
+
+        def recorded(t, estimate):
+            d = decide(t, estimate)
+            decisions.append((t, d.mode, None if d.ref is None else d.ref.qd[:2].copy(),
+                              d.force))
+            return d
+        ctl.core.decide = recorded
         with spinning(ctx, sim, ctl, trj, client_node):
             assert client.wait_for_server(timeout_sec=20)
             assert wait_for(lambda: sim.counter > 10, 20)
@@ -107,26 +132,50 @@ def test_cancel_brings_the_robot_to_rest_and_reset_restarts(tmp_path):
             assert wait_for(goal.done, 30) and goal.result().accepted
             # cancel in the middle of the motion (horizon 4 s: pre 1 s, figure 2 s, post 1 s)
             assert wait_for(lambda: progress[-1] > 0.5, 120)
-            cancel_at = sim.counter
+            cancel_at, decided = sim.counter, len(decisions)
             cancel = goal.result().cancel_goal_async()
             assert wait_for(cancel.done, 30)
             result = goal.result().get_result_async()
             assert wait_for(result.done, 60)
-            assert 'cancel' in result.result().result.message
+            res = result.result()
+            assert res.status == GoalStatus.STATUS_CANCELED, res.result.message
+            assert res.result.message.startswith('cancelled: brought to rest'), \
+                res.result.message
             stopped = sim.counter
             # (in-process lockstep after a cancel runs at 20-30 steps/s on a small machine)
             assert wait_for(lambda: sim.counter > stopped + 3000, 300)
-            # the sleds decelerate smoothly (stop_time or longer); what still moves them afterwards
-            # is the decaying vibration of the arm (the cancel came in full motion), a small
-            # fraction of the speed they had (the phase of that vibration varies between runs,
-            # so no finer comparison is made)
+            after = decisions[decided:]
+            # in robot time: the decision the stop started on, and the cancel's
+            first_stop = next(i for i, d in enumerate(after) if d[1] != Mode.TRACK)
+            t_cancel, t_stop = after[0][0], after[first_stop][0]
+            tracked = [d for d in decisions[:decided] if d[1] == Mode.TRACK]
+            moving = np.abs(after[first_stop - 1][2]).max()
+            steps = [np.abs(b[2] - a[2]).max() for a, b in zip(after, after[1:])]
+            force_steps = [np.abs(np.subtract(b[3], a[3])).max() for a, b in
+                           zip(after, after[1:])]
+            before = [np.abs(np.subtract(b[3], a[3])).max()
+                      for a, b in zip(tracked[-500:], tracked[-499:])]
+            at_rest = [d for d in after if d[0] >= t_stop + trj.v['stop_time']]
+            report('cancel in lockstep (eight)', stop_after_cancel_s=t_stop - t_cancel,
+                   desired_sled_speed_m_s=moving, largest_speed_step_m_s=max(steps),
+                   largest_command_step_n=max(force_steps),
+                   largest_command_step_before_n=max(before),
+                   late_references=ctl.late_references)
+            assert max(steps) < SPEED_STEP
+            assert ctl.late_references == 0
+            assert moving > 0.2                           # m/s: the cancel came in motion
+            # at rest after stop_time: the desired sleds still, the robot held there
+            assert at_rest and all(np.abs(d[2]).max() < 1e-9 for d in at_rest)
+            # what still moves the sleds afterwards is the decaying vibration of the arm (the
+            # cancel came in full motion), a small fraction of the speed they had (the phase
+            # of that vibration varies between runs, so no finer comparison is made)
             def peak(a, b):
                 return max(v for c, v, _ in speeds if a < c < b)
-            moving = peak(cancel_at - 300, cancel_at)
-            assert moving > 0.05
-            assert peak(stopped + 2000, stopped + 3000) < 0.1 * moving
+            measured = peak(cancel_at - 300, cancel_at)
+            assert measured > 0.05
+            assert peak(stopped + 2000, stopped + 3000) < 0.1 * measured
             # stopping the eight from full speed may touch the force limit briefly; never beyond
-            assert max(f for c, _, f in speeds if c > stopped) <= FORCE_LIMIT
+            assert max(f for c, _, f in speeds if c > cancel_at) <= FORCE_LIMIT
             assert all(st != RobotState.STATUS_FAULT for st in statuses)
             # stopped away from the start of the path: a new goal is refused, nothing moves
             again = client.send_goal_async(FollowPath.Goal(path_name='eight'))

@@ -166,7 +166,11 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         assert lc.state('controller') == 'active' and lc.state('simulator') == 'active'
         assert lc.connect('controller')          # the deactivation must come in mid-motion
 
+        first_command = probe.command_count      # every attempt's commands are judged
+        attempts = 0
+        # a retry of the set-up (the deactivation landing in motion); no assertion is retried
         for _ in range(3):
+            attempts += 1
             goal = start_motion(probe)
             commanded = probe.command_count
             # the first INACTIVE status since the request (a loaded machine can take seconds
@@ -193,7 +197,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         watchdog = sum(st == RobotState.STATUS_WATCHDOG for _, st in after)
         report('controller deactivated mid-motion', sled_speed_mm_s=1e3 * moving,
                speed_0_6_to_1_s_mm_s=1e3 * stopping, speed_5_to_7_s_mm_s=1e3 * resting,
-               watchdog_samples=watchdog, samples=len(after))
+               watchdog_samples=watchdog, samples=len(after), attempts=attempts)
         assert moving > 0.05, 'no deactivation came in motion in 3 goals'
         assert not result.result.success and 'deactivated' in result.result.message
         # stopped: the sleds at rest after stop_time, held there (commands went on)
@@ -201,7 +205,7 @@ def test_deactivate_mid_motion_stops_smoothly_and_holds_then_activate_during_a_g
         assert len(probe.commands) > commanded + 3000
         # the stop asked for no more than the drives give (the requested force: the robot's
         # saturation would hide more in the applied one)
-        assert all(max(map(abs, f)) <= FORCE_LIMIT for _, _, f in probe.commands[commanded:])
+        assert all(max(map(abs, f)) <= FORCE_LIMIT for _, _, f in probe.commands[first_command:])
         assert all(max(map(abs, f)) <= FORCE_LIMIT for f, _ in after)
         assert all(st in (RobotState.STATUS_OK, RobotState.STATUS_WATCHDOG) for _, st in after)
         assert watchdog < 0.1 * len(after)     # over topics a stall may ramp a few samples

@@ -7,6 +7,7 @@ get the command (or none) and the mode to report.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from enum import IntEnum
@@ -62,6 +63,7 @@ STOP_MARGIN = 0.002     # m inside the rail's travel a stop brings the sleds to 
 MIN_STOP_TIME = 0.05    # s: the shortest stop (its deceleration grows as 1 / duration)
 ENCODER_STOP_HOLD = 0.2   # s an estimator's failure holds the sleds at rest before no command
 MOVING_SPEED = 1e-4       # m/s: a desired sled speed above it is motion that needs a stop
+NO_GOAL = 0               # a chunk of no goal (ReferenceChunk goal_id 0) ends the references
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,7 @@ class Controller:
         self.commanding = active                 # inactive after a deactivation: still holds
         self.stop: SledStop | None = None        # the smooth stop of a deactivation
         self._last_ref: Reference | None = None
+        self._last_ref_time = -math.inf          # s: the sample ``_last_ref`` was decided on
         self._beta = None                        # loop angles of the last tip estimate
         self.reference_error = ''                # why the last chunk out of travel was refused
         self.refused_goal: str | None = None     # the goal whose reference left the travel
@@ -189,6 +192,7 @@ class Controller:
         self.last_time = -math.inf
         self.stop = None
         self._last_ref = None
+        self._last_ref_time = -math.inf
         self.refused_goal = None
         self.encoder_stop = self._healthy = None
         self._tracked = False
@@ -200,12 +204,15 @@ class Controller:
     def offer_reference(self, goal_id: str, t0: float, time_offset, q, qd, qdd, force_ff,
                         tip) -> ReferenceResult:
         """A chunk of N reference samples at t0 + time_offset (s): q, qd, qdd flat (N * n_i,),
-        force_ff and tip flat (N * 2,). A new goal id replaces what is buffered."""
+        force_ff and tip flat (N * 2,). A new goal id replaces what is buffered. A chunk of
+        NO_GOAL ends the references at t0 (``_end_references``)."""
         if not self.active:
             return ReferenceResult.INACTIVE
         N = len(time_offset)
         ok = (N > 0 and len(q) == len(qd) == len(qdd) == N * self.n
               and len(force_ff) == len(tip) == 2 * N and math.isfinite(t0))
+        if ok and goal_id == NO_GOAL:
+            return self._end_references(t0, time_offset, q, qd, qdd, force_ff, tip)
         newest = self.refs.end_time if goal_id == self.goal_id else -math.inf
         if ok and newest > -math.inf and t0 > newest + self.max_ahead:
             ok = False
@@ -231,6 +238,22 @@ class Controller:
         if not ok:
             return ReferenceResult.REJECTED
         return ReferenceResult.LATE if t0 < self.last_time else ReferenceResult.ACCEPTED
+
+    def _end_references(self, t0: float, time_offset, q, qd, qdd, force_ff, tip
+                        ) -> ReferenceResult:
+        """A well-formed chunk of NO_GOAL (a cancel): the samples buffered after t0 are
+        dropped, its own are not buffered, so the goal's references end at t0 whenever the
+        chunk arrives, before or after that instant (a chunk sent to end them is never late);
+        where they end in motion the sleds stop from the last desired state
+        (``_stop_where_references_end``). The next chunk of any goal starts a new buffer."""
+        check = ReferenceBuffer(self.n, capacity=len(time_offset))
+        if not check.extend(t0 + np.asarray(time_offset, dtype=float), q, qd, qdd, force_ff,
+                            tip):
+            return ReferenceResult.REJECTED
+        keep = bisect.bisect_right(self.refs.times, t0)
+        del self.refs.times[keep:], self.refs.rows[keep:]
+        self.goal_id = NO_GOAL
+        return ReferenceResult.ACCEPTED
 
     def decide(self, t: float, estimate) -> Decision:
         """The command for the sample at time t (s) from its estimate (an observer's or the
@@ -269,19 +292,23 @@ class Controller:
                                           ref.qd.tolist())
             return Decision(Mode.CALIBRATE if self.active else Mode.INACTIVE, tuple(force),
                             ref, None)
-        self._last_ref = ref
+        self._last_ref, self._last_ref_time = ref, t
         out = self.law.compute(q, qd, ref)
         mode = Mode.INACTIVE if not self.active else Mode.TRACK if tracking else Mode.HOLD
         return Decision(mode, tuple(out.force), ref, tip_d, out.saturated, out.fallback_reason)
 
     def _stop_where_references_end(self, t: float) -> None:
-        """References that end with the sleds in motion (a trajectory node that died or was
-        stopped mid-path, a stream that fell behind): a stop from the last desired state to
-        rest within ``stop_time`` s and the rail, then the hold there. A path's own end is at
-        rest: the hold at once."""
+        """References that end with the sleds in motion (a cancel, a trajectory node that died
+        or was stopped mid-path, a stream that fell behind): a stop from the last desired state
+        to rest within ``stop_time`` s and the rail, then the hold there. The stop starts at
+        the sample that state was desired for when that is the sample before (the reference at
+        t goes on from it instead of lagging one period behind), else at t. A path's own end
+        is at rest: the hold at once."""
         ref = self._last_ref
         if ref is not None and float(np.max(np.abs(ref.qd[:2]))) > MOVING_SPEED:
-            self.stop = SledStop.within(self.reduced.params.travel, t, ref.q[:2], ref.qd[:2],
+            previous = t - self._last_ref_time <= 1.5 * self.reduced.params.control_period
+            t0 = self._last_ref_time if previous else t
+            self.stop = SledStop.within(self.reduced.params.travel, t0, ref.q[:2], ref.qd[:2],
                                         self.stop_time)
 
     def _plan_encoder_stop(self, t: float, estimate) -> SledStop | None:

@@ -6,12 +6,15 @@ ahead of time in chunks (each sample with the time it applies to), sends feedbac
 returns the run's tracking metrics from the decimated ground truth (/lambda/ground_truth_monitor;
 without ground truth, as on hardware, the result says so and carries no metrics, and the tip
 the controller estimates (/lambda/controller_status) serves for the start check and feedback).
-A goal waits for the controller to finish its observer's tare (and to be active). Cancelling
-brings the robot to rest smoothly (lambda_control.stop: the sleds and the elastic coordinate).
-The action aborts when the robot's streams are lost or the controller is deactivated, and, as
-joint_trajectory_controller's, when the tip error leaves the goal's path tolerance (the robot is
-then brought to rest from where it is) or is beyond its goal tolerance at the end of the horizon
-(the result's error_code says which; lambda_control.paths.GoalTolerances).
+A goal waits for the controller to finish its observer's tare (and to be active). A cancel
+ends the goal's references at once (a chunk of no goal: the controller drops what was streamed
+ahead), and the controller brings the sleds to rest from the desired state there
+(lambda_control.controller.SledStop, closed form: nothing to plan, no jump); the goal returns
+CANCELED once the robot is at rest. The action aborts when the robot's streams are lost or the
+controller is deactivated, and, as joint_trajectory_controller's, when the tip error leaves the
+goal's path tolerance (the robot is then brought to rest from where it is: a SledStop from the
+sleds' measured state, streamed) or is beyond its goal tolerance at the end of the horizon (the
+result's error_code says which; lambda_control.paths.GoalTolerances).
 """
 from __future__ import annotations
 
@@ -40,10 +43,16 @@ from lambda_common.topics import (
     reference_qos,
     slow_qos,
 )
+from lambda_control.controller import NO_GOAL, SledStop
 from lambda_control.inversion import InfeasiblePathError, compute_feedforward
 from lambda_control.metrics import METRIC_NAMES, run_metrics
-from lambda_control.paths import GoalTolerances, PathError, load_path_config, make_path
-from lambda_control.stop import plan_stop
+from lambda_control.paths import (
+    PHASE_STOP,
+    GoalTolerances,
+    PathError,
+    load_path_config,
+    make_path,
+)
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import ROBOT_PARAMETERS, load_parameters
 from lambda_msgs.action import FollowPath
@@ -51,6 +60,15 @@ from lambda_msgs.msg import ControllerStatus, ReferenceChunk, RobotState
 
 # s a controller may report STOPPED before its goal aborts (a stall it recovers from is shorter)
 STOPPED_GRACE = 0.5
+# after a cancel: the sleds are at rest below REST_SPEED m/s (the arm's decaying vibration moves
+# them a little) for REST_WINDOW s of robot time; the goal returns at the latest stop_time +
+# REST_MARGIN s of robot time after the references ended
+REST_SPEED = 0.005
+REST_WINDOW = 0.05
+REST_MARGIN = 0.5
+# s after a path tolerance violation the stop from the measured state starts: its first
+# samples are computed and sent in less
+STOP_LEAD = 0.01
 
 def stop_reason(status: ControllerStatus) -> str:
     """': <the status's stop reason>' to end a message with, '' without one."""
@@ -80,7 +98,10 @@ PARAMS = (
     Param('start_tolerance', 0.005, 'm: a goal is refused when the tip is further than this '
           'from the start of its path', 1e-5, 1.0,
           runtime=True),
-    Param('stop_time', 0.5, 's of the smooth stop after a cancel', 0.05, 10.0,
+    Param('stop_time', 0.5, "s of the stop after a cancel (the controller's own stop_time, "
+          'which stops the sleds: a cancelled goal returns once they are at rest, at the '
+          'latest this plus 0.5 s of robot time after the cancel) and of the stop streamed '
+          'after a path tolerance violation', 0.05, 10.0,
           runtime=True),
     Param('state_timeout', 2.0, 'wall s without a state sample, or without a controller '
           'status, before the goal aborts (the robot itself is safe sooner: controller '
@@ -410,12 +431,11 @@ class TrajectoryNode(LambdaNode):
                                    traj.tip_velocity[rows])
                 sent = rows.stop
             if goal_handle.is_cancel_requested:
-                # a new goal id: the controller drops the references already streamed ahead
-                self.goal_counter += 1
-                self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now)
+                # the references end now, whatever was streamed ahead: no stop to plan first
+                message = self._wait_for_rest(self._end_references(goal_id, traj, t_start, now))
                 goal_handle.canceled()
                 return FollowPath.Result(success=False, error_code=FollowPath.Result.CANCELED,
-                                         message='cancelled: brought to rest')
+                                         message=message)
             state = self.current()
             if state is None:
                 return self._abort(goal_handle, self.streams_lost())
@@ -424,9 +444,7 @@ class TrajectoryNode(LambdaNode):
             error = math.hypot(tip_x - traj.tip[k, 0], tip_y - traj.tip[k, 1])
             violated = tolerances.violated('path', error)
             if violated:
-                self.goal_counter += 1
-                self._stream_stop(self.goal_counter, traj, max(0.0, now - t_start), now,
-                                  from_robot=True)
+                self._stop_from_robot(goal_id, traj, t_start, now)
                 return self._abort(goal_handle, violated,
                                    FollowPath.Result.PATH_TOLERANCE_VIOLATED)
             if t_state >= t_end:
@@ -471,29 +489,94 @@ class TrajectoryNode(LambdaNode):
             setattr(msg, name, np.asarray(rows, dtype=float).reshape(-1).tolist())
         self.ref_pub.publish(msg)
 
-    def _stream_stop(self, goal_id, traj, t_rel, t0, from_robot: bool = False):
-        """Bring the robot to rest from the desired state at t_rel, starting at t0 (see
-        lambda_control.stop); ``from_robot``: from the sleds' measured state instead (newest
-        ground truth, when it is fresh: a robot far off its path is not pulled back to it
-        first). The whole stop is sent at once (the robot must stop even if this node dies),
-        in chunks of at most 100 samples so that no message blocks the controller for long."""
-        dt = traj.t[1] - traj.t[0]
-        k = min(int(round(t_rel / dt)), len(traj) - 1)
-        q0, v0 = traj.q_i[k].copy(), traj.qd_i[k].copy()
-        if from_robot and self.last_state is not None and self.fresh(self.last_state_wall):
-            m = self.state(self.last_state)
-            q0[:], v0[:] = 0.0, 0.0                 # the arms' elastic state: at rest
-            q0[:2], v0[:2] = m.sled_position, m.sled_velocity
-        stop = plan_stop(self.reduced, q0, v0, self.v['stop_time'], dt,
-                         0.8 * self.params.force_limit)
-        times = t0 + stop.t
-        for k in range(0, len(times), 100):
-            rows = slice(k, k + 100)
-            self.publish_chunk(goal_id, times[rows], stop.phase[rows],
-                               stop.q_i[rows], stop.qd_i[rows], stop.qdd_i[rows],
-                               stop.beta[rows], stop.force[rows], stop.tip[rows],
-                               stop.tip_velocity[rows])
-        self.get_logger().info(f"stopping in {stop.meta['duration_s']:.2f} s")
+    def _end_references(self, goal_id, traj, t_start, now) -> float:
+        """End the goal's references at ``now`` (s, this node's clock): one chunk of NO_GOAL
+        holding the path's sample at or before then (before the horizon: its first), stamped
+        with its time; the controller drops every sample after it that it buffered, and where
+        they end in motion brings the sleds to rest from the last desired state (SledStop).
+        Returns that time (s)."""
+        dt = float(traj.t[1] - traj.t[0])
+        k = min(len(traj) - 1, max(0, math.floor((now - t_start) / dt + 1e-9)))
+        t_end = min(now, t_start + float(traj.t[k]))
+        rows = slice(k, k + 1)
+        self.publish_chunk(NO_GOAL, [t_end], [PHASE_STOP], traj.q_i[rows], traj.qd_i[rows],
+                           traj.qdd_i[rows], traj.beta[rows], traj.force[rows], traj.tip[rows],
+                           traj.tip_velocity[rows])
+        self.get_logger().info(f'goal {goal_id} cancelled: its references end at '
+                               f'{t_end:.3f} s; the controller stops the sleds')
+        return t_end
+
+    def _wait_for_rest(self, t_end: float) -> str:
+        """Wait, in robot time, until the sleds are at rest after the references ended at
+        ``t_end`` (s): slower than REST_SPEED for REST_WINDOW s by the ground truth, or, without
+        one (as on hardware), once the controller's stop_time has passed; at the latest
+        stop_time + REST_MARGIN s after ``t_end``. The cancelled goal's message."""
+        stop_time = self.v['stop_time']
+        rest_since = None
+        while True:
+            state = self.current()
+            if state is None:
+                return f'cancelled: references ended; not confirmed at rest: {self.streams_lost()}'
+            truth = self.sled_speed()
+            if truth is None:
+                if state[0] >= t_end + stop_time:
+                    return 'cancelled: brought to rest'
+            else:
+                stamp, speed = truth
+                rest_since = None if speed >= REST_SPEED else \
+                    stamp if rest_since is None else rest_since
+                if rest_since is not None and stamp - rest_since >= REST_WINDOW:
+                    return 'cancelled: brought to rest'
+                if stamp >= t_end + stop_time + REST_MARGIN:
+                    return (f'cancelled: brought to rest (the sleds still move at '
+                            f'{1e3 * speed:.1f} mm/s {stop_time + REST_MARGIN:.1f} s after: '
+                            "the arm's vibration decaying)")
+            time.sleep(0.005)
+
+    def sled_speed(self) -> tuple[float, float] | None:
+        """(robot time s, faster sled's speed m/s) of the newest ground truth, None when it is
+        not fresh."""
+        if self.last_state is None or not self.fresh(self.last_state_wall):
+            return None
+        m = self.state(self.last_state)
+        return to_seconds(m.header.stamp), float(np.max(np.abs(m.sled_velocity)))
+
+    def _stop_from_robot(self, goal_id, traj, t_start, now) -> None:
+        """Bring the robot to rest from the sleds' measured state (newest ground truth: a robot
+        far off its path is not pulled back to it first): a SledStop in stop_time s (or sooner
+        near the rail's ends), from the path's first sample on its grid STOP_LEAD s after
+        ``now`` (or after the newest state, should this node's clock lag), streamed whole
+        under a new goal id, which replaces what the controller buffered (the robot stops even
+        if this node dies): first 20 samples (computed in a few ms), then chunks of 100 (about
+        10 ms each, well ahead of their time), so that no message blocks the controller for
+        long. Without ground truth, from the desired state: the references end."""
+        truth = None if self.last_state is None or not self.fresh(self.last_state_wall) \
+            else self.state(self.last_state)
+        if truth is None:
+            self._end_references(goal_id, traj, t_start, now)
+            return
+        dt = float(traj.t[1] - traj.t[0])
+        newest = max(now, to_seconds(truth.header.stamp))     # a clock that lags the robot's
+        t0 = t_start + dt * math.ceil((newest + STOP_LEAD - t_start) / dt)
+        stop = SledStop.within(self.params.travel, t0, truth.sled_position,
+                               truth.sled_velocity, self.v['stop_time'])
+        n, n_i = int(math.ceil(stop.duration / dt)) + 1, traj.q_i.shape[1]
+        self.goal_counter += 1
+        guess = None
+        for k in [0, *range(20, n, 100)]:
+            times = t0 + dt * np.arange(k, min(n, 20 if k == 0 else k + 100))
+            q, qd, qdd = (np.zeros((len(times), n_i)) for _ in range(3))
+            beta, tip, tip_velocity = (np.zeros((len(times), 2)) for _ in range(3))
+            for j, t in enumerate(times):
+                q[j, :2], qd[j, :2], qdd[j, :2] = stop.at(t)        # the arms at rest
+                full, full_d = self.reduced.complete(q[j], qd[j], guess)
+                guess = beta[j] = full[2:4]
+                tip[j] = self.reduced.tip_position(full)
+                tip_velocity[j] = self.reduced.tip_velocity(full, full_d)
+            self.publish_chunk(self.goal_counter, times, np.full(len(times), PHASE_STOP), q,
+                               qd, qdd, beta, np.zeros((len(times), 2)), tip, tip_velocity)
+        self.get_logger().info(f'goal {goal_id}: stopping from the measured state in '
+                               f'{stop.duration:.2f} s')
 
     def _metrics(self, traj, t_start) -> tuple[dict, str]:
         """The goal's metrics ({name: value}, METRIC_NAMES) from the decimated states collected
