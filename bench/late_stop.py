@@ -46,7 +46,7 @@ def run(plant: str, load: str, duration: float, priority: int) -> tuple[np.ndarr
         def _count_instants(self, missed, instants):
             flags.extend([1] * missed + [0] * (instants - missed))
             super()._count_instants(missed, instants)
-    loop = built.control_loop(simulated_robot(params, plant, realtime=True),
+    loop = built.control_loop(simulated_robot(params, plant),
                               CommandSupervisor.for_robot(params, WATCHDOG_TIMEOUT,
                                                           WATCHDOG_RAMP_TIME),
                               clock_mode='realtime', outbox_size=5000, priority=priority,

@@ -224,7 +224,7 @@ def floor(plant: str, args) -> dict:
     traj = compute_feedforward(reduced, make_path(args.path, reduced.tip_position(
         reduced.home()[0]), sample_rate=params.control_rate))
     loop = built.control_loop(
-        simulated_robot(params, plant, realtime=True),
+        simulated_robot(params, plant),
         CommandSupervisor.for_robot(params, WATCHDOG_TIMEOUT, WATCHDOG_RAMP_TIME),
         clock_mode='realtime', statistics_every=1000, outbox_size=5000, priority=80)
     windows = []

@@ -3,8 +3,8 @@
 
 Measures (each call timed on its own; median and p99 in microseconds unless stated):
 plant right-hand side (q_i'' of the plant), reduced model (Mbar, fbar, Bbar), one plant step
-(one 1 ms control period at the default integration step; the exact plant's with its Newton
-Jacobian kept across periods and recomputed every period), the real-time factor of simulating
+(one 1 ms control period at the default integration step; the exact robot's, sample and sensor
+reading included, near home and under the eight's feedforward), the real-time factor of simulating
 10 s of the plant, every control law's step, the feedforward solve for both paths (s) and the
 load of a cached feedforward (ms). No assertions: shared VMs are noisy; compare runs.
 """
@@ -40,15 +40,21 @@ def timed(fn, n: int, *args, warmup: int = 50, **kwargs) -> list:
 
 
 def machine() -> dict:
-    model = platform.processor()
+    """The CPU (model name, family and model: the same name covers VMs 2x apart), cores and
+    Python of this run."""
+    info = {'model name': platform.processor(), 'cpu family': None, 'model': None}
     try:
         for line in open('/proc/cpuinfo'):
-            if line.startswith('model name'):
-                model = line.split(':', 1)[1].strip()
+            key, _, value = line.partition(':')
+            key = key.strip()
+            if key in info and (info[key] is None or key == 'model name'):
+                info[key] = value.strip()
+            if key == 'model name':
                 break
     except OSError:
         pass
-    return {'cores': os.cpu_count(), 'cpu': model, 'python': platform.python_version()}
+    return {'cores': os.cpu_count(), 'cpu': info['model name'], 'cpu_family': info['cpu family'],
+            'cpu_model': info['model'], 'python': platform.python_version()}
 
 
 def main(argv=None) -> int:
@@ -90,20 +96,32 @@ def main(argv=None) -> int:
 
     res['plant_step_us'] = stats(timed(plant_step, args.n // 2))
     res['plant_step_us']['integration_step_s'] = sim.step
-    # the exact plant: one period = advance (drives, friction, implicit steps) + its sample;
-    # 'exact' keeps the Newton Jacobian across periods (offline, lockstep), 'exact_realtime'
-    # recomputes it every period (real time)
+    # the exact plant: one period = advance (drives, friction, implicit steps) + its sample and
+    # sensor reading; 'exact' near home (the input above), 'exact_eight' under the eight's
+    # feedforward forces (open loop: large, fast motion, the Jacobian updated more often)
     from lambda_hardware.driver import ExactRobot
-    for key, keep in (('exact', True), ('exact_realtime', False)):
-        exact = ExactRobot(p, keep_jacobian=keep)
+    eight = stable_inversion(reduced, make_path('eight', reduced.tip_position(reduced.home()[0]),
+                                                sample_rate=p.control_rate))
+    for key in ('exact', 'exact_eight'):
+        exact = ExactRobot(p)
+        if key == 'exact_eight':
+            exact.reset(eight.q_i[0, :2])
 
-        def exact_step(robot=exact):
+        def exact_step(robot=exact, key=key):
             step_count[0] += 1
-            f = 3.0 * np.cos(0.01 * step_count[0])
-            robot.step((f, -0.5 * f), p.control_period)
+            if key == 'exact':
+                f = 3.0 * np.cos(0.01 * step_count[0])
+                robot.step((f, -0.5 * f), p.control_period)
+            else:
+                robot.step(eight.force[step_count[0] % len(eight)], p.control_period)
 
-        res['plant_step_us'][key] = stats(timed(exact_step, args.n // 2, warmup=200))
+        step_count[0] = 0
+        res['plant_step_us'][key] = stats(timed(exact_step, min(args.n // 2, len(eight) - 300),
+                                                warmup=200))
         res['plant_step_us'][key]['elements'] = [exact.plant.n1, exact.plant.n2]
+        res['plant_step_us'][key]['integration_step_s'] = exact.plant.step
+        res['plant_step_us'][key]['jacobian_updates_per_period'] = \
+            exact.plant.jacobian_updates / step_count[0]
         exact.close()
     sim = FixedStepIntegrator(plant)
     t0 = time.perf_counter()
@@ -157,7 +175,7 @@ def main(argv=None) -> int:
     print(f"machine: {res['machine']}")
     for key in ('plant_rhs_us', 'reduced_model_us', 'plant_step_us'):
         print(f'{key:<28} p50 {res[key]["p50"]:8.1f} us   p99 {res[key]["p99"]:8.1f} us')
-    for key in ('exact', 'exact_realtime'):
+    for key in ('exact', 'exact_eight'):
         s = res['plant_step_us'][key]
         print(f'{f"plant_step_us ({key})":<28} p50 {s["p50"]:8.1f} us   p99 {s["p99"]:8.1f} us')
     print(f"{'plant real-time factor':<28} {res['plant_realtime_factor_10s']:.2f}x "

@@ -26,7 +26,7 @@ def metrics(path: str, step_factor: float, bvp_tolerance: float) -> dict:
     traj = stable_inversion(reduced, make_path(path, reduced.tip_position(reduced.home()[0]),
                                                config=config, sample_rate=params.control_rate))
     controller = assembly.build(params, 'r-nlc', reduced=reduced)
-    plant = params.with_overrides({'simulation.step': params.data['simulation']['step']
+    plant = params.with_overrides({'exact_plant.step': params.exact['step']
                                    * step_factor})
     robot = simulated_robot(plant, 'exact')
     try:

@@ -117,8 +117,7 @@ class ControlLoopNode(ManagedNode):
         params, law = built.params, built.law
         sys.setswitchinterval(v['gil_switch_interval'])
         rate = params.control_rate
-        self.robot = simulated_robot(params, v['plant_model'],
-                                     realtime=v['clock_mode'] == 'realtime')
+        self.robot = simulated_robot(params, v['plant_model'])
         self.estimator, self.controller = built.estimator, built.controller
         supervisor = CommandSupervisor.for_robot(params, v['watchdog_timeout'],
                                                  v['watchdog_ramp_time'])

@@ -52,8 +52,13 @@ exact_plant:                   # geometrically exact plant (Exudyn, ANCF cable e
   friction: true               # sled friction (sleds.friction) on
   drives: true                 # sled forces through the drives (sleds.drive)
   spectral_radius: 0.9         # generalized-alpha rho_inf (1: no numerical damping)
-  newton_relative_tolerance: 1.0e-6   # tighter stalls on these thin strips (EA/EI ~ 5e6)
+  newton_relative_tolerance: 1.0e-5   # the third modified-Newton iteration lands there; 1e-6 costs a
+                                      # fourth (12 % more) and moves the tip by 0.1 um; tighter than
+                                      # 1e-6 stalls on these thin strips (EA/EI ~ 5e6)
   newton_absolute_tolerance: 1.0e-6   # N
+  step: 0.001                  # s, fixed integration step (a whole number per control period): one
+                               # step per period, whose metrics are within 0.35 % of a 0.125 ms step's
+                               # (tests/integration/test_convergence.py, docs/realtime.md)
 sensors:                       # what the robot measures (lambda_hardware.sensors); the controllers see only this
   ideal: false                 # true: exact values (no quantization, noise, offsets, filter), for tests
   seed: 1                      # noise and gauge offsets are drawn from this seed
@@ -78,4 +83,5 @@ control:                      # the sampled loop of the drives; every node and s
                                # on a loaded 2-vCPU VM misses bursts of up to about half a 2 s
                                # window and still tracks (docs/realtime.md, "late stop")
 simulation:
-  step: 0.0005                 # fixed integration step, s (a whole number of steps per period)
+  step: 0.0005                 # fixed integration step of the ffrf plant (RK4), s (a whole number of
+                               # steps per period)

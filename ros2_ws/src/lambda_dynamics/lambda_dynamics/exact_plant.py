@@ -11,9 +11,11 @@ with omega_1 this model's own first natural frequency at home (sleds locked) and
 modal damping ratio of robot.yaml: the first mode gets exactly that damping, higher modes more.
 Sled friction (``lambda_dynamics.friction``) and the drives (``lambda_dynamics.drive``) act on
 the sleds, evaluated at the start of every integration step. Integration: Exudyn's implicit
-generalized-alpha at the parameter set's fixed step, one solver run per control period, each
-starting from the previous run's Newton Jacobian (modified Newton updates it when it converges
-too slowly) unless ``keep_jacobian`` is off.
+generalized-alpha at the fixed step ``exact_plant.step`` (one step per control period by
+default), one solver run per control period, each starting from the previous run's Newton
+Jacobian (modified Newton updates it when it converges too slowly) unless ``keep_jacobian`` is
+off. The sample (chord angles, modal projection, curvatures) is compiled
+(``lambda_dynamics.exact_sample``).
 
 Outputs are those of the floating-frame plant, so every consumer works unchanged: sled states,
 chord angles beta_k (base joint to the arm's other joint) and their rates, the tip, and elastic
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .drive import SledDrives
+from .exact_sample import curvature, sample
 from .friction import Friction
 from .loop_closure import branch_angles
 from .model import LambdaModel
@@ -44,7 +47,8 @@ def _exudyn():
 @dataclass(frozen=True)
 class ExactState:
     """One sample: q = [s1, s2, beta1, beta2, eta...] and qd (SI units, eta onto the ffrf plant's
-    shape functions), tip and tip_velocity (2,) in m and m/s, applied_force (2,) in N."""
+    shape functions), tip and tip_velocity (2,) in m and m/s, applied_force (2,) in N, and the
+    curvature (P,) in 1/m at the plant's ``curvature_points``."""
 
     time: float
     q: np.ndarray
@@ -52,6 +56,7 @@ class ExactState:
     tip: np.ndarray
     tip_velocity: np.ndarray
     applied_force: tuple
+    curvature: np.ndarray
 
 
 class _HermiteArm:
@@ -90,11 +95,12 @@ def add_cable(mbs, params: RobotParameters, base, angle: float, length: float, n
     nodes = [mbs.AddNode(ii.NodePoint2DSlope1(referenceCoordinates=[
         base[0] + c * x, base[1] + s * x, c, s])) for x in np.linspace(0.0, length, n_elements + 1)]
     elements = [mbs.AddObject(ii.Cable2D(
-        physicsLength=length / n_elements, massPerLength=params.mass_per_length,
+        length=length / n_elements, massPerLength=params.mass_per_length,
         bendingStiffness=params.bending_stiffness,
         axialStiffness=params.axial_stiffness,
         bendingDamping=stiffness_damping * params.bending_stiffness,
-        axialDamping=stiffness_damping * params.axial_stiffness, nodeNumbers=[a, b]))
+        axialDamping=stiffness_damping * params.axial_stiffness, nodeNumbers=[a, b],
+        useReducedOrderIntegration=True))     # Gauss orders 5 / 3: 6 % cheaper, the same to 1e-8 m
         for a, b in zip(nodes, nodes[1:])]
     return nodes, elements
 
@@ -119,14 +125,17 @@ class ExactPlant:
     switches; damping: structural damping on; spectral_radius: override; sleds_locked: the sleds
     held on the rail (for modal analysis); keep_jacobian: each period's solver run starts with
     the previous run's Newton Jacobian (False: recomputes it every period, the same motion to
-    the Newton tolerance, dearer on average but evenly per period: for a deadline).
+    the Newton tolerance, dearer on average but evenly per period: for a deadline);
+    curvature_points: (arm 1 or 2, distance from its base in m) pairs whose curvature every
+    ``state`` reports (the strain gauges').
     """
 
     def __init__(self, params: RobotParameters | None = None, *, friction: bool | None = None,
                  drives: bool | None = None, damping: bool = True,
                  spectral_radius: float | None = None, sleds_locked: bool = False,
-                 keep_jacobian: bool = True):
+                 keep_jacobian: bool = True, curvature_points=()):
         self.params = p = params if params is not None else default_parameters()
+        self.curvature_points = tuple((int(arm), float(x)) for arm, x in curvature_points)
         self.keep_jacobian = keep_jacobian
         ex = p.exact
         self.friction = Friction.from_parameters(p.friction) \
@@ -136,7 +145,7 @@ class ExactPlant:
         self.spectral_radius = ex['spectral_radius'] if spectral_radius is None \
             else spectral_radius
         self.sleds_locked = sleds_locked
-        self.step = p.step
+        self.step = float(ex['step'])
         self.n1 = int(ex['arm1_elements'])
         self.n2 = int(ex['arm2_elements'])
         self.n1_joint = round(self.n1 * p.joint_position / p.arm1_length)
@@ -167,8 +176,10 @@ class ExactPlant:
         filt = np.linalg.solve(arm.shapes.T @ M @ arm.shapes, arm.shapes.T @ M) \
             if arm.n_modes else np.zeros((0, fe.n_dof))
         columns = [filt[:, [fe.dof(xj, c) for xj in x]] for c in (U, W, THETA)]
-        return _Projection(maps=np.vstack([herm.pos, herm.slope]).T, x=x, n=x.size,
-                           u=columns[0], w=columns[1], theta=columns[2])
+        contiguous = np.ascontiguousarray           # (the compiled sample's layout)
+        return _Projection(maps=contiguous(np.vstack([herm.pos, herm.slope]).T), x=x, n=x.size,
+                           u=contiguous(columns[0]), w=contiguous(columns[1]),
+                           theta=contiguous(columns[2]))
 
     def _build(self, s1: float, s2: float) -> None:
         exu, ii = _exudyn()
@@ -184,7 +195,7 @@ class ExactPlant:
         self.sled_nodes, self._sled_x_markers = [], []
         for s in (s1, s2):
             node = mbs.AddNode(ii.NodePoint2D(referenceCoordinates=[s, 0.0]))
-            mbs.AddObject(ii.MassPoint2D(physicsMass=p.sled_mass, nodeNumber=node))
+            mbs.AddObject(ii.MassPoint2D(mass=p.sled_mass, nodeNumber=node))
             mx = self._coordinate(node, 0)
             self._constrain(self._coordinate(node, 1), self._ground_marker[1], 0.0)
             if self.sleds_locked:          # (marker coordinates are displacements)
@@ -199,7 +210,7 @@ class ExactPlant:
         tip = self.arm_nodes[0][-1]
         tip_xy = [s1 + p.arm1_length * math.cos(b1), p.arm1_length * math.sin(b1)]
         self.tip_node = mbs.AddNode(ii.NodePoint2D(referenceCoordinates=tip_xy))
-        mbs.AddObject(ii.MassPoint2D(physicsMass=p.tip_mass, nodeNumber=self.tip_node))
+        mbs.AddObject(ii.MassPoint2D(mass=p.tip_mass, nodeNumber=self.tip_node))
         self._tie(self.tip_node, tip)
         self._loads = [mbs.AddLoad(ii.LoadCoordinate(markerNumber=m, load=0.0))
                        for m in self._sled_x_markers]
@@ -256,6 +267,29 @@ class ExactPlant:
             self._arm_gather.append(np.stack([
                 np.column_stack([first, first + 2]).reshape(-1),         # x, x'
                 np.column_stack([first + 1, first + 3]).reshape(-1)]))   # y, y'
+        self._probe = self._curvature_probe(self.curvature_points)
+        self._arm_samples = tuple(
+            (self._arm_gather[k], joint, pr.maps, pr.x, pr.u, pr.w, pr.theta)
+            for k, (joint, pr) in enumerate(((self.n1_joint, self._projection[0]),
+                                             (self.n2, self._projection[1]))))
+
+    def _curvature_probe(self, points) -> tuple:
+        """``exact_sample.curvature``'s arguments for the (arm, x) points: each point's arm's
+        nodal indices (P, 2, W) and its Hermite weights for r' and r'' (P, W), padded to the
+        longer arm's W = 2(N+1) with index 0 and weight 0."""
+        p = self.params
+        width = max(g.shape[1] for g in self._arm_gather)
+        gather = np.zeros((len(points), 2, width), dtype=np.int64)
+        slope, curve = np.zeros((len(points), width)), np.zeros((len(points), width))
+        for k, (arm, x) in enumerate(points):
+            if arm not in (1, 2):
+                raise ValueError(f'curvature point on arm {arm}: the arms are 1 and 2')
+            length, n = (p.arm1_length, self.n1) if arm == 1 else (p.arm2_length, self.n2)
+            herm = _HermiteArm(length, n, [x])
+            w = 2 * (n + 1)
+            gather[k, :, :w] = self._arm_gather[arm - 1]
+            slope[k, :w], curve[k, :w] = herm.slope[0], herm.curve[0]
+        return gather, slope, curve
 
     def _settings(self):
         exu, _ = _exudyn()
@@ -286,6 +320,8 @@ class ExactPlant:
         self._keep_jacobian = False
         self._build(float(s1), float(s2))
         self._failed = ''
+        self._qv = None
+        self._loads_per_step = False
         self._mass_matrix = None
         self.settings = self._settings()
         self.solver = exu.MainSolverImplicitSecondOrder()
@@ -297,24 +333,31 @@ class ExactPlant:
             self.drives.reset()
 
     def _pre_step(self, mbs, t) -> bool:
-        """Exudyn's hook before each step: the drive forces and the friction at the step's
-        start; at the first step of a solver run, the Newton Jacobian of the previous run is
-        kept (see ``advance``)."""
+        """Exudyn's hook before each step: at the first step of a solver run, the Newton
+        Jacobian of the previous run is kept (see ``advance``); in a run of several steps, the
+        drive forces and the friction at each step's start."""
         if self._keep_jacobian:
             self._keep_jacobian = False
             conv = self.solver.conv
             conv.jacobianUpdateRequested = False
             self.solver.conv = conv
+        if self._loads_per_step:
+            self._apply_loads()
+        return True
+
+    def _apply_loads(self) -> None:
+        """The sled loads of the next step: the drives' output advanced over it and the
+        friction at its start."""
         force = self.drives.advance(self._command, self.step) if self.drives is not None \
             else self._command
         self.applied_force = force
+        mbs = self.mbs
         v = mbs.systemData.GetODE2Coordinates_t()
         for k in range(2):
             total = force[k]
             if self.friction is not None:
                 total += self.friction.force(v[self._sled_index[k]])
             mbs.SetLoadParameter(self._loads[k], 'load', total)
-        return True
 
     def advance(self, command, duration: float) -> None:
         """Integrate ``duration`` s (a whole number of steps) with the force command (F1, F2 in
@@ -326,6 +369,7 @@ class ExactPlant:
         if self._failed:
             raise PlantFault(self._failed)
         self._command = (u0, u1)
+        self._qv = None
         n_steps = max(1, int(round(duration / self.step)))
         it = self.solver.it
         it.startTime, it.endTime = self.time, self.time + n_steps * self.step
@@ -337,6 +381,10 @@ class ExactPlant:
         # periods/s with a ROS executor beside it.)
         # (a new solver has no Jacobian to keep before its first run)
         self._keep_jacobian = self.keep_jacobian and self.jacobian_updates > 0
+        # one step per run (the default): its loads are set here, not in a Python callback
+        self._loads_per_step = n_steps > 1
+        if not self._loads_per_step:
+            self._apply_loads()
         try:
             ok = self.solver.SolveSteps(self.mbs, self.settings)
         finally:
@@ -364,69 +412,35 @@ class ExactPlant:
         g = self._arm_gather[k]
         return self._ref[g] + q[g]
 
+    def _coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ODE2 displacements and velocities of the current state (read once per state)."""
+        if self._qv is None:
+            sd = self.mbs.systemData
+            self._qv = (np.asarray(sd.GetODE2Coordinates()),
+                        np.asarray(sd.GetODE2Coordinates_t()))
+        return self._qv
+
     def state(self) -> ExactState:
         """The current sample (see ExactState)."""
-        q = self.mbs.systemData.GetODE2Coordinates()
-        v = self.mbs.systemData.GetODE2Coordinates_t()
-        si = self._sled_index
-        q_out, qd_out = [*(self._ref[si] + q[si])], [*v[si]]
-        etas, eta_rates = [], []
-        for k, joint in ((0, self.n1_joint), (1, self.n2)):
-            z, zd = self._nodal(k, q), v[self._arm_gather[k]]
-            r0, v0 = z[:, 0], zd[:, 0]
-            chord, chord_rate = z[:, 2 * joint] - r0, zd[:, 2 * joint] - v0
-            beta = math.atan2(chord[1], chord[0])
-            beta_rate = float(chord[0] * chord_rate[1] - chord[1] * chord_rate[0]) \
-                / float(chord @ chord)
-            q_out.append(beta)
-            qd_out.append(beta_rate)
-            eta, eta_rate = self._project(k, z, zd, r0, v0, beta, beta_rate)
-            etas.append(eta)
-            eta_rates.append(eta_rate)
-        ti = self._tip_index
-        return ExactState(time=self.time, q=np.concatenate([q_out, *etas]),
-                          qd=np.concatenate([qd_out, *eta_rates]),
-                          tip=self._ref[ti] + q[ti], tip_velocity=v[ti].copy(),
-                          applied_force=tuple(self.applied_force))
-
-    def _project(self, k, z, zd, r0, v0, beta, beta_rate):
-        """Elastic coordinates (and rates) of arm k: its deflection relative to the chord at the
-        FE nodes of the ffrf model, through that model's modal filter."""
-        pr = self._projection[k]
-        if pr.u.shape[0] == 0:
-            return np.zeros(0), np.zeros(0)
-        n = pr.n
-        values = np.vstack([z, zd]) @ pr.maps          # (4, 2P): r, r' | rates
-        c, s = math.cos(beta), math.sin(beta)
-        px, py = values[0, :n] - r0[0], values[1, :n] - r0[1]
-        tx, ty = values[0, n:], values[1, n:]
-        vx, vy = values[2, :n] - v0[0], values[3, :n] - v0[1]
-        tvx, tvy = values[2, n:], values[3, n:]
-        along, across = c * px + s * py, -s * px + c * py
-        u, w = along - pr.x, across
-        u_rate = c * vx + s * vy + beta_rate * across
-        w_rate = -s * vx + c * vy - beta_rate * along
-        theta = np.arctan2(-s * tx + c * ty, c * tx + s * ty)
-        theta_rate = (tx * tvy - ty * tvx) / (tx * tx + ty * ty) - beta_rate
-        return (pr.u @ u + pr.w @ w + pr.theta @ theta,
-                pr.u @ u_rate + pr.w @ w_rate + pr.theta @ theta_rate)
+        q, v = self._coordinates()
+        q_out, qd_out, tip, tip_velocity, kappa = sample(
+            q, v, self._ref, self._sled_index, self._tip_index, *self._arm_samples, *self._probe)
+        return ExactState(time=self.time, q=q_out, qd=qd_out, tip=tip, tip_velocity=tip_velocity,
+                          applied_force=tuple(self.applied_force), curvature=kappa)
 
     def curvature(self, arm: int, x) -> np.ndarray:
         """Curvature (1/m, counter-clockwise positive) of arm ``arm`` (1 or 2) at distances x
         (m) from its base: (r' x r'') / |r'|^3 of the deformed centre line."""
-        key = (arm, tuple(float(v) for v in np.atleast_1d(x)))
-        herm = self._curvature_maps.get(key)
-        if herm is None:
-            length, n = ((self.params.arm1_length, self.n1) if arm == 1
-                         else (self.params.arm2_length, self.n2))
-            herm = self._curvature_maps[key] = _HermiteArm(length, n, key[1])
-        z = self._nodal(arm - 1, self.mbs.systemData.GetODE2Coordinates())
-        d1, d2 = z @ herm.slope.T, z @ herm.curve.T            # (2, P) each
-        return (d1[0] * d2[1] - d1[1] * d2[0]) / np.hypot(d1[0], d1[1]) ** 3
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        key = (arm, x.tobytes())
+        probe = self._curvature_maps.get(key)
+        if probe is None:
+            probe = self._curvature_maps[key] = self._curvature_probe([(arm, v) for v in x])
+        return curvature(self._coordinates()[0], self._ref, *probe)
 
     def tip_angle(self) -> float:
         """Angle (rad, from +x) of arm 1's tangent at its tip."""
-        slope = self._nodal(0, self.mbs.systemData.GetODE2Coordinates())[:, -1]   # r' at x = L
+        slope = self._nodal(0, self._coordinates()[0])[:, -1]   # r' at x = L
         return math.atan2(float(slope[1]), float(slope[0]))
 
     def centerlines(self, points: int = 12) -> list[np.ndarray]:

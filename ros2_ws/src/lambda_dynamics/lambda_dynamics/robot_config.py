@@ -95,6 +95,7 @@ class ExactPlant(Model):
     spectral_radius: Annotated[float, Field(strict=True, ge=0.0, le=1.0)]
     newton_relative_tolerance: Positive
     newton_absolute_tolerance: Positive
+    step: Positive
 
 
 class StrainGauges(Model):
@@ -181,11 +182,12 @@ class RobotFile(Model):
 
     @model_validator(mode='after')
     def _robot(self):
-        period, step = self.control.period, self.simulation.step
-        steps = period / step
-        if abs(steps - round(steps)) > 1e-9 * steps:
-            raise invalid('simulation.step', f'{step} s does not divide control.period '
-                                             f'{period} s')
+        period = self.control.period
+        for key, step in (('simulation.step', self.simulation.step),
+                          ('exact_plant.step', self.exact_plant.step)):
+            steps = period / step
+            if abs(steps - round(steps)) > 1e-9 * steps:
+                raise invalid(key, f'{step} s does not divide control.period {period} s')
         lo, hi = self.rail.travel
         for i, s in enumerate(self.sleds.home):
             if not lo <= s <= hi:

@@ -101,8 +101,8 @@ def test_drive_follows_a_first_order_lag_in_force_steps():
 
 def test_plant_applies_the_drive_output():
     plant = ExactPlant(P, friction=False)
-    plant.advance((1.0, -2.0), 0.001)        # two steps of 0.5 ms behind a 1 ms lag
-    # each step applies the lag advanced over it, in 0.01 N steps: after two, 1 - e^-1
+    plant.advance((1.0, -2.0), 0.001)        # one 1 ms period behind a 1 ms lag
+    # the force applied over a step is the lag advanced over it, in 0.01 N steps: 1 - e^-1
     lag = 1 - math.exp(-1.0)
     assert plant.state().applied_force == pytest.approx(
         (round(lag * 100) / 100, round(-2 * lag * 100) / 100), abs=1e-12)
@@ -155,6 +155,66 @@ def test_state_reports_the_ffrf_layout_and_a_closed_loop():
     plant.close()
 
 
+def numpy_sample(plant: ExactPlant):
+    """The sample's definition in numpy, from Exudyn's own nodal outputs: the chord from the
+    base joint to the arm's other joint, each arm's deflection relative to it at the ffrf
+    model's FE nodes through its modal filter, and the gauges' curvature (r' x r'') / |r'|^3."""
+    import exudyn
+
+    from lambda_dynamics.exact_plant import _HermiteArm
+    out = exudyn.OutputVariableType
+    mbs, p = plant.mbs, plant.params
+    betas, rates, etas, eta_rates, curvatures = [], [], [], [], []
+    for k, (nodes, joint, length, n) in enumerate((
+            (plant.arm_nodes[0], plant.n1_joint, p.arm1_length, plant.n1),
+            (plant.arm_nodes[1], plant.n2, p.arm2_length, plant.n2))):
+        # nodal [r, r'] and their rates, (2(N+1), 2) each
+        z = np.array([mbs.GetNodeOutput(i, out.Coordinates) for i in nodes]).reshape(-1, 2)
+        zd = np.array([mbs.GetNodeOutput(i, out.Coordinates_t) for i in nodes]).reshape(-1, 2)
+        z = z + np.array([mbs.GetNodeParameter(i, 'referenceCoordinates')
+                          for i in nodes]).reshape(-1, 2)
+        chord, chord_rate = z[2 * joint] - z[0], zd[2 * joint] - zd[0]
+        beta = math.atan2(chord[1], chord[0])
+        rate = (chord[0] * chord_rate[1] - chord[1] * chord_rate[0]) / (chord @ chord)
+        pr = plant._projection[k]
+        herm = _HermiteArm(length, n, pr.x)
+        c, s = math.cos(beta), math.sin(beta)
+        rot = np.array([[c, s], [-s, c]])                          # rail -> chord frame
+        rel, rel_rate = rot @ (herm.pos @ z - z[0]).T, rot @ (herm.pos @ zd - zd[0]).T
+        u, w = rel[0] - pr.x, rel[1]
+        u_rate, w_rate = rel_rate[0] + rate * rel[1], rel_rate[1] - rate * rel[0]
+        t, t_rate = herm.slope @ z, herm.slope @ zd
+        theta = np.arctan2(*(rot @ t.T)[::-1])
+        theta_rate = (t[:, 0] * t_rate[:, 1] - t[:, 1] * t_rate[:, 0]) / (t * t).sum(1) - rate
+        betas.append(beta)
+        rates.append(rate)
+        etas.append(pr.u @ u + pr.w @ w + pr.theta @ theta)
+        eta_rates.append(pr.u @ u_rate + pr.w @ w_rate + pr.theta @ theta_rate)
+        gauges = _HermiteArm(length, n, np.array([0.2, 0.5, 0.9]) * length)
+        d1, d2 = gauges.slope @ z, gauges.curve @ z
+        curvatures.append((d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+                          / np.hypot(d1[:, 0], d1[:, 1]) ** 3)
+    return betas, rates, etas, eta_rates, curvatures
+
+
+def test_the_compiled_sample_is_the_numpy_definition_at_a_large_deflection():
+    plant = ExactPlant(P)
+    for k in range(150):                     # the sleds driven apart: the arms bend by cm
+        plant.advance((20.0 * math.sin(0.04 * k), -20.0 * math.sin(0.04 * k)), 0.001)
+    s = plant.state()
+    betas, rates, etas, eta_rates, curvatures = numpy_sample(plant)
+    assert np.abs(np.concatenate(etas)).max() > 1e-3           # a large deflection (m)
+    np.testing.assert_allclose(s.q[2:4], betas, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.qd[2:4], rates, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(s.q[4:], np.concatenate(etas), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.qd[4:], np.concatenate(eta_rates), rtol=0, atol=1e-10)
+    for arm in (1, 2):
+        length = P.arm1_length if arm == 1 else P.arm2_length
+        np.testing.assert_allclose(plant.curvature(arm, np.array([0.2, 0.5, 0.9]) * length),
+                                   curvatures[arm - 1], rtol=1e-10, atol=1e-12)
+    plant.close()
+
+
 def test_a_solver_failure_is_a_plant_fault_and_the_plant_stays_stopped():
     from lambda_dynamics.simulation import PlantFault
     plant = ExactPlant(P, drives=False)
@@ -189,8 +249,8 @@ def test_a_finer_step_integrates_to_the_same_motion():
     """Any step the parameter set allows runs (a 0.25 ms step once overflowed the solver's step
     count and failed at t = 0), and halving it changes the motion by less than 1 %."""
     tips = []
-    for step in (P.step, P.step / 2):
-        plant = ExactPlant(P.with_overrides({'simulation.step': step}), friction=False,
+    for step in (P.exact['step'], P.exact['step'] / 2):
+        plant = ExactPlant(P.with_overrides({'exact_plant.step': step}), friction=False,
                            drives=False)
         for _ in range(100):
             plant.advance((5.0, -5.0), 0.001)

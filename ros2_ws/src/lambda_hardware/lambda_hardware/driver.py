@@ -55,18 +55,14 @@ class RobotDriver(Protocol):
 PLANT_MODELS = ('exact', 'ffrf')
 
 
-def simulated_robot(params: RobotParameters, plant_model: str = 'exact', *,
-                    realtime: bool = False) -> RobotDriver:
+def simulated_robot(params: RobotParameters, plant_model: str = 'exact') -> RobotDriver:
     """The simulated robot with the given plant: 'exact' (geometrically exact beams, drives,
     friction: the hardware stand-in) or 'ffrf' (the floating-frame plant configuration, fast).
-
-    realtime: stepped against a deadline. The exact plant then recomputes its Newton Jacobian
-    every period, an even cost per period; otherwise (offline, lockstep) it keeps it across
-    periods, about a fifth less on average (``make bench``), but the periods that update it
-    cost more than an even one and miss more deadlines (``ExactPlant``'s keep_jacobian; the
-    same motion either way, to far below the Newton tolerance)."""
+    The exact plant keeps its Newton Jacobian across periods in real time too: a period that
+    updates it costs about 250 us more, which fits the period, and the others half as much as
+    recomputing it every period (docs/realtime.md)."""
     if plant_model == 'exact':
-        return ExactRobot(params, keep_jacobian=not realtime)
+        return ExactRobot(params)
     if plant_model == 'ffrf':
         return SimulatedRobot(params)
     raise ValueError(f"unknown plant model '{plant_model}' (known: {', '.join(PLANT_MODELS)})")
@@ -177,37 +173,37 @@ class ExactRobot:
     friction; the sample's elastic coordinates are its deflection on the ffrf plant's shapes."""
 
     def __init__(self, params: RobotParameters, keep_jacobian: bool = True):
-        self.plant = ExactPlant(params, keep_jacobian=keep_jacobian)
+        self.sensor_layout = layout = SensorLayout.from_parameters(params)
+        # the plant reports the gauges' curvature with every state, in the layout's order
+        self.plant = ExactPlant(params, keep_jacobian=keep_jacobian,
+                                curvature_points=zip(layout.gauge_arm, layout.gauge_x))
         self.shape_model = self.plant.reference
         self.elastic_arm = self.plant.elastic_arm
         self.description = (f'exact plant, {self.plant.n1} + {self.plant.n2} beam elements, '
                             f"drives {'on' if self.plant.drives else 'off'}, friction "
                             f"{'on' if self.plant.friction else 'off'}")
-        self.sensor_layout = layout = SensorLayout.from_parameters(params)
         self.sensors = SensorModel(layout, params.control_period, params.gravity)
-        # (arm, gauge indices, their positions along the arm in m): fixed, built once
-        self._gauges = [(arm, rows, np.array(layout.gauge_x)[rows])
-                        for arm in (1, 2) for rows in (layout.gauges_on(arm),) if rows.size]
-        self._sample = self._read()
+        self._read()
         self._sense(reset=True)
 
     def _sense(self, reset: bool = False) -> None:
-        strain = np.zeros(self.sensor_layout.n_gauges)
-        for arm, rows, x in self._gauges:
-            strain[rows] = self.sensor_layout.half_thickness * self.plant.curvature(arm, x)
+        strain = self.sensor_layout.half_thickness * self._curvature
         if reset:
             self.sensors.reset(strain)
         s = self._sample
+        tip_angle = self.plant.tip_angle() if self.sensor_layout.accelerometer else 0.0
         self._reading = self.sensors.sample(s.time, s.q[:2], strain, s.applied_force,
-                                            s.tip_velocity, self.plant.tip_angle())
+                                            s.tip_velocity, tip_angle)
 
     def measure(self) -> SensorReading:
         return self._reading
 
-    def _read(self) -> RobotSample:
+    def _read(self) -> None:
+        """The plant's state into the sample and the gauges' curvature (1/m)."""
         s = self.plant.state()
-        return RobotSample(time=s.time, q=s.q, qd=s.qd, tip=s.tip, tip_velocity=s.tip_velocity,
-                           applied_force=s.applied_force)
+        self._sample = RobotSample(time=s.time, q=s.q, qd=s.qd, tip=s.tip,
+                                   tip_velocity=s.tip_velocity, applied_force=s.applied_force)
+        self._curvature = s.curvature
 
     def sample(self) -> RobotSample:
         return self._sample
@@ -216,7 +212,7 @@ class ExactRobot:
         """Advance by ``period`` with the force command held at the drives; PlantFault when the
         solver fails or a sled leaves the rail travel."""
         self.plant.advance(force, period)
-        self._sample = self._read()
+        self._read()
         self._sense()
         check_limit_switches(self.plant.params, self._sample.q, self._sample.time)
         return self._sample
@@ -227,7 +223,7 @@ class ExactRobot:
             self.plant.reset(s)
         except LoopClosureError as error:
             raise ValueError(str(error)) from None
-        self._sample = self._read()
+        self._read()
         self._sense(reset=True)
         return self._sample
 

@@ -37,19 +37,3 @@ def test_a_sled_driven_off_the_travel_stops_the_robot(plant):
     assert 'sled 1' not in str(tripped.value) and s.q[0] < hi
     robot.close()
 
-
-def test_the_real_time_exact_robot_pays_the_same_every_period():
-    """In real time the exact plant recomputes its Newton Jacobian every period (an even cost:
-    the periods that update a kept one cost more and miss deadlines); offline and in lockstep
-    it keeps it across periods (fewer in all). The same motion either way."""
-    samples, updates = {}, {}
-    for realtime in (True, False):
-        robot = simulated_robot(PARAMS, 'exact', realtime=realtime)
-        for k in range(200):
-            f = 5.0 * np.sin(2.0 * np.pi * k * PARAMS.control_period)
-            robot.step((f, -f), PARAMS.control_period)
-        samples[realtime], updates[realtime] = robot.sample(), robot.plant.jacobian_updates
-        robot.close()
-    assert updates[True] >= 200 > 2 * updates[False]
-    np.testing.assert_allclose(samples[False].q[:2], samples[True].q[:2], rtol=0, atol=1e-9)
-    assert abs(samples[True].q[0] - PARAMS.home[0]) > 1e-4         # it moved

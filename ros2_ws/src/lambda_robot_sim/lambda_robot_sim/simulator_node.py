@@ -214,7 +214,7 @@ class SimulatorNode(ManagedNode):
         except ParameterError as error:
             raise ParameterError(f'simulator: robot_parameters: {error}') from None
         lockstep = v['clock_mode'] == 'lockstep'
-        self.robot = simulated_robot(self.robot_params, v['plant_model'], realtime=not lockstep)
+        self.robot = simulated_robot(self.robot_params, v['plant_model'])
         self.period = self.robot_params.control_period
         rate = self.robot_params.control_rate
         self.supervisor = CommandSupervisor.for_robot(

@@ -278,12 +278,14 @@ def main(argv=None) -> int:
         spec['plant'], spec['paths'] = plant_model, paths
     rows = []
     bar = Progress(len(specs), f'compare ({plant_model} plant)', unit='run')
+    runs_started = time.perf_counter()
     with concurrent.futures.ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         for i, row in enumerate(pool.map(run_one, specs), 1):
             rows.append(row)
             bar.update(i, last=f"{row['case']} {row['path']} {row['controller']} "
                                f"{row['rms_error_mm']:.3f} mm")
     bar.close()
+    runs_wall = time.perf_counter() - runs_started
     plant = LambdaModel(default_parameters(), 'plant')
     observer = make_observer(reduced)
     stability = {law: {path: stability_report(plant, reduced, ControlLaw(
@@ -308,6 +310,7 @@ def main(argv=None) -> int:
                             'internal_eigenvalues': v['stable'].meta['internal_eigenvalues']}
                         for p, v in ff.items()},
         'wall_time_s': time.perf_counter() - started,
+        'runs_per_s': len(results) / runs_wall,   # the closed-loop runs (every case, law, path)
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(results))
@@ -323,7 +326,8 @@ def main(argv=None) -> int:
                   f'{s["worst_first_mode_damping"]:.4f} ({t["worst_first_mode_damping"]:.4f}) '
                   f'at t = {s["worst_first_mode_t_s"]:.1f} s')
     print(f'wrote {args.out / "compare.json"} and ' + ', '.join(map(str, files)))
-    print(f'finished in {time.perf_counter() - started:.1f} s')
+    print(f'finished in {time.perf_counter() - started:.1f} s ({len(results)} closed-loop runs '
+          f'in {runs_wall:.1f} s, {len(results) / runs_wall:.2f} runs/s)')
     return 0
 
 

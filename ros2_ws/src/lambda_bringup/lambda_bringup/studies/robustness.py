@@ -375,17 +375,20 @@ def main(argv=None) -> int:
             return 130
     wanted = {(i, law, path) for i in range(samples) for law in cfg['controllers']
               for path in cfg['paths']}
+    wall = time.perf_counter() - started
     rows = [r for r in done if run_key(r) in wanted]
     summary = summarize(rows)
     (args.out / 'summary.json').write_text(json.dumps(
         {'samples': samples, 'seed': cfg['seed'], 'plant': cfg['plant_model'],
          'estimator': cfg['estimator'], 'draws': cfg['draws'], 'summary': summary,
          'paired': paired(rows),
-         'wall_time_s': time.perf_counter() - started}, indent=1) + '\n')
+         'wall_time_s': wall, 'runs_this_call': len(tasks),
+         'runs_per_s': len(tasks) / wall if tasks else None}, indent=1) + '\n')
     figure = plot(rows, cfg, args.out)
     print(format_summary(summary))
-    print(f'wrote {runs_file}, {args.out / "summary.json"}, {figure} '
-          f'in {time.perf_counter() - started:.0f} s')
+    rate = f', {len(tasks) / wall:.2f} runs/s' if tasks else ''
+    print(f'wrote {runs_file}, {args.out / "summary.json"}, {figure}; {len(tasks)} runs in '
+          f'{wall:.0f} s{rate}')
     return 0
 
 

@@ -25,6 +25,15 @@ cost per period constant.
 The filter owns its parts, one module each: the gauge tare at rest (``tare``: the offsets),
 the health bookkeeping (``health``: gates, gauges taken out, NIS, the unhealthy latch) and its
 steady-state linearization for the loop analysis (``linear``).
+
+The arithmetic of a period is compiled (numba, cached on disk beside this file): ``_propagate``
+(the mean and covariance over one period from the model's accelerations, which come from the
+reduced model's own compiled kernel, ``LambdaModel.kernels.accelerations``), ``_innovations``
+(the prior's innovations and their variances, which the health's gates judge in Python) and
+``_correct`` (the gauges' least-squares combination, the Kalman gain, the new mean and
+covariance, the NIS). In numpy the same period took some 20 calls on 6x6 arrays, most of its
+time their per-call overhead; the class keeps the decisions (which readings, which update
+structure, health) and calls each of them once.
 """
 from __future__ import annotations
 
@@ -33,6 +42,7 @@ from dataclasses import dataclass
 from operator import attrgetter
 
 import numpy as np
+from numba import njit
 
 from lambda_dynamics.codegen import KERNEL_OK, loop_solve_error
 from lambda_dynamics.model import LambdaModel, LoopClosureError
@@ -52,9 +62,9 @@ class KalmanObserver:
     """Extended Kalman filter on the reduced model (see the module docstring).
 
     reduced: the controllers' model; layout: the robot's sensors; settings: the tuning;
-    period: s per step (the control period). The per-period path works on Python floats
-    where the arrays are tiny (numpy's per-call cost dominates at this size). ``tare`` (the
-    gauge offsets) and ``health`` (gates, gauges taken out, NIS, the latch) are its parts.
+    period: s per step (the control period). The per-period arithmetic is compiled (the
+    module's ``_propagate``, ``_innovations``, ``_correct``); ``tare`` (the gauge offsets) and
+    ``health`` (gates, gauges taken out, NIS, the latch) are its parts.
     """
 
     name = 'ekf'
@@ -73,8 +83,8 @@ class KalmanObserver:
         #: indices of the gauges the model can use, and of those it cannot (zero rows)
         self.gauges = tuple(int(g) for g in np.flatnonzero(nonzero))
         self.unused_gauges = tuple(int(g) for g in np.flatnonzero(~nonzero))
-        self.C = rows[list(self.gauges)]
-        self._rows = [tuple(float(v) for v in r) for r in self.C]
+        self.C = np.ascontiguousarray(rows[list(self.gauges)])
+        self._gauge_index = np.array(self.gauges, dtype=np.int64)
         self.r_encoder = max(layout.encoder_resolution ** 2 / 12.0, 1e-18)
         self.r_gauge = layout.gauge_noise ** 2 + settings.gauge_model_noise ** 2
         sig = np.array([settings.sled_acceleration_noise] * 2
@@ -87,12 +97,19 @@ class KalmanObserver:
         self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e)
                           ** 2)
         self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
+        self._steps = np.diag(self._fd)                   # row j: x's step in coordinate j
         self._F0 = np.eye(self.n_x)
         self._F0[:n_i, n_i:] += h * np.eye(n_i)
         self._accelerations = reduced.kernels.accelerations
         self._updates = {}
+        # the prior's innovations and variances, written by _innovations every update:
+        # encoders [innovation (m), variance (m^2)] x 2; used gauges [innovation, variance,
+        # tared reading] x G_used (strain, strain^2, strain)
+        self._encoder_prior = np.zeros((2, 2))
+        self._gauge_prior = np.zeros((3, len(self.gauges)))
         self.tare = GaugeTare(rows, self.rest_deflection, settings.tare_samples,
                               settings.rest_tolerance)
+        self._offsets = np.array(self.tare.offsets, dtype=float)    # the tare's, as an array
         # exact readings at rest repeat legitimately: no stuck gauges without noise
         self.health = FilterHealth(settings, self.C, self.gauges, layout.n_gauges,
                                    detect_stuck=not (layout.ideal or layout.gauge_noise == 0.0))
@@ -183,7 +200,7 @@ class KalmanObserver:
         used = rejected = 0
         if health.healthy:
             used, rejected = self._update(enc, strain)
-        if not (math.isfinite(float(self.P.sum())) and math.isfinite(float(self.x.sum()))):
+        if not _finite(self.x, self.P):
             health.fail('the estimate is not finite (filter diverged)')
         return self._estimate(reading.time, used, rejected)
 
@@ -202,6 +219,7 @@ class KalmanObserver:
         """One reading into the tare; when that completes it, gauges mostly invalid during it
         are taken out and the elastic state starts at the rest deflection."""
         if self.tare.add(enc, strain):
+            self._offsets = np.array(self.tare.offsets, dtype=float)
             self.health.take_out(self.tare.invalid)
             self.x = np.concatenate([self.x[:2], self.tare.rest, self.x[self.n_i:]])
 
@@ -219,14 +237,12 @@ class KalmanObserver:
         return periods
 
     def _predict(self, u) -> None:
-        """One period's prediction of x and P with the force u (2,) N held over it."""
-        n_i, h, fd = self.n_i, self.h, self._fd
-        j = self._A_col
-        acc = self._accelerations
-        x_now = self.x
-        # one column of the acceleration Jacobian per period (see the module docstring)
-        x_j = x_now.copy()
-        x_j[j] += fd[j]
+        """One period's prediction of x and P with the force u (2,) N held over it: the
+        model's accelerations at x and at x stepped in coordinate j (one column of their
+        Jacobian, see the module docstring), then ``_propagate``."""
+        n_i, j = self.n_i, self._A_col
+        acc, x_now = self._accelerations, self.x
+        x_j = x_now + self._steps[j]
         try:
             status, a, b1, b2 = acc(x_now[:n_i], x_now[n_i:], u[0], u[1], *self._beta)
             if status == KERNEL_OK:
@@ -241,77 +257,41 @@ class KalmanObserver:
             self.health.fail(f'model evaluation failed: {error}')
             return
         self._beta = (b1, b2)
-        x, a, a_j = x_now.tolist(), a.tolist(), a_j.tolist()
-        # F = I + h [[0, I], [da/dq, da/dq']]: column j of its lower half
-        column = [h * (p - q) / fd[j] for p, q in zip(a_j, a)]
-        if j >= n_i:
-            column[j - n_i] += 1.0
-        self._F[n_i:, j] = column
+        # new arrays, never changed in place: the estimates handed out hold views of them
+        x, P = np.empty(self.n_x), np.empty((self.n_x, self.n_x))
+        _propagate(x_now, self.P, self._F, self.Q, a, a_j, j, self.h, self._fd[j], x, P)
+        self.x, self.P = x, P
         self._A_col = (j + 1) % self.n_x
-        # the acceleration held over the period, as the drives hold the force: exact for it
-        qd = [v + h * ai for v, ai in zip(x[n_i:], a)]
-        self.x = np.array([p + 0.5 * h * (v + w) for p, v, w in zip(x[:n_i], x[n_i:], qd)] + qd)
-        F = self._F
-        self.P = F @ self.P @ F.T + self.Q
 
-    # --- the update, in its parts -------------------------------------------------------------
+    # --- the update ---------------------------------------------------------------------------
 
     def _update(self, enc, strain) -> tuple[int, int]:
         """The update with the readings (encoders (2,) m, gauges (G,) strain) that pass the
-        gates; (scalar measurements used, readings rejected)."""
-        x = self.x.tolist()
-        block = self.P[:self.n_i, :self.n_i].tolist()      # the prior covariance of q_i
-        enc_ok, nu, rejected = self._gate_encoders(enc, x, block)
-        if not self.health.healthy:
+        health's gates; (scalar measurements used, readings rejected)."""
+        health, encoders, gauges = self.health, self._encoder_prior, self._gauge_prior
+        _innovations(self.x, self.P, enc[0], enc[1], np.array(strain, dtype=float),
+                     self._offsets, self.C, self._gauge_index, self.r_encoder, self.r_gauge,
+                     encoders, gauges)
+        enc_ok, rejected = health.gate_encoders(*encoders.tolist())
+        if not health.healthy:
             return 0, rejected
-        g_ok, z = (), []
+        g_ok = ()
         if self.tare.done:
-            g_ok, z, gauges_rejected = self._gate_gauges(strain, x, block)
+            innovations, variances, _ = gauges.tolist()
+            g_ok, gauges_rejected = health.gate_gauges(innovations, variances)
             rejected += gauges_rejected
-        self.health.check_observable()
-        if not self.health.healthy:
+        health.check_observable()
+        if not health.healthy:
             return 0, rejected
         update = self._update_for(tuple(enc_ok), tuple(g_ok))
-        if update.index is None:
+        if not update.measurements:
             return 0, rejected
-        residual = self._combine_gauges(update, z, x, nu)
-        nis = self._apply_update(update, nu, block)
-        self.health.record_nis(nis + residual / self.r_gauge, update.measurements,
-                               self.tare.done)
+        x, P = np.empty(self.n_x), np.empty((self.n_x, self.n_x))
+        nis = _correct(self.x, self.P, update.index, update.sleds, update.R, update.L,
+                       update.rows, update.gauges, encoders, gauges, self.r_gauge, x, P)
+        self.x, self.P = x, P
+        health.record_nis(nis, update.measurements, self.tare.done)
         return update.measurements, rejected
-
-    def _gate_encoders(self, enc, x, block) -> tuple[list, list, int]:
-        """The encoders' innovations (m) against the prior x (2 n_i,) with its covariance
-        block (n_i, n_i), through the health's gate; (accepted (2,), innovations of the
-        accepted, rejected)."""
-        r = self.r_encoder
-        innovations = [enc[0] - x[0], enc[1] - x[1]]
-        accepted, rejected = self.health.gate_encoders(
-            innovations, [block[0][0] + r, block[1][1] + r])
-        return accepted, [v for v, ok in zip(innovations, accepted) if ok], rejected
-
-    def _gate_gauges(self, strain, x, block) -> tuple[list, list, int]:
-        """The used gauges' tared readings and innovations (strain) against the prior's
-        elastic coordinates, through the health's gate; (accepted (G_used,), the accepted
-        tared readings, rejected)."""
-        n_i = self.n_i
-        e, n_e, offsets, r = x[2:n_i], n_i - 2, self.tare.offsets, self.r_gauge
-        readings, innovations, variances = [], [], []
-        for c, g in zip(self._rows, self.gauges):
-            zk = strain[g] - offsets[g]
-            v = zk
-            for ci, ei in zip(c, e):
-                v -= ci * ei
-            var = r                         # c^T P_ee c + R of the scalar reading
-            for a in range(n_e):
-                row = block[2 + a]
-                for b in range(n_e):
-                    var += c[a] * row[2 + b] * c[b]
-            readings.append(zk)
-            innovations.append(v)
-            variances.append(var)
-        accepted, rejected = self.health.gate_gauges(innovations, variances)
-        return accepted, [zk for zk, ok in zip(readings, accepted) if ok], rejected
 
     def _update_for(self, enc_ok: tuple, g_ok: tuple) -> _UpdateStructure:
         """The update's structure for this combination of usable measurements (cached)."""
@@ -319,73 +299,28 @@ class KalmanObserver:
         found = self._updates.get(key)
         if found is not None:
             return found
-        n_i = self.n_i
+        n_i, n_e = self.n_i, self.n_i - 2
         sleds = [k for k in (0, 1) if enc_ok[k]]
-        r = [self.r_encoder] * len(sleds)
         working = np.array(g_ok, dtype=bool) if g_ok else np.zeros(len(self.gauges), bool)
         C = self.C[working]
-        L = rows = None
+        L, rows, gauges = np.zeros((0, 0)), np.zeros((0, n_e)), np.zeros(0, dtype=np.int64)
         R_e = np.zeros((0, 0))
         if determines(C):
             G_inv = np.linalg.inv(C.T @ C)
-            L = (G_inv @ C.T).tolist()
-            rows = [tuple(v) for v in C.tolist()]
+            L, rows = np.ascontiguousarray(G_inv @ C.T), np.ascontiguousarray(C)
+            gauges = np.flatnonzero(working).astype(np.int64)
             R_e = self.r_gauge * G_inv
-        index = sleds + (list(range(2, n_i)) if L is not None else [])
+        index = sleds + (list(range(2, n_i)) if L.size else [])
         m = len(index)
         R = np.zeros((m, m))
-        R[:len(sleds), :len(sleds)] = np.diag(r)
-        if L is not None:
+        R[:len(sleds), :len(sleds)] = np.diag([self.r_encoder] * len(sleds))
+        if L.size:
             R[len(sleds):, len(sleds):] = R_e
-        full = index == list(range(n_i))
         found = _UpdateStructure(
-            index=(slice(0, n_i) if full else index) if index else None, R=R.tolist(), L=L,
-            rows=rows,
-            measurements=len(sleds) + (int(working.sum()) if L is not None else 0))
+            index=np.array(index, dtype=np.int64), sleds=len(sleds), R=R, L=L, rows=rows,
+            gauges=gauges, measurements=len(sleds) + (len(gauges) if L.size else 0))
         self._updates[key] = found
         return found
-
-    def _combine_gauges(self, update: _UpdateStructure, z: list, x: list, nu: list) -> float:
-        """The accepted gauges' tared readings z as one least-squares measurement of the
-        elastic coordinates, L z: its innovations against the prior x appended to ``nu``;
-        returns the square sum (strain^2) of the residual no elastic state explains (0 without
-        enough gauges)."""
-        residual = 0.0
-        if update.L is None:
-            return residual
-        z_e = []
-        for row, xe in zip(update.L, x[2:self.n_i]):
-            ze = 0.0
-            for lk, zk in zip(row, z):
-                ze += lk * zk
-            z_e.append(ze)
-            nu.append(ze - xe)
-        for zk, c in zip(z, update.rows):
-            for ci, ze in zip(c, z_e):
-                zk -= ci * ze
-            residual += zk * zk
-        return residual
-
-    def _apply_update(self, update: _UpdateStructure, nu: list, block: list) -> float:
-        """The Kalman update of x and P with the innovations nu of ``update``'s measurements
-        (block: the prior covariance of q_i as lists); returns their NIS."""
-        n_i, P, idx = self.n_i, self.P, update.index
-        if isinstance(idx, slice):
-            S = [[v + r for v, r in zip(row, r_row)] for row, r_row in zip(block, update.R)]
-            M = P[:, :n_i]
-        else:
-            S = (P[np.ix_(idx, idx)] + np.array(update.R)).tolist()
-            M = P[:, idx]
-        S_inv = _inverse(S)
-        nis = 0.0
-        for na, row in zip(nu, S_inv):
-            for nb, sab in zip(nu, row):
-                nis += na * sab * nb
-        K = M @ np.array(S_inv)
-        self.x = self.x + K @ np.array(nu)
-        P = P - K @ M.T
-        self.P = 0.5 * (P + P.T)           # round-off must not build up an asymmetric part
-        return nis
 
     def _estimate(self, time: float, used: int, rejected: int) -> Estimate:
         n_i, x, health = self.n_i, self.x, self.health
@@ -399,35 +334,195 @@ class KalmanObserver:
 
 @dataclass(frozen=True)
 class _UpdateStructure:
-    """For one set of usable measurements: the observed state indices (a slice when all
-    n_i are), their measurement covariance R, the gauges' least-squares map L (None without
-    enough gauges) and rows, the number of scalar measurements."""
+    """For one set of usable measurements (``_correct`` takes them as they are): the observed
+    state indices ``index`` (m,) (the accepted sleds', then the elastic coordinates' when the
+    accepted gauges determine them), how many of them are sleds, their measurement covariance
+    R (m, m) (m^2), the accepted gauges' least-squares map L (n_e, G_acc) and rows (G_acc, n_e)
+    with their indices among the used gauges ``gauges`` (G_acc,) (empty without enough gauges),
+    the number of scalar measurements."""
 
-    index: object
-    R: list
-    L: list | None
-    rows: list | None
+    index: np.ndarray
+    sleds: int
+    R: np.ndarray
+    L: np.ndarray
+    rows: np.ndarray
+    gauges: np.ndarray
     measurements: int
 
 
-def _inverse(S: list) -> list:
-    """Inverse (nested lists) of a small symmetric positive definite matrix (nested lists);
-    3x3 in closed form on the equilibrated matrix D^-1 S D^-1 (D = sqrt(diag S): the encoders'
-    and the gauges' variances differ by 10^6), since numpy's inv costs ~10 us of call overhead
-    at this size."""
-    if len(S) != 3:
-        return np.linalg.inv(np.array(S)).tolist()
-    (a, b, c), (_, e, f), (_, _, i) = S
-    if not (a > 0.0 and e > 0.0 and i > 0.0):
-        return np.linalg.inv(np.array(S)).tolist()
-    da, de, di = 1.0 / math.sqrt(a), 1.0 / math.sqrt(e), 1.0 / math.sqrt(i)
-    b, c, f = b * da * de, c * da * di, f * de * di          # unit diagonal
-    A, B, C = 1.0 - f * f, c * f - b, b * f - c
-    det = A + b * B + c * C
-    if not det > 1e-12:
-        return np.linalg.inv(np.array(S)).tolist()
-    E, F, G = 1.0 - c * c, b * c - f, 1.0 - b * b     # (the cofactors of e, f and i)
-    w = (da / det, de / det, di / det)
-    return [[A * w[0] * da, B * w[0] * de, C * w[0] * di],
-            [B * w[1] * da, E * w[1] * de, F * w[1] * di],
-            [C * w[2] * da, F * w[2] * de, G * w[2] * di]]
+# --- the compiled arithmetic of one period (numba; cached beside this file) --------------------
+# x (2 n_i,) is [q_i (m), q_i' (m/s)], P (2 n_i, 2 n_i) its covariance (SI units squared), n_i
+# the reduced model's independent coordinates (sleds first, then the elastic ones); every
+# function writes its results into arrays the caller passes (x and P are replaced, never
+# changed in place: the estimates handed out hold views of them).
+
+_VEC, _MAT, _IDX = 'float64[::1]', 'float64[:, ::1]', 'int64[::1]'
+
+
+@njit(f'void({_VEC}, {_MAT}, {_MAT}, {_MAT}, {_VEC}, {_VEC}, int64, float64, float64, {_VEC}, '
+      f'{_MAT})', cache=True)
+def _propagate(x, P, F, Q, a, a_j, j, h, step, x_new, P_new):
+    """One period of the prediction from x, P to x_new, P_new.
+
+    a (n_i,): q_i'' (m/s^2) at x with the period's force; a_j (n_i,) the same at x stepped by
+    ``step`` (m or m/s) in coordinate j: column j of the lower half of the transition
+    F = I + h [[0, I], [da/dq, da/dq']] (2 n_i, 2 n_i) is refreshed from them (in place: F is
+    the filter's own, its other columns from earlier periods). The mean holds the acceleration
+    over the period h (s): q_i' + h a, q_i + h (q_i' + that) / 2; the covariance is
+    F P F^T + Q (Q the process noise of one period).
+    """
+    n_i, n = a.size, x.size
+    for k in range(n_i):
+        F[n_i + k, j] = h * (a_j[k] - a[k]) / step
+    if j >= n_i:
+        F[j, j] += 1.0
+    for k in range(n_i):
+        v = x[n_i + k]
+        w = v + h * a[k]
+        x_new[k] = x[k] + 0.5 * h * (v + w)
+        x_new[n_i + k] = w
+    FP = np.empty((n, n))
+    for r in range(n):
+        for c in range(n):
+            s = 0.0
+            for k in range(n):
+                s += F[r, k] * P[k, c]
+            FP[r, c] = s
+    for r in range(n):
+        for c in range(n):
+            s = 0.0
+            for k in range(n):
+                s += FP[r, k] * F[c, k]
+            P_new[r, c] = s + Q[r, c]
+
+
+@njit(f'void({_VEC}, {_MAT}, float64, float64, {_VEC}, {_VEC}, {_MAT}, {_IDX}, float64, '
+      f'float64, {_MAT}, {_MAT})', cache=True)
+def _innovations(x, P, enc0, enc1, strain, offsets, C, gauges, r_encoder, r_gauge, encoders,
+                 readings):
+    """The readings' innovations against the prior x, P and their predicted variances, for the
+    health's gates.
+
+    enc0, enc1: the encoders (m); strain, offsets (G,): every gauge's reading and offset; C
+    (G_used, n_e) the used gauges' strain per elastic coordinate (per m), ``gauges`` (G_used,)
+    their layout indices; r_encoder (m^2), r_gauge: the readings' noise variances. Writes
+    ``encoders`` (2, 2): [innovations (m), variances (m^2)] of the two encoders, and
+    ``readings`` (3, G_used): [innovations, variances c^T P_ee c + R, tared readings] of the
+    used gauges (strain, strain^2, strain).
+    """
+    encoders[0, 0] = enc0 - x[0]
+    encoders[0, 1] = enc1 - x[1]
+    encoders[1, 0] = P[0, 0] + r_encoder
+    encoders[1, 1] = P[1, 1] + r_encoder
+    n_e = C.shape[1]
+    for k in range(gauges.size):
+        g = gauges[k]
+        z = strain[g] - offsets[g]
+        v = z
+        for i in range(n_e):
+            v -= C[k, i] * x[2 + i]
+        var = r_gauge
+        for i in range(n_e):
+            for m in range(n_e):
+                var += C[k, i] * P[2 + i, 2 + m] * C[k, m]
+        readings[0, k] = v
+        readings[1, k] = var
+        readings[2, k] = z
+
+
+@njit(cache=True)
+def _inverse(S):
+    """Inverse of a small symmetric positive definite matrix S (m, m); 3x3 in closed form on
+    the equilibrated matrix D^-1 S D^-1 (D = sqrt(diag S): the encoders' and the gauges'
+    variances differ by 10^6), LAPACK's otherwise (np.linalg.inv; NaN for a non-finite S)."""
+    if S.shape[0] == 3 and S[0, 0] > 0.0 and S[1, 1] > 0.0 and S[2, 2] > 0.0:
+        a, e, i = S[0, 0], S[1, 1], S[2, 2]
+        da, de, di = 1.0 / math.sqrt(a), 1.0 / math.sqrt(e), 1.0 / math.sqrt(i)
+        b, c, f = S[0, 1] * da * de, S[0, 2] * da * di, S[1, 2] * de * di     # unit diagonal
+        A, B, C = 1.0 - f * f, c * f - b, b * f - c
+        det = A + b * B + c * C
+        if det > 1e-12:
+            E, F, G = 1.0 - c * c, b * c - f, 1.0 - b * b     # (the cofactors of e, f and i)
+            w0, w1, w2 = da / det, de / det, di / det
+            out = np.empty((3, 3))
+            out[0, 0], out[0, 1], out[0, 2] = A * w0 * da, B * w0 * de, C * w0 * di
+            out[1, 0], out[1, 1], out[1, 2] = B * w1 * da, E * w1 * de, F * w1 * di
+            out[2, 0], out[2, 1], out[2, 2] = C * w2 * da, F * w2 * de, G * w2 * di
+            return out
+    if not np.all(np.isfinite(S)):
+        return np.full(S.shape, np.nan)
+    return np.linalg.inv(S)
+
+
+@njit(f'float64({_VEC}, {_MAT}, {_IDX}, int64, {_MAT}, {_MAT}, {_MAT}, {_IDX}, {_MAT}, {_MAT}, '
+      f'float64, {_VEC}, {_MAT})', cache=True)
+def _correct(x, P, index, sleds, R, L, rows, gauges, encoders, readings, r_gauge, x_new, P_new):
+    """The Kalman update of the prior x, P to x_new, P_new with the accepted readings; returns
+    its NIS (dimensionless), the gauges' residual included.
+
+    The measurements (``_UpdateStructure``): the sleds index[:sleds] as the encoders read them
+    (``encoders`` (2, 2) of ``_innovations``: row 0 their innovations, m), and when L (n_e,
+    G_acc) has rows the elastic coordinates as the accepted gauges' least-squares combination
+    z_e = L z of their tared readings z (``readings`` (3, G_used) row 2 at ``gauges`` (G_acc,));
+    R (m, m) their covariance. The residual z - rows z_e (rows (G_acc, n_e)), which no
+    elastic state explains, adds its square sum / r_gauge to the NIS. The gain is
+    K = P H^T S^-1 with S = H P H^T + R, H selecting ``index``; the new covariance
+    P - K H P, symmetrized (round-off must not build up an asymmetric part).
+    """
+    n, m, n_e = x.size, index.size, L.shape[0]
+    nu = np.empty(m)
+    for i in range(sleds):
+        nu[i] = encoders[0, index[i]]
+    z_e = np.empty(n_e)
+    for i in range(n_e):
+        s = 0.0
+        for k in range(gauges.size):
+            s += L[i, k] * readings[2, gauges[k]]
+        z_e[i] = s
+        nu[sleds + i] = s - x[2 + i]
+    residual = 0.0
+    for k in range(gauges.size):
+        z = readings[2, gauges[k]]
+        for i in range(n_e):
+            z -= rows[k, i] * z_e[i]
+        residual += z * z
+    S = np.empty((m, m))
+    for r in range(m):
+        for c in range(m):
+            S[r, c] = P[index[r], index[c]] + R[r, c]
+    S_inv = _inverse(S)
+    nis = 0.0
+    for r in range(m):
+        for c in range(m):
+            nis += nu[r] * S_inv[r, c] * nu[c]
+    K = np.empty((n, m))                    # P H^T S^-1
+    for r in range(n):
+        for c in range(m):
+            s = 0.0
+            for k in range(m):
+                s += P[r, index[k]] * S_inv[k, c]
+            K[r, c] = s
+    for r in range(n):
+        s = 0.0
+        for k in range(m):
+            s += K[r, k] * nu[k]
+        x_new[r] = x[r] + s
+    for r in range(n):
+        for c in range(n):
+            s = 0.0
+            for k in range(m):
+                s += K[r, k] * P[c, index[k]]
+            P_new[r, c] = P[r, c] - s
+    for r in range(n):
+        for c in range(r + 1, n):
+            v = 0.5 * (P_new[r, c] + P_new[c, r])
+            P_new[r, c] = v
+            P_new[c, r] = v
+    return nis + residual / r_gauge
+
+
+@njit(f'boolean({_VEC}, {_MAT})', cache=True)
+def _finite(x, P) -> bool:
+    """Whether the estimate x and its covariance P are finite (their sums: a blow-up shows in
+    either)."""
+    return math.isfinite(P.sum()) and math.isfinite(x.sum())
