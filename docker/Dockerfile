@@ -7,10 +7,10 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-pip python3-numpy python3-scipy python3-yaml python3-matplotlib \
         ros-jazzy-diagnostic-msgs ros-jazzy-visualization-msgs ros-jazzy-rosgraph-msgs \
     && rm -rf /var/lib/apt/lists/*
-# mcap, mcap-ros2-support, exudyn (the exact plant) and pydantic 2 are not packaged for apt;
-# same versions as requirements.txt
+# mcap, mcap-ros2-support, exudyn (the exact plant), pydantic 2 and the analysis's tables
+# (pandas, pyarrow) are not packaged for apt at these versions; same versions as requirements.txt
 RUN pip3 install --break-system-packages mcap==1.6.0 mcap-ros2-support==0.6.0 exudyn==1.13.6 \
-        pydantic==2.10.6 pydantic-core==2.27.2
+        pydantic==2.10.6 pydantic-core==2.27.2 pandas==2.3.3 pyarrow==27.0.0
 
 WORKDIR /ws
 COPY ros2_ws/src /ws/src

@@ -13,6 +13,9 @@
   <exec_depend>lambda_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the analysis's tables; pyarrow (Parquet) from pip: requirements.txt -->
+  <exec_depend>python3-pandas</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -22,6 +22,7 @@ setup(
         'console_scripts': [
             'record = lambda_recording.entry:record',
             'play = lambda_recording.entry:play',
+            'analyse = lambda_recording.entry:analyse',
         ],
     },
 )

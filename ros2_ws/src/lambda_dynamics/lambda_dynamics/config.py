@@ -75,7 +75,7 @@ def _share_dir(package: str) -> pathlib.Path | None:
         return None
     try:
         return pathlib.Path(get_package_share_directory(package)) / 'config'
-    except (LookupError, ValueError):
+    except (LookupError, ValueError, OSError):     # OSError: no AMENT_PREFIX_PATH (ROS not sourced)
         return None
 
 

@@ -173,11 +173,11 @@ class RobotParameters:
             raise ParameterError(f'{source}: not a robot parameter set ({error!r})') from None
         if not isinstance(data, dict):
             raise ParameterError(f'{source}: not a robot parameter set (data is no mapping)')
-        params = cls(data, source)
-        if params.hash != stated:
+        recorded = _canonical_hash(data)
+        if recorded != stated:
             raise ParameterError(f'{source}: parameter hash {stated} does not match its data '
-                                 f'({params.hash})')
-        return params
+                                 f'({recorded})')
+        return cls(_migrated(data), source)
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> RobotParameters:
         """A new parameter set with dotted keys replaced, e.g. {'arm1.tip_mass': 0.12}."""
@@ -191,8 +191,22 @@ class RobotParameters:
     @property
     def hash(self) -> str:
         """SHA-256 (first 16 hex digits) of the canonical JSON of the whole parameter set."""
-        text = json.dumps(self.data, sort_keys=True, separators=(',', ':'))
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return _canonical_hash(self.data)
+
+
+def _canonical_hash(data: dict) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(',', ':'))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _migrated(data: dict) -> dict:
+    """A recorded parameter set in today's layout: sets recorded before ``exact_plant.step``
+    existed ran the exact plant at ``simulation.step``."""
+    exact = data.get('exact_plant')
+    if isinstance(exact, dict) and 'step' not in exact and \
+            isinstance(data.get('simulation'), dict) and 'step' in data['simulation']:
+        data = {**data, 'exact_plant': {**exact, 'step': data['simulation']['step']}}
+    return data
 
 
 def _parent(data: dict, dotted: str) -> tuple[dict, str]:

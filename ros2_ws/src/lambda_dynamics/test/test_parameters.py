@@ -77,3 +77,20 @@ def test_outside_workspace_refuses_sled_distances_where_the_loop_cannot_close():
     assert near.startswith('sled distance 0.6975 m (sample 1) is outside the workspace')
     assert 'sled distance 0.0010 m' in p.outside_workspace([0.3, 0.301])   # sleds together
     assert 'rail travel' in p.outside_workspace([0.0, 5.0])                # the travel first
+
+
+def test_a_set_recorded_before_the_exact_plants_own_step_reads_with_the_step_it_ran():
+    import copy
+    import json
+
+    from lambda_dynamics.parameters import RobotParameters, _canonical_hash
+    data = copy.deepcopy(default_parameters().data)
+    del data['exact_plant']['step']            # as recorded before the key existed
+    text = json.dumps({'hash': _canonical_hash(data), 'source': 'old', 'data': data})
+    old = RobotParameters.from_json(text, 'recording')
+    assert old.exact['step'] == data['simulation']['step'] == 0.0005
+    # today's sets read as recorded
+    p = default_parameters()
+    assert RobotParameters.from_json(p.to_json(), 'recording').exact['step'] == p.exact['step']
+    with pytest.raises(ParameterError, match='does not match'):      # the hash still guards it
+        RobotParameters.from_json(text.replace('0.0005', '0.0001'), 'recording')

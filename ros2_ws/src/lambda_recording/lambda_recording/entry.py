@@ -4,3 +4,4 @@ from lambda_common.early import guarded
 
 record = guarded('lambda_recording.record')
 play = guarded('lambda_recording.play')
+analyse = guarded('lambda_recording.analyse')

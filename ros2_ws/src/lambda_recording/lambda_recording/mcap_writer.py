@@ -19,6 +19,7 @@ PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'in
               'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
 DELIMITER = '=' * 80 + '\n'
 INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+RUN_METADATA = 'lambda_run'     # the metadata record that says how the run was made
 
 
 def _msg_file(pkg: str, name: str) -> pathlib.Path:

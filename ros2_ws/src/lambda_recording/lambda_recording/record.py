@@ -48,9 +48,7 @@ from lambda_common.topics import (
     SENSOR_TOPIC,
 )
 
-from .mcap_writer import McapRecordingWriter, qos_yaml
-
-RUN_METADATA = 'lambda_run'     # the MCAP metadata record that says how the run was made
+from .mcap_writer import RUN_METADATA, McapRecordingWriter, qos_yaml
 
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
