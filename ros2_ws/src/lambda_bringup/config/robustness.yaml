@@ -6,7 +6,7 @@ plant_model: exact            # the simulated robot: exact (the hardware stand-i
 estimator: ekf                # every run from the sensors through the observer
 paths: [line, eight]
 controllers: [nlc, r-nlc, nlc-lqr, r-nlc-lqr, pd]
-samples: 24                   # default N: `make robustness` in about 10 minutes on 2 cores
+samples: 24                   # default N: `make robustness` in about 7 minutes on 2 cores (README)
 seed: 2026                    # robot i is drawn from (seed, i): the same robots for any N
 # A run fails when it is unstable (the plant, the observer or the law gave up, a metric is not
 # finite, or the tip error after the path grew past twice its largest value during the motion)
