@@ -27,13 +27,17 @@ manual:                       # used when gain_design is 'manual'
 observer:                     # the extended Kalman filter (lambda_control.estimation); the reason for each value:
   tare_samples: 200           # 0.2 s at rest averaged for the gauge offsets: 2 ue noise -> 0.14 ue offset error
   rest_tolerance: 5.0e-6      # m the encoders may move during the tare (5 resolution steps)
-  sled_acceleration_noise: 1.0      # m/s^2: the sled friction the reduced model lacks (1.5-2 N on the ~2.3 kg a sled moves)
+  sled_acceleration_noise: 0.5      # m/s^2: what d (below) is too slow for: friction's reversals, ~1 N on ~2.3 kg
   # The two below set how fast the elastic estimate follows the gauges. They are chosen so that the loop with
   # the observer is stable on the plant for every law along both paths (gain_design.stability_along with the
   # observer, tested): with 5.0 and 1.0e-6 the gauges pass the plant's 45 Hz mode into e1' and the active
-  # damping laws drive it unstable (damping -0.8 %) -- observation spillover.
+  # damping laws drive it unstable (damping -0.6 %) -- observation spillover.
   elastic_acceleration_noise: 2.0   # m/s^2 on e1'': what one shape function misses (higher modes, axial stiffening)
   gauge_model_noise: 3.0e-6   # strain added to the gauges' own noise: the higher modes' strain (spillover)
+  # Sled disturbance forces d (N, one per sled: Mbar q'' = fbar + Bbar (u + d)), a random walk seen by the encoders
+  disturbance_noise: 5.0      # N/sqrt(s): d_hat settles on a force step in 20-50 ms, 0.08 N noise at rest; 10: 2x noise
+  disturbance_initial_sigma: 2.0    # N: up to the breakaway friction at start-up
+  disturbance_compensation: true    # every feedback law subtracts d_hat from its command (false: estimated, not used)
   initial_sigma: [1.0e-5, 5.0e-3, 1.0e-3, 5.0e-2]   # s (m), e1 (m), s' (m/s), e1' (m/s) at start-up
   gate: 5.0                   # standard deviations: a gauge reading further from its prediction is skipped
   fault_gate: 20.0            # standard deviations: beyond this a gauge counts as faulty (model error stays below ~13)

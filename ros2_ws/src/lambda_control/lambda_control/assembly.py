@@ -84,19 +84,21 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
           max_reference_ahead: float = 30.0, stop_time: float = 0.5) -> ControlStack:
     """The controller running ``law`` with ``estimator`` for the robot ``params`` (default: the
     package's robot.yaml), with ``settings`` (default: controllers.yaml) and the observer's
-    ``observer_settings`` (default: from ``settings``). ``reduced`` and ``gains``: already made
-    for these params and settings (a study reuses them for many runs). ``shadow_observer``:
-    with the oracle, run the observer beside it (its errors are reported). ``active``: commands
-    from the start (a managed controller starts inactive). ``stop_time``: s of the sleds'
-    smooth stop when a goal's reference is refused (``Controller``). ValueError for an unknown
-    law or estimator, naming the known ones."""
+    ``observer_settings`` (default: from ``settings``; its ``disturbance_compensation`` switches
+    the law's compensation of the estimated sled disturbance). ``reduced`` and ``gains``:
+    already made for these params and settings (a study reuses them for many runs).
+    ``shadow_observer``: with the oracle, run the observer beside it (its errors are reported).
+    ``active``: commands from the start (a managed controller starts inactive). ``stop_time``:
+    s of the sleds' smooth stop when a goal's reference is refused (``Controller``). ValueError
+    for an unknown law or estimator, naming the known ones."""
     params = params or default_parameters()
     settings = settings if settings is not None else load_controller_config()
     if observer_settings is None:
         observer_settings = ObserverSettings.from_config(settings)
     reduced = reduced or LambdaModel(params, 'reduced')
     gains = gains or design_gains(reduced, settings)
-    control_law = ControlLaw(law, reduced, gains, params.force_limit)
+    control_law = ControlLaw(law, reduced, gains, params.force_limit,
+                             observer_settings.disturbance_compensation)
     state_estimator = make_estimator(estimator, reduced, observer_settings,
                                      shadow=shadow_observer)
     controller = Controller(control_law, reduced, params.feedforward_lead, max_reference_ahead,

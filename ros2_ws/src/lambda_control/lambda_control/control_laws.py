@@ -5,7 +5,7 @@ q_i = [s1, s2, e1] (m) and rates, and a reference sample (desired q_i, q_i', q_i
 feedforward force u_ff), and returns the sled forces [F1, F2] in N.
 
 Sign convention: the tracking error is e = q_i - q_id (measured minus desired), so the feedback
-terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0.
+terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0 (and d_hat = 0).
 
 The model-based laws are one family: feedback linearization of Mbar q_i'' = fbar + Bbar u
 (Bbar is 3x2) through a weighted left inverse of Bbar::
@@ -31,6 +31,12 @@ Mt = M_ss - M_se M_ee^-1 M_es and ft = f_s - M_se M_ee^-1 f_e. The -lqr laws add
 u_ad = -K_ad [e_e; e_e'] (active damping of the first mode, designed by LQR on each base law's
 own linearized loop with the same weights). Besides the family: pd, u = u_ff - K_P e_s - K_D e_s'
 (gains in N/m, N s/m), and ff, the feedforward alone (the reduced model's own error).
+
+Disturbance compensation (``disturbance_compensation``, on by default): the observer estimates a
+force d on each sled, Mbar q_i'' = fbar + Bbar (u + d) (friction above all, which the reduced
+model lacks), and every feedback law subtracts it, u = u_law - d_hat: with Bbar = [I2; 0] the
+sleds then see u_law, as on a robot without d, for either weighting (d enters where u does).
+The feedforward alone (ff) takes no estimate and compensates nothing.
 
 The laws are registered by name in ``REGISTRY`` (a ``LawSpec`` each: its structure, weighting,
 active damping and the gains it reads); ``LAWS``, ``FEEDBACK_LAWS``, ``ControlLaw``, the gain
@@ -182,14 +188,17 @@ class ControlOutput:
 
 class ControlLaw:
     """One of LAWS (``spec``: its entry in REGISTRY) bound to the reduced model, its gains and
-    the force limit."""
+    the force limit; ``disturbance_compensation``: subtract the estimated sled disturbance
+    d_hat from the command (feedback laws only; controllers.yaml, observer:)."""
 
-    def __init__(self, name: str, model: LambdaModel, gains: Gains, force_limit: float):
+    def __init__(self, name: str, model: LambdaModel, gains: Gains, force_limit: float,
+                 disturbance_compensation: bool = True):
         self.spec = spec = law_spec(name)
         self.name = name
         self.model = model
         self.gains = gains
         self.force_limit = float(force_limit)
+        self.compensates = bool(disturbance_compensation) and spec.feedback
         self.n = model.n_independent
         expected = np.vstack([np.eye(2), np.zeros((self.n - 2, 2))])
         if not np.array_equal(model.input_matrix_independent, expected):
@@ -207,8 +216,9 @@ class ControlLaw:
         self._command = {Structure.FEEDFORWARD: None, Structure.SLED_PD: self._pd_law,
                          Structure.LINEARIZING: self._model_law}[spec.structure]
 
-    def compute(self, q_i, qd_i, ref: Reference) -> ControlOutput:
-        """Command for measured (q_i, qd_i) (n_i,) and the reference sample."""
+    def compute(self, q_i, qd_i, ref: Reference, disturbance=(0.0, 0.0)) -> ControlOutput:
+        """Command for measured (q_i, qd_i) (n_i,) and the reference sample; ``disturbance``
+        (2,) N: the estimated sled disturbance d_hat, subtracted when the law compensates."""
         q = [float(v) for v in q_i]
         qd = [float(v) for v in qd_i]
         r, rd, rdd = (list(map(float, ref.q)), list(map(float, ref.qd)),
@@ -218,6 +228,8 @@ class ControlLaw:
         command = self._command
         try:
             u, beta = (uff, self._beta) if command is None else command(q, qd, r, rd, rdd, uff)
+            if self.compensates:
+                u = (u[0] - float(disturbance[0]), u[1] - float(disturbance[1]))
             if not (math.isfinite(u[0]) and math.isfinite(u[1])):
                 reason = 'non-finite control law output'
         except (LoopClosureError, SingularConfigurationError, ZeroDivisionError,

@@ -293,7 +293,7 @@ class Controller:
             return Decision(Mode.CALIBRATE if self.active else Mode.INACTIVE, tuple(force),
                             ref, None)
         self._last_ref, self._last_ref_time = ref, t
-        out = self.law.compute(q, qd, ref)
+        out = self.law.compute(q, qd, ref, estimate.d_hat)     # the sleds' disturbance too
         mode = Mode.INACTIVE if not self.active else Mode.TRACK if tracking else Mode.HOLD
         return Decision(mode, tuple(out.force), ref, tip_d, out.saturated, out.fallback_reason)
 

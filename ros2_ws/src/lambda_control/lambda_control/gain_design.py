@@ -237,7 +237,13 @@ def sampled_closed_loop(plant: LambdaModel, reduced: LambdaModel, law: ControlLa
     if observer is None:
         F = _loop_with_delay(Phi, Gam, -K @ T, delay_samples)
     else:
-        F = _loop_with_observer(Phi, Gam, K, observer, plant, q_r, period, delay_samples)
+        # and on the observer's sled disturbances (-I when the law compensates them)
+        K_d = -np.column_stack([
+            (np.array(law.compute(x0[:n_r], x0[n_r:], ref, disturbance=eps * e).force)
+             - np.array(law.compute(x0[:n_r], x0[n_r:], ref, disturbance=-eps * e).force))
+            / (2 * eps) for e in np.eye(2)])
+        F = _loop_with_observer(Phi, Gam, np.hstack([K, K_d]), observer, plant, q_r, period,
+                                delay_samples)
     poles = np.linalg.eigvals(F)
     with np.errstate(divide='ignore', invalid='ignore'):     # poles at 0: deadbeat, damped
         s = np.log(poles.astype(complex)) / period
@@ -273,7 +279,8 @@ def _loop_with_delay(Phi, Gam, feedback, delay_samples) -> np.ndarray:
 
 def _loop_with_observer(Phi, Gam, K, observer, plant, q_r, period, delay_samples) -> np.ndarray:
     """z = [x_k (plant), f_{k-1} (filtered strain), xp_k (observer prior), u_{k-1}..u_{k-d}]
-    with u_k = -K x_k|k, x_k|k the observer's estimate from the reading of sample k."""
+    with u_k = -K x_k|k, x_k|k the observer's estimate from the reading of sample k (its state
+    [q_i, q_i', d]: K (2, n_x) includes the law's answer to d)."""
     lin = observer.linearized(q_r)
     n_p, nx = plant.n_independent, Phi.shape[0]
     n_o, g = lin.transition.shape[0], len(lin.gauges)

@@ -30,6 +30,8 @@ def test_the_files_live_in_the_packages_config_folder():
     (lambda d: d['observer'].update(gate=-1.0), r'observer\.gate: Input should be greater than 0'),
     (lambda d: d.update(gain_design='pole placement'), r'gain_design: Input should be'),
     (lambda d: d['observer'].update(initial_sigma=[1.0]), r'observer\.initial_sigma: '),
+    (lambda d: d['observer'].update(disturbance_compensation='on'),
+     r'observer\.disturbance_compensation: Input should be a valid boolean'),
 ])
 def test_a_refused_controller_file_names_the_key_path(tmp_path, change, message):
     path = write(tmp_path, CONTROLLERS_FILE, change, 'controllers.yaml')

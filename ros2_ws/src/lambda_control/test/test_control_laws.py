@@ -22,7 +22,8 @@ from lambda_control.control_laws import (
     Weighting,
     law_spec,
 )
-from lambda_control.estimation import ObserverSettings, make_observer
+from lambda_control.controller import Mode
+from lambda_control.estimation import Estimate, ObserverSettings, OracleEstimator, make_observer
 from lambda_control.gain_design import design_gains, sampled_closed_loop, stability_along
 from lambda_control.inversion import rigid_feedforward, stable_inversion
 from lambda_control.paths import make_path
@@ -121,6 +122,53 @@ def test_feedback_acts_against_the_error(models, gains):
     assert ff.compute(q + [0.001, 0, 0], zero, ref).force == (0.0, 0.0)   # no feedback at all
 
 
+@pytest.mark.parametrize('law', LAWS)
+def test_the_command_subtracts_the_estimated_disturbance_when_compensating(law, models, gains):
+    """u = u_law - d_hat with disturbance_compensation on (every feedback law; ff takes no
+    estimate), u_law with it off; d_hat passed, or the law's own ``disturbance`` (what the
+    controller hands it from each estimate)."""
+    reduced = models[1]
+    q_d = reduced.home()[0][reduced.independent]
+    ref = Reference(q=q_d, qd=np.zeros(3), qdd=np.array([0.3, -0.2, 0.5]),
+                    force_ff=np.array([1.0, -2.0]))
+    q, qd = q_d + [0.002, -0.001, 0.0005], np.array([0.01, 0.02, -0.03])
+    d_hat = np.array([0.7, -0.4])
+    on = ControlLaw(law, reduced, gains, force_limit=1e9, disturbance_compensation=True)
+    off = ControlLaw(law, reduced, gains, force_limit=1e9, disturbance_compensation=False)
+    u_law = np.array(off.compute(q, qd, ref).force)
+    np.testing.assert_array_equal(off.compute(q, qd, ref, d_hat).force, u_law)
+    expected = u_law - d_hat if REGISTRY[law].feedback else u_law
+    np.testing.assert_allclose(on.compute(q, qd, ref, d_hat).force, expected, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(on.compute(q, qd, ref).force, u_law)     # no d_hat given
+    assert on.compensates == REGISTRY[law].feedback and not off.compensates
+
+
+def test_the_switch_and_the_estimate_reach_the_law(models, gains):
+    """controllers.yaml's observer.disturbance_compensation (on by default) switches the
+    assembled law; the controller hands each estimate's d_hat to it, so the command of a hold
+    moves by -d_hat; the oracle's estimate carries none."""
+    reduced = models[1]
+    q = reduced.home()[0][reduced.independent]
+    assert CONFIG['observer']['disturbance_compensation'] is True
+    off = {**CONFIG, 'observer': {**CONFIG['observer'], 'disturbance_compensation': False}}
+    forces = {}
+    for name, settings in (('on', CONFIG), ('off', off)):
+        for d_hat in ((0.0, 0.0), (0.5, -0.2)):
+            stack = assembly.build(reduced.params, 'r-nlc', 'ekf', settings, reduced=reduced,
+                                   gains=gains)
+            assert stack.law.compensates == (name == 'on')
+            estimate = Estimate(0.0, q, np.zeros(3), np.zeros(6), 0.0, 0.0, 5, 0, (), True,
+                                True, '', q[:2], d_hat=d_hat)
+            decision = stack.controller.decide(0.0, estimate)
+            assert decision.mode == Mode.HOLD
+            forces[name, d_hat] = np.array(decision.force)
+    np.testing.assert_allclose(forces['on', (0.5, -0.2)] - forces['on', (0.0, 0.0)],
+                               [-0.5, 0.2], atol=1e-12)
+    np.testing.assert_array_equal(forces['off', (0.5, -0.2)], forces['off', (0.0, 0.0)])
+    oracle = OracleEstimator(reduced).step(0.0, q[:2], np.zeros(2), [0.0], [0.0], [1])
+    assert tuple(oracle.d_hat) == (0.0, 0.0)
+
+
 def test_saturation_and_fallbacks_are_reported(models, gains):
     reduced = models[1]
     q = reduced.home()[0][reduced.independent]
@@ -185,7 +233,7 @@ def test_on_its_own_model_the_observer_keeps_the_designed_poles(models, gains):
                            observer.settings, observer.h)
     q = reduced.home()[0][reduced.independent]
     lin = ideal.linearized(q)
-    error = np.linalg.eigvals(lin.transition @ (np.eye(6) - lin.gain @ lin.output_matrix))
+    error = np.linalg.eigvals(lin.transition @ (np.eye(ideal.n_x) - lin.gain @ lin.output_matrix))
     for name in FEEDBACK_LAWS:
         law = ControlLaw(name, reduced, gains, FORCE_LIMIT)
         expected = np.concatenate([sampled_closed_loop(reduced, reduced, law, q).poles, error,
@@ -197,16 +245,16 @@ def test_on_its_own_model_the_observer_keeps_the_designed_poles(models, gains):
         assert distance[rows, cols].max() < 1e-4, name
 
 
-def test_a_fast_elastic_estimate_destabilizes_the_active_damping(models, gains):
+def test_a_fast_elastic_estimate_destabilizes_the_active_damping(models, gains, trajectories):
     """Observation spillover, the reason for the observer's tuning (controllers.yaml): a filter
     that follows the gauges faster passes the plant's 45 Hz mode into e1', and the active
-    damping of r-nlc-lqr drives that mode unstable; r-nlc, with its smaller elastic gains,
-    stays stable."""
+    damping of r-nlc-lqr drives that mode unstable (at the line's end; at home it is left with
+    0.08 % damping); r-nlc, with its smaller elastic gains, stays stable."""
     plant, reduced = models
     fast = make_observer(reduced, dataclasses.replace(
         ObserverSettings.from_config(CONFIG), elastic_acceleration_noise=5.0,
         gauge_model_noise=1e-6))
-    q = reduced.home()[0][reduced.independent]
+    q = trajectories['line'][0].q_i[-1]
     period = plant.params.control_period
     lqr = sampled_closed_loop(plant, reduced, ControlLaw('r-nlc-lqr', reduced, gains,
                                                         FORCE_LIMIT), q, observer=fast)

@@ -1,6 +1,7 @@
 """The observer (extended Kalman filter on the robot's sensors): estimation accuracy on both
-paths against the exact plant, convergence from a wrong elastic state, failed sensors, health,
-and the closed loop of every law with the observer in it."""
+paths against the exact plant, convergence from a wrong elastic state, the sleds' disturbance
+forces (a constant load, twice the friction, the compensation on the line), failed sensors,
+health, and the closed loop of every law with the observer in it."""
 import dataclasses
 
 import numpy as np
@@ -15,6 +16,7 @@ from lambda_dynamics.linear_analysis import modal_projection
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import simulated_robot
 from lambda_hardware.sensors import SensorLayout, SensorReading
+from lambda_hardware.supervisor import WATCHDOG_RAMP_TIME, WATCHDOG_TIMEOUT, CommandSupervisor
 
 PARAMS = default_parameters()
 CONFIG = load_controller_config()
@@ -54,6 +56,36 @@ class FaultySensors:
 
 def with_strain(reading, strain):
     return dataclasses.replace(reading, strain=np.asarray(strain, dtype=float))
+
+
+class ExtraForce:
+    """A robot with a constant extra force ``extra`` (2,) N on its sleds while ``on``, which
+    its drives do not report (an unmodelled load, or a drive constant off); everything else
+    is the robot's."""
+
+    def __init__(self, robot, extra):
+        self._robot, self.extra, self.on = robot, np.asarray(extra, dtype=float), False
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def step(self, force, period):
+        return self._robot.step(np.asarray(force, dtype=float) + self._extra(), period)
+
+    def measure(self):
+        reading = self._robot.measure()
+        return dataclasses.replace(reading, drive_force=reading.drive_force - self._extra())
+
+    def _extra(self):
+        return self.extra if self.on else 0.0
+
+
+FRICTION = ('sleds.friction.viscous', 'sleds.friction.coulomb', 'sleds.friction.static')
+
+
+def with_compensation(on: bool) -> dict:
+    """controllers.yaml with observer.disturbance_compensation ``on``."""
+    return {**CONFIG, 'observer': {**CONFIG['observer'], 'disturbance_compensation': on}}
 
 
 # --- accuracy ---------------------------------------------------------------------------------
@@ -115,6 +147,120 @@ def test_converges_from_a_wrong_elastic_state(reduced, trajectories):
     assert right.healthy and wrong.healthy
     assert gap[settle:].max() < 0.05            # mm: 1 % of the initial error
     assert error[settle:].max() < 1.0           # mm: the observer's own accuracy on the eight
+
+
+# --- the sleds' disturbance forces --------------------------------------------------------------
+
+def hold_under_a_load(reduced, gains, compensation: bool, extra, seconds: float = 1.0):
+    """r-nlc holding the sleds of the ffrf plant (no friction) at rest after the tare, a
+    constant load ``extra`` (N) on the sleds from then on: the estimates' d_hat (N, 2) and the
+    sleds' offsets from the hold (N, 2) m, one row per sample."""
+    stack = assembly.build(PARAMS, 'r-nlc', 'ekf', with_compensation(compensation),
+                           reduced=reduced, gains=gains)
+    robot = ExtraForce(simulated_robot(PARAMS, 'ffrf'), extra)
+    start = reduced.home()[0][:2]
+    robot.reset(start)
+    stack.controller.reset()
+    stack.controller.activate()
+    stack.estimator.reset(start)
+    supervisor = CommandSupervisor.for_robot(PARAMS, WATCHDOG_TIMEOUT, WATCHDOG_RAMP_TIME)
+    loop = stack.control_loop(robot, supervisor, clock_mode='lockstep')
+    for _ in range(SETTINGS.tare_samples + 100):         # the tare, then 0.1 s of hold
+        loop.step()
+        loop.take_records(0.0)
+    assert stack.estimator.ready and stack.controller.hold is not None
+    robot.on = True
+    d_hat, offset = [], []
+    for _ in range(round(seconds / PARAMS.control_period)):
+        record = loop.step()
+        loop.take_records(0.0)
+        assert record.estimate.healthy
+        d_hat.append(np.array(record.estimate.d_hat))
+        offset.append(record.sample.q[:2] - stack.controller.hold)
+    return np.array(d_hat), np.array(offset)
+
+
+@pytest.mark.parametrize('compensation', [True, False])
+def test_the_disturbance_state_converges_to_a_constant_force(compensation, reduced, gains):
+    """A constant unreported load of 1 N on sled 1 and -0.5 N on sled 2, from rest: d_hat's
+    mean over every 50 ms from 20 ms after the step on is within 0.02 N of the load, each
+    sample within 0.3 N (the estimate's noise at rest is about 0.07 N RMS), with the
+    compensation on or off. With it on the hold rejects the load (the sleds back within 20 um
+    after 0.2 s); off, the sleds' PD leaves the load over its stiffness (0.3 and 0.15 mm)."""
+    extra = np.array([1.0, -0.5])
+    d_hat, offset = hold_under_a_load(reduced, gains, compensation, extra)
+    windows = np.array([d_hat[k:k + 50].mean(axis=0) for k in range(20, len(d_hat) - 49, 50)])
+    print(f'\ncompensation {compensation}: d_hat after 20 ms, 50 ms windows: largest error '
+          f'{np.abs(windows - extra).max():.4f} N; samples: {np.abs(d_hat[20:] - extra).max():.3f} '
+          f'N; noise after 0.5 s {d_hat[500:].std(axis=0)} N RMS; sleds after 0.2 s within '
+          f'{1e6 * np.abs(offset[200:]).max(axis=0)} um')
+    assert np.abs(windows - extra).max() < 0.02
+    assert np.abs(d_hat[20:] - extra).max() < 0.3
+    if compensation:
+        assert np.abs(offset[200:]).max() < 20e-6
+    else:
+        stiffness = np.array(gains.pd_kp)                # the sleds' PD, N/m
+        np.testing.assert_allclose(offset[200:].mean(axis=0), extra / stiffness, rtol=0.1)
+
+
+@pytest.mark.slow
+def test_twice_the_friction_keeps_the_filter_consistent(reduced, gains, trajectories):
+    """Sled friction x2 (the drawn robots whose filter declared itself inconsistent on the
+    eight before the disturbance state): every law on both paths, exact plant, compensation on
+    and off, with the windowed NIS far from its limit; with the compensation r-nlc's line
+    within 0.15 mm RMS."""
+    params = PARAMS.with_overrides({key: 2.0 * PARAMS.value(key) for key in FRICTION})
+    print('\nfriction x2\n| path | law | compensation | RMS (mm) | max (mm) | NIS max |')
+    for path in ('line', 'eight'):
+        for name in FEEDBACK_LAWS:
+            for compensation in (True, False):
+                stack = assembly.build(PARAMS, name, 'ekf', with_compensation(compensation),
+                                       reduced=reduced, gains=gains)
+                run = run_closed_loop(simulated_robot(params, 'exact'), stack,
+                                      trajectories[path], path_name=path)
+                m = run.metrics
+                print(f"| {path} | {name} | {'on' if compensation else 'off'} | "
+                      f"{m['rms_error_mm']:.3f} | {m['max_error_mm']:.3f} | "
+                      f'{run.nis_mean.max():.2f} |')
+                assert run.observer_healthy and run.nis_mean.max() < SETTINGS.nis_limit / 2
+                if (name, path, compensation) == ('r-nlc', 'line', True):
+                    assert m['rms_error_mm'] < 0.15
+
+
+@pytest.mark.slow
+def test_the_compensation_on_every_law_and_path(reduced, gains, trajectories):
+    """Every feedback law on both paths, exact plant, observer in the loop, compensation on and
+    off, and on on the plant without friction (the table in docs/controllers.md). Line: with it
+    every law is within 15 % of the same law without friction and below 0.15 mm RMS; without it
+    friction costs 5x that. Eight (its error is the reduced model's geometry): with it every
+    law is within 1 % of the same law without friction, the compensation changes the RMS by
+    less than 3 % and lowers the max error."""
+    frictionless = PARAMS.with_overrides({'exact_plant.friction': False})
+    rows = {}
+    print('\n| path | law | compensation | RMS (mm) | max (mm) | oscillation (mm) | residual '
+          '(mm) | peak F (N) | NIS max |')
+    for path in ('line', 'eight'):
+        for name in FEEDBACK_LAWS:
+            for case, params, compensation in (('on', PARAMS, True), ('off', PARAMS, False),
+                                               ('no friction', frictionless, True)):
+                stack = assembly.build(PARAMS, name, 'ekf', with_compensation(compensation),
+                                       reduced=reduced, gains=gains)
+                run = run_closed_loop(simulated_robot(params, 'exact'), stack,
+                                      trajectories[path], path_name=path)
+                m = rows[path, name, case] = run.metrics
+                print(f"| {path} | {name} | {case} | {m['rms_error_mm']:.3f} | "
+                      f"{m['max_error_mm']:.3f} | {m['max_oscillation_mm']:.3f} | "
+                      f"{m['residual_vibration_mm']:.3f} | {m['peak_force_n']:.1f} | "
+                      f'{run.nis_mean.max():.2f} |')
+                assert run.observer_healthy
+    for name in FEEDBACK_LAWS:
+        on, off, floor = (rows['line', name, case]['rms_error_mm']
+                          for case in ('on', 'off', 'no friction'))
+        assert on < 0.15 and on < 1.15 * floor and off > 5 * on, name
+        on, off, floor = (rows['eight', name, case] for case in ('on', 'off', 'no friction'))
+        assert on['rms_error_mm'] == pytest.approx(floor['rms_error_mm'], rel=0.01), name
+        assert on['rms_error_mm'] == pytest.approx(off['rms_error_mm'], rel=0.03), name
+        assert on['max_error_mm'] < off['max_error_mm'], name
 
 
 # --- sensor faults and health -------------------------------------------------------------------
@@ -274,8 +420,12 @@ def test_the_linearized_filter_is_the_running_filter_in_steady_state(reduced):
     # relative to the standard deviations: position and velocity variances differ by 1e6
     np.testing.assert_allclose(observer.P / np.outer(scale, scale),
                                lin.covariance / np.outer(scale, scale), atol=1e-5)
-    # the estimate follows the encoders within their quantization, the gauges by a fraction
-    assert lin.gain[0, 0] > 0.9 and 0.0 < lin.gain[2, 2:].max()
+    # the estimate follows the encoders within their quantization, the gauges by a fraction,
+    # and each sled's disturbance force its encoder (N per m of innovation)
+    assert lin.gain[0, 0] > 0.8 and 0.0 < lin.gain[2, 2:].max()
+    assert np.sqrt(lin.covariance[0, 0]) < np.sqrt(observer.r_encoder)
+    n_q = 2 * observer.n_i
+    assert np.all(np.diag(lin.gain[n_q:, :2]) > 1e5)
 
 
 # --- the closed loop with the observer --------------------------------------------------------

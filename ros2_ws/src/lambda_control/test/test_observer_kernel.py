@@ -1,9 +1,9 @@
 """The observer's compiled per-period path (``estimation.ekf``: ``_propagate``, ``_innovations``,
 ``_correct``) against the formulation it replaced, kept here as the reference: the same filter
-on Python floats and numpy calls. Both run on one replay of the eight with the events that take
-the filter off its usual path (a gauge gated, a gauge taken out, an encoder glitch, gaps of
-several periods, a repeated sample, a drive without a valid force report); every estimate must
-agree to rounding."""
+(the sleds' disturbance forces in its state) on Python floats and numpy calls. Both run on one
+replay of the eight with the events that take the filter off its usual path (a gauge gated, a
+gauge taken out, an encoder glitch, gaps of several periods, a repeated sample, a drive without
+a valid force report); every estimate must agree to rounding."""
 import dataclasses
 import math
 
@@ -64,9 +64,12 @@ class ReferenceObserver(KalmanObserver):
         x_now = self.x
         x_j = x_now.copy()
         x_j[j] += fd[j]
-        status, a, b1, b2 = acc(x_now[:n_i], x_now[n_i:], u[0], u[1], *self._beta)
+        r, d = n_i, 2 * n_i               # the rates, the disturbances d: force u + d on the sleds
+        status, a, b1, b2 = acc(x_now[:r], x_now[r:d], u[0] + x_now[d], u[1] + x_now[d + 1],
+                                *self._beta)
         if status == KERNEL_OK:
-            status, a_j, b1_j, b2_j = acc(x_j[:n_i], x_j[n_i:], u[0], u[1], b1, b2)
+            status, a_j, b1_j, b2_j = acc(x_j[:r], x_j[r:d], u[0] + x_j[d], u[1] + x_j[d + 1],
+                                          b1, b2)
             if status != KERNEL_OK:
                 x_now, b1, b2 = x_j, b1_j, b2_j
         if status != KERNEL_OK:
@@ -76,12 +79,13 @@ class ReferenceObserver(KalmanObserver):
         self._beta = (b1, b2)
         x, a, a_j = x_now.tolist(), a.tolist(), a_j.tolist()
         column = [h * (p - q) / fd[j] for p, q in zip(a_j, a)]
-        if j >= n_i:
+        if r <= j < d:
             column[j - n_i] += 1.0
-        self._F[n_i:, j] = column
+        self._F[r:d, j] = column
         self._A_col = (j + 1) % self.n_x
-        qd = [v + h * ai for v, ai in zip(x[n_i:], a)]
-        self.x = np.array([p + 0.5 * h * (v + w) for p, v, w in zip(x[:n_i], x[n_i:], qd)] + qd)
+        qd = [v + h * ai for v, ai in zip(x[r:d], a)]
+        self.x = np.array([p + 0.5 * h * (v + w) for p, v, w in zip(x[:r], x[r:d], qd)] + qd
+                          + x[d:])                                # d: a random walk
         F = self._F
         self.P = F @ self.P @ F.T + self.Q
 
@@ -256,13 +260,18 @@ def test_the_compiled_path_is_the_reference_formulation(runs):
             == (b.time, b.measurements, b.rejected, b.failed_gauges, b.ready, b.healthy)
     # to rounding: relative to each coordinate's largest value along the run, and to its
     # standard deviation (positions and rates differ by 1e6)
-    x_new = np.array([np.concatenate([e.q, e.qd]) for e in new])
-    x_old = np.array([np.concatenate([e.q, e.qd]) for e in old])
-    error = np.abs(x_new - x_old)
-    assert np.max(error / np.abs(x_old).max(axis=0)) < 1e-12
-    assert np.max(error / np.sqrt([e.variance for e in old])) < 1e-9
-    np.testing.assert_allclose([e.variance for e in new], [e.variance for e in old],
-                               rtol=5e-12)
+    x_new = np.array([np.concatenate([e.q, e.qd, e.d_hat]) for e in new])
+    x_old = np.array([np.concatenate([e.q, e.qd, e.d_hat]) for e in old])
+    var_new = np.array([np.concatenate([e.variance, e.d_variance]) for e in new])
+    var_old = np.array([np.concatenate([e.variance, e.d_variance]) for e in old])
+    assert x_new.shape[1] == var_new.shape[1] == reference.n_x
+    error = np.abs(x_new - x_old) / np.abs(x_old).max(axis=0)
+    n = 2 * reference.n_i
+    assert np.max(error[:, :n]) < 1e-12
+    # d from innovations of a micrometre on positions of decimetres (as the NIS below)
+    assert np.max(error[:, n:]) < 1e-9
+    assert np.max(np.abs(x_new - x_old) / np.sqrt(var_old)) < 1e-9
+    np.testing.assert_allclose(var_new, var_old, rtol=5e-12)
     # the NIS from innovations of a micrometre on positions of decimetres: 1e5 times the
     # rounding of the positions
     np.testing.assert_allclose([e.nis for e in new], [e.nis for e in old], rtol=1e-9)

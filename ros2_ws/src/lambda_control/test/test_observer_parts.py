@@ -196,4 +196,4 @@ def test_the_observer_method_is_the_linearization_function():
     a, b = observer.linearized(q), linearize_observer(observer, q)
     for field in dataclasses.fields(a):
         np.testing.assert_array_equal(getattr(a, field.name), getattr(b, field.name))
-    assert a.gauges == observer.gauges and a.gain.shape == (6, 2 + len(observer.gauges))
+    assert a.gauges == observer.gauges and a.gain.shape == (observer.n_x, 2 + len(observer.gauges))

@@ -1,16 +1,20 @@
 """The extended Kalman filter of the estimator ``ekf`` (ROS-free).
 
 ``KalmanObserver`` (estimator ``ekf``, the default): an extended Kalman filter on the reduced
-model Mbar q_i'' = fbar + Bbar u (lambda_dynamics.model) with the state x = [q_i, q_i'] =
-[s1, s2, e1, s1', s2', e1'] (m, m/s), run once per sensor sample with the drives' force of the
-last period (the sample's ``drive_force``) as input, predicting over the time since the previous
-sample (several periods when samples were skipped), and the robot's sensors
-(lambda_hardware.sensors) as measurements:
+model with a disturbance force on each sled, Mbar q_i'' = fbar + Bbar (u + d)
+(lambda_dynamics.model), with the state x = [q_i, q_i', d] = [s1, s2, e1, s1', s2', e1', d1, d2]
+(m, m/s, N), run once per sensor sample with the drives' force of the last period (the sample's
+``drive_force``) as input u, predicting over the time since the previous sample (several periods
+when samples were skipped), and the robot's sensors (lambda_hardware.sensors) as measurements:
 
 - encoders: z = s_k (quantization as noise, resolution^2 / 12);
 - strain gauges: z = (h/2) phi''(x_g) e (+ offset), the reduced model's shape-function curvature
   at the gauge. A gauge on an arm without elastic coordinates in the reduced model (arm 2 with
   the default model) has a zero row: it is not used (``unused_gauges``).
+
+d is a random walk (process noise ``disturbance_noise``): what the model lacks on the sleds,
+sled friction first, a force that changes sign with the sled's velocity; the encoders observe
+it through the sleds' accelerations. The laws feed back -d_hat (control_laws).
 
 Why an EKF and not a UKF: the measurement model is linear, and over one 1 ms period the
 dynamics are close to linear, so the EKF's first-order covariance propagation loses nothing a
@@ -18,9 +22,9 @@ UKF would keep, at a fraction of the cost (a UKF needs 2n + 1 = 13 model evaluat
 the EKF 2). The mean is propagated with the full nonlinear model, the acceleration held over the
 period (exact for a held force; a semi-implicit Euler step would bias the velocity estimate by
 half a period's acceleration against the encoders); the Jacobian of the accelerations is
-refreshed by finite differences one column per period (all six every six periods: the pose
-moves by millimetres in that time, the Jacobian by a fraction of a percent), which keeps the
-cost per period constant.
+refreshed by finite differences one column per period (all eight every eight periods: the
+pose moves by millimetres in that time, the Jacobian by a fraction of a percent; the columns of
+d are the model's own input matrix), which keeps the cost per period constant.
 
 The filter owns its parts, one module each: the gauge tare at rest (``tare``: the offsets),
 the health bookkeeping (``health``: gates, gauges taken out, NIS, the unhealthy latch) and its
@@ -56,14 +60,17 @@ from .tare import GaugeTare
 
 # the longest gap between two sensor samples the filter predicts through (0.5 s at 1 kHz)
 MAX_PREDICTION_PERIODS = 500
+# disturbance forces in the state: one per sled, where the drives act (Bbar = [I2; 0])
+N_DISTURBANCES = 2
 
 
 class KalmanObserver:
     """Extended Kalman filter on the reduced model (see the module docstring).
 
     reduced: the controllers' model; layout: the robot's sensors; settings: the tuning;
-    period: s per step (the control period). The per-period arithmetic is compiled (the
-    module's ``_propagate``, ``_innovations``, ``_correct``); ``tare`` (the gauge offsets) and
+    period: s per step (the control period). State x (n_x,) = [q_i, q_i', d] (m, m/s, N),
+    covariance P (n_x, n_x). The per-period arithmetic is compiled (the module's
+    ``_propagate``, ``_innovations``, ``_correct``); ``tare`` (the gauge offsets) and
     ``health`` (gates, gauges taken out, NIS, the latch) are its parts.
     """
 
@@ -76,7 +83,9 @@ class KalmanObserver:
         self.settings = settings
         self.h = h = float(period)
         n_i = reduced.n_independent
-        self.n_i, self.n_x = n_i, 2 * n_i
+        #: state [q_i (n_i), q_i' (n_i), d (n_d)]: the disturbance forces after the rates
+        self.n_i, self.n_d = n_i, N_DISTURBANCES
+        self.n_x = 2 * n_i + self.n_d
         n_e = n_i - 2
         rows = layout.strain_matrix(reduced)           # strain per elastic coordinate
         nonzero = np.any(rows != 0.0, axis=1)
@@ -90,16 +99,21 @@ class KalmanObserver:
         sig = np.array([settings.sled_acceleration_noise] * 2
                        + [settings.elastic_acceleration_noise] * n_e)
         # an unmodelled acceleration of standard deviation sigma, constant over each period
-        # (piecewise-constant white noise): G G^T sigma^2 with G = [h^2/2, h]
-        self.Q = np.block([[np.diag(sig ** 2 * h ** 4 / 4), np.diag(sig ** 2 * h ** 3 / 2)],
-                           [np.diag(sig ** 2 * h ** 3 / 2), np.diag(sig ** 2 * h ** 2)]])
+        # (piecewise-constant white noise): G G^T sigma^2 with G = [h^2/2, h]; d a random walk
+        # of diffusion disturbance_noise (N^2 per s)
+        self.Q = np.zeros((self.n_x, self.n_x))
+        self.Q[:2 * n_i, :2 * n_i] = np.block(
+            [[np.diag(sig ** 2 * h ** 4 / 4), np.diag(sig ** 2 * h ** 3 / 2)],
+             [np.diag(sig ** 2 * h ** 3 / 2), np.diag(sig ** 2 * h ** 2)]])
+        self.Q[2 * n_i:, 2 * n_i:] = settings.disturbance_noise ** 2 * h * np.eye(self.n_d)
         s0 = settings.initial_sigma
-        self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e)
-                          ** 2)
-        self._fd = [1e-6] * n_i + [1e-4] * n_i            # finite-difference steps
+        self.P0 = np.diag(np.array([s0[0]] * 2 + [s0[1]] * n_e + [s0[2]] * 2 + [s0[3]] * n_e
+                                   + [settings.disturbance_initial_sigma] * self.n_d) ** 2)
+        # finite-difference steps (m, m/s, N)
+        self._fd = [1e-6] * n_i + [1e-4] * n_i + [1e-2] * self.n_d
         self._steps = np.diag(self._fd)                   # row j: x's step in coordinate j
         self._F0 = np.eye(self.n_x)
-        self._F0[:n_i, n_i:] += h * np.eye(n_i)
+        self._F0[:n_i, n_i:2 * n_i] += h * np.eye(n_i)
         self._accelerations = reduced.kernels.accelerations
         self._updates = {}
         # the prior's innovations and variances, written by _innovations every update:
@@ -120,9 +134,9 @@ class KalmanObserver:
     def reset(self, sled_position=None, elastic=None) -> None:
         """At rest at ``sled_position`` (default: where the first reading's encoders are) with
         elastic coordinates ``elastic`` (default: the static deflection there, zero without
-        in-plane gravity), the initial covariance, health restored (gauges taken out get
-        another chance). The tare (offsets) is kept once done: the offsets belong to the
-        gauges, not to the run."""
+        in-plane gravity), no disturbance force, the initial covariance, health restored
+        (gauges taken out get another chance). The tare (offsets) is kept once done: the
+        offsets belong to the gauges, not to the run."""
         self._from_first_reading = sled_position is None
         self._encoders = ()
         n_i = self.n_i
@@ -130,7 +144,7 @@ class KalmanObserver:
         if sled_position is not None:
             q[:2] = sled_position
         q[2:] = self.rest_deflection(q[:2]) if elastic is None else elastic
-        self.x = np.concatenate([q, np.zeros(n_i)])
+        self.x = np.concatenate([q, np.zeros(n_i + self.n_d)])
         self.P = self.P0.copy()
         self._beta = tuple(float(b) for b in self.model.branch_angles(q[:2]))
         self._F = self._F0.copy()           # refreshed column by column (see _predict)
@@ -237,16 +251,20 @@ class KalmanObserver:
         return periods
 
     def _predict(self, u) -> None:
-        """One period's prediction of x and P with the force u (2,) N held over it: the
-        model's accelerations at x and at x stepped in coordinate j (one column of their
-        Jacobian, see the module docstring), then ``_propagate``."""
+        """One period's prediction of x and P with the drives' force u (2,) N held over it:
+        the model's accelerations under u + d at x and at x stepped in coordinate j (one
+        column of their Jacobian, see the module docstring), then ``_propagate``."""
         n_i, j = self.n_i, self._A_col
         acc, x_now = self._accelerations, self.x
         x_j = x_now + self._steps[j]
+        r, d = n_i, 2 * n_i                 # where the rates and the disturbances start
         try:
-            status, a, b1, b2 = acc(x_now[:n_i], x_now[n_i:], u[0], u[1], *self._beta)
+            # the sleds feel the drives' force plus the disturbance
+            status, a, b1, b2 = acc(x_now[:r], x_now[r:d], u[0] + x_now[d], u[1] + x_now[d + 1],
+                                    *self._beta)
             if status == KERNEL_OK:
-                status, a_j, b1_j, b2_j = acc(x_j[:n_i], x_j[n_i:], u[0], u[1], b1, b2)
+                status, a_j, b1_j, b2_j = acc(x_j[:r], x_j[r:d], u[0] + x_j[d], u[1] + x_j[d + 1],
+                                              b1, b2)
                 if status != KERNEL_OK:
                     x_now, b1, b2 = x_j, b1_j, b2_j
         except ZeroDivisionError as error:
@@ -325,11 +343,13 @@ class KalmanObserver:
     def _estimate(self, time: float, used: int, rejected: int) -> Estimate:
         n_i, x, health = self.n_i, self.x, self.health
         # views: x and P are replaced, never changed in place, so these stay what they were
-        return Estimate(time=float(time), q=x[:n_i], qd=x[n_i:],
-                        variance=self.P.diagonal(), nis=health.last_nis if used else 0.0,
+        return Estimate(time=float(time), q=x[:n_i], qd=x[n_i:2 * n_i],
+                        variance=self.P.diagonal()[:2 * n_i],
+                        nis=health.last_nis if used else 0.0,
                         nis_mean=health.nis_mean, measurements=used, rejected=rejected,
                         failed_gauges=tuple(sorted(health.failed)), ready=self.tare.done,
-                        healthy=health.healthy, reason=health.reason, encoders=self._encoders)
+                        healthy=health.healthy, reason=health.reason, encoders=self._encoders,
+                        d_hat=x[2 * n_i:], d_variance=self.P.diagonal()[2 * n_i:])
 
 
 @dataclass(frozen=True)
@@ -351,10 +371,11 @@ class _UpdateStructure:
 
 
 # --- the compiled arithmetic of one period (numba; cached beside this file) --------------------
-# x (2 n_i,) is [q_i (m), q_i' (m/s)], P (2 n_i, 2 n_i) its covariance (SI units squared), n_i
-# the reduced model's independent coordinates (sleds first, then the elastic ones); every
-# function writes its results into arrays the caller passes (x and P are replaced, never
-# changed in place: the estimates handed out hold views of them).
+# x (n,) is [q_i (m), q_i' (m/s), d (N)], n = 2 n_i + n_d, P (n, n) its covariance (SI units
+# squared), n_i the reduced model's independent coordinates (sleds first, then the elastic
+# ones), n_d the disturbance forces (one per sled); every function writes its results into
+# arrays the caller passes (x and P are replaced, never changed in place: the estimates handed
+# out hold views of them).
 
 _VEC, _MAT, _IDX = 'float64[::1]', 'float64[:, ::1]', 'int64[::1]'
 
@@ -364,23 +385,26 @@ _VEC, _MAT, _IDX = 'float64[::1]', 'float64[:, ::1]', 'int64[::1]'
 def _propagate(x, P, F, Q, a, a_j, j, h, step, x_new, P_new):
     """One period of the prediction from x, P to x_new, P_new.
 
-    a (n_i,): q_i'' (m/s^2) at x with the period's force; a_j (n_i,) the same at x stepped by
-    ``step`` (m or m/s) in coordinate j: column j of the lower half of the transition
-    F = I + h [[0, I], [da/dq, da/dq']] (2 n_i, 2 n_i) is refreshed from them (in place: F is
-    the filter's own, its other columns from earlier periods). The mean holds the acceleration
-    over the period h (s): q_i' + h a, q_i + h (q_i' + that) / 2; the covariance is
-    F P F^T + Q (Q the process noise of one period).
+    a (n_i,): q_i'' (m/s^2) at x with the period's force plus d; a_j (n_i,) the same at x
+    stepped by ``step`` (m, m/s or N) in coordinate j: column j of the rates' rows of the
+    transition F = I + h [[0, I, 0], [da/dq, da/dq', da/dd], [0, 0, 0]] (n, n) is refreshed
+    from them (in place: F is the filter's own, its other columns from earlier periods). The
+    mean holds the acceleration over the period h (s): q_i' + h a, q_i + h (q_i' + that) / 2,
+    d unchanged (a random walk); the covariance is F P F^T + Q (Q the process noise of one
+    period).
     """
     n_i, n = a.size, x.size
     for k in range(n_i):
         F[n_i + k, j] = h * (a_j[k] - a[k]) / step
-    if j >= n_i:
+    if n_i <= j < 2 * n_i:
         F[j, j] += 1.0
     for k in range(n_i):
         v = x[n_i + k]
         w = v + h * a[k]
         x_new[k] = x[k] + 0.5 * h * (v + w)
         x_new[n_i + k] = w
+    for k in range(2 * n_i, n):
+        x_new[k] = x[k]
     FP = np.empty((n, n))
     for r in range(n):
         for c in range(n):

@@ -1,4 +1,5 @@
-"""What every estimator returns for one sample: the reduced state and the estimator's health."""
+"""What every estimator returns for one sample: the reduced state, the sleds' disturbance forces
+and the estimator's health."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,9 @@ class Estimate:
     failed_gauges: indices taken out; ready: tare done (the laws may use the elastic state);
     healthy False with ``reason`` when the controller must stop; encoders (2,): the sled
     positions (m) read with this sample, raw (the controlled stop of an unhealthy estimator
-    runs on them; empty where none were read).
+    runs on them; empty where none were read); d_hat (2,): the disturbance force on each sled
+    (N, in Mbar q_i'' = fbar + Bbar (u + d)) that the laws compensate, d_variance (2,) its
+    variance (N^2); zero where the estimator has none (the oracle).
     """
 
     time: float
@@ -32,3 +35,5 @@ class Estimate:
     healthy: bool
     reason: str
     encoders: object = ()
+    d_hat: object = (0.0, 0.0)
+    d_variance: object = (0.0, 0.0)

@@ -19,7 +19,8 @@ class OracleEstimator:
 
     ``step(time, sled_position, sled_velocity, elastic_position, elastic_velocity, elastic_arm)``
     takes the ground truth (arrays in the plant's q order; elastic_arm: arm of each elastic
-    coordinate) and returns an Estimate with zero variance.
+    coordinate) and returns an Estimate with zero variance and no disturbance force (d_hat
+    zero: the laws compensate nothing).
     """
 
     name = 'oracle'

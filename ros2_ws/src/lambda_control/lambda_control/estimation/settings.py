@@ -18,6 +18,9 @@ class ObserverConfig(Model):
     rest_tolerance: Positive
     sled_acceleration_noise: Positive
     elastic_acceleration_noise: Positive
+    disturbance_noise: Positive
+    disturbance_initial_sigma: Positive
+    disturbance_compensation: bool
     gauge_model_noise: Positive
     initial_sigma: Annotated[list[Positive], Field(min_length=4, max_length=4)]
     gate: Positive
@@ -37,6 +40,9 @@ class ObserverSettings:
     rest_tolerance: float
     sled_acceleration_noise: float
     elastic_acceleration_noise: float
+    disturbance_noise: float       # N/sqrt(s): the sled disturbance forces' random walk
+    disturbance_initial_sigma: float   # N at start-up
+    disturbance_compensation: bool     # the laws feed back -d_hat
     gauge_model_noise: float
     initial_sigma: tuple           # (sled position, elastic, sled velocity, elastic velocity)
     gate: float
