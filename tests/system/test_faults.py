@@ -2,6 +2,7 @@
 each test kills or starves one part, or cancels a goal in mid-motion, and states what must hold
 afterwards. The figures they measure are printed (pytest -s) and summarised in the README's
 reliability table."""
+import collections
 import os
 import pathlib
 import signal
@@ -380,7 +381,8 @@ def test_in_process_loop_holds_without_a_stall_when_nodes_die(tmp_path, cpu_hog)
         after = kill_trajectory_mid_path(stack, probe, 'recorder and trajectory SIGKILL, '
                                          'in-process loop, CPU hog on core 0',
                                          also_kill=('recorder',), loaded=True)
-        assert all(st == RobotState.STATUS_OK for _, st in after)
+        statuses = collections.Counter(st for _, st in after)
+        assert set(statuses) == {RobotState.STATUS_OK}, (statuses, stack.log('control_loop'))
         assert stack.children['control_loop'].poll() is None
 
 
@@ -491,6 +493,53 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
         assert publisher.exitcode == -signal.SIGKILL
     else:
         assert publisher.exitcode == 0
+
+
+@pytest.mark.parametrize('start_timeout_s', [None, 3.0])
+def test_a_publisher_process_slow_to_start_is_judged_from_its_start_up(start_timeout_s,
+                                                                        monkeypatch):
+    """A new publisher process that is not yet ready (stopped while it imports: as on a loaded
+    machine, where its start-up takes longer than PUBLISHER_STALL_S) is not taken for a stalled
+    one while the pipe fills: once it runs it publishes, and it was never replaced (the
+    stall's timeout counted from its first pipe write killed it, then each replacement, in a
+    row). One that is not ready within PUBLISHER_START_S (made 3 s here) is replaced."""
+    from rclpy.serialization import deserialize_message
+
+    import lambda_control_loop.control_loop_node as loop_node
+    from lambda_common.topics import GROUND_TRUTH_TOPIC, loop_qos
+    from ros_helpers import make_node, ros_context, spinning
+    if start_timeout_s is not None:
+        monkeypatch.setattr(loop_node, 'PUBLISHER_START_S', start_timeout_s)
+    with ros_context() as ctx:
+        import rclpy
+        node = make_node(loop_node.ControlLoopNode, ctx, plant_model='ffrf', gc_mode='default')
+        first = node.publisher_process
+        os.kill(first.pid, signal.SIGSTOP)
+        ready_when_stopped = node.publisher_ready.is_set()
+        reader = rclpy.create_node('truth_reader', context=ctx)
+        counters = []
+        reader.create_subscription(
+            RobotState, GROUND_TRUTH_TOPIC,
+            lambda data: counters.append(deserialize_message(data, RobotState).counter),
+            loop_qos(), raw=True)
+        try:
+            with spinning(ctx, node, reader):
+                if start_timeout_s is None:
+                    time.sleep(loop_node.PUBLISHER_STALL_S + 3.0)
+                    os.kill(first.pid, signal.SIGCONT)
+                else:
+                    assert wait_for(lambda: node.publisher_restarts == 1, 60)
+                assert wait_for(lambda: len(counters) > 100, 60), 'the topics never came'
+        finally:
+            if first.is_alive():
+                first.kill()
+            reader.destroy_node()
+            node.destroy_node()
+    assert not ready_when_stopped        # stopped within its start-up
+    if start_timeout_s is None:
+        assert node.publisher_restarts == 0 and first.exitcode == 0
+    else:
+        assert first.exitcode == -signal.SIGKILL and node.publisher_process is not first
 
 
 def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():

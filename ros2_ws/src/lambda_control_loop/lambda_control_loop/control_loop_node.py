@@ -53,6 +53,9 @@ from lambda_msgs.srv import ResetSimulator
 FORWARDER_STOP_S = 5.0     # s the forwarder may take for its last batch
 PUBLISHER_STOP_S = 10.0    # s the publisher process may take to publish what it holds and end
 PUBLISHER_STALL_S = 5.0    # s without taking a batch before a real-time publisher is replaced
+# s a new publisher process may take to import and create its topics (seconds, more than
+# PUBLISHER_STALL_S on a loaded machine: its stall is judged only once it is ready)
+PUBLISHER_START_S = 60.0
 
 PARAMS = merge_params(ROBOT_PARAMS, assembly.CONTROLLER_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime (absolute deadlines on the monotonic clock) or '
@@ -210,11 +213,14 @@ class ControlLoopNode(ManagedNode):
     def _start_publisher(self) -> None:
         """The publisher process and the pipe to it (lockstep: and the pipe of its answers)."""
         context = multiprocessing.get_context('spawn')
+        self.publisher_ready = context.Event()        # set by the process once its topics exist
+        self.publisher_started, self.publisher_ready_at = time.monotonic(), None
         receiver, sender = context.Pipe(duplex=False)
         acknowledged, acknowledge = context.Pipe(duplex=False) \
             if self.clock_mode == 'lockstep' else (None, None)
         self.publisher_process = context.Process(
-            target=publisher_main, args=(receiver, acknowledge, self.publisher_settings),
+            target=publisher_main,
+            args=(receiver, acknowledge, self.publisher_settings, self.publisher_ready),
             name='control_loop_publisher', daemon=True)
         self.sender = BatchSender(sender, acknowledged, self.publisher_process.is_alive)
         self.publisher_process.start()
@@ -226,10 +232,22 @@ class ControlLoopNode(ManagedNode):
         """Real time, on the executor: a publisher process that has taken no batch for
         PUBLISHER_STALL_S (stuck in the middleware, e.g. on the shared-memory port of a reader
         that was killed: docs/known-issues.md) is killed; the forwarder then starts a new one.
-        The loop never waits for it (its outbox drops the oldest records, counted)."""
+        The loop never waits for it (its outbox drops the oldest records, counted). A new
+        process is judged from the moment it is ready: until then the pipe fills while it
+        imports, which on a loaded machine takes longer than the stall's timeout."""
+        if self._stop.is_set():
+            return
+        now = time.monotonic()
+        if self.publisher_ready_at is None:
+            if self.publisher_ready.is_set():
+                self.publisher_ready_at = now
+            elif now - self.publisher_started > PUBLISHER_START_S:
+                self.get_logger().error(f'the publisher process did not start within '
+                                        f'{PUBLISHER_START_S:.0f} s: killed')
+                self.publisher_process.kill()
+            return
         since = self.sending_since
-        if since is not None and not self._stop.is_set() \
-                and time.monotonic() - since > PUBLISHER_STALL_S:
+        if since is not None and now - max(since, self.publisher_ready_at) > PUBLISHER_STALL_S:
             self.get_logger().error(f'the publisher process took no records for '
                                     f'{PUBLISHER_STALL_S:.0f} s: killed')
             self.publisher_process.kill()

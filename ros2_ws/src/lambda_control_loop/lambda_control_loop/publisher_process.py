@@ -144,10 +144,11 @@ class BatchSender:
         self.sender.close()
 
 
-def main(connection, acknowledge, settings: PublisherSettings) -> None:
+def main(connection, acknowledge, settings: PublisherSettings, ready=None) -> None:
     """The publisher process: publish every batch received on ``connection`` until it
     closes; in lockstep, answer each batch on ``acknowledge`` once it is published (the loop
-    then runs at most a batch ahead of its topics: the trajectory node's clock is /clock)."""
+    then runs at most a batch ahead of its topics: the trajectory node's clock is /clock).
+    ``ready`` (an Event) is set once the topics exist, before the first batch is taken."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
@@ -159,6 +160,8 @@ def main(connection, acknowledge, settings: PublisherSettings) -> None:
     topics = LoopTopics(node, settings)
     pacing = ReaderPacing(topics.publishers(), node.get_logger()) \
         if acknowledge is not None else None
+    if ready is not None:
+        ready.set()
     try:
         while True:
             try:
