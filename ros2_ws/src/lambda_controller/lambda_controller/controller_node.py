@@ -23,7 +23,12 @@ from builtin_interfaces.msg import Time
 from rclpy.event_handler import SubscriptionEventCallbacks
 
 from lambda_common.cdr import ActuatorCommandEncoder, CdrError, decode_sensor_sample
-from lambda_common.messages.controller import fill_estimate, fill_status, offer_chunk
+from lambda_common.messages.controller import (
+    fill_estimate,
+    fill_status,
+    offer_chunk,
+    stale_status,
+)
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
@@ -307,9 +312,8 @@ class ControllerNode(ManagedNode):
         # an inactive controller stays INACTIVE (it commands nothing either way)
         mode = ControllerStatus.MODE_STOPPED if self.core.active else \
             ControllerStatus.MODE_INACTIVE
-        st = ControllerStatus(control_law=self.law.name, estimator=self.estimator_name,
-                              mode=mode, stop_reason='measurement stream stale')
-        st.header.stamp = self.get_clock().now().to_msg()
+        st = stale_status(self.law.name, self.estimator_name, mode,
+                          self.get_clock().now().to_msg())
         self.status_pub.publish(st)
         self.get_logger().warning('measurement stream stale: no commands until it returns')
 

@@ -190,9 +190,22 @@ class TrajectoryNode(LambdaNode):
             m = self.state(self.last_state)
             return to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y
         st = self.status()
-        if st is not None and self.fresh(self.last_status_wall):
+        # (a controller without an estimate, e.g. its stream stale, reports no finite tip)
+        if st is not None and self.fresh(self.last_status_wall) \
+                and all(map(math.isfinite, st.tip_estimate)):
             return to_seconds(st.header.stamp), st.tip_estimate[0], st.tip_estimate[1]
         return None
+
+    def current_after(self, wall: float):
+        """``current`` from a sample received after ``wall`` (monotonic s), waited for up to
+        ``state_timeout``: a plan computed on a loaded machine can take longer than that
+        timeout, and the newest sample from before it says nothing of the robot now. Called
+        from the goal's thread (the executor takes the samples meanwhile)."""
+        deadline = wall + self.v['state_timeout']
+        while max(self.last_state_wall, self.last_status_wall) < wall \
+                and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return self.current()
 
     def ground_truth_heard(self) -> bool:
         """Whether this node receives the robot's ground truth wherever it is published: its
@@ -397,7 +410,7 @@ class TrajectoryNode(LambdaNode):
                                        cache_dir=self.v['cache_dir'] or None)
         except (PathError, InfeasiblePathError, ValueError) as error:
             return f'refused: {error}'
-        now = self.current()
+        now = self.current_after(time.monotonic())
         if now is None:
             return 'no state stream from the robot'
         offset = math.hypot(now[1] - traj.tip[0, 0], now[2] - traj.tip[0, 1])

@@ -41,6 +41,16 @@ def fill_status(st: ControllerStatus, counter: int, stamp, decision: Decision, e
     return st
 
 
+def stale_status(control_law: str, estimator: str, mode: int, stamp) -> ControllerStatus:
+    """The status of a controller whose measurement stream went stale: no estimate, so no
+    tip (NaN: a reader must not take the message's default zeros for a position)."""
+    st = ControllerStatus(control_law=control_law, estimator=estimator, mode=mode,
+                          stop_reason='measurement stream stale',
+                          tip_estimate=[math.nan, math.nan])
+    st.header.stamp = stamp
+    return st
+
+
 def offer_chunk(controller: Controller, msg: ReferenceChunk, t0: float) -> ReferenceResult:
     """Hand a reference chunk stamped t0 (s) to ``controller``; a chunk whose declared shape
     does not match is rejected whole."""
