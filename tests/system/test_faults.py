@@ -27,6 +27,8 @@ from ros_helpers import ros2_run, wait_for
 from stack import (
     FORCE_LIMIT,
     INTO_MOTION,
+    MID_MOTION_PATH,
+    PRE_ACTUATION,
     ROS2,
     report,
     running_stack,
@@ -48,10 +50,7 @@ def running(tmp_path):
         # exactly (the exact plant's drives add their lag), and fast enough for 1 kHz anywhere
         stack.start_node('simulator', 'plant_model:=ffrf')
         stack.start_node('controller')
-        # references 1 s ahead (default 0.3 s): beside a 1 kHz stack that fills both cores of
-        # a slow VM the trajectory node can be starved for longer than 0.3 s, its chunks then
-        # come late and are refused, and the restarted controller's goal would measure that
-        stack.start_node('trajectory', f'cache_dir:={tmp_path}', 'lookahead:=1.0')
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
         # the controller's reference reader too (the probe's own is the other)
         assert wait_for(lambda: probe.connected(subscribers=(SENSOR_TOPIC,
                                                              GROUND_TRUTH_MONITOR_TOPIC))
@@ -303,12 +302,46 @@ def test_trajectory_killed_mid_path_controller_holds(running):
     assert sum(st == RobotState.STATUS_WATCHDOG for _, st in after) < 0.1 * len(after)
 
 
-LOOKAHEAD = 1.0                 # the fixture's trajectory node: s of references ahead
+LOOKAHEAD = 1.0                 # lambda.yaml's trajectory node: s of references ahead
 STOP_TIME = 0.5                 # lambda.yaml: s of the stop after a cancel (both nodes')
 # N from one sample's command to the next across a cancel: ten times what the slow eight's
 # controller stop from full speed changes it by (at most 7 N), a fifth of the drives' slew
 # fault (1.2e5 N/s); a stop planned after the cancel and joined part way jumped by 110 N
 FORCE_STEP = 20.0
+
+
+STALL_S = 0.6      # below LOOKAHEAD, and below the 1 s after which Fast DDS's shared-memory
+                   # watchdog takes a stopped reader for dead (docs/known-issues.md)
+
+
+def test_a_trajectory_node_stalled_mid_path_leaves_the_goal_undisturbed(tmp_path):
+    """The trajectory node stopped (SIGSTOP) for STALL_S in mid-motion, as a process starved by
+    a loaded machine: what it streamed ahead (lambda.yaml's LOOKAHEAD) carries the controller
+    through, so it tracks throughout (every status stamped from the stall to the last
+    reference is TRACK: with 0.3 s ahead its references ran out, it stopped the sleds and the
+    goal aborted on its path tolerance) and the goal succeeds. In robot time (the stamps)."""
+    with running_stack(tmp_path) as (stack, probe):
+        stack.start_node('control_loop', 'plant_model:=ffrf')
+        stack.start_node('trajectory', f'cache_dir:={tmp_path}')
+        assert wait_for(lambda: probe.connected(subscribers=(REFERENCE_TOPIC,))
+                        and len(probe.commands) > 100, 90), stack.log('control_loop')
+        goal = probe.send_goal(*MID_MOTION_PATH)           # with the path's tolerance
+        assert goal is not None
+        assert wait_for(lambda: probe.goal_times
+                        and probe.goal_times[-1][1] >= PRE_ACTUATION + INTO_MOTION, 60)
+        trajectory = stack.children['trajectory'].pid
+        stalled_from = probe.states[-1][6]             # robot time; the probe lags: earlier
+        os.kill(trajectory, signal.SIGSTOP)
+        time.sleep(STALL_S)
+        os.kill(trajectory, signal.SIGCONT)
+        result = wait_result(goal, 60)
+        end = probe.reference_end
+    assert result is not None and result.result.success, result and result.result.message
+    modes = collections.Counter(mode for _, mode, stamp in probe.status
+                                if stalled_from <= stamp <= end - 0.01)
+    report('trajectory SIGSTOP mid-path', stall_s=STALL_S, statuses=dict(modes),
+           rms_error_mm=result.result.rms_error_mm)
+    assert set(modes) == {ControllerStatus.MODE_TRACK}, modes
 
 
 def test_a_cancel_mid_motion_stops_at_once_without_a_jump(running):

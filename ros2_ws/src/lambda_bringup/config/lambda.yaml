@@ -42,7 +42,7 @@ trajectory:
     robot_parameters: ''
     paths_file: ''
     feedforward: stable
-    lookahead: 0.3
+    lookahead: 1.0                # s streamed ahead: a trajectory node starved that long goes unnoticed
     lookahead_simulated_time: 10.0
     start_delay: 0.5
     stop_time: 0.5

@@ -83,8 +83,10 @@ PARAMS = (
           runtime=True),
     Param('cache_dir', '', 'feedforward cache directory; empty: ~/.cache/lambda_robot',
           runtime=True),
-    Param('lookahead', 0.3, 's of references streamed ahead of the current time', 0.01, 10.0,
-          runtime=True),
+    Param('lookahead', 1.0, 's of references streamed ahead of the current time (real time): '
+          'a trajectory node starved for longer lets the controller run out of references, '
+          'which stops the sleds (a cancel or an abort replaces what is buffered at once)',
+          0.01, 10.0, runtime=True),
     Param('lookahead_simulated_time', 10.0, 's of references streamed ahead on simulated time '
           '(lockstep): the simulator waits for the controller, not for this node, so a long '
           'lead keeps a slow trajectory node from falling behind the robot', 0.01, 20.0,
