@@ -29,6 +29,10 @@ CLOCK_TOPIC = '/clock'
 # std_msgs/String, latched: the robot's resolved parameter set as JSON
 # (RobotParameters.to_json), so that a recording says which robot it holds
 ROBOT_PARAMETERS_TOPIC = '/lambda/robot_parameters'
+# tf2_msgs/TFMessage: the robot's frames (lambda_common.messages.frames) beside the ground-truth
+# monitor, and the static ones once, latched (latched_qos, as tf2's static broadcaster)
+TF_TOPIC = '/tf'
+TF_STATIC_TOPIC = '/tf_static'
 RESET_SERVICE = '/lambda/reset'
 ACKNOWLEDGE_SERVICE = '/lambda/acknowledge'   # std_srvs/Trigger: clears a drive trip
 FOLLOW_PATH_ACTION = '/lambda/follow_path'

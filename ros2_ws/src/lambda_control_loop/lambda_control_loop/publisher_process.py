@@ -25,11 +25,13 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common import topics as t
 from lambda_common.cdr import ActuatorCommandEncoder
 from lambda_common.messages.controller import fill_estimate, fill_status
+from lambda_common.messages.frames import RobotFrames
 from lambda_common.messages.robot import (
     RobotMessages,
     diagnostics,
@@ -76,8 +78,9 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
             diagnostics: dict | None = None) -> tuple:
     """The record as plain numbers and strings (cheap to pickle: a numpy scalar costs far more
     than a float, docs/realtime.md): the estimate, the decision's reference and the estimated
-    tip only for the samples a decimated topic publishes; ``diagnostics``: the values for
-    /diagnostics with a statistics window."""
+    tip only for the samples a decimated topic publishes, the reference's tip (the planned
+    tip of /tf) for those of the monitor; ``diagnostics``: the values for /diagnostics with a
+    statistics window."""
     k, d, s, rd, e = r.counter, r.decision, r.sample, r.reading, r.estimate
     status_now = k % settings.status_every == 0 or d.stopped_now
     estimate = status = None
@@ -98,13 +101,16 @@ def compact(r: PeriodRecord, controller: Controller, settings: PublisherSettings
         window = (w.first_counter, w.last_counter, w.overruns, w.deadline_misses,
                   w.latency_us, w.step_time_us, dict(w.phase_us), w.dropped,
                   w.thread_cpu_percent, diagnostics or {})
+    planned_tip = None
+    if d.tip_desired is not None and k % settings.every['monitor'] == 0:
+        planned_tip = d.tip_desired.tolist()
     return (k, r.stamp, (bool(r.watchdog_active), bool(r.drives_enabled)), r.fault,
             (rd.time, rd.sled_position.tolist(), rd.strain.tolist(), rd.acceleration.tolist(),
              rd.drive_force.tolist()),
             (s.time, s.q.tolist(), s.qd.tolist(), s.tip.tolist(), s.tip_velocity.tolist(),
              tuple(s.applied_force)),
             None if d.force is None else tuple(d.force), estimate, status, window,
-            None if r.arms is None else [a.tolist() for a in r.arms])
+            None if r.arms is None else [a.tolist() for a in r.arms], planned_tip)
 
 
 def dumps(batch: list) -> bytes:
@@ -200,6 +206,10 @@ class LoopTopics:
             if st.publish_ground_truth else None
         self.monitor_pub = pub(RobotState, t.GROUND_TRUTH_MONITOR_TOPIC, t.slow_qos(),
                                monitor) if st.publish_ground_truth else None
+        # the frames come from the true state: with its monitor, or not at all (the static
+        # ones are the loop node's, lambda_common.messages.robot.advertise_robot)
+        self.tf_pub = pub(TFMessage, t.TF_TOPIC, t.slow_qos(), monitor) \
+            if st.publish_ground_truth else None
         self.command_pub = pub(ActuatorCommand, t.COMMAND_TOPIC, t.loop_qos())
         self.command_monitor_pub = pub(ActuatorCommand, t.COMMAND_MONITOR_TOPIC, t.slow_qos(),
                                        monitor)
@@ -215,19 +225,22 @@ class LoopTopics:
         self.clock_pub = pub(Clock, t.CLOCK_TOPIC, t.clock_qos(), st.every['clock']) \
             if lockstep else None
         self.messages = RobotMessages(st.gauge_arm, st.gauge_x, st.elastic_arm, st.trail_points)
+        self.frames = RobotFrames()
         self.command = ActuatorCommandEncoder()
         self.status = ControllerStatus(control_law=st.control_law, estimator=st.estimator)
         self.estimate = StateEstimate(estimator=st.estimator)
 
     def publishers(self) -> list:
         return [p for p in (self.sensor_pub, self.sensor_monitor_pub, self.state_pub,
-                            self.monitor_pub, self.command_pub, self.command_monitor_pub,
-                            self.status_pub, self.estimate_pub, self.joint_pub,
+                            self.monitor_pub, self.tf_pub, self.command_pub,
+                            self.command_monitor_pub, self.status_pub, self.estimate_pub,
+                            self.joint_pub,
                             self.marker_pub, self.diag_pub, self.stats_pub, self.clock_pub)
                 if p is not None]
 
     def publish(self, item: tuple) -> None:
-        k, stamp_s, (watchdog, drives), fault, rd, s, force, est, status, window, arms = item
+        k, stamp_s, (watchdog, drives), fault, rd, s, force, est, status, window, arms, \
+            planned_tip = item
         st, stamp, code = self.st, to_stamp(stamp_s), robot_status(fault, watchdog, drives)
         reading = SensorReading(time=rd[0], sled_position=rd[1], strain=np.asarray(rd[2]),
                                 acceleration=np.asarray(rd[3]), drive_force=rd[4])
@@ -246,6 +259,8 @@ class LoopTopics:
             self.state_pub.publish(m)
             if monitored:
                 self.monitor_pub.publish(m)
+                self.tf_pub.publish(self.frames.encode(sample.q, sample.tip, stamp,
+                                                       planned_tip))
         if force is not None:
             c = self.command.encode(stamp.sec, stamp.nanosec, k, force)
             self.command_pub.publish(c)

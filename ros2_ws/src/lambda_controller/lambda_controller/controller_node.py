@@ -21,6 +21,7 @@ import time
 
 from builtin_interfaces.msg import Time
 from rclpy.event_handler import SubscriptionEventCallbacks
+from tf2_msgs.msg import TFMessage
 
 from lambda_common.cdr import ActuatorCommandEncoder, CdrError, decode_sensor_sample
 from lambda_common.messages.controller import (
@@ -29,6 +30,7 @@ from lambda_common.messages.controller import (
     offer_chunk,
     stale_status,
 )
+from lambda_common.messages.frames import PlannedTipFrame
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
@@ -42,6 +44,7 @@ from lambda_common.topics import (
     LOOP_RELIABILITY,
     REFERENCE_TOPIC,
     SENSOR_TOPIC,
+    TF_TOPIC,
     loop_qos,
     reference_qos,
     slow_qos,
@@ -140,6 +143,9 @@ class ControllerNode(ManagedNode):
         self.command_monitor_pub = pub(ActuatorCommand, COMMAND_MONITOR_TOPIC, slow_qos(),
                                        self.monitor_every)
         self.status_pub = pub(ControllerStatus, CONTROLLER_STATUS_TOPIC, loop_qos())
+        # the planned tip's frame beside the robot's (the simulator publishes those)
+        self.tf_pub = pub(TFMessage, TF_TOPIC, slow_qos(), self.monitor_every)
+        self.planned_frame = PlannedTipFrame()
         self.estimate_pub = pub(StateEstimate, ESTIMATE_TOPIC, loop_qos(), self.estimate_every)
         state_qos = loop_qos(deadline_s=self.state_timeout, reliability=v['loop_reliability'],
                              simulated_time=sim_time)
@@ -260,6 +266,8 @@ class ControllerNode(ManagedNode):
             if counter % self.monitor_every == 0:
                 self.command_monitor_pub.publish(cmd)
         published = time.perf_counter()
+        if decision.tip_desired is not None and counter % self.monitor_every == 0:
+            self.tf_pub.publish(self.planned_frame.encode(decision.tip_desired, stamp))
         if counter % self.estimate_every == 0:       # after the command: off its latency
             self.estimate_pub.publish(fill_estimate(self.estimate_msg, counter, stamp,
                                                     estimate))

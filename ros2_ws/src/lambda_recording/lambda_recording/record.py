@@ -46,6 +46,8 @@ from lambda_common.topics import (
     REFERENCE_TOPIC,
     ROBOT_PARAMETERS_TOPIC,
     SENSOR_TOPIC,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
 )
 
 from .mcap_writer import RUN_METADATA, McapRecordingWriter, qos_yaml
@@ -53,7 +55,7 @@ from .mcap_writer import RUN_METADATA, McapRecordingWriter, qos_yaml
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
                   JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
-                  ROBOT_PARAMETERS_TOPIC]
+                  ROBOT_PARAMETERS_TOPIC, TF_TOPIC, TF_STATIC_TOPIC]
 
 PARAMS = (
     Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),

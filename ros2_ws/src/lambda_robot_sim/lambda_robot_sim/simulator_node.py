@@ -34,9 +34,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from lambda_common.cdr import CdrError, decode_actuator_command
+from lambda_common.messages.frames import RobotFrames
 from lambda_common.messages.robot import (
     RobotMessages,
     acknowledged,
@@ -63,6 +65,7 @@ from lambda_common.topics import (
     RESET_SERVICE,
     SENSOR_MONITOR_TOPIC,
     SENSOR_TOPIC,
+    TF_TOPIC,
     clock_qos,
     loop_qos,
     slow_qos,
@@ -248,6 +251,9 @@ class SimulatorNode(ManagedNode):
                              loop_qos(deadline_s=0.002)) if self.truth else None
         self.monitor_pub = pub(RobotState, GROUND_TRUTH_MONITOR_TOPIC, slow_qos(),
                                self.monitor_every) if self.truth else None
+        # the frames come from the true state: with its monitor, or not at all
+        self.tf_pub = pub(TFMessage, TF_TOPIC, slow_qos(), self.monitor_every) \
+            if self.truth else None
         self.joint_pub = pub(JointState, JOINT_STATES_TOPIC, slow_qos(), self.joint_every)
         self.marker_pub = pub(MarkerArray, MARKERS_TOPIC, slow_qos(), self.marker_every)
         self.diag_pub = pub(DiagnosticArray, DIAGNOSTICS_TOPIC, slow_qos(), self.diag_every)
@@ -259,7 +265,8 @@ class SimulatorNode(ManagedNode):
         # with it), instead of losing samples
         self.pacing = ReaderPacing([p for p in (
             self.sensor_pub, self.sensor_monitor_pub, self.state_pub, self.monitor_pub,
-            self.joint_pub, self.marker_pub, self.diag_pub, self.stats_pub, self.clock_pub)
+            self.tf_pub, self.joint_pub, self.marker_pub, self.diag_pub, self.stats_pub,
+            self.clock_pub)
             if p is not None], self.get_logger()) if lockstep else None
         own(self.create_subscription(ActuatorCommand, COMMAND_TOPIC, self.on_command,
                                       loop_qos(reliability=v['loop_reliability'],
@@ -267,6 +274,7 @@ class SimulatorNode(ManagedNode):
         own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))
         own(self.create_service(Trigger, ACKNOWLEDGE_SERVICE, self.on_acknowledge))
         self.messages = RobotMessages.for_robot(self.robot, round(10.0 * v['markers_rate_hz']))
+        self.frames = RobotFrames()
         self.stamp = to_stamp(0.0)
         self.sample = self.robot.sample()
         self.next_ready = False          # the sample after the newest published one is ready
@@ -440,6 +448,7 @@ class SimulatorNode(ManagedNode):
             self.state_pub.publish(m)
             if monitored:
                 self.monitor_pub.publish(m)
+                self.tf_pub.publish(self.frames.encode(self.sample.q, self.sample.tip, stamp))
         if self.pacing is not None:
             self.pacing.published()
 

@@ -17,6 +17,7 @@ from lambda_common.cdr import (
     SensorSampleEncoder,
     encode_marker_array,
 )
+from lambda_common.messages.frames import advertise_static_frames
 from lambda_common.topics import JOINT_NAMES, ROBOT_PARAMETERS_TOPIC, latched_qos
 from lambda_hardware.driver import RobotDriver, RobotSample
 from lambda_hardware.loop_monitor import LoopWindow
@@ -38,9 +39,11 @@ def robot_status(fault: str, watchdog_active: bool, drives_enabled: bool = True)
 def advertise_robot(node, params) -> None:
     """Publish the robot's parameter set (RobotParameters.to_json) once, latched, on
     /lambda/robot_parameters from the managed ``node`` (released at its cleanup): which robot
-    this is, for every recording of it (a recorder that matches late still gets it)."""
+    this is, for every recording of it (a recorder that matches late still gets it); and its
+    static tf frames on /tf_static (lambda_common.messages.frames)."""
     publisher = node.own(node.create_publisher(String, ROBOT_PARAMETERS_TOPIC, latched_qos()))
     publisher.publish(String(data=params.to_json()))
+    advertise_static_frames(node, params)
 
 
 def acknowledged(logger, reason: str) -> tuple[bool, str]:
