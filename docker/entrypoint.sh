@@ -1,6 +1,6 @@
 #!/bin/bash
-# Sources ROS 2 and the workspace, then runs the given command (normally `ros2 run ...`).
+# The stack's image: the venv and the workspace (tools/env.sh; it keeps a discovery range that
+# is set, e.g. SUBNET by docker/compose.yaml), then the given command (normally `ros2 run ...`).
 set -e
-source /opt/ros/jazzy/setup.bash
-source /ws/install/setup.bash
+source /lambda/tools/env.sh
 exec "$@"

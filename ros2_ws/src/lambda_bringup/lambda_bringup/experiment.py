@@ -1,20 +1,24 @@
 """`ros2 run lambda_bringup experiment`: one whole run, the launch file of this stack.
 
-Starts the robot's control loop, the trajectory node and the recorder as processes (`ros2 run`,
-one parameter file). Deployments: ``loop`` (default; robot, observer and law in one real-time
-thread of one process, lambda_control_loop), ``separate`` (simulator and controller as two
-processes over topics, what a networked robot needs) or ``composed`` (those two nodes in one
-process sharing one executor),
-brings the managed nodes up through their lifecycle services (configure each, then activate the
-robot before the controller; a node that fails to configure is reported with its reason),
-waits until they are connected, sends the follow-path goal (--repeat times, up to a failed
-one), waits for the results, stops everything cleanly (also on Ctrl-C or when a child dies),
-then computes the metrics and loop statistics from the recording, adds the CPU use of every
-process while the goals ran, and writes <name>.metrics.json and plots next to the MCAP.
+Runs an experiment file (``--file``; by default the built-in one of ``--deployment``:
+config/experiment_<deployment>.yaml, docs/nodes.md "Experiment files"): starts its node
+processes (`ros2 run`, one parameter file), brings the managed nodes up through their lifecycle
+services (configure each, then activate them in the file's order, the robot before the
+controller; a node that fails to configure is reported with its reason), waits until they are
+connected, sends the file's goals (--repeat times, up to a failed one), waits for the results,
+stops everything cleanly (also on Ctrl-C or when a child dies), then computes the metrics and
+loop statistics from the recording, adds the CPU use of every process while the goals ran, and
+writes <name>.metrics.json and plots next to the MCAP. Deployments: ``loop`` (default; robot,
+observer and law in one real-time thread of one process, lambda_control_loop), ``separate``
+(simulator and controller as two processes over topics, what a networked robot needs) or
+``composed`` (those two nodes in one process sharing one executor). ``--from RUN.mcap`` repeats
+a recorded run (its experiment and parameter file, from the recording); ``--dry-run`` prints the
+equivalent ``ros2`` command lines and starts nothing.
 
-Exit codes: 0 the goals succeeded and the recording is whole; 1 a goal or the run failed (the
-reason on stderr); 2 bad arguments; 3 the goals succeeded but the recording lost data (robot
-states, reference samples or loop periods: the summary's WARNING says which).
+Exit codes: 0 the goals succeeded and the recording is whole (--dry-run: the lines printed); 1 a
+goal or the run failed (the reason on stderr); 2 bad arguments or a malformed file; 3 the goals
+succeeded but the recording lost data (robot states, reference samples or loop periods: the
+summary's WARNING says which).
 """
 from __future__ import annotations
 
@@ -28,13 +32,15 @@ import sys
 import threading
 import time
 
-from .deployments import DEFAULT_DEPLOYMENT, DEPLOYMENTS, EXECUTABLES
-from .processes import NodeProcesses
+from . import deployments
+from .deployments import DEFAULT_DEPLOYMENT, ExperimentFile, Goal, Process
+from .processes import NodeProcesses, unresolved
 
-RECORDER_DRAIN_TIME = 20.0    # s: the most the recorder, stopped last, takes for its backlog
-RECORDER_NODE = 'recorder'
 EXIT_DATA_LOST = 3            # the goals succeeded, the recording lost data
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+TRAJECTORY = ('lambda_controller', 'trajectory')     # the node that serves the goals
+RESTORED_PARAMETER_FILE = 'parameter_file.yaml'      # --from: the recorded one, in the log folder
+RUN_DESCRIPTION = 'run_description.json'             # in the log folder, for the recorder
 
 
 def default_params_file() -> pathlib.Path:
@@ -83,9 +89,9 @@ class GoalClient:
             with self.spin_lock:
                 self.executor.spin_once(timeout_sec=0.05)
 
-    def bring_up(self, procs: NodeProcesses, deployment: str, timeout: float = 60.0) -> None:
-        """Configure every managed node of ``deployment``, then activate them in order;
-        RuntimeError naming the node and its reason if one fails or dies."""
+    def bring_up(self, procs: NodeProcesses, managed, timeout: float = 60.0) -> None:
+        """Configure every managed node, then activate them in order (``managed``: (node,
+        process) pairs); RuntimeError naming the node and its reason if one fails or dies."""
         from lambda_common.lifecycle import LifecycleClient, LifecycleError
         lifecycle = LifecycleClient(self.node)
 
@@ -93,7 +99,7 @@ class GoalClient:
             _raise_if_dead(procs, 'during start-up')
         try:
             for transition in ('configure', 'activate'):
-                for name, process in DEPLOYMENTS[deployment].managed:
+                for name, process in managed:
                     try:
                         ok = lifecycle.change(name, transition, timeout, check=alive)
                     except LifecycleError as error:
@@ -105,10 +111,12 @@ class GoalClient:
             lifecycle.destroy()
 
     def wait_for_graph(self, procs: NodeProcesses, estimator: str = 'ekf',
-                       timeout: float = 60.0, deployment: str = DEFAULT_DEPLOYMENT) -> None:
+                       timeout: float = 60.0, over_topics: bool = False,
+                       recorder: str = 'recorder', recorded_topics=()) -> None:
         """Until the robot publishes (this client has its monitored state: the goals' robot time
-        starts from it), the controller and the trajectory node listen, the recorder has a reader
-        on every recorded loop topic that has a publisher, and the action server answers;
+        starts from it), the controller (``over_topics``: reading the robot's state over topics)
+        and the trajectory node listen, the recorder has a reader on every recorded loop topic
+        (``recorded_topics``; empty: all) that has a publisher, and the action server answers;
         RuntimeError if a node dies or time runs out. (The trajectory node itself streams a goal
         only once the recorder's reference reader matched it: recorder_nodes.)"""
         from lambda_common.topics import (
@@ -122,22 +130,22 @@ class GoalClient:
             SENSOR_TOPIC,
         )
         node = self.node
-        over_topics = DEPLOYMENTS[deployment].controller_over_topics
         loop_input = SENSOR_TOPIC if estimator == 'ekf' or not over_topics \
             else GROUND_TRUTH_TOPIC
-        recorded = (SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
-                    REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC)
+        recorded = tuple(t for t in (SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC,
+                                     ESTIMATE_TOPIC, REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC,
+                                     LOOP_STATISTICS_TOPIC)
+                         if not recorded_topics or t in recorded_topics)
 
         def recorder_reads(topic) -> bool:
             return not node.count_publishers(topic) or any(
-                i.node_name == RECORDER_NODE
-                for i in node.get_subscriptions_info_by_topic(topic))
+                i.node_name == recorder for i in node.get_subscriptions_info_by_topic(topic))
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             _raise_if_dead(procs, 'during start-up')
             if (node.count_publishers(loop_input) >= 1 and self.robot_time is not None
                     and (not over_topics or any(      # the controller's reader
-                        i.node_name != RECORDER_NODE
+                        i.node_name != recorder
                         for i in node.get_subscriptions_info_by_topic(loop_input)))
                     and node.count_subscribers(GROUND_TRUTH_MONITOR_TOPIC) >= 1   # trajectory
                     and node.count_subscribers(REFERENCE_TOPIC) >= 1      # the controller
@@ -152,10 +160,10 @@ class GoalClient:
                            + (f" (the recorder does not read {', '.join(missing)})"
                               if missing else ''))
 
-    def follow(self, path: str, timeout: float, procs: NodeProcesses, feedback=None) -> dict:
+    def follow(self, goal: Goal, timeout: float, procs: NodeProcesses, feedback=None) -> dict:
         """Send one goal and wait for its result: {field: value} of FollowPath's result."""
         with self.spin_lock:
-            goal_future = self.client.send_goal_async(self.goal_type(path_name=path),
+            goal_future = self.client.send_goal_async(self.goal_type(**goal.action_goal()),
                                                       feedback_callback=feedback)
         handle = _wait(goal_future, 60, procs)
         if not handle.accepted:
@@ -174,30 +182,34 @@ class GoalClient:
         end_ros()
 
 
-def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesses,
-             repeat: int = 1, estimator: str = 'ekf',
-             deployment: str = DEFAULT_DEPLOYMENT) -> dict:
-    """Wait for the graph, send the goal ``repeat`` times (each after the previous result;
-    none after a failed one), return the last result as a dict with 'all' (every result) and
-    'cpu_percent' (per process, while the goals ran; 100 = one core). Raises RuntimeError on
-    failure."""
+def run_goals(experiment: ExperimentFile, started: list[Process], procs: NodeProcesses) -> dict:
+    """Bring the managed nodes of the ``started`` processes up, wait for the graph, send the
+    experiment's goals (``repeat`` times; each after the previous result, none after a failed
+    one), return the last result as a dict with 'all' (every result) and 'cpu_percent' (per
+    process, while the goals ran; 100 = one core). Raises RuntimeError on failure."""
+    run = experiment.arguments
     goals = GoalClient()
     try:
-        goals.bring_up(procs, deployment)
-        goals.wait_for_graph(procs, estimator, deployment=deployment)
+        goals.bring_up(procs, [(node, p.name) for p in started for node in p.managed])
+        goals.wait_for_graph(procs, run.estimator, over_topics=controller_over_topics(started),
+                             recorder=experiment.recorder,
+                             recorded_topics=experiment.recorded_topics)
         cpu0, wall0, robot0 = procs.cpu_seconds(), time.monotonic(), goals.robot_time
         from lambda_common.progress import Progress
         results = []
-        for run in range(repeat):
-            print(f'experiment: connected; sending goal {path} ({controller_law}, {estimator})'
-                  + (f', run {run + 1} of {repeat}' if repeat > 1 else ''), flush=True)
-            bar = Progress(100, f'{path} {controller_law}', unit='%')
+        sequence = [goal for _ in range(run.repeat) for goal in experiment.goals]
+        for number, goal in enumerate(sequence, 1):
+            print(f'experiment: connected; sending goal {goal.path} ({run.controller}, '
+                  f'{run.estimator})'
+                  + (f', run {number} of {len(sequence)}' if len(sequence) > 1 else ''),
+                  flush=True)
+            bar = Progress(100, f'{goal.path} {run.controller}', unit='%')
 
             def progress(fb, bar=bar):
                 bar.update(100 * fb.feedback.progress,
                            tip_error=f'{fb.feedback.tracking_error_mm:.3f} mm')
             try:
-                results.append(goals.follow(path, timeout, procs, progress))
+                results.append(goals.follow(goal, run.timeout, procs, progress))
             finally:
                 bar.close()
             if not results[-1].get('success'):
@@ -209,6 +221,12 @@ def run_goal(path: str, controller_law: str, timeout: float, procs: NodeProcesse
                     cpu_percent={n: 100.0 * (cpu1[n] - cpu0[n]) / wall for n in cpu1})
     finally:
         goals.close()
+
+
+def controller_over_topics(started: list[Process]) -> bool:
+    """Whether the controller reads the robot's state over topics (not in the robot's own loop
+    thread, lambda_control_loop)."""
+    return not any((p.package, p.executable) == deployments.IN_PROCESS_LOOP for p in started)
 
 
 def transition_error(log: str, name: str) -> str:
@@ -238,42 +256,56 @@ def _wait(future, timeout, procs):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; an option left out is None (the experiment file's value)."""
     parser = argparse.ArgumentParser(
         prog='experiment', description=__doc__.splitlines()[0],
         epilog=__doc__[__doc__.index('Exit codes:'):].strip())
-    parser.add_argument('--path', default='eight', help='path name (line, eight)')
-    parser.add_argument('--controller', default='r-nlc',
+    parser.add_argument('--file', type=pathlib.Path,
+                        help='experiment file (nodes, goals, recorded topics); default: the '
+                             "built-in one of --deployment; the options below override it")
+    parser.add_argument('--from', dest='from_recording', type=pathlib.Path, metavar='RUN.mcap',
+                        help='repeat the run a recording of this runner was made by (its '
+                             'experiment and parameter file, from the recording)')
+    parser.add_argument('--dry-run', action='store_true',
+                        help='print the equivalent ros2 command lines and start nothing')
+    parser.add_argument('--path', help="path name (a path of the trajectory node's paths file: "
+                                       'line, eight by default); replaces the goals')
+    parser.add_argument('--controller',
                         help='control law: r-nlc, r-nlc-lqr, nlc, nlc-lqr, pd, ff')
-    parser.add_argument('--estimator', default='ekf',
+    parser.add_argument('--estimator',
                         help='state estimator: ekf (the observer on the sensors) or oracle (the '
                              'true state: a research comparison)')
     parser.add_argument('--record', type=pathlib.Path, help='MCAP output path')
-    parser.add_argument('--lockstep', action='store_true', help='simulation time, lockstep')
-    parser.add_argument('--params', type=pathlib.Path, default=None, help='parameter file')
-    parser.add_argument('--timeout', type=float, default=300.0, help='s to wait for the result')
-    parser.add_argument('--repeat', type=int, default=1,
-                        help='send the goal this many times (the path must end where it starts, '
+    parser.add_argument('--lockstep', action='store_true', default=None,
+                        help='simulation time, lockstep')
+    parser.add_argument('--params', type=pathlib.Path, default=None,
+                        help="parameter file (instead of the experiment file's)")
+    parser.add_argument('--timeout', type=float, help='s to wait for a result')
+    parser.add_argument('--repeat', type=int,
+                        help="send the goals this many times (a path must end where it starts, "
                              'as the eight does; the trajectory node refuses a goal whose path '
                              'starts away from the tip)')
     parser.add_argument('--deployment', default=None,
-                        help='loop (default: robot, observer and law in one real-time thread), '
-                             'separate (simulator and controller processes over topics) or '
-                             'composed (those two in one process, one executor)')
+                        help='the built-in experiment file: loop (default: robot, observer and '
+                             'law in one real-time thread), separate (simulator and controller '
+                             'processes over topics) or composed (those two in one process, one '
+                             'executor)')
     parser.add_argument('--composed', action='store_true',
                         help='the same as --deployment composed')
-    parser.add_argument('--live', action='store_true',
+    parser.add_argument('--live', action='store_true', default=None,
                         help='also serve every topic to Foxglove (live_view, ws://localhost:8765)')
     return parser.parse_args(argv)
 
 
-def node_parameters(path: pathlib.Path) -> dict:
-    """{node: {parameter: value}} of a ROS parameter file (``node: {ros__parameters: {...}}``);
-    ConfigError (a ValueError) naming the file and the key when it is no such file."""
+def parameter_sections(data, source) -> dict:
+    """{node: {parameter: value}} of a ROS parameter file's mapping (``node: {ros__parameters:
+    {...}}``); ConfigError (a ValueError) naming ``source`` and the key when it is no such
+    mapping."""
     from typing import Annotated, Any
 
     from pydantic import ConfigDict, Field, RootModel
 
-    from lambda_dynamics.config import Model, load
+    from lambda_dynamics.config import ConfigError, Model, validate
 
     class NodeSection(Model):
         model_config = ConfigDict(extra='ignore')
@@ -283,48 +315,173 @@ def node_parameters(path: pathlib.Path) -> dict:
         model_config = ConfigDict(strict=True)
         root: Annotated[dict[str, NodeSection], Field(min_length=1)]
 
-    data, _ = load(ParameterFile, path)
+    if not isinstance(data, dict):
+        raise ConfigError(f'{source}: expected a mapping at the top level, got '
+                          f'{type(data).__name__}')
+    validate(ParameterFile, data, source)
     return {node: section['ros__parameters'] for node, section in data.items()}
 
 
+def node_parameters(path: pathlib.Path) -> dict:
+    """{node: {parameter: value}} of a ROS parameter file; ConfigError (a ValueError) naming the
+    file and the key when it is no such file."""
+    from lambda_dynamics.config import read_yaml
+    return parameter_sections(read_yaml(path), path)
+
+
 def validate(args, parser_error) -> None:
-    """Refuse a malformed parameter file and unknown path or controller names before anything
-    starts (paths: those of the trajectory node's paths file, the package's by default)."""
+    """Resolve the run (the experiment file, the recording of --from or the built-in file, with
+    the command line's overrides) into ``args.experiment`` and the run's names in ``args``
+    (path: the last goal's, controller, estimator, lockstep, deployment, params), refusing
+    before anything starts, naming the key: a malformed experiment or parameter file, unknown
+    names (paths: those of the trajectory node's paths file, the package's by default; laws,
+    estimators, packages and executables), conflicting options."""
     from lambda_control.control_laws import LAWS
     from lambda_control.estimation import ESTIMATORS
-    from lambda_control.paths import PathError, load_path_config
-    paths_file = None
-    if args.params is not None:
-        try:
-            paths_file = node_parameters(args.params).get('trajectory', {}).get('paths_file')
-        except ValueError as error:
-            parser_error(str(error))
+    from lambda_dynamics.config import ConfigError
     try:
-        known = sorted(load_path_config(paths_file or None)['paths'])
+        experiment, source, recorded_params = _experiment_source(args)
+    except ConfigError as error:
+        parser_error(str(error))
+    for option, value, known in (('controller', args.controller, LAWS),
+                                 ('estimator', args.estimator, ESTIMATORS)):
+        if value is not None and value not in known:
+            parser_error(f"unknown {option} '{value}' (known: {', '.join(known)})")
+    if args.repeat is not None and args.repeat < 1:
+        parser_error('--repeat must be at least 1')
+    if args.timeout is not None and not args.timeout > 0:
+        parser_error('--timeout must be positive')
+    overrides = {k: getattr(args, k) for k in deployments.Arguments.model_fields
+                 if getattr(args, k, None) is not None}
+    run = experiment.arguments.model_copy(update=overrides)
+    for key, value, known in (('controller', run.controller, LAWS),
+                              ('estimator', run.estimator, ESTIMATORS)):
+        if value not in known:
+            parser_error(f"{source}: arguments.{key}: unknown {key} '{value}' (known: "
+                         f"{', '.join(known)})")
+    goals = [Goal(path=args.path)] if args.path is not None else experiment.goals
+    params = args.params or (pathlib.Path(experiment.parameter_file)
+                             if experiment.parameter_file else default_params_file())
+    if recorded_params is not None and args.params is None:
+        params = None            # restored into the run's log folder (main)
+        sections = _checked(parameter_sections, recorded_params[2], recorded_params[0],
+                            parser_error=parser_error)
+    elif not params.exists():
+        parser_error(f'parameter file {params} not found')
+    else:
+        sections = _checked(node_parameters, params, parser_error=parser_error)
+    experiment = experiment.model_copy(update={'arguments': run, 'goals': goals})
+    _check_goals(experiment, sections, source if args.path is None else None, parser_error)
+    for key, entry in experiment.nodes.items():
+        missing = unresolved(entry.package, entry.executable)
+        if missing:
+            parser_error(f'{source}: nodes.{key}.{missing[0]}: {missing[1]}')
+    args.experiment, args.params = experiment, params
+    args.recorded_parameter_file = recorded_params
+    args.path, args.controller, args.estimator = goals[-1].path, run.controller, run.estimator
+    args.lockstep, args.live, args.repeat, args.timeout = \
+        run.lockstep, run.live, run.repeat, run.timeout
+    args.deployment = experiment.deployment
+
+
+def _experiment_source(args) -> tuple[ExperimentFile, str, tuple | None]:
+    """(the experiment before the command line's overrides, its name for errors, (the name,
+    the text, the mapping) of the recorded parameter file with --from, else None);
+    ConfigError."""
+    from lambda_dynamics.config import ConfigError
+    chosen = [f'--{name}' for name, given in (
+        ('file', args.file), ('from', args.from_recording),
+        ('deployment', args.deployment or args.composed)) if given]
+    if len(chosen) > 1:
+        raise ConfigError(f"{' and '.join(chosen)} both choose the experiment: give one")
+    if args.composed and args.deployment not in (None, 'composed'):
+        raise ConfigError(f'--composed contradicts --deployment {args.deployment}')
+    if args.file is not None:
+        return deployments.load_experiment(args.file), str(args.file), None
+    if args.from_recording is not None:
+        return recorded_experiment(args.from_recording)
+    deployment = 'composed' if args.composed else (args.deployment or DEFAULT_DEPLOYMENT)
+    return deployments.builtin(deployment), str(deployments.builtin_file(deployment)), None
+
+
+def recorded_experiment(record: pathlib.Path) -> tuple[ExperimentFile, str, tuple]:
+    """The experiment a recording of this runner was made by, its name for errors and (the
+    name, the text, the mapping) of its parameter file, from the recording's run description;
+    ConfigError when it holds none."""
+    import yaml
+
+    from lambda_dynamics.config import ConfigError
+    from lambda_recording.mcap_reader import check_recording
+    from lambda_recording.run_analysis import recorded_run
+    try:
+        check_recording(record)
+        run = recorded_run(record)
+    except (OSError, ValueError) as error:
+        raise ConfigError(f'--from {record}: {error}') from None
+    if 'experiment' not in run or 'parameter_file_text' not in run:
+        raise ConfigError(f'--from {record}: the recording does not say how it was made (no '
+                          'experiment in its lambda_run metadata: not recorded by this runner, '
+                          'or by an older one); it cannot be repeated')
+    source = f'{record} (lambda_run experiment)'
+    try:
+        data = json.loads(run['experiment'])
+        params = yaml.safe_load(run['parameter_file_text'])
+    except (ValueError, yaml.YAMLError) as error:
+        raise ConfigError(f'{source}: unreadable: {error}') from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'{source}: expected a mapping, got {type(data).__name__}')
+    return deployments.experiment_from(data, source), source, (
+        f"{record} (lambda_run parameter_file_text, from {run.get('parameter_file', '?')})",
+        run['parameter_file_text'], params)
+
+
+def _checked(read, *inputs, parser_error):
+    try:
+        return read(*inputs)
+    except ValueError as error:
+        parser_error(str(error))
+
+
+def _check_goals(experiment: ExperimentFile, sections: dict, source: str | None,
+                 parser_error) -> None:
+    """Each goal's path among those of the trajectory node's paths file (its parameter in the
+    experiment, else in the parameter file, else the package's), its overrides among the
+    path's parameters; ``source`` None: the goal is --path's."""
+    from lambda_control.paths import PathError, load_path_config
+    key = next((k for k, e in experiment.nodes.items()
+                if (e.package, e.executable) == TRAJECTORY), None)
+    paths_file = None
+    if key is not None:
+        paths_file = experiment.nodes[key].parameters.get(
+            'paths_file', sections.get(key, {}).get('paths_file'))
+    try:
+        config = load_path_config(paths_file or None)
     except PathError as error:
         parser_error(str(error))
-    if args.path not in known:
-        parser_error(f"unknown path '{args.path}' (known: {', '.join(known)})")
-    if args.controller not in LAWS:
-        parser_error(f"unknown controller '{args.controller}' (known: {', '.join(LAWS)})")
-    if args.estimator not in ESTIMATORS:
-        parser_error(f"unknown estimator '{args.estimator}' (known: {', '.join(ESTIMATORS)})")
-    if args.repeat < 1:
-        parser_error('--repeat must be at least 1')
-    if args.composed and args.deployment not in (None, 'composed'):
-        parser_error(f'--composed contradicts --deployment {args.deployment}')
-    args.deployment = 'composed' if args.composed else (args.deployment or DEFAULT_DEPLOYMENT)
-    if args.deployment not in DEPLOYMENTS:
-        parser_error(f"unknown deployment '{args.deployment}' (known: "
-                     f"{', '.join(DEPLOYMENTS)})")
+    known = sorted(config['paths'])
+    for i, goal in enumerate(experiment.goals):
+        at = f'{source}: goals.{i}.' if source else ''
+        if goal.path not in known:
+            parser_error(f"{at}{'path: ' if at else ''}unknown path '{goal.path}' "
+                         f"(known: {', '.join(known)})")
+        names = [n for n in config['paths'][goal.path] if n not in ('type', 'tolerances')] + [
+            'pre_actuation', 'post_actuation']
+        for name in goal.parameters:
+            if name not in names:
+                parser_error(f"{at}parameters.{name}: not a parameter of path '{goal.path}' "
+                             f"(known: {', '.join(names)})")
 
 
-def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
-    """The recording's path (made absolute, earlier files of the same name removed) and its
-    log folder."""
+def record_path(args) -> pathlib.Path:
+    """The recording's path (absolute): --record, else results/runs/<path>_<controller>_<time>."""
     stamp = datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
-    record = (record or pathlib.Path('results/runs')
-              / f'{args.path}_{args.controller}_{stamp}.mcap').resolve()
+    return (args.record or pathlib.Path('results/runs')
+            / f'{args.path}_{args.controller}_{stamp}.mcap').resolve()
+
+
+def prepare_output(record: pathlib.Path) -> pathlib.Path:
+    """The recording's folder and its log folder made, earlier files of the same name
+    removed; returns the log folder."""
     record.parent.mkdir(parents=True, exist_ok=True)
     for stale in (record, record.with_name(record.name + '.tmp')):
         stale.unlink(missing_ok=True)       # never analyse the file of an earlier run
@@ -332,7 +489,7 @@ def prepare_output(record: pathlib.Path | None, args) -> pathlib.Path:
     log_dir.mkdir(parents=True, exist_ok=True)
     for old in log_dir.glob('*.log'):
         old.unlink()
-    return record
+    return log_dir
 
 
 def source_commit() -> str:
@@ -352,8 +509,9 @@ def source_commit() -> str:
 
 def run_description(args, params: pathlib.Path, argv=None) -> dict[str, str]:
     """How a run is made, as string pairs for its recording (the recorder's run_description):
-    the command line, the runner's arguments, the parameter file and its text, the commit and
-    the versions of the numerical packages."""
+    the command line, the runner's arguments, the experiment (as resolved by ``validate``: what
+    ``--from`` repeats), the parameter file and its text, the commit and the versions of the
+    numerical packages."""
     import importlib.metadata
     import shlex
     versions = {}
@@ -362,59 +520,51 @@ def run_description(args, params: pathlib.Path, argv=None) -> dict[str, str]:
             versions[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             versions[name] = 'not installed'
+    experiment = getattr(args, 'experiment', None)
+    arguments = {k: str(v) if isinstance(v, pathlib.Path) else v
+                 for k, v in sorted(vars(args).items())
+                 if k not in ('experiment', 'recorded_parameter_file')}
     return {
         'command_line': shlex.join(['ros2', 'run', 'lambda_bringup', 'experiment',
                                     *(sys.argv[1:] if argv is None else argv)]),
-        'arguments': json.dumps({k: str(v) if isinstance(v, pathlib.Path) else v
-                                 for k, v in sorted(vars(args).items())}),
+        'arguments': json.dumps(arguments),
+        **({'experiment': json.dumps(experiment.model_dump(mode='json'))}
+           if experiment is not None else {}),
         'parameter_file': str(params), 'parameter_file_text': params.read_text(),
         'commit': source_commit(), 'versions': json.dumps(versions),
         'started': datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds'),
     }
 
 
-def start_stack(procs: NodeProcesses, params: pathlib.Path, record: pathlib.Path, args) -> None:
-    """Recorder (with the run's description), the control loop (or simulator and controller,
-    separate or composed), trajectory node."""
-    common = ['--params-file', str(params)]
-    description = procs.log_dir / 'run_description.json'
-    description.write_text(json.dumps(run_description(args, params), indent=1))
-    sim_time = ['-p', 'use_sim_time:=true'] if args.lockstep else []
-    # stopped after the other nodes, the recorder takes its whole backlog (a loaded machine
-    # can leave it seconds behind) and ends as soon as it is idle
-    procs.start('recorder', *EXECUTABLES['recorder'],
-                common + ['-r', f'__node:={RECORDER_NODE}', '-p', f'output:={record}',
-                          '-p', f'drain_time:={RECORDER_DRAIN_TIME}',
-                          '-p', f'run_description:={description}'] + sim_time)
-    # lockstep: the stream pauses whenever a process is slow (the simulator waits for the
-    # command), so the controller's wall-clock stale-state deadline must be much longer
-    sim_args = [f"clock_mode:={'lockstep' if args.lockstep else 'realtime'}"]
-    ctl_args = [f'control_law:={args.controller}', f'estimator:={args.estimator}'] + \
-        (['state_timeout:=1.0'] if args.lockstep else [])
-    managed = ['autostart:=false']       # the runner drives their lifecycle (bring_up)
-    if args.deployment == 'loop':
-        procs.start('control_loop', *EXECUTABLES['control_loop'], common + [
-            a for v in sim_args + managed + [f'control_law:={args.controller}',
-                                             f'estimator:={args.estimator}'] for a in ('-p', v)])
-    elif args.deployment == 'composed':   # one process: parameters addressed to their node
-        # the simulator makes the clock: sim time is for the controller only
-        procs.start('simulator+controller', *EXECUTABLES['simulator+controller'], common + [
-            a for v in sim_time[1::2] for a in ('-p', f'controller:{v}')] + [
-            a for v in sim_args + managed for a in ('-p', f'simulator:{v}')] + [
-            a for v in ctl_args + managed for a in ('-p', f'controller:{v}')])
-    else:
-        procs.start('simulator', *EXECUTABLES['simulator'],
-                    common + [a for v in sim_args + managed for a in ('-p', v)])
-        procs.start('controller', *EXECUTABLES['controller'],
-                    common + sim_time + [a for v in ctl_args + managed for a in ('-p', v)])
-    # on simulated time the trajectory node runs its action server on the
-    # SingleThreadedExecutor: with the EventsExecutor its action server left goal requests
-    # unanswered in lockstep (cause not found; never in real time)
-    procs.start('trajectory', *EXECUTABLES['trajectory'], common + sim_time + [
-        '-p', f'recorder_nodes:=[{RECORDER_NODE}]'] + (
-        ['-p', 'executor:=single'] if args.lockstep else []))
-    if args.live:
-        procs.start('live_view', *EXECUTABLES['live_view'], common + sim_time)
+def stack_processes(args, params: pathlib.Path, record: pathlib.Path) -> list[Process]:
+    """The experiment's processes for this run (the recorder writing ``record`` with the run's
+    description from its log folder)."""
+    return deployments.processes(args.experiment, params, record,
+                                 record.with_suffix('.logs') / RUN_DESCRIPTION)
+
+
+def dry_run(args, params: pathlib.Path, record: pathlib.Path) -> str:
+    """The equivalent command lines: each process's ``ros2 run`` (in its own shell, in this
+    order), the lifecycle transitions, the goals (files the runner writes first are named, not
+    written)."""
+    from lambda_common.topics import FOLLOW_PATH_ACTION
+
+    from .deployments import parameter_text
+    started = stack_processes(args, params, record)
+    run = args.experiment.arguments
+    goals = [g.action_goal() for g in args.experiment.goals]
+    lines = [f"# experiment: {args.deployment} deployment, {args.controller} ({args.estimator}), "
+             f"{'lockstep' if run.lockstep else 'real time'}; recording {record}",
+             *(p.command_line() for p in started)]
+    managed = [node for p in started for node in p.managed]
+    lines += [f'ros2 lifecycle set /{node} {t}' for t in ('configure', 'activate')
+              for node in managed]
+    for _ in range(run.repeat):
+        for goal in goals:
+            fields = {k: v for k, v in goal.items() if k == 'path_name' or v}
+            lines.append(f'ros2 action send_goal {FOLLOW_PATH_ACTION} '
+                         f"lambda_msgs/action/FollowPath '{parameter_text(fields)}' --feedback")
+    return '\n'.join(lines)
 
 
 def write_report(record: pathlib.Path, result: dict, args) -> int:
@@ -529,26 +679,35 @@ def _us(value) -> str:
 def main(argv=None) -> int:
     args = parse_args(argv)
     validate(args, _refuse)
-    params = args.params or default_params_file()
-    if not params.exists():
-        print(f'experiment: parameter file {params} not found', file=sys.stderr)
-        return 2
-    record = prepare_output(args.record, args)
-    procs = NodeProcesses(record.with_suffix('.logs'))
+    record = record_path(args)
+    log_dir = record.with_suffix('.logs')
+    params = args.params or log_dir / RESTORED_PARAMETER_FILE     # --from: the recorded one
+    if args.dry_run:
+        print(dry_run(args, params, record))
+        return 0
+    prepare_output(record)
+    if args.recorded_parameter_file is not None and args.params is None:
+        params.write_text(args.recorded_parameter_file[1])     # as recorded, comments too
+    procs = NodeProcesses(log_dir)
+    (log_dir / RUN_DESCRIPTION).write_text(
+        json.dumps(run_description(args, params), indent=1))
+    started = stack_processes(args, params, record)
+    recorder = args.experiment.recorder
     interrupted = []
     previous = {sig: signal.signal(sig, lambda *_: interrupted.append(True))
                 for sig in STOP_SIGNALS}
     result, error = None, ''
     try:
-        start_stack(procs, params, record, args)
+        for process in started:
+            procs.start(process.name, process.package, process.executable, process.ros_args,
+                        env=process.environment)
         if interrupted:
             raise KeyboardInterrupt
         # from here on Ctrl-C or SIGTERM stops the run, also when the runner was started with
         # SIGINT ignored (as a script's background job is: Python then leaves it ignored)
         for sig in STOP_SIGNALS:
             signal.signal(sig, _interrupt)
-        result = run_goal(args.path, args.controller, args.timeout, procs, repeat=args.repeat,
-                          estimator=args.estimator, deployment=args.deployment)
+        result = run_goals(args.experiment, started, procs)
     except KeyboardInterrupt:
         error = 'interrupted'
     except RuntimeError as exc:
@@ -556,23 +715,25 @@ def main(argv=None) -> int:
     finally:
         for sig in STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
-        # one after the other: the controller first (it brings the robot to rest while the
-        # robot runs, and the trajectory node then ends its goal), then the others in the
-        # reverse of their start, the recorder last (it records the stop)
-        first = DEPLOYMENTS[args.deployment].controller_process
-        order = [first] + [n for n in reversed(procs.children) if n not in (first, 'recorder')]
+        # one after the other: the controller first (the last managed node's process: it
+        # brings the robot to rest while the robot runs, and the trajectory node then ends its
+        # goal), then the others in the reverse of their start, the recorder last (it records
+        # the stop)
+        first = [p.name for p in started if p.managed][-1:]
+        order = first + [n for n in reversed(procs.children) if n not in (*first, recorder)]
         codes = {}
-        for name in [n for n in order if n in procs.children] + ['recorder']:
-            codes.update(procs.stop([name]))
+        for name in [n for n in order if n in procs.children] + [recorder]:
+            if name in procs.children:
+                codes.update(procs.stop([name]))
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     print(f'experiment: stopped all nodes (exit codes {codes}); logs in {procs.log_dir}')
     if error or interrupted:
         print(f'experiment failed: {error or "interrupted"}', file=sys.stderr)
         return 1
-    if not record.exists() or codes.get('recorder') != 0:
+    if not record.exists() or codes.get(recorder) != 0:
         print(f'experiment: the recorder did not finish the file (exit code '
-              f"{codes.get('recorder')}); what it flushed is in "
+              f"{codes.get(recorder)}); what it flushed is in "
               f"{record.with_name(record.name + '.tmp')}", file=sys.stderr)
         return 1
     return write_report(record, result, args)

@@ -17,6 +17,22 @@ from collections.abc import Sequence
 _ESCALATION = ((signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
 
 
+def unresolved(package: str, executable: str) -> tuple[str, str] | None:
+    """What ``ros2 run package executable`` would not find: ('package' or 'executable', why),
+    None when it finds both. The resolution of ros2cli (and of the project's stand-in,
+    tools/ros2_shim.py): an executable of that name under ``<package prefix>/lib/<package>/``."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        base = pathlib.Path(get_package_prefix(package)) / 'lib' / package
+    except (PackageNotFoundError, ValueError):
+        return 'package', f"package '{package}' not found"
+    if not any(os.access(path, os.X_OK) for path in base.rglob(executable)
+               if path.is_file()
+               and not any(p.startswith('.') for p in path.relative_to(base).parts)):
+        return 'executable', f"package '{package}' has no executable '{executable}'"
+    return None
+
+
 class NodeProcesses:
     """Node processes by name, each in its own process group, logs in ``log_dir``.
 
