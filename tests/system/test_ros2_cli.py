@@ -359,6 +359,17 @@ def test_param_verbs(active):
         'Double value is: 0.7\n'
     ok('param', 'set', '/control_loop', 'stop_time', '0.5', env=active)
 
+    # the law's gains: shown as designed once configured, set at runtime, refused with the reason
+    designed = ok('param', 'get', '/control_loop', 'kp', env=active)
+    assert designed.startswith('Double values are: ') and 'nan' not in designed
+    assert ok('param', 'set', '/control_loop', 'kp', '[1500.0, 1500.0, -1700.0]',
+              env=active) == 'Set parameter successful\n'
+    assert '[1500.0, 1500.0, -1700.0]' in ok('param', 'get', '/control_loop', 'kp', env=active)
+    refused = fails('param', 'set', '/control_loop', 'kd', '[1.0]', env=active)
+    assert refused.startswith('Setting parameter failed: ') and 'takes 3 values, got 1' in refused
+    designed_list = designed[designed.index('['):designed.rindex(']') + 1]
+    ok('param', 'set', '/control_loop', 'kp', designed_list, env=active)      # as it was
+
     described = ok('param', 'describe', '/control_loop', 'stop_time', env=active).splitlines()
     assert described[:2] == ['Parameter name: stop_time', '  Type: double']
     assert described[2].startswith('  Description: s of the smooth stop')

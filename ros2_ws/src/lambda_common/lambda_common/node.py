@@ -18,6 +18,7 @@ from rclpy.exceptions import (
 )
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
+from rclpy.parameter import Parameter as RclParameter
 from rclpy.publisher import Publisher
 from rclpy.service import Service
 from rclpy.subscription import Subscription
@@ -121,13 +122,26 @@ class LambdaNode(Node):
         passed to ``parameter_changed``; all or none of a request."""
         changed = [p for p in parameters if p.name in self._runtime]
         for p in changed:
-            refused = not_a_choice(self._runtime[p.name], p.value)
+            refused = not_a_choice(self._runtime[p.name], p.value) \
+                or self.refuse_parameter(p.name, p.value)
             if refused:
                 return SetParametersResult(successful=False, reason=refused)
         for p in changed:
             self.parameters[p.name] = p.value
             self.parameter_changed(p.name, p.value)
         return SetParametersResult(successful=True)
+
+    def show_gains(self, gains: dict) -> None:
+        """Set the float-array parameters ``gains`` ({name: values}; empty: left as they
+        are) to what the node took, so that ``param get`` shows the gains in use."""
+        self.set_parameters([RclParameter(name, RclParameter.Type.DOUBLE_ARRAY,
+                                          [float(v) for v in values])
+                             for name, values in gains.items() if len(values)])
+
+    def refuse_parameter(self, name: str, value) -> str:
+        """Why the runtime parameter ``name`` cannot be set to ``value`` ('' if it can): the
+        node's own check beyond the descriptor's type, range and choices."""
+        return ''
 
     def parameter_changed(self, name: str, value) -> None:
         """A runtime parameter (``Param.runtime``) was set to ``value``; ``parameters`` already

@@ -8,6 +8,7 @@ that differs is controlled with them, as the hardware would be.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -47,7 +48,14 @@ CONTROLLER_PARAMS = (
           'deactivated mid-motion (or stopped by a signal, or the in-process loop stops for '
           "being late, or a goal's reference leaves the rail)", 0.05, 10.0,
           runtime=True),
+    Param('kp', [math.nan], "the law's proportional feedback gains, set at runtime from the "
+          'next sample on: [s1, s2, e1] (1/s^2) of the linearizing laws, [s1, s2] (N/m) of pd; '
+          '[nan]: the designed ones (controllers.yaml), shown here once configured',
+          runtime=True),
+    Param('kd', [math.nan], "the law's derivative feedback gains, as kp: (1/s) of the "
+          'linearizing laws, (N s/m) of pd', runtime=True),
 )
+FEEDBACK_GAINS = ('kp', 'kd')      # CONTROLLER_PARAMS that set the law's feedback gains
 
 
 @dataclass
@@ -109,14 +117,50 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
 
 def from_parameters(values: Mapping, **options) -> ControlStack:
     """``from_files`` with a node's declared values of ``CONTROLLER_PARAMS`` (a managed
-    controller: inactive until activated); ParameterError naming the file and the key."""
+    controller: inactive until activated), the feedback gains among them; ParameterError
+    naming the file and the key."""
     try:
-        return from_files(values['robot_parameters'], values['controller_settings'],
-                          values['control_law'], values['estimator'], active=False,
-                          max_reference_ahead=values['max_reference_ahead'],
-                          stop_time=values['stop_time'], **options)
+        stack = from_files(values['robot_parameters'], values['controller_settings'],
+                           values['control_law'], values['estimator'], active=False,
+                           max_reference_ahead=values['max_reference_ahead'],
+                           stop_time=values['stop_time'], **options)
     except ValueError as error:
         raise ParameterError(str(error)) from None
+    for name in FEEDBACK_GAINS:
+        if not _designed(values[name]):
+            refused = set_feedback_gain(stack.law, name, values[name])
+            if refused:
+                raise ParameterError(f"parameter '{name}': {refused}")
+    return stack
+
+
+def _designed(value) -> bool:
+    """Whether a gain parameter's value is the default [nan]: the designed gains."""
+    return len(value) == 1 and math.isnan(value[0])
+
+
+def feedback_gain_values(law: ControlLaw) -> dict:
+    """{'kp': [...], 'kd': [...]}: the law's feedback gains as the node shows them."""
+    return dict(zip(FEEDBACK_GAINS, law.feedback_gains()))
+
+
+def check_feedback_gain(law: ControlLaw, name: str, value) -> str:
+    """Why the runtime parameter ``name`` (FEEDBACK_GAINS) cannot be ``value`` ('' if it
+    can)."""
+    gains = feedback_gain_values(law)
+    gains[name] = list(value)
+    return law.check_feedback_gains(gains['kp'], gains['kd'])
+
+
+def set_feedback_gain(law: ControlLaw, name: str, value) -> str:
+    """Set one of FEEDBACK_GAINS of ``law`` (from its next command on); '' if set, else
+    why not (nothing changed)."""
+    refused = check_feedback_gain(law, name, value)
+    if not refused:
+        gains = feedback_gain_values(law)
+        gains[name] = list(value)
+        law.set_feedback_gains(gains['kp'], gains['kd'])
+    return refused
 
 
 def from_files(robot_file: str = '', settings_file: str = '', law: str = 'r-nlc',

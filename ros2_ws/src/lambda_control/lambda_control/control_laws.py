@@ -256,6 +256,42 @@ class ControlLaw:
         lim = self.force_limit
         return (max(-lim, min(lim, u[0])), max(-lim, min(lim, u[1])))
 
+    def feedback_gains(self) -> tuple[list, list]:
+        """(kp, kd) of the law's feedback: (n_i,) each for the linearizing laws (1/s^2, 1/s,
+        on [s1, s2, e...]), (2,) for pd (N/m, N s/m, on the sleds); ((), ()) for ff."""
+        structure = self.spec.structure
+        if structure is Structure.LINEARIZING:
+            return list(self._kp), list(self._kd)
+        if structure is Structure.SLED_PD:
+            return list(self._pd[0]), list(self._pd[1])
+        return [], []
+
+    def check_feedback_gains(self, kp, kd) -> str:
+        """Why (kp, kd) cannot replace ``feedback_gains`` ('' if they can): the same lengths,
+        finite."""
+        now = self.feedback_gains()
+        if not now[0]:
+            return f'{self.name} has no feedback gains'
+        for name, new, old in zip(('kp', 'kd'), (kp, kd), now):
+            if len(new) != len(old):
+                return f'{name} of {self.name} takes {len(old)} values, got {len(new)}'
+            if not all(math.isfinite(float(v)) for v in new):
+                return f'{name} must be finite, got {list(new)}'
+        return ''
+
+    def set_feedback_gains(self, kp, kd) -> None:
+        """Replace ``feedback_gains`` from the next ``compute`` on (one assignment each: a
+        loop thread computing meanwhile takes the old or the new); ValueError as
+        ``check_feedback_gains``."""
+        refused = self.check_feedback_gains(kp, kd)
+        if refused:
+            raise ValueError(refused)
+        kp, kd = [float(v) for v in kp], [float(v) for v in kd]
+        if self.spec.structure is Structure.LINEARIZING:
+            self._kp, self._kd = kp, kd
+        else:
+            self._pd = (kp, kd)
+
     # the commands by structure: (u, beta) from the state, the reference and u_ff (lists)
 
     def _pd_law(self, q, qd, r, rd, rdd, uff):

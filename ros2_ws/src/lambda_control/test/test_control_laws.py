@@ -169,6 +169,55 @@ def test_the_switch_and_the_estimate_reach_the_law(models, gains):
     assert tuple(oracle.d_hat) == (0.0, 0.0)
 
 
+def test_feedback_gains_set_at_runtime_act_from_the_next_command(models, gains):
+    """What a node's runtime kp/kd do (assembly.set_feedback_gain): pd's command moves by
+    exactly the change of kp times the error; a linearizing law's by Bbar^+ Mbar's sled rows
+    times it (linear in kp: twice the change, twice the move); the old gains give the old
+    command back; wrong lengths, NaN and ff are refused, naming why, with nothing changed."""
+    reduced = models[1]
+    q = reduced.home()[0][reduced.independent]
+    zero = np.zeros(3)
+    ref = Reference(q=q, qd=zero, qdd=zero, force_ff=np.zeros(2))
+    off = q + [0.002, -0.001, 0.0005]
+    pd = ControlLaw('pd', reduced, gains, FORCE_LIMIT)
+    before = pd.compute(off, zero, ref).force
+    kp, kd = pd.feedback_gains()
+    assert assembly.set_feedback_gain(pd, 'kp', [kp[0] + 100.0, kp[1] + 200.0]) == ''
+    after = pd.compute(off, zero, ref).force
+    assert after[0] - before[0] == pytest.approx(-100.0 * 0.002, abs=1e-12)
+    assert after[1] - before[1] == pytest.approx(-200.0 * -0.001, abs=1e-12)
+    assert pd.feedback_gains() == ([kp[0] + 100.0, kp[1] + 200.0], kd)
+
+    law = ControlLaw('r-nlc', reduced, gains, FORCE_LIMIT)
+    kp, _ = law.feedback_gains()
+    u0 = np.array(law.compute(off, zero, ref).force)
+    moves = []
+    for scale in (1.0, 2.0):
+        assert assembly.set_feedback_gain(law, 'kp', [k + scale * 10.0 for k in kp]) == ''
+        moves.append(np.array(law.compute(off, zero, ref).force) - u0)
+    assert np.linalg.norm(moves[0]) > 1e-3
+    np.testing.assert_allclose(moves[1], 2.0 * moves[0], rtol=1e-9)
+    assert assembly.set_feedback_gain(law, 'kp', kp) == ''
+    np.testing.assert_allclose(law.compute(off, zero, ref).force, u0, rtol=0, atol=1e-12)
+
+    assert assembly.set_feedback_gain(law, 'kd', [1.0]) == 'kd of r-nlc takes 3 values, got 1'
+    assert 'must be finite' in assembly.set_feedback_gain(law, 'kp', [np.nan, 1.0, 1.0])
+    ff = ControlLaw('ff', reduced, gains, FORCE_LIMIT)
+    assert assembly.set_feedback_gain(ff, 'kp', [1.0, 1.0]) == 'ff has no feedback gains'
+    assert law.feedback_gains()[0] == kp
+
+
+def test_feedback_gains_from_a_node_s_parameters_are_applied_or_refused_by_key():
+    values = {'robot_parameters': '', 'controller_settings': '', 'control_law': 'pd',
+              'estimator': 'oracle', 'max_reference_ahead': 30.0, 'stop_time': 0.5,
+              'kp': [1000.0, 2000.0], 'kd': [float('nan')]}
+    stack = assembly.from_parameters(values)
+    assert stack.law.feedback_gains()[0] == [1000.0, 2000.0]
+    assert stack.law.feedback_gains()[1] == [float(v) for v in stack.gains.pd_kd]  # designed
+    with pytest.raises(assembly.ParameterError, match="parameter 'kp': kp of pd takes 2 values"):
+        assembly.from_parameters({**values, 'kp': [1.0, 2.0, 3.0]})
+
+
 def test_saturation_and_fallbacks_are_reported(models, gains):
     reduced = models[1]
     q = reduced.home()[0][reduced.independent]

@@ -96,10 +96,18 @@ class ControlLoopNode(ManagedNode):
         super().__init__('control_loop', PARAMS, **kwargs)
         self.loop = None
 
+    def refuse_parameter(self, name: str, value) -> str:
+        if name in assembly.FEEDBACK_GAINS and self.loop is not None:
+            return assembly.check_feedback_gain(self.loop.controller.law, name, value)
+        return ''
+
     def parameter_changed(self, name: str, value) -> None:
         if name == 'stop_time' and self.loop is not None:
             self.loop.stop_time = value         # the late stop's (a float: atomic for the loop)
             self.loop.controller.stop_time = value      # a refused goal's
+        if name in assembly.FEEDBACK_GAINS and self.loop is not None:
+            # checked (refuse_parameter); the loop's next command takes them
+            assembly.set_feedback_gain(self.loop.controller.law, name, value)
 
     def activate(self) -> None:
         self._transition(True)
@@ -138,6 +146,7 @@ class ControlLoopNode(ManagedNode):
             priority=v['loop_priority'], arms_every=every['markers'],
             stamp_time=lambda t: to_seconds(to_stamp(t)), wait_for_activation=True,
             stop_time=v['stop_time'])
+        self.show_gains(assembly.feedback_gain_values(law))
         self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                           reference_qos()))
         self.own(self.create_service(ResetSimulator, RESET_SERVICE, self.on_reset))

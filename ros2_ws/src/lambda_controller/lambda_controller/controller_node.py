@@ -94,9 +94,16 @@ class ControllerNode(ManagedNode):
     def __init__(self, **kwargs):
         super().__init__('controller', PARAMS, **kwargs)
 
+    def refuse_parameter(self, name: str, value) -> str:
+        if name in assembly.FEEDBACK_GAINS and self.configured:
+            return assembly.check_feedback_gain(self.law, name, value)
+        return ''
+
     def parameter_changed(self, name: str, value) -> None:
         if name == 'stop_time' and self.configured:
             self.core.stop_time = value          # a refused goal's stop
+        if name in assembly.FEEDBACK_GAINS and self.configured:
+            assembly.set_feedback_gain(self.law, name, value)      # checked: refuse_parameter
 
     def activate(self) -> None:
         self.core.activate()
@@ -111,6 +118,7 @@ class ControllerNode(ManagedNode):
         except ParameterError as error:
             raise ParameterError(f'controller: {error}') from None
         self.params, self.reduced, self.law = built.params, built.reduced, built.law
+        self.show_gains(assembly.feedback_gain_values(self.law))
         gains = built.gains
         self.estimator_name = v['estimator']
         # the two estimators read different topics: the callbacks call them directly
