@@ -82,8 +82,9 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     params = ideal_sensors(tmp_path)
     metrics = run_experiment(record, '--deployment', 'separate', '--params', str(params))
     from lambda_control.metrics import METRIC_NAMES
-    assert set(METRIC_NAMES) <= set(metrics) and set(METRIC_NAMES) <= set(
-        metrics['action_result'])
+    assert set(METRIC_NAMES) <= set(metrics)
+    # the goal result's message has every metric but the static offset (recordings have it)
+    assert set(METRIC_NAMES) - {'static_offset_mm'} <= set(metrics['action_result'])
     assert metrics['rms_error_mm'] < 1.5     # offline 1.14 mm over the motion; ff alone 96 mm
     assert metrics['action_result']['success']
     # the observer's errors against the recorded ground truth (ideal sensors: model error only)

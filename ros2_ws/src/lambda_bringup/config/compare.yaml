@@ -5,6 +5,11 @@
 plant_model: exact            # the simulated robot: exact (the hardware stand-in) or ffrf
 paths: [line, eight]
 controllers: [nlc, r-nlc, nlc-lqr, r-nlc-lqr, pd]
+post_actuation: 3.0           # s held at rest after each path (a goal's, paths.yaml: 1 s): the
+                              # first mode decays with a time constant of ~9 s at 1 % damping,
+                              # ~0.6 s with active damping; the metrics after the path need it
+oscillation_floor_case: without_friction   # its ff run (no feedback, no friction) gives each
+                                           # path's oscillation floor (compare.json)
 cases:
   nominal: {}
   without_friction:            # the exact plant with its sled friction off: the model error alone

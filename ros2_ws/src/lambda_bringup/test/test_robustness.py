@@ -99,7 +99,8 @@ def test_failure_rules():
 def test_summary_statistics_and_failures():
     rows = [{'controller': 'r-nlc', 'path': 'line', 'failed': False, 'failure': '',
              'rms_error_mm': float(v), 'max_error_mm': 2.0 * v, 'max_oscillation_mm': 0.1,
-             'residual_vibration_mm': 0.5, 'settling_time_s': math.nan if v == 10 else 0.2,
+             'residual_vibration_mm': 0.5, 'static_offset_mm': 0.1,
+             'settling_time_s': math.nan if v == 10 else 0.2,
              'peak_force_n': 3.0, 'rms_force_n': 1.0} for v in range(1, 11)]
     rows.append({'controller': 'r-nlc', 'path': 'line', 'failed': True,
                  'failure': 'saturated 0.5 s of the 1.0 s motion'})

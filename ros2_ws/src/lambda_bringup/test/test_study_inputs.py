@@ -7,7 +7,15 @@ import pytest
 import yaml
 
 from lambda_bringup.experiment import parse_args, validate
-from lambda_bringup.studies.compare import ConfigError, load_config, plot
+from lambda_bringup.studies.compare import (
+    DEFAULT_CONFIG,
+    ConfigError,
+    case_parameters,
+    load_config,
+    oscillation_floors,
+    plot,
+    run_specs,
+)
 
 
 def write(tmp_path, text, name='my.yaml'):
@@ -38,6 +46,8 @@ def test_a_subset_of_the_paths_is_a_configuration(tmp_path):
     (('cases', {'x': {'estimator': 'ukf'}}), 'cases.x.estimator'),
     (('cases', {'x': {'plant_sets': {}}}), 'cases.x.plant_sets'),
     (('extra', 1), 'extra'),
+    (('post_actuation', -1.0), 'post_actuation'),
+    (('oscillation_floor_case', 'frictionless'), 'oscillation_floor_case'),
 ])
 def test_a_malformed_comparison_is_refused_naming_the_key(tmp_path, change, key):
     cfg = yaml.safe_load(GOOD)
@@ -52,6 +62,38 @@ def row(path, controller, case='nominal'):
     return {'case': case, 'plant': 'ffrf', 'path': path, 'controller': controller,
             'feedforward': 'stable', 'rms_error_mm': 1.0, 'max_error_mm': 2.0,
             'max_oscillation_mm': 0.5}
+
+
+def test_the_comparison_holds_its_paths_long_enough_and_has_a_frictionless_floor_case():
+    """3 s after the path at least (issue #31), and the floor's case switches the friction of
+    the plant it runs off."""
+    cfg = load_config(DEFAULT_CONFIG)
+    assert cfg['post_actuation'] >= 3.0
+    floor = case_parameters(cfg['cases'][cfg['oscillation_floor_case']] or {})
+    friction = {'exact': 'exact_plant.friction', 'ffrf': 'sleds.friction.enabled'}
+    assert floor.value(friction[cfg['plant_model']]) is False
+
+
+def test_the_floor_cases_feedforward_runs_even_when_cases_leave_it_out(tmp_path):
+    extra = 'post_actuation: 3.0\noscillation_floor_case: heavy\n'
+    cfg = load_config(write(tmp_path, GOOD + extra))
+    runs = {(r['case'], r['path'], r['controller'], r['feedforward'])
+            for r in run_specs(cfg, ['nominal'], 'ffrf')}
+    assert runs == {('nominal', 'line', 'r-nlc', 'stable'), ('nominal', 'line', 'pd', 'stable'),
+                    ('nominal', 'line', 'pd', 'rigid'), ('nominal', 'line', 'ff', 'stable'),
+                    ('heavy', 'line', 'ff', 'stable')}
+    specs = run_specs(cfg, ['nominal', 'heavy'], 'ffrf')
+    assert len(specs) == 8 and all(r['post_actuation'] == 3.0 for r in specs)
+    heavy = next(r for r in specs if r['case'] == 'heavy')
+    assert heavy['case_spec'] == {'plant_scale': {'arm1.tip_mass': 1.2}}
+
+
+def test_the_oscillation_floor_is_the_feedforward_alone_of_the_floor_case():
+    rows = [dict(row(path, law, case), max_oscillation_mm=value) for path, law, case, value in (
+        ('line', 'ff', 'nominal', 1.0), ('line', 'ff', 'cold', 0.25), ('line', 'pd', 'cold', 0.5),
+        ('eight', 'ff', 'cold', 3.0), ('eight', 'r-nlc', 'cold', 2.0))]
+    assert oscillation_floors(rows, 'cold') == {'line': 0.25, 'eight': 3.0}
+    assert oscillation_floors(rows, 'hot') == {}
 
 
 def test_the_figures_take_the_paths_that_ran(tmp_path):

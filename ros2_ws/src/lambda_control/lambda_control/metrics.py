@@ -17,10 +17,25 @@ apart by the trajectory's phase codes. The metrics separate what happens during 
   by a power gain of 0.011); the rest-to-rest blend's harmonics near f1 pass, so on a perfectly
   damped arm the measure is small, not zero. A band this narrow rings: a vibration that lasts
   only the 2 s of a motion reads about 10 % above its amplitude (the same for every law).
-* residual_vibration_mm: the largest tip error after the path ended (post-actuation).
-* settling_time_s: from the path's end until the tip error stays within 2 % of the path's
-  largest displacement from its start point (the eight: 71 mm, band 1.4 mm; the line: 150 mm,
-  band 3 mm); NaN when it is still outside at the horizon's end (not settled).
+* static_offset_mm: the static error left after the path, |c| with c the mean of the error
+  vector y(t) - y_d(t) over the last whole first-mode periods of post-actuation, as many as fit
+  and at most STATIC_WINDOW_PERIODS = 2 (2/f1 = 1.11 s at 1.80 Hz: the comparison's 3 s after
+  the path; one period, 0.56 s, of a goal's 1 s; all of post-actuation when shorter than a
+  period): a sled held by friction short of its target leaves it. Whole periods average a
+  steady vibration at f1 out exactly, a decaying one to zeta (its damping ratio) of its
+  envelope there; one of frequency f and amplitude a shifts the mean by at most
+  a |sin(pi f W)| / (pi f W) over the window W (two periods: 0.1 a within 10 % of f1). The
+  second period halves that bound; more would reach back into the larger vibration and the
+  motion's end.
+* residual_vibration_mm: the largest error after the path (post-actuation) about the static
+  offset, max |y(t) - y_d(t) - c|: the mean removed, not a fit or a band, so a constant offset
+  reads zero and a vibration of any frequency, or a drift still under way, reads its full size.
+* settling_time_s: from the path's end until |y(t) - y_d(t) - c| stays within SETTLING_BAND_MM
+  = 0.1 mm (absolute, about the static offset: a band relative to the path's extent, 2 % of it
+  1.4 to 3 mm, lies above the vibration every law leaves and tells none apart); NaN (not
+  settled) when it is not inside for SETTLING_HOLD_PERIODS = 1 first-mode period (0.56 s)
+  before the horizon's end: a vibration a little above the band passes through it twice a
+  period. Without a post-actuation phase the three are NaN.
 * raw_peak_deflection_mm: the largest elastic tip deflection (deformed minus rigid tip).
 * peak_force_n, rms_force_n: the largest |F| over the run; the RMS over the motion of the sled
   force, the larger of the two sleds. saturated_s: time at the force limit.
@@ -39,9 +54,11 @@ from lambda_dynamics.model import LambdaModel
 from .paths import PHASE_MOTION, PHASE_POST
 
 METRIC_NAMES = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
-                'settling_time_s', 'raw_peak_deflection_mm', 'peak_force_n', 'rms_force_n',
-                'saturated_s')
-SETTLING_BAND = 0.02                                 # of the path's largest displacement
+                'static_offset_mm', 'settling_time_s', 'raw_peak_deflection_mm', 'peak_force_n',
+                'rms_force_n', 'saturated_s')
+SETTLING_BAND_MM = 0.1                               # about the static offset
+STATIC_WINDOW_PERIODS = 2                            # of the first mode, at the horizon's end
+SETTLING_HOLD_PERIODS = 1                            # of the first mode, inside the band
 OSCILLATION_BAND = (1 / math.sqrt(2), math.sqrt(2))  # x f1
 OSCILLATION_ORDER = 4
 
@@ -68,14 +85,22 @@ def tracking_metrics(t, tip, tip_desired, deflection, force, saturated, phase,
     dt = float(np.median(np.diff(t))) if n > 1 else 0.0
     error_xy = tip - tip_desired
     err = np.linalg.norm(error_xy, axis=1)
-    extent = float(np.linalg.norm(tip_desired - tip_desired[0], axis=1).max())
+    oscillation = oscillation_amplitude(error_xy, dt, first_mode_hz, motion | post)
+    if post.any():
+        offset = static_offset(t, error_xy, post, first_mode_hz)
+        about_offset = np.linalg.norm(error_xy - offset, axis=1)
+        residual = float(about_offset[post].max())
+        settling = settling_time(t, about_offset, post, 1e-3 * SETTLING_BAND_MM,
+                                 SETTLING_HOLD_PERIODS / first_mode_hz)
+    else:       # nothing after the path was measured
+        offset, residual, settling = np.full(2, math.nan), math.nan, math.nan
     return {
         'rms_error_mm': float(1e3 * np.sqrt(np.mean(err[motion] ** 2))),
         'max_error_mm': float(1e3 * err[motion].max()),
-        'max_oscillation_mm': 1e3 * oscillation_amplitude(error_xy, dt, first_mode_hz,
-                                                          motion | post),
-        'residual_vibration_mm': float(1e3 * err[post].max()) if post.any() else 0.0,
-        'settling_time_s': settling_time(t, err, post, SETTLING_BAND * extent),
+        'max_oscillation_mm': 1e3 * oscillation,
+        'residual_vibration_mm': 1e3 * residual,
+        'static_offset_mm': float(1e3 * np.linalg.norm(offset)),
+        'settling_time_s': settling,
         'raw_peak_deflection_mm': float(1e3 * np.linalg.norm(deflection, axis=1).max()),
         'peak_force_n': float(np.abs(force).max()),
         'rms_force_n': float(np.sqrt(np.mean(force[motion] ** 2, axis=0)).max()),
@@ -95,18 +120,32 @@ def oscillation_amplitude(error_xy, dt: float, first_mode_hz: float, inside) -> 
     return float(np.linalg.norm(band[inside], axis=1).max())
 
 
-def settling_time(t, err, post, band: float) -> float:
-    """Seconds from the first post-actuation sample until ``err`` (N,) stays within ``band``;
-    0 when it never leaves it, NaN when it is outside at the last sample."""
+def static_offset(t, error_xy, post, first_mode_hz: float) -> np.ndarray:
+    """The static tip error (2,) m: the mean of ``error_xy`` (N, 2) m over the last whole
+    periods of ``first_mode_hz`` (Hz) of the post-actuation samples (``post`` (N,) bool, at
+    least one; t (N,) s at a fixed step), as many as fit, at most STATIC_WINDOW_PERIODS; all
+    of post-actuation when not one period fits."""
+    t_post = t[post]
+    step = t_post[1] - t_post[0] if t_post.size > 1 else 0.0
+    periods = min(STATIC_WINDOW_PERIODS,
+                  math.floor((t_post[-1] - t_post[0] + step) * first_mode_hz + 1e-9))
+    window = post if periods == 0 else post & (t >= t_post[-1] - periods / first_mode_hz)
+    return error_xy[window].mean(axis=0)
+
+
+def settling_time(t, err, post, band: float, hold_s: float) -> float:
+    """Seconds from the first post-actuation sample until ``err`` (N,) stays within ``band``
+    (t (N,) s, post (N,) bool): 0 when it never leaves it; NaN when it is not inside for at
+    least ``hold_s`` s before the last sample (a vibration just above the band passes through
+    it twice a period and may be inside at the horizon's end)."""
     if not post.any():
         return math.nan
     t_post, e_post = t[post], err[post]
     outside = np.flatnonzero(e_post > band)
-    if outside.size == 0:
-        return 0.0
-    if outside[-1] == e_post.size - 1:
+    settled = 0 if outside.size == 0 else outside[-1] + 1
+    if settled == e_post.size or t_post[-1] - t_post[settled] < hold_s:
         return math.nan
-    return float(t_post[outside[-1] + 1] - t_post[0])
+    return float(t_post[settled] - t_post[0])
 
 
 @functools.cache

@@ -69,6 +69,9 @@ REST_MARGIN = 0.5
 # s after a path tolerance violation the stop from the measured state starts: its first
 # samples are computed and sent in less
 STOP_LEAD = 0.01
+# the run metrics the goal's result has fields for (static_offset_mm: recordings and studies)
+RESULT_METRICS = tuple(k for k in METRIC_NAMES
+                       if k in FollowPath.Result.get_fields_and_field_types())
 
 def stop_reason(status: ControllerStatus) -> str:
     """': <the status's stop reason>' to end a message with, '' without one."""
@@ -382,7 +385,7 @@ class TrajectoryNode(LambdaNode):
         final_error = ended
         self.collecting = False
         if not self.samples:
-            metrics = dict.fromkeys(METRIC_NAMES, math.nan)
+            metrics = dict.fromkeys(RESULT_METRICS, math.nan)
             message = 'no ground truth published: no tracking metrics'
         else:
             metrics, message = self._metrics(traj, t_start)
@@ -594,7 +597,7 @@ class TrajectoryNode(LambdaNode):
                                f'{stop.duration:.2f} s')
 
     def _metrics(self, traj, t_start) -> tuple[dict, str]:
-        """The goal's metrics ({name: value}, METRIC_NAMES) from the decimated states collected
+        """The goal's metrics ({name: value}, RESULT_METRICS) from the decimated states collected
         while it ran, and a note on lost samples ('' if none)."""
         rows = []
         for raw in list(self.samples):
@@ -617,7 +620,7 @@ class TrajectoryNode(LambdaNode):
                         data[:, 7:9], phase)
         if message:
             self.get_logger().warning(message)
-        return {k: m[k] for k in METRIC_NAMES}, message
+        return {k: m[k] for k in RESULT_METRICS}, message
 
 
 def monitor_coverage(counters) -> tuple[int, int]:

@@ -137,7 +137,8 @@ def summary(run, metrics_file) -> str:
         lines += [
             f"  tip error (ground truth)  in motion RMS {r['rms_error_mm']:.3f} mm, max "
             f"{r['max_error_mm']:.3f} mm; oscillation {r['max_oscillation_mm']:.3f} mm; "
-            f"residual {r['residual_vibration_mm']:.3f} mm, settled "
+            f"residual {r['residual_vibration_mm']:.3f} mm about a static offset of "
+            f"{r['static_offset_mm']:.3f} mm, settled "
             + ('not within the horizon' if math.isnan(settled) else f'after {settled:.3f} s'),
             f"  force                     peak {r['peak_force_n']:.1f} N, RMS in motion "
             f"{r['rms_force_n']:.1f} N, saturated {r['saturated_s']:.3f} s"]

@@ -3,8 +3,11 @@
 {nlc, r-nlc, nlc-lqr, r-nlc-lqr, pd} x {line, eight} on the simulated robot (the exact plant by
 default, `--plant ffrf` for the floating-frame one; no ROS transport, deterministic), plus two
 baselines: pd with the naive rigid feedforward, and the feedforward alone (ff: no feedback at
-all, the reduced model's own error), for every robustness case in compare.yaml. Prints a table,
-writes results/compare.json, a figure like the paper's Figure 2 and time plots. ROS-free.
+all, the reduced model's own error), for every robustness case in compare.yaml. The paths are
+held post_actuation s (compare.yaml) after their end, longer than a goal's, to see the
+vibration decay; the ff run of the oscillation_floor_case (friction off) gives each path's
+oscillation floor. Prints a table, writes results/compare.json, a figure like the paper's
+Figure 2 and time plots. ROS-free.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import time
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from lambda_common.progress import Progress
 from lambda_control import assembly
@@ -30,7 +33,15 @@ from lambda_control.gain_design import design_gains, stability_along
 from lambda_control.inversion import compute_feedforward
 from lambda_control.paths import make_path
 from lambda_control.settings import load_controller_config
-from lambda_dynamics.config import ConfigError, Finite, Model, config_file, invalid, load
+from lambda_dynamics.config import (
+    ConfigError,
+    Finite,
+    Model,
+    NonNegative,
+    config_file,
+    invalid,
+    load,
+)
 from lambda_dynamics.model import LambdaModel
 from lambda_dynamics.parameters import default_parameters
 from lambda_hardware.driver import PLANT_MODELS, simulated_robot
@@ -38,7 +49,8 @@ from lambda_hardware.driver import PLANT_MODELS, simulated_robot
 DEFAULT_CONFIG = config_file('lambda_bringup', 'compare.yaml')
 FIGURE_LAWS = ('nlc', 'r-nlc', 'nlc-lqr', 'r-nlc-lqr')    # the family (control_laws)
 TABLE_KEYS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
-              'settling_time_s', 'peak_force_n', 'rms_force_n', 'saturated_s')
+              'static_offset_mm', 'settling_time_s', 'peak_force_n', 'rms_force_n',
+              'saturated_s')
 
 
 def one_of(known, value, what='name'):
@@ -69,6 +81,8 @@ class CompareFile(Model):
     paths: Annotated[list[str], Field(min_length=1)]
     controllers: Annotated[list[str], Field(min_length=1)]
     cases: Annotated[dict[str, Case | None], Field(min_length=1)]
+    post_actuation: NonNegative | None = None     # s; None: paths.yaml's (a goal's)
+    oscillation_floor_case: str | None = None     # None: no floor reported
 
     @field_validator('plant_model')
     @classmethod
@@ -87,6 +101,14 @@ class CompareFile(Model):
     def _controllers(cls, names):
         from lambda_control.control_laws import LAWS
         return [one_of(LAWS, name) for name in names]
+
+    @model_validator(mode='after')
+    def _floor_case(self):
+        if self.oscillation_floor_case is not None and \
+                self.oscillation_floor_case not in self.cases:
+            raise invalid('oscillation_floor_case', f'not a case: {self.oscillation_floor_case!r}'
+                          f" (cases: {', '.join(self.cases)})")
+        return self
 
 
 def load_config(path: pathlib.Path) -> dict:
@@ -113,22 +135,26 @@ def case_parameters(case: dict, params=None):
 
 
 @functools.cache
-def _setup(paths: tuple = ('line', 'eight')):
-    """Models, gains and feedforward of ``paths``, once per process (workers rebuild them)."""
+def _setup(paths: tuple = ('line', 'eight'), post_actuation: float | None = None):
+    """Models, gains and feedforward of ``paths``, held ``post_actuation`` s after the path
+    (None: paths.yaml's), once per process (workers rebuild them)."""
     cfg = load_controller_config()
     reduced = LambdaModel(default_parameters(), 'reduced')
     gains = design_gains(reduced, cfg)
     tip = reduced.tip_position(reduced.home()[0])
+    overrides = {} if post_actuation is None else {'post_actuation': post_actuation}
     ff = {}
     for name in paths:
-        path = make_path(name, tip, sample_rate=reduced.params.control_rate)
+        path = make_path(name, tip, overrides, sample_rate=reduced.params.control_rate)
         ff[name] = {m: compute_feedforward(reduced, path, m) for m in ('stable', 'rigid')}
     return cfg, reduced, gains, ff
 
 
 def run_one(spec: dict) -> dict:
-    """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant}."""
-    cfg, reduced, gains, ff = _setup(spec.get('paths', ('line', 'eight')))
+    """One closed-loop run: spec = {case, case_spec, path, controller, feedforward, plant},
+    optionally paths (those _setup prepares) and post_actuation (s, None: paths.yaml's)."""
+    cfg, reduced, gains, ff = _setup(spec.get('paths', ('line', 'eight')),
+                                     spec.get('post_actuation'))
     robot = simulated_robot(case_parameters(spec['case_spec']), spec['plant'])
     estimator = spec['case_spec'].get('estimator', 'ekf')
     controller = assembly.build(reduced.params, spec['controller'], estimator, cfg, reduced=reduced,
@@ -148,6 +174,27 @@ def run_one(spec: dict) -> dict:
     return result
 
 
+def run_specs(cfg: dict, cases: list, plant_model: str) -> list:
+    """The specs of run_one for ``cases`` (names of compare.yaml's, ``cfg``) on ``plant_model``:
+    every law, pd with the rigid feedforward and ff on every path; and the ff runs of the
+    oscillation_floor_case when ``cases`` leave it out (the floor is always reported)."""
+    paths, floor_case = tuple(cfg['paths']), cfg.get('oscillation_floor_case')
+
+    def spec(case, path, controller, feedforward='stable', keep_series=False):
+        return dict(case=case, case_spec=cfg['cases'][case] or {}, path=path,
+                    controller=controller, feedforward=feedforward, keep_series=keep_series,
+                    plant=plant_model, paths=paths, post_actuation=cfg.get('post_actuation'))
+    specs = []
+    for case in cases:
+        for path in paths:
+            specs += [spec(case, path, ctrl, keep_series=case == 'nominal')
+                      for ctrl in cfg['controllers']]
+            specs += [spec(case, path, 'pd', 'rigid'), spec(case, path, 'ff')]
+    if floor_case and floor_case not in cases:
+        specs += [spec(floor_case, path, 'ff') for path in paths]
+    return specs
+
+
 def stability_report(plant, reduced, law, traj, observer, every_s: float = 0.1) -> dict:
     """stability_along the poses of ``traj`` every ``every_s`` (the arm deformed as the
     feedforward plans it) with the law reading ``observer``'s estimate, with the time of the
@@ -161,6 +208,14 @@ def stability_report(plant, reduced, law, traj, observer, every_s: float = 0.1) 
         r['worst_first_mode_t_s'] = float(traj.t[picks[r.pop('worst_first_mode_pose')]])
         result[key] = r
     return {**result.pop('observer'), **result}
+
+
+def oscillation_floors(rows: list, case: str) -> dict:
+    """{path: max_oscillation_mm} of the feedforward alone (controller 'ff', no feedback) in
+    ``case`` of ``rows`` (the friction-off case): what the oscillation measure reads with
+    nothing to damp or excite the arm but the path and the reduced model's error."""
+    return {r['path']: r['max_oscillation_mm'] for r in rows
+            if r['case'] == case and r['controller'] == 'ff'}
 
 
 def format_table(rows: list) -> str:
@@ -259,23 +314,13 @@ def main(argv=None) -> int:
         print(f"compare: --cases: not in {args.config}: {', '.join(unknown)}", file=sys.stderr)
         return 2
     plant_model = args.plant or cfg['plant_model']
-    cases = {k: v or {} for k, v in cfg['cases'].items()
-             if not args.cases or k in args.cases}
+    cases = [name for name in cfg['cases'] if not args.cases or name in args.cases]
+    floor_case = cfg.get('oscillation_floor_case')
     started = time.perf_counter()
     paths = tuple(cfg['paths'])
-    _, reduced, gains, ff = _setup(paths)     # also fills the feedforward cache for workers
-    specs = []
-    for case, case_spec in cases.items():
-        for path in cfg['paths']:
-            for ctrl in cfg['controllers']:
-                specs.append(dict(case=case, case_spec=case_spec, path=path, controller=ctrl,
-                                  feedforward='stable', keep_series=case == 'nominal'))
-            specs.append(dict(case=case, case_spec=case_spec, path=path, controller='pd',
-                              feedforward='rigid', keep_series=False))
-            specs.append(dict(case=case, case_spec=case_spec, path=path, controller='ff',
-                              feedforward='stable', keep_series=False))
-    for spec in specs:
-        spec['plant'], spec['paths'] = plant_model, paths
+    # also fills the feedforward cache for workers
+    _, reduced, gains, ff = _setup(paths, cfg.get('post_actuation'))
+    specs = run_specs(cfg, cases, plant_model)
     rows = []
     bar = Progress(len(specs), f'compare ({plant_model} plant)', unit='run')
     runs_started = time.perf_counter()
@@ -306,14 +351,20 @@ def main(argv=None) -> int:
         'robustness': [r for r in results if r['case'] != 'nominal'],
         'gains': gains.as_dict(), 'gain_design': gains.meta,
         'stability': stability,
+        'oscillation_floor_case': floor_case,
+        'oscillation_floor_mm': oscillation_floors(results, floor_case) if floor_case else {},
         'feedforward': {p: {'method': v['stable'].meta['method'],
-                            'internal_eigenvalues': v['stable'].meta['internal_eigenvalues']}
+                            'internal_eigenvalues': v['stable'].meta['internal_eigenvalues'],
+                            'post_actuation_s': v['stable'].meta['path']['post_actuation']}
                         for p, v in ff.items()},
         'wall_time_s': time.perf_counter() - started,
         'runs_per_s': len(results) / runs_wall,   # the closed-loop runs (every case, law, path)
     }
     (args.out / 'compare.json').write_text(json.dumps(report, indent=1) + '\n')
     print(format_table(results))
+    if floor_case:
+        print(f'oscillation floor (ff alone, case {floor_case}): ' + ', '.join(
+            f'{path} {mm:.4f} mm' for path, mm in report['oscillation_floor_mm'].items()))
     files = plot(rows, args.out)    # last: the results are written whatever a figure does
     print('stability along the paths (ffrf plant linearized at every 0.1 s of the path, arm '
           'deformed as planned; 1 kHz, one sample delay; the law reading the observer, and in '

@@ -42,7 +42,7 @@ from lambda_dynamics.config import (
 
 DEFAULT_CONFIG = config_file('lambda_bringup', 'robustness.yaml')
 SUMMARY_METRICS = ('rms_error_mm', 'max_error_mm', 'max_oscillation_mm', 'residual_vibration_mm',
-                   'settling_time_s', 'peak_force_n', 'rms_force_n')
+                   'static_offset_mm', 'settling_time_s', 'peak_force_n', 'rms_force_n')
 PLOTTED = (('rms_error_mm', 'RMS tip error in motion (mm)'),
            ('max_oscillation_mm', 'first-mode oscillation (mm)'),
            ('residual_vibration_mm', 'residual vibration (mm)'))
@@ -190,8 +190,9 @@ def _worker_address() -> str:
 
 
 def judge(metrics: dict, motion_s: float, max_saturated_fraction: float) -> tuple[bool, str]:
-    """(failed, why) of a finished run: unstable (a metric not finite, or the error after the
-    path grew past twice its largest value in motion) or saturated too long."""
+    """(failed, why) of a finished run: unstable (a metric not finite, or the vibration after
+    the path, about its static offset, grew past twice the largest error in motion) or
+    saturated too long."""
     values = [metrics[k] for k in ('rms_error_mm', 'max_error_mm', 'residual_vibration_mm',
                                    'peak_force_n')]
     if not all(math.isfinite(v) for v in values):
