@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -68,36 +68,124 @@ NO_GOAL = 0               # a chunk of no goal (ReferenceChunk goal_id 0) ends t
 
 @dataclass(frozen=True)
 class SledStop:
-    """Sleds decelerating from position q0 and velocity v0 (m, m/s; [s1, s2]) at time t0 to
-    rest at t0 + duration with the paths' C^4 blend: v = v0 (1 - sigma(tau)), tau = (t - t0) /
-    duration; closed form, so it costs nothing to plan in the loop."""
+    """Sleds decelerating from position q0, velocity v0 and acceleration a0 (m, m/s, m/s^2;
+    [s1, s2]) at time t0 to rest at t0 + duration T: v = v0 (1 - sigma(tau)) + a0 Tf h1(tau_f),
+    tau = (t - t0) / T, with the paths' C^4 blend sigma; the path's acceleration fades out over
+    Tf = ``fade`` (FADE_TIME, at most T; tau_f = (t - t0) / Tf) by h1 (``_fade_rate``: h1(0) = 0,
+    h1'(0) = 1, zero with its first two derivatives at 1), so the desired acceleration goes on
+    from the path's, without a step, and the stop costs a0 Tf^2 / 10 of extra way. ``elastic``
+    (e, e', e''), the reduced model's elastic reference where the stop starts, goes to the
+    arms at rest: e (1 - sigma(tau)), its rates fading over Tf; ``force_ff`` (2,) N, the
+    feedforward there, as 1 - sigma(tau_f): the command has no step where the path's
+    references end (``reference_at``). Closed form: it costs nothing to plan in the loop."""
 
     t0: float
     q0: np.ndarray
     v0: np.ndarray
     duration: float
+    a0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    elastic: tuple = ()
+    force_ff: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    @property
+    def fade(self) -> float:
+        """s over which the path's acceleration, elastic rates and feedforward fade out."""
+        return min(FADE_TIME, self.duration)
 
     @classmethod
     def within(cls, travel: tuple, t0: float, q0, v0, duration: float,
-               margin: float = STOP_MARGIN) -> SledStop:
+               margin: float = STOP_MARGIN, a0=(0.0, 0.0), elastic: tuple = (),
+               force_ff=(0.0, 0.0)) -> SledStop:
         """The stop lasting ``duration`` s, or shorter where that is needed for both sleds to
-        come to rest ``margin`` m inside the rail's ``travel`` (lo, hi) (the blend covers
-        v0 duration / 2), but not shorter than MIN_STOP_TIME."""
-        q0, v0 = np.asarray(q0, dtype=float), np.asarray(v0, dtype=float)
+        come to rest ``margin`` m inside the rail's ``travel`` (lo, hi) (the way is v0 T / 2 +
+        a0 Tf^2 / 10, each part monotone on the way), but not shorter than MIN_STOP_TIME."""
+        q0, v0, a0 = (np.asarray(x, dtype=float) for x in (q0, v0, a0))
         lo, hi = travel
-        for q, v in zip(q0, v0):
-            room = (hi - q if v > 0 else q - lo) - margin
-            if v != 0:
-                duration = min(duration, 2.0 * max(room, 0.0) / abs(v))
-        return cls(t0, q0, v0, max(duration, MIN_STOP_TIME))
+        duration = float(duration)
+        for q, v, a in zip(q0, v0, a0):
+            # towards each end: the largest T with  max(0, v) T / 2 + max(0, a) Tf^2 / 10 <= room
+            for room, sign in ((hi - margin - q, 1.0), (q - lo - margin, -1.0)):
+                way = max(sign * v, 0.0) / 2.0
+                room = max(room - max(sign * a, 0.0) * FADE_DISTANCE * FADE_TIME ** 2, 0.0)
+                if way > 0.0:
+                    duration = min(duration, room / way)
+        return cls(t0, q0, v0, max(duration, MIN_STOP_TIME), a0,
+                   tuple(np.asarray(x, dtype=float) for x in elastic),
+                   np.asarray(force_ff, dtype=float))
+
+    @classmethod
+    def from_reference(cls, travel: tuple, t0: float, ref: Reference, duration: float
+                       ) -> SledStop:
+        """The stop from the reference sample ``ref`` (the path's desired state at t0)."""
+        return cls.within(travel, t0, ref.q[:2], ref.qd[:2], duration, a0=ref.qdd[:2],
+                          elastic=(ref.q[2:], ref.qd[2:], ref.qdd[2:]),
+                          force_ff=ref.force_ff)
+
+    def _times(self, t: float) -> tuple[float, float]:
+        """(tau, tau_f) at time t, each clamped to [0, 1]."""
+        return (min(max((t - self.t0) / self.duration, 0.0), 1.0),
+                min(max((t - self.t0) / self.fade, 0.0), 1.0))
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sled position, velocity, acceleration at time t (rest after the end)."""
-        tau = np.array([min(max((t - self.t0) / self.duration, 0.0), 1.0)])
-        q = self.q0 + self.v0 * self.duration * (tau[0] - blend_integral(tau)[0])
-        qd = self.v0 * (1.0 - blend(tau)[0])
-        qdd = -self.v0 * blend(tau, 1)[0] / self.duration
+        T, Tf = self.duration, self.fade
+        tau, tau_f = self._times(t)
+        tau_ = np.array([tau])
+        h, dh, H = _fade_rate(tau_f)
+        q = self.q0 + self.v0 * T * (tau - blend_integral(tau_)[0]) + self.a0 * Tf * Tf * H
+        qd = self.v0 * (1.0 - blend(tau_)[0]) + self.a0 * Tf * h
+        qdd = -self.v0 * blend(tau_, 1)[0] / T + self.a0 * dh
         return q, qd, qdd
+
+    def reference_at(self, t: float, n: int) -> Reference:
+        """The whole reference at time t, n reduced coordinates: the sleds' ``at``, the elastic
+        reference and the feedforward faded out (zero and at rest after the end)."""
+        q, qd, qdd = (np.zeros(n) for _ in range(3))
+        q[:2], qd[:2], qdd[:2] = self.at(t)
+        T, Tf = self.duration, self.fade
+        tau, tau_f = self._times(t)
+        s = [float(blend(np.array([tau]), k)[0]) for k in range(3)]
+        if len(self.elastic):
+            e, ed, edd = self.elastic
+            h1, dh1, _ = _fade_rate(tau_f)
+            h2, dh2, ddh2 = _fade_acceleration(tau_f)
+            ddh1 = _fade_rate_curvature(tau_f)
+            q[2:] = e * (1.0 - s[0]) + ed * Tf * h1 + edd * Tf * Tf * h2
+            qd[2:] = -e * s[1] / T + ed * dh1 + edd * Tf * dh2
+            qdd[2:] = -e * s[2] / (T * T) + ed * ddh1 / Tf + edd * ddh2
+        fading = 1.0 - float(blend(np.array([tau_f]))[0])
+        return Reference(q=q, qd=qd, qdd=qdd, force_ff=self.force_ff * fading)
+
+
+# s over which a stop fades the path's acceleration (and its elastic rates and feedforward)
+# out: the command's change where the references end spread over it (a peak of the
+# full-speed eight, 25 m/s^2, about 3 N per sample, at 6 mm of extra way)
+FADE_TIME = 0.05
+FADE_DISTANCE = 0.1      # integral of h1 over [0, 1]: the way an initial a0 adds, x a0 Tf^2
+
+
+def _fade_rate(tau: float) -> tuple[float, float, float]:
+    """(h1, h1', integral of h1 from 0) at tau in [0, 1]: h1 = tau (1 - tau)^3 (1 + 3 tau) =
+    tau - 6 tau^3 + 8 tau^4 - 3 tau^5, the fade of an initial rate (h1(0) = h1''(0) = 0,
+    h1'(0) = 1; h1, h1', h1'' zero at 1)."""
+    t2 = tau * tau
+    return (tau - 6.0 * t2 * tau + 8.0 * t2 * t2 - 3.0 * t2 * t2 * tau,
+            1.0 - 18.0 * t2 + 32.0 * t2 * tau - 15.0 * t2 * t2,
+            0.5 * t2 - 1.5 * t2 * t2 + 1.6 * t2 * t2 * tau - 0.5 * t2 * t2 * t2)
+
+
+def _fade_rate_curvature(tau: float) -> float:
+    """h1''(tau) = -36 tau + 96 tau^2 - 60 tau^3."""
+    return -36.0 * tau + 96.0 * tau * tau - 60.0 * tau ** 3
+
+
+def _fade_acceleration(tau: float) -> tuple[float, float, float]:
+    """(h2, h2', h2'') at tau in [0, 1]: h2 = tau^2 (1 - tau)^3 / 2, the fade of an initial
+    second derivative (h2(0) = h2'(0) = 0, h2''(0) = 1; h2, h2', h2'' zero at 1)."""
+    t2 = tau * tau
+    return (0.5 * (t2 - 3.0 * t2 * tau + 3.0 * t2 * t2 - t2 * t2 * tau),
+            0.5 * (2.0 * tau - 9.0 * t2 + 12.0 * t2 * tau - 5.0 * t2 * t2),
+            1.0 - 9.0 * tau + 18.0 * t2 - 10.0 * t2 * tau)
 
 
 class Controller:
@@ -164,8 +252,8 @@ class Controller:
         self.active = False
         ref = self._last_ref
         if self.commanding and ref is not None and math.isfinite(self.last_time):
-            self.stop = SledStop.within(self.reduced.params.travel, self.last_time, ref.q[:2],
-                                        ref.qd[:2], duration)
+            self.stop = SledStop.from_reference(self.reduced.params.travel, self.last_time,
+                                                ref, duration)
         self.refs.clear()
         self.goal_id = None
 
@@ -178,8 +266,8 @@ class Controller:
         self.refused_goal = goal_id
         ref = self._last_ref
         if self.commanding and self.refs and ref is not None and math.isfinite(self.last_time):
-            self.stop = SledStop.within(self.reduced.params.travel, self.last_time, ref.q[:2],
-                                        ref.qd[:2], self.stop_time)
+            self.stop = SledStop.from_reference(self.reduced.params.travel, self.last_time,
+                                                ref, self.stop_time)
         self.refs.clear()
         self.goal_id = None
 
@@ -279,7 +367,7 @@ class Controller:
             ref, tip_d = self.refs.at(t, self.lead)
             self.hold = self.stop = None     # (references back after a gap: the path again)
         elif self.stop is not None and estimate.ready:
-            ref, tip_d = self._sled_reference(*self.stop.at(t)), None
+            ref, tip_d = self.stop.reference_at(t, self.n), None
             self.hold = None
             if t >= self.stop.t0 + self.stop.duration:      # at rest: hold there
                 self.hold, self.stop = ref.q[:2].copy(), None
@@ -308,8 +396,8 @@ class Controller:
         if ref is not None and float(np.max(np.abs(ref.qd[:2]))) > MOVING_SPEED:
             previous = t - self._last_ref_time <= 1.5 * self.reduced.params.control_period
             t0 = self._last_ref_time if previous else t
-            self.stop = SledStop.within(self.reduced.params.travel, t0, ref.q[:2], ref.qd[:2],
-                                        self.stop_time)
+            self.stop = SledStop.from_reference(self.reduced.params.travel, t0, ref,
+                                                self.stop_time)
 
     def _plan_encoder_stop(self, t: float, estimate) -> SledStop | None:
         """The controlled stop of an estimator that failed at time t: from the desired state of
@@ -347,7 +435,7 @@ class Controller:
 
     def _sled_reference(self, s, sd=None, sdd=None) -> Reference:
         """A reference of the sleds alone (position, velocity, acceleration; None: 0) with the
-        elastic coordinates at 0 and no feedforward: the hold and the smooth stop."""
+        elastic coordinates at 0 and no feedforward: the hold and the stop on the encoders."""
         def full(x):
             out = np.zeros(self.n)
             if x is not None:
