@@ -102,6 +102,15 @@ def test_lockstep_experiment_writes_recording_and_metrics(tmp_path):
     assert ideal.hash != default_parameters().hash
     assert metrics['run']['parameter_file'] == str(params)
     assert metrics['run']['command_line'].startswith('ros2 run lambda_bringup experiment')
+    # and with which controller and path: the nodes' own latched descriptions
+    from lambda_common.topics import CONTROLLER_PARAMETERS_TOPIC, PATH_PARAMETERS_TOPIC
+    from lambda_recording.run_analysis import read_topics
+    described = read_topics(record, (CONTROLLER_PARAMETERS_TOPIC, PATH_PARAMETERS_TOPIC))
+    controller = json.loads(described[CONTROLLER_PARAMETERS_TOPIC][-1][1].data)
+    assert (controller['control_law'], controller['estimator']) == ('pd', 'ekf')
+    assert len(controller['feedback_gains']['kp']) == 2
+    goal = json.loads(described[PATH_PARAMETERS_TOPIC][-1][1].data)['goal']
+    assert goal['path']['name'] == 'line' and goal['feedforward'].startswith('stable')
     # the run's own timing statistics are in the recording
     loop = metrics['loop_statistics']
     assert loop['steps'] >= 2000 and loop['commands'] == loop['steps']

@@ -29,6 +29,11 @@ CLOCK_TOPIC = '/clock'
 # std_msgs/String, latched: the robot's resolved parameter set as JSON
 # (RobotParameters.to_json), so that a recording says which robot it holds
 ROBOT_PARAMETERS_TOPIC = '/lambda/robot_parameters'
+# std_msgs/String, latched, JSON: the controller as it runs (law, estimator, gains, the resolved
+# controllers.yaml; again when a gain is set) and the trajectory node's paths file with the
+# newest goal's path (lambda_common.messages.provenance.advertise_json)
+CONTROLLER_PARAMETERS_TOPIC = '/lambda/controller_parameters'
+PATH_PARAMETERS_TOPIC = '/lambda/path_parameters'
 # tf2_msgs/TFMessage: the robot's frames (lambda_common.messages.frames) beside the ground-truth
 # monitor, and the static ones once, latched (latched_qos, as tf2's static broadcaster)
 TF_TOPIC = '/tf'

@@ -75,6 +75,16 @@ class ControlStack:
     estimator: StateEstimator
     controller: Controller
 
+    def description(self) -> dict:
+        """What this controller runs with, for a recording (JSON-ready): the law and the
+        estimator, the feedback gains in use, every law's designed gains, the feedforward
+        lead (s), the robot parameter set's hash and the resolved controllers.yaml."""
+        return {'control_law': self.law.name, 'estimator': self.estimator.name,
+                'feedback_gains': feedback_gain_values(self.law),
+                'designed_gains': self.gains.as_dict(),
+                'feedforward_lead_s': self.params.feedforward_lead,
+                'robot_parameters_hash': self.params.hash, 'settings': self.settings}
+
     def control_loop(self, driver, supervisor, **options) -> ControlLoop:
         """The loop that runs this controller on ``driver`` with ``supervisor`` (the robot's
         command supervision) at the controller's period and with its late stop (robot.yaml,

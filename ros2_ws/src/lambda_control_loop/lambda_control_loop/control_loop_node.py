@@ -25,12 +25,14 @@ import time
 
 from std_srvs.srv import Trigger
 
+from lambda_common.messages.provenance import advertise_json
 from lambda_common.messages.robot import acknowledged, advertise_robot
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
     ACKNOWLEDGE_SERVICE,
+    CONTROLLER_PARAMETERS_TOPIC,
     REFERENCE_TOPIC,
     RESET_SERVICE,
     reference_qos,
@@ -108,6 +110,8 @@ class ControlLoopNode(ManagedNode):
         if name in assembly.FEEDBACK_GAINS and self.loop is not None:
             # checked (refuse_parameter); the loop's next command takes them
             assembly.set_feedback_gain(self.loop.controller.law, name, value)
+            advertise_json(self, CONTROLLER_PARAMETERS_TOPIC, self.built.description(),
+                           self.described)
 
     def activate(self) -> None:
         self._transition(True)
@@ -146,6 +150,8 @@ class ControlLoopNode(ManagedNode):
             priority=v['loop_priority'], arms_every=every['markers'],
             stamp_time=lambda t: to_seconds(to_stamp(t)), wait_for_activation=True,
             stop_time=v['stop_time'])
+        self.built = built
+        self.described = advertise_json(self, CONTROLLER_PARAMETERS_TOPIC, built.description())
         self.show_gains(assembly.feedback_gain_values(law))
         self.own(self.create_subscription(ReferenceChunk, REFERENCE_TOPIC, self.on_reference,
                                           reference_qos()))

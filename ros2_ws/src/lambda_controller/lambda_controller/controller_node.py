@@ -31,6 +31,7 @@ from lambda_common.messages.controller import (
     stale_status,
 )
 from lambda_common.messages.frames import PlannedTipFrame
+from lambda_common.messages.provenance import advertise_json
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
 from lambda_common.pacing import lockstep_depth
 from lambda_common.process import run_node
@@ -38,6 +39,7 @@ from lambda_common.stamps import to_seconds
 from lambda_common.topics import (
     COMMAND_MONITOR_TOPIC,
     COMMAND_TOPIC,
+    CONTROLLER_PARAMETERS_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     ESTIMATE_TOPIC,
     GROUND_TRUTH_TOPIC,
@@ -104,6 +106,8 @@ class ControllerNode(ManagedNode):
             self.core.stop_time = value          # a refused goal's stop
         if name in assembly.FEEDBACK_GAINS and self.configured:
             assembly.set_feedback_gain(self.law, name, value)      # checked: refuse_parameter
+            advertise_json(self, CONTROLLER_PARAMETERS_TOPIC, self.built.description(),
+                           self.described)
 
     def activate(self) -> None:
         self.core.activate()
@@ -118,6 +122,8 @@ class ControllerNode(ManagedNode):
         except ParameterError as error:
             raise ParameterError(f'controller: {error}') from None
         self.params, self.reduced, self.law = built.params, built.reduced, built.law
+        self.built = built
+        self.described = advertise_json(self, CONTROLLER_PARAMETERS_TOPIC, built.description())
         self.show_gains(assembly.feedback_gain_values(self.law))
         gains = built.gains
         self.estimator_name = v['estimator']

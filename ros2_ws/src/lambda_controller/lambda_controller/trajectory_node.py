@@ -30,6 +30,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from visualization_msgs.msg import Marker, MarkerArray
 
+from lambda_common.messages.provenance import advertise_json
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
@@ -38,6 +39,7 @@ from lambda_common.topics import (
     FOLLOW_PATH_ACTION,
     GROUND_TRUTH_MONITOR_TOPIC,
     MARKERS_TOPIC,
+    PATH_PARAMETERS_TOPIC,
     REFERENCE_TOPIC,
     monitor_qos,
     reference_qos,
@@ -135,6 +137,9 @@ class TrajectoryNode(LambdaNode):
         except (ParameterError, PathError) as error:
             raise ParameterError(f'trajectory: {error}') from None
         self.v = v
+        # the paths file as resolved, with the newest goal's path once one runs
+        self.described = advertise_json(self, PATH_PARAMETERS_TOPIC,
+                                        {'paths': self.path_config, 'goal': None})
         self.reduced = LambdaModel(self.params, 'reduced')
         self.home_tip = self.reduced.tip_position(self.reduced.home()[0])
         group = ReentrantCallbackGroup()
@@ -375,6 +380,9 @@ class TrajectoryNode(LambdaNode):
         t_start = latest + dt * math.ceil((self.now() + self.v['start_delay'] - latest) / dt)
         self.samples = []
         self.collecting = True
+        advertise_json(self, PATH_PARAMETERS_TOPIC, {'paths': self.path_config, 'goal': {
+            'goal_id': goal_id, 'path': path.describe(), 'start_s': t_start,
+            'feedforward': traj.meta['method'], **applied}}, self.described)
         self.get_logger().info(f"goal {goal_id}: path '{path.name}', {len(traj)} samples, "
                                f"{traj.meta['method']}")
         ended = self._stream(goal_handle, goal_id, traj, t_start, tolerances)

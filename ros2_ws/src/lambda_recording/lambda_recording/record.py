@@ -36,6 +36,7 @@ from lambda_common.process import DRAIN_IDLE_TIME, run_node
 from lambda_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
+    CONTROLLER_PARAMETERS_TOPIC,
     CONTROLLER_STATUS_TOPIC,
     DIAGNOSTICS_TOPIC,
     ESTIMATE_TOPIC,
@@ -43,6 +44,7 @@ from lambda_common.topics import (
     JOINT_STATES_TOPIC,
     LOOP_STATISTICS_TOPIC,
     MARKERS_TOPIC,
+    PATH_PARAMETERS_TOPIC,
     REFERENCE_TOPIC,
     ROBOT_PARAMETERS_TOPIC,
     SENSOR_TOPIC,
@@ -55,7 +57,8 @@ from .mcap_writer import RUN_METADATA, McapRecordingWriter, qos_yaml
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
                   JOINT_STATES_TOPIC, MARKERS_TOPIC, DIAGNOSTICS_TOPIC, CLOCK_TOPIC,
-                  ROBOT_PARAMETERS_TOPIC, TF_TOPIC, TF_STATIC_TOPIC]
+                  ROBOT_PARAMETERS_TOPIC, CONTROLLER_PARAMETERS_TOPIC, PATH_PARAMETERS_TOPIC,
+                  TF_TOPIC, TF_STATIC_TOPIC]
 
 PARAMS = (
     Param('output', 'recording.mcap', 'MCAP file to write (written as <output>.tmp until done)'),
