@@ -532,6 +532,21 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
         assert publisher.exitcode == 0
 
 
+def truth_counters(ctx):
+    """A node on ``ctx`` that takes the 1 kHz ground truth raw; (node, [counter received])."""
+    import rclpy
+    from rclpy.serialization import deserialize_message
+
+    from lambda_common.topics import loop_qos
+    reader = rclpy.create_node('truth_reader', context=ctx)
+    counters = []
+    reader.create_subscription(
+        RobotState, GROUND_TRUTH_TOPIC,
+        lambda data: counters.append(deserialize_message(data, RobotState).counter),
+        loop_qos(), raw=True)
+    return reader, counters
+
+
 @pytest.mark.parametrize('start_timeout_s', [None, 3.0])
 def test_a_publisher_process_slow_to_start_is_judged_from_its_start_up(start_timeout_s,
                                                                         monkeypatch):
@@ -540,25 +555,17 @@ def test_a_publisher_process_slow_to_start_is_judged_from_its_start_up(start_tim
     one while the pipe fills: once it runs it publishes, and it was never replaced (the
     stall's timeout counted from its first pipe write killed it, then each replacement, in a
     row). One that is not ready within PUBLISHER_START_S (made 3 s here) is replaced."""
-    from rclpy.serialization import deserialize_message
 
     import lambda_control_loop.control_loop_node as loop_node
-    from lambda_common.topics import GROUND_TRUTH_TOPIC, loop_qos
     from ros_helpers import make_node, ros_context, spinning
     if start_timeout_s is not None:
         monkeypatch.setattr(loop_node, 'PUBLISHER_START_S', start_timeout_s)
     with ros_context() as ctx:
-        import rclpy
         node = make_node(loop_node.ControlLoopNode, ctx, plant_model='ffrf', gc_mode='default')
         first = node.publisher_process
         os.kill(first.pid, signal.SIGSTOP)
         ready_when_stopped = node.publisher_ready.is_set()
-        reader = rclpy.create_node('truth_reader', context=ctx)
-        counters = []
-        reader.create_subscription(
-            RobotState, GROUND_TRUTH_TOPIC,
-            lambda data: counters.append(deserialize_message(data, RobotState).counter),
-            loop_qos(), raw=True)
+        reader, counters = truth_counters(ctx)
         try:
             with spinning(ctx, node, reader):
                 if start_timeout_s is None:
@@ -584,20 +591,12 @@ def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
     middleware, e.g. on the port of a reader that was killed) is killed once it has taken no
     records for PUBLISHER_STALL_S, and a new one publishes the robot's topics again; the loop
     itself never waited (the robot's clock went on: its sample counter kept counting)."""
-    from rclpy.serialization import deserialize_message
 
-    from lambda_common.topics import GROUND_TRUTH_TOPIC, loop_qos
     from lambda_control_loop.control_loop_node import PUBLISHER_STALL_S, ControlLoopNode
     from ros_helpers import make_node, ros_context, spinning
     with ros_context() as ctx:
-        import rclpy
         node = make_node(ControlLoopNode, ctx, plant_model='ffrf', gc_mode='default')
-        reader = rclpy.create_node('truth_reader', context=ctx)
-        counters = []
-        reader.create_subscription(
-            RobotState, GROUND_TRUTH_TOPIC,
-            lambda data: counters.append(deserialize_message(data, RobotState).counter),
-            loop_qos(), raw=True)
+        reader, counters = truth_counters(ctx)
         first = node.publisher_process
         try:
             with spinning(ctx, node, reader):
