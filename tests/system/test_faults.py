@@ -573,6 +573,9 @@ def test_a_publisher_process_slow_to_start_is_judged_from_its_start_up(start_tim
                     os.kill(first.pid, signal.SIGCONT)
                 else:
                     assert wait_for(lambda: node.publisher_restarts == 1, 60)
+                    # its replacement gets the real start-up time (on a loaded machine 3 s
+                    # are too short for any)
+                    monkeypatch.setattr(loop_node, 'PUBLISHER_START_S', 60.0)
                 assert wait_for(lambda: len(counters) > 100, 60), 'the topics never came'
         finally:
             if first.is_alive():
