@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'model_report = lambda_bringup.studies.model_report:main',
+            'identify_friction = lambda_bringup.identify_friction:main',
             'compare = lambda_bringup.studies.compare:main',
             'robustness = lambda_bringup.studies.robustness:main',
             'experiment = lambda_bringup.entry:experiment',

@@ -24,6 +24,21 @@ manual:                       # used when gain_design is 'manual'
   pd_kd: [150.0, 150.0]       # N s/m
   active_damping: [[0.0, 0.0], [0.0, 0.0]]   # r-nlc-lqr: N/m, N s/m on [e1, e1'] per sled
   active_damping_nlc: [[0.0, 0.0], [0.0, 0.0]]   # nlc-lqr, the same
+friction_feedforward:         # sled friction the laws add at the desired sled velocity (the plant's law,
+                              # lambda_dynamics.friction): ff and any law with observer.disturbance_compensation
+                              # false (d_hat holds the friction otherwise). Identified on the exact plant by
+                              # `ros2 run lambda_bringup identify_friction` (fit through both sleds' sweeps,
+                              # RMS residual 6.3 mN; the plant: 5.0, 1.5, 2.0, 0.01)
+  enabled: false              # off by default: on a robot without friction the model drives the sleds away
+                              # (ff on the exact plant without friction: the observer trips 1.8 s into the
+                              # line), and the studies run such robots (compare's without_friction case and
+                              # oscillation floor, the ffrf plant); the feedback laws compensate d_hat instead
+  viscous: 5.015              # N s/m
+  coulomb: 1.498              # N, the sliding level
+  static: 1.987               # N, the Stribeck peak level (breakaway)
+  stribeck_velocity: 0.01025  # m/s, how fast the friction falls from static to coulomb
+  smoothing_velocity: 0.002   # m/s, the smooth sign tanh(v / smoothing_velocity): the plant's regularization,
+                              # not identified (the sweeps run far above it); sets how softly the sign turns at rest
 observer:                     # the extended Kalman filter (lambda_control.estimation); the reason for each value:
   tare_samples: 200           # 0.2 s at rest averaged for the gauge offsets: 2 ue noise -> 0.14 ue offset error
   rest_tolerance: 5.0e-6      # m the encoders may move during the tare (5 resolution steps)

@@ -26,7 +26,7 @@ from .control_loop import ControlLoop
 from .controller import Controller
 from .estimation import ESTIMATORS, ObserverSettings, StateEstimator, make_estimator
 from .gain_design import design_gains
-from .settings import load_controller_config, load_controller_inputs
+from .settings import friction_feedforward, load_controller_config, load_controller_inputs
 
 #: the controller's parameters as every node that runs one declares them (the controller node
 #: and the control loop node; ``from_parameters`` builds from their values)
@@ -116,7 +116,8 @@ def build(params: RobotParameters | None = None, law: str = 'r-nlc', estimator: 
     reduced = reduced or LambdaModel(params, 'reduced')
     gains = gains or design_gains(reduced, settings)
     control_law = ControlLaw(law, reduced, gains, params.force_limit,
-                             observer_settings.disturbance_compensation)
+                             observer_settings.disturbance_compensation,
+                             friction_feedforward(settings))
     state_estimator = make_estimator(estimator, reduced, observer_settings,
                                      shadow=shadow_observer)
     controller = Controller(control_law, reduced, params.feedforward_lead, max_reference_ahead,

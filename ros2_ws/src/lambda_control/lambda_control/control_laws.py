@@ -5,7 +5,8 @@ q_i = [s1, s2, e1] (m) and rates, and a reference sample (desired q_i, q_i', q_i
 feedforward force u_ff), and returns the sled forces [F1, F2] in N.
 
 Sign convention: the tracking error is e = q_i - q_id (measured minus desired), so the feedback
-terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0 (and d_hat = 0).
+terms enter with a minus sign, and every law returns exactly u_ff when e = e' = 0 (and d_hat = 0,
+no friction feedforward).
 
 The model-based laws are one family: feedback linearization of Mbar q_i'' = fbar + Bbar u
 (Bbar is 3x2) through a weighted left inverse of Bbar::
@@ -38,6 +39,14 @@ model lacks), and every feedback law subtracts it, u = u_law - d_hat: with Bbar 
 sleds then see u_law, as on a robot without d, for either weighting (d enters where u does).
 The feedforward alone (ff) takes no estimate and compensates nothing.
 
+Friction feedforward (controllers.yaml ``friction_feedforward``; the plant's own law,
+``lambda_dynamics.friction``, with the controller's identified values): the force the sleds'
+friction takes at the desired sled velocities q_id' (smooth sign tanh(v / smoothing_velocity)),
+added to the command of a law that does not subtract d_hat: ff, and every law with the
+compensation off. A compensating law leaves it out: the observer's input force would carry the
+feedforward (it has no friction model of its own), so its d_hat is the whole sled friction, not
+what the friction model lacks; the law with both would count the friction twice.
+
 The laws are registered by name in ``REGISTRY`` (a ``LawSpec`` each: its structure, weighting,
 active damping and the gains it reads); ``LAWS``, ``FEEDBACK_LAWS``, ``ControlLaw``, the gain
 design and the list in docs/controllers.md read it.
@@ -55,6 +64,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from lambda_dynamics.friction import Friction
 from lambda_dynamics.model import LambdaModel, LoopClosureError, SingularConfigurationError
 
 
@@ -189,16 +199,21 @@ class ControlOutput:
 class ControlLaw:
     """One of LAWS (``spec``: its entry in REGISTRY) bound to the reduced model, its gains and
     the force limit; ``disturbance_compensation``: subtract the estimated sled disturbance
-    d_hat from the command (feedback laws only; controllers.yaml, observer:)."""
+    d_hat from the command (feedback laws only; controllers.yaml, observer:);
+    ``friction_feedforward``: the sled friction law fed forward on the desired sled velocities
+    when the law does not compensate (None: none; ``settings.friction_feedforward``)."""
 
     def __init__(self, name: str, model: LambdaModel, gains: Gains, force_limit: float,
-                 disturbance_compensation: bool = True):
+                 disturbance_compensation: bool = True,
+                 friction_feedforward: Friction | None = None):
         self.spec = spec = law_spec(name)
         self.name = name
         self.model = model
         self.gains = gains
         self.force_limit = float(force_limit)
         self.compensates = bool(disturbance_compensation) and spec.feedback
+        # d_hat already holds the friction a compensating law would feed forward (see above)
+        self.friction = None if self.compensates else friction_feedforward
         self.n = model.n_independent
         expected = np.vstack([np.eye(2), np.zeros((self.n - 2, 2))])
         if not np.array_equal(model.input_matrix_independent, expected):
@@ -218,7 +233,8 @@ class ControlLaw:
 
     def compute(self, q_i, qd_i, ref: Reference, disturbance=(0.0, 0.0)) -> ControlOutput:
         """Command for measured (q_i, qd_i) (n_i,) and the reference sample; ``disturbance``
-        (2,) N: the estimated sled disturbance d_hat, subtracted when the law compensates."""
+        (2,) N: the estimated sled disturbance d_hat, subtracted when the law compensates;
+        otherwise the friction feedforward at the reference's sled velocities is added."""
         q = [float(v) for v in q_i]
         qd = [float(v) for v in qd_i]
         r, rd, rdd = (list(map(float, ref.q)), list(map(float, ref.qd)),
@@ -230,6 +246,8 @@ class ControlLaw:
             u, beta = (uff, self._beta) if command is None else command(q, qd, r, rd, rdd, uff)
             if self.compensates:
                 u = (u[0] - float(disturbance[0]), u[1] - float(disturbance[1]))
+            elif self.friction is not None:     # the force the friction takes at q_id'
+                u = (u[0] - self.friction.force(rd[0]), u[1] - self.friction.force(rd[1]))
             if not (math.isfinite(u[0]) and math.isfinite(u[1])):
                 reason = 'non-finite control law output'
         except (LoopClosureError, SingularConfigurationError, ZeroDivisionError,

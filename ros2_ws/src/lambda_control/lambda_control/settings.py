@@ -3,9 +3,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from lambda_dynamics.config import Finite, Model, config_file, load
+from lambda_dynamics.config import Finite, Model, config_file, invalid, load
+from lambda_dynamics.friction import Friction
+from lambda_dynamics.robot_config import Friction as FrictionSection
 
 from .estimation.settings import ObserverConfig
 
@@ -43,12 +45,24 @@ class ManualGains(Model):
     active_damping_nlc: Gains
 
 
+class FrictionFeedforward(FrictionSection):
+    """The sled friction the laws feed forward: the plant's law and keys (robot.yaml
+    sleds.friction), the controller's own values."""
+
+    @model_validator(mode='after')
+    def _breakaway(self):
+        if self.static < self.coulomb:
+            raise invalid('static', 'must be at least friction_feedforward.coulomb')
+        return self
+
+
 class ControllersFile(Model):
     """controllers.yaml."""
 
     gain_design: Literal['lqr', 'manual']
     lqr: LqrWeights
     manual: ManualGains
+    friction_feedforward: FrictionFeedforward
     observer: ObserverConfig
 
 
@@ -57,6 +71,14 @@ def load_controller_config(path=None) -> dict:
     validated; ConfigError naming the file and the key path."""
     data, _ = load(ControllersFile, path if path is not None else CONTROLLERS_FILE)
     return data
+
+
+def friction_feedforward(settings: dict) -> Friction | None:
+    """The friction law the laws feed forward (controllers.yaml ``friction_feedforward``, the
+    plant's law of lambda_dynamics.friction with the controller's values); None when it is
+    not enabled."""
+    section = settings['friction_feedforward']
+    return Friction.from_parameters(section) if section['enabled'] else None
 
 
 def load_controller_inputs(robot_file: str = '', settings_file: str = ''):
