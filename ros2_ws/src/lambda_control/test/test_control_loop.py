@@ -12,7 +12,7 @@ import pytest
 
 from lambda_control import assembly
 from lambda_control.control_loop import PostedReference, trajectory_chunks
-from lambda_control.controller import ENCODER_STOP_HOLD, Mode
+from lambda_control.controller import ENCODER_STOP_HOLD, FADE_TIME, Mode
 from lambda_control.estimation import make_estimator
 from lambda_control.settings import load_controller_config
 from lambda_dynamics.parameters import default_parameters
@@ -480,10 +480,15 @@ def test_managed_loop_inactive_active_and_a_smooth_stop_mid_motion(reduced, line
                for r in after)
     desired = np.array([r.decision.ref.q[:2] for r in after])
     speed = np.array([np.abs(r.decision.ref.qd[:2]).max() for r in after])
-    # the desired sleds continue smoothly from where tracking left them (1 period apart)
-    assert np.abs(np.diff(desired, axis=0)).max() <= moving * loop.period * 1.01
+    # the desired sleds continue smoothly from where tracking left them (1 period apart), at
+    # most as fast as then plus what the path's acceleration, faded out over FADE_TIME, adds
+    accel = np.abs(next(r for r in reversed(records) if r.time < t_off).decision.ref.qdd[:2])
+    gain = accel.max() * FADE_TIME
+    assert np.abs(np.diff(desired, axis=0)).max() <= (moving + gain) * loop.period * 1.01
     assert speed[0] > 0.5 * moving and np.all(speed[int(stop_time / loop.period) + 1:] == 0)
-    assert np.all(np.diff(speed) <= 1e-12)                  # decelerating only
+    faded = int(FADE_TIME / loop.period)
+    assert speed[:faded].max() <= speed[0] + gain
+    assert np.all(np.diff(speed[faded:]) <= 1e-12)        # then decelerating only
     rest = [r for r in after if r.time > t_off + 2.0]
     # what still moves the sleds is the arm's decaying vibration under the hold
     assert max(np.abs(r.sample.qd[:2]).max() for r in rest) < 0.05 * moving
