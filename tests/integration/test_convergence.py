@@ -36,10 +36,20 @@ def metrics(path: str, step_factor: float, bvp_tolerance: float) -> dict:
     return {k: run.metrics[k] for k in METRIC_NAMES}
 
 
-def relative_change(a: float, b: float) -> float:
-    """|b - a| / |a|; 0 when both are 0 or both NaN (not settled), inf when only one is."""
+# mm: the encoders' resolution (robot.yaml sensors.encoder_resolution). A length of a few of
+# them (the line's static offset: 1.3 um) is compared by its change, which must stay below one
+# resolution: 1 % of a length no sensor resolves to 10 % is no figure of the comparison
+RESOLUTION_MM = 1e3 * default_parameters().sensors['encoder_resolution']
+
+
+def relative_change(a: float, b: float, length: bool = False) -> float:
+    """|b - a| / |a|; 0 when both are 0 or both NaN (not settled), inf when only one is.
+    ``length`` (mm) under 10 RESOLUTION_MM: |b - a| / (100 RESOLUTION_MM), so that one
+    resolution reads as the 1 % bound."""
     if math.isnan(a) or math.isnan(b):
         return 0.0 if math.isnan(a) and math.isnan(b) else math.inf
+    if length and max(abs(a), abs(b)) < 10.0 * RESOLUTION_MM:
+        return abs(b - a) / (100.0 * RESOLUTION_MM)
     if a == 0.0:
         return 0.0 if b == 0.0 else math.inf
     return abs(b - a) / abs(a)
@@ -49,6 +59,7 @@ def relative_change(a: float, b: float) -> float:
 def test_metrics_change_less_than_one_percent_when_refined(path):
     nominal = metrics(path, 1.0, 1e-6)
     refined = metrics(path, 0.5, 1e-8)
-    change = {k: relative_change(nominal[k], refined[k]) for k in METRIC_NAMES}
+    change = {k: relative_change(nominal[k], refined[k], k.endswith('_mm'))
+              for k in METRIC_NAMES}
     report(f'convergence {path}', nominal=nominal, refined=refined, relative_change=change)
     assert all(c < 0.01 for c in change.values()), change
