@@ -15,6 +15,7 @@ import pytest
 from action_msgs.msg import GoalStatus
 from mcap.reader import make_reader
 
+from lambda_common.process import RESTART_PARTICIPANT_IDS, participant_profile
 from lambda_common.topics import (
     GROUND_TRUTH_MONITOR_TOPIC,
     GROUND_TRUTH_TOPIC,
@@ -131,19 +132,6 @@ def kill_controller_mid_motion(stack, probe):
     return goal
 
 
-RESTART_PARTICIPANT_ID = 100   # above the ids Fast DDS gives a test's nodes; < 120, the
-                               # domain's port range
-
-
-def participant_profile(stack, participant_id: int) -> pathlib.Path:
-    """The stack's Fast DDS profile file with a default participant of id ``participant_id``."""
-    base = pathlib.Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
-    participant = (f'<participant profile_name="restarted" is_default_profile="true"><rtps>'
-                   f'<participantID>{participant_id}</participantID></rtps></participant>')
-    assert base.count('<profiles>') == 1
-    path = stack.log_dir / f'participant_{participant_id}.xml'
-    path.write_text(base.replace('<profiles>', '<profiles>' + participant))
-    return path
 
 
 def restart_controller(stack, probe, restarts: int) -> None:
@@ -161,8 +149,8 @@ def restart_controller(stack, probe, restarts: int) -> None:
     assert probe.reset()
     readers = probe.reference_readers()
     restarted = time.monotonic()
-    profile = participant_profile(stack, RESTART_PARTICIPANT_ID + restarts)
-    stack.start_node('controller', env={'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)})
+    profile = participant_profile(RESTART_PARTICIPANT_IDS[restarts], stack.log_dir)
+    stack.start_node('controller', env={'FASTRTPS_DEFAULT_PROFILES_FILE': profile})
     assert wait_for(lambda: any(t > restarted for t, *_ in probe.commands), 60)
     # the new controller commands once its sensor reader has matched; its reference reader is
     # another endpoint, discovered on its own (on a loaded machine seconds later), and a
@@ -532,6 +520,12 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
         assert publisher.exitcode == 0
 
 
+def process_environment(pid: int) -> dict:
+    """The environment a running process was started with (/proc)."""
+    raw = pathlib.Path(f'/proc/{pid}/environ').read_bytes()
+    return dict(item.split('=', 1) for item in raw.decode().split('\0') if '=' in item)
+
+
 def truth_counters(ctx):
     """A node on ``ctx`` that takes the 1 kHz ground truth raw; (node, [counter received])."""
     import rclpy
@@ -609,6 +603,8 @@ def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
                 assert wait_for(lambda: node.publisher_restarts == 1, 60)
                 replaced_after = time.monotonic() - stopped_at
                 restarted_counter, seen = node.loop.counter, len(counters)
+                replaced_profile = pathlib.Path(process_environment(
+                    node.publisher_process.pid)['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
                 assert wait_for(lambda: counters[-1] >= restarted_counter, 60), \
                     'the topics never resumed'
                 resumed = counters[seen:]
@@ -619,6 +615,8 @@ def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
             node.destroy_node()
     report('publisher process stalled', replaced_after_s=replaced_after)
     assert first.exitcode == -signal.SIGKILL and node.publisher_process is not first
+    # the replacement ran with a participant id of its own (the killed one's port is a zombie)
+    assert f'<participantID>{RESTART_PARTICIPANT_IDS[10]}</participantID>' in replaced_profile
     assert replaced_after >= PUBLISHER_STALL_S
     # the loop went on while the old one stood (robot time: at least a second of samples
     # in those 5 s), and the new one publishes the samples since, in order (first the

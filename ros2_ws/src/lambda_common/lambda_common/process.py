@@ -203,3 +203,30 @@ def run_node(factory: Callable[[], Any] | Sequence[Callable[[], Any]], argv=None
     for sig, handler in previous.items():
         signal.signal(sig, handler)
     return max(node.exit_code for node in nodes)
+
+
+# Fast DDS participant ids for processes restarted after a kill: above the ids it gives a
+# domain's nodes by itself (from 0 up), below 120 (the next domain's ports)
+RESTART_PARTICIPANT_IDS = range(100, 120)
+_EMPTY_PROFILES = ('<?xml version="1.0" encoding="UTF-8" ?><dds xmlns='
+                   '"http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles></profiles>'
+                   '</dds>')
+
+
+def participant_profile(participant_id: int, directory) -> str:
+    """A Fast DDS profile file in ``directory`` (path returned): the stack's own
+    (FASTRTPS_DEFAULT_PROFILES_FILE, if set) with a default participant of id
+    ``participant_id``. A process started after one was killed must not take the killed
+    one's id: Fast DDS 2.14 would reopen its shared-memory port, which the running writers
+    still hold, and the new process can stay deaf to them (docs/known-issues.md)."""
+    import pathlib
+    base_file = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+    base = pathlib.Path(base_file).read_text() if base_file else _EMPTY_PROFILES
+    if base.count('<profiles>') != 1:
+        raise ValueError(f'{base_file}: expected one <profiles> element')
+    participant = (f'<participant profile_name="participant_{participant_id}" '
+                   f'is_default_profile="true"><rtps><participantID>{participant_id}'
+                   '</participantID></rtps></participant>')
+    path = pathlib.Path(directory) / f'participant_{participant_id}.xml'
+    path.write_text(base.replace('<profiles>', '<profiles>' + participant))
+    return str(path)
