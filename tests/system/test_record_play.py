@@ -239,3 +239,10 @@ def test_a_recording_says_how_the_run_was_made(tmp_path):
     assert re.fullmatch(r'[0-9a-f]{40}( \+ uncommitted changes)?|unknown', run['commit'])
     assert json.loads(run['versions'])['numpy'] == np.__version__
     assert recorded_run(plain) == {}                  # a recording without a description
+    # but every recording says what recorded it: the recorder's command line, commit, versions
+    from lambda_recording.record import RECORDER_METADATA
+    from lambda_recording.run_analysis import metadata_records
+    recorder = metadata_records(plain)[RECORDER_METADATA]
+    assert re.fullmatch(r'[0-9a-f]{40}( \+ uncommitted changes)?|unknown', recorder['commit'])
+    assert json.loads(recorder['versions'])['numpy'] == np.__version__
+    assert recorder['command_line']

@@ -492,34 +492,15 @@ def prepare_output(record: pathlib.Path) -> pathlib.Path:
     return log_dir
 
 
-def source_commit() -> str:
-    """The commit of the checkout this package runs from ('+ uncommitted changes' when the
-    tree differs from it), or 'unknown' outside a git checkout."""
-    import subprocess
-    here = pathlib.Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(['git', '-C', str(here), 'rev-parse', 'HEAD'], check=True,
-                                capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(['git', '-C', str(here), 'status', '--porcelain'], check=True,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return 'unknown'
-    return commit + (' + uncommitted changes' if dirty else '')
-
-
 def run_description(args, params: pathlib.Path, argv=None) -> dict[str, str]:
     """How a run is made, as string pairs for its recording (the recorder's run_description):
     the command line, the runner's arguments, the experiment (as resolved by ``validate``: what
     ``--from`` repeats), the parameter file and its text, the commit and the versions of the
     numerical packages."""
-    import importlib.metadata
     import shlex
-    versions = {}
-    for name in ('numpy', 'scipy', 'numba', 'exudyn', 'mcap', 'ros-jazzy-rclpy'):
-        try:
-            versions[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            versions[name] = 'not installed'
+
+    from lambda_common.build_info import package_versions, source_commit
+    versions = package_versions()
     experiment = getattr(args, 'experiment', None)
     arguments = {k: str(v) if isinstance(v, pathlib.Path) else v
                  for k, v in sorted(vars(args).items())

@@ -27,10 +27,13 @@ from __future__ import annotations
 import importlib
 import json
 import pathlib
+import shlex
+import sys
 
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from lambda_common.build_info import package_versions, source_commit
 from lambda_common.node import LambdaNode, Param, ParameterError
 from lambda_common.process import DRAIN_IDLE_TIME, run_node
 from lambda_common.topics import (
@@ -53,6 +56,8 @@ from lambda_common.topics import (
 )
 
 from .mcap_writer import RUN_METADATA, McapRecordingWriter, qos_yaml
+
+RECORDER_METADATA = 'lambda_recorder'   # MCAP metadata: the recorder's command line, commit
 
 DEFAULT_TOPICS = [SENSOR_TOPIC, GROUND_TRUTH_TOPIC, COMMAND_TOPIC, ESTIMATE_TOPIC,
                   REFERENCE_TOPIC, CONTROLLER_STATUS_TOPIC, LOOP_STATISTICS_TOPIC,
@@ -90,6 +95,10 @@ class RecorderNode(LambdaNode):
             raise ParameterError(f"recorder: cannot write '{v['output']}': {error}") from None
         if v['run_description']:
             self.out.add_metadata(RUN_METADATA, read_run_description(v['run_description']))
+        # what recorded it, in every recording (a plain `record` has no run description)
+        self.out.add_metadata(RECORDER_METADATA, {
+            'command_line': shlex.join(sys.argv), 'commit': source_commit(),
+            'versions': json.dumps(package_versions())})
         self.wanted = list(v['topics'])
         self.subs = {}
         self.lost: dict[str, int] | None = {} if v['count_lost_messages'] else None
