@@ -195,14 +195,13 @@ class TrajectoryNode(LambdaNode):
         """(robot time s, tip x, tip y) of the newest sample: the ground truth when it is
         published, else the tip the controller estimates; None when neither is alive. A
         controller that reports STOPPED is alive: whether its stop ends the goal is
-        ``nobody_controls``'s to say (a stale measurement stream it recovers from does not)."""
+        ``nobody_controls``'s to say (a stale measurement stream it recovers from does not):
+        its tip is then NaN (it has no estimate), the robot alive but where unknown."""
         if self.last_state is not None and self.fresh(self.last_state_wall):
             m = self.state(self.last_state)
             return to_seconds(m.header.stamp), m.tip_position.x, m.tip_position.y
         st = self.status()
-        # (a controller without an estimate, e.g. its stream stale, reports no finite tip)
-        if st is not None and self.fresh(self.last_status_wall) \
-                and all(map(math.isfinite, st.tip_estimate)):
+        if st is not None and self.fresh(self.last_status_wall):
             return to_seconds(st.header.stamp), st.tip_estimate[0], st.tip_estimate[1]
         return None
 
@@ -427,6 +426,9 @@ class TrajectoryNode(LambdaNode):
         if now is None:
             return 'no state stream from the robot'
         offset = math.hypot(now[1] - traj.tip[0, 0], now[2] - traj.tip[0, 1])
+        if not math.isfinite(offset):
+            return ('refused: where the tip is, is not known (no ground truth, and the '
+                    'controller has no estimate: its measurement stream is stale)')
         if offset > self.v['start_tolerance']:
             # the reference would jump: saturated forces and a violent start
             return (f'refused: the tip is {1e3 * offset:.1f} mm from the start of path '
@@ -468,7 +470,8 @@ class TrajectoryNode(LambdaNode):
             t_state, tip_x, tip_y = state
             k = min(len(traj) - 1, max(0, int(round((t_state - t_start) / dt))))
             error = math.hypot(tip_x - traj.tip[k, 0], tip_y - traj.tip[k, 1])
-            violated = tolerances.violated('path', error)
+            # (NaN: the controller has no estimate for now, and no ground truth is published)
+            violated = tolerances.violated('path', error) if math.isfinite(error) else ''
             if violated:
                 self._stop_from_robot(goal_id, traj, t_start, now)
                 return self._abort(goal_handle, violated,

@@ -69,13 +69,18 @@ def live_view(state=None, state_age=0.0, status=None):
     return view
 
 
-def test_a_stale_controller_status_gives_no_tip():
-    """A controller whose measurement stream went stale has no estimate: its status is no
-    position of the tip (its message's default zeros were once taken for one, and a goal was
-    refused for a tip 700 mm from the path's start)."""
+def test_a_stale_controller_status_gives_no_tip(view):
+    """A controller whose measurement stream went stale has no estimate: its status is alive
+    but no position of the tip (its message's default zeros were once taken for one, and a
+    goal was refused for a tip 700 mm from the path's start): a goal is refused for a tip
+    nobody knows, naming why."""
     status = stale_status('r-nlc', 'ekf', ControllerStatus.MODE_STOPPED, Time())
     assert not any(map(math.isfinite, status.tip_estimate))
-    assert TrajectoryNode.current(live_view(status=status)) is None
+    now = TrajectoryNode.current(live_view(status=status))
+    assert now is not None and not any(map(math.isfinite, now[1:]))
+    unknown = types.SimpleNamespace(**{**vars(view), 'current_after': lambda wall: now})
+    refused = TrajectoryNode._plan(unknown, goal('line'))
+    assert refused.startswith('refused: where the tip is, is not known')
 
 
 def test_a_plan_judges_the_robot_by_a_sample_newer_than_itself():
