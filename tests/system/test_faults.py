@@ -4,7 +4,6 @@ afterwards. The figures they measure are printed (pytest -s) and summarised in t
 reliability table."""
 import collections
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -520,12 +519,6 @@ def test_loop_stops_cleanly_while_its_publisher_process_is_stalled(stalled_s):
         assert publisher.exitcode == 0
 
 
-def process_environment(pid: int) -> dict:
-    """The environment a running process was started with (/proc)."""
-    raw = pathlib.Path(f'/proc/{pid}/environ').read_bytes()
-    return dict(item.split('=', 1) for item in raw.decode().split('\0') if '=' in item)
-
-
 def truth_counters(ctx):
     """A node on ``ctx`` that takes the 1 kHz ground truth raw; (node, [counter received])."""
     import rclpy
@@ -603,8 +596,6 @@ def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
                 assert wait_for(lambda: node.publisher_restarts == 1, 60)
                 replaced_after = time.monotonic() - stopped_at
                 restarted_counter, seen = node.loop.counter, len(counters)
-                replaced_profile = pathlib.Path(process_environment(
-                    node.publisher_process.pid)['FASTRTPS_DEFAULT_PROFILES_FILE']).read_text()
                 assert wait_for(lambda: counters[-1] >= restarted_counter, 60), \
                     'the topics never resumed'
                 resumed = counters[seen:]
@@ -615,8 +606,6 @@ def test_a_stalled_publisher_process_is_replaced_and_the_topics_resume():
             node.destroy_node()
     report('publisher process stalled', replaced_after_s=replaced_after)
     assert first.exitcode == -signal.SIGKILL and node.publisher_process is not first
-    # the replacement ran with a participant id of its own (the killed one's port is a zombie)
-    assert f'<participantID>{RESTART_PARTICIPANT_IDS[10]}</participantID>' in replaced_profile
     assert replaced_after >= PUBLISHER_STALL_S
     # the loop went on while the old one stood (robot time: at least a second of samples
     # in those 5 s), and the new one publishes the samples since, in order (first the

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import os
 import sys
-import tempfile
 import threading
 import time
 
@@ -30,7 +28,7 @@ from std_srvs.srv import Trigger
 from lambda_common.messages.provenance import advertise_json
 from lambda_common.messages.robot import acknowledged, advertise_robot
 from lambda_common.node import ManagedNode, Param, ParameterError, merge_params
-from lambda_common.process import RESTART_PARTICIPANT_IDS, participant_profile, run_node
+from lambda_common.process import run_node
 from lambda_common.stamps import to_seconds, to_stamp
 from lambda_common.topics import (
     ACKNOWLEDGE_SERVICE,
@@ -60,7 +58,6 @@ PUBLISHER_STALL_S = 5.0    # s without taking a batch before a real-time publish
 # s a new publisher process may take to import and create its topics (seconds, more than
 # PUBLISHER_STALL_S on a loaded machine: its stall is judged only once it is ready)
 PUBLISHER_START_S = 60.0
-PROFILES_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 
 PARAMS = merge_params(ROBOT_PARAMS, assembly.CONTROLLER_PARAMS, (
     Param('clock_mode', 'realtime', 'realtime (absolute deadlines on the monotonic clock) or '
@@ -169,7 +166,6 @@ class ControlLoopNode(ManagedNode):
             elastic_arm=self.robot.elastic_arm.tolist(), gauge_arm=list(layout.gauge_arm),
             gauge_x=list(layout.gauge_x), trail_points=round(10.0 * v['markers_rate_hz']))
         self.publisher_restarts = 0
-        self._profiles = tempfile.TemporaryDirectory(prefix='control_loop_')   # restarts'
         self.sending_since: float | None = None      # monotonic s: the pipe write under way
         self._start_publisher()
         if self.clock_mode == 'realtime':
@@ -242,22 +238,7 @@ class ControlLoopNode(ManagedNode):
             args=(receiver, acknowledge, self.publisher_settings, self.publisher_ready),
             name='control_loop_publisher', daemon=True)
         self.sender = BatchSender(sender, acknowledged, self.publisher_process.is_alive)
-        # a replacement takes a participant id of its own (the upper half of the restart ids;
-        # a restarted node of the stack takes the lower): the killed one's would reopen its
-        # shared-memory port, which the other processes' writers still hold, and stay deaf
-        profile = participant_profile(
-            RESTART_PARTICIPANT_IDS[10 + (self.publisher_restarts - 1) % 10],
-            self._profiles.name) if self.publisher_restarts else None
-        saved = os.environ.get(PROFILES_VARIABLE)
-        if profile is not None:                 # the spawned process takes this environment
-            os.environ[PROFILES_VARIABLE] = profile
-        try:
-            self.publisher_process.start()
-        finally:
-            if profile is not None:
-                os.environ.pop(PROFILES_VARIABLE, None)
-                if saved is not None:
-                    os.environ[PROFILES_VARIABLE] = saved
+        self.publisher_process.start()
         receiver.close()
         if acknowledge is not None:
             acknowledge.close()
@@ -405,9 +386,6 @@ class ControlLoopNode(ManagedNode):
         if getattr(self, 'robot', None) is not None:
             self.robot.close()
             self.robot = None
-        if getattr(self, '_profiles', None) is not None:
-            self._profiles.cleanup()
-            self._profiles = None
         self.loop = None
 
 
